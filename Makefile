@@ -1,0 +1,59 @@
+# rotenv: `make demo` and `make test` set everything up on a fresh machine, then run.
+SHELL := /bin/bash
+VENV ?= .venv
+PY := $(VENV)/bin/python
+PIP := $(VENV)/bin/pip
+STAMP := $(VENV)/.installed-stamp
+export MUJOCO_GL ?= egl
+export PYOPENGL_PLATFORM ?= egl
+DEMO_OUT ?= runs/demo
+
+.PHONY: demo test install sysdeps bench clean
+
+# open3d needs the Debian library libusb-1.0-0 to import; install it when we can (root + apt), otherwise
+# say exactly what is missing.
+sysdeps:
+	@if ! /sbin/ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then \
+	  if [ "$$(id -u)" = "0" ] && command -v apt-get >/dev/null; then \
+	    echo "[rotenv] installing libusb-1.0-0 (needed by open3d)"; \
+	    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libusb-1.0-0) >/dev/null || \
+	      { echo "[rotenv] ERROR: apt-get install libusb-1.0-0 failed"; exit 1; }; \
+	  else \
+	    echo "[rotenv] ERROR: the system library libusb-1.0.so.0 is missing (open3d needs it)."; \
+	    echo "         Install it as root: apt-get install libusb-1.0-0"; exit 1; \
+	  fi; \
+	fi
+	@if ! /sbin/ldconfig -p 2>/dev/null | grep -qE 'libEGL.so|libOSMesa'; then \
+	  if [ "$$(id -u)" = "0" ] && command -v apt-get >/dev/null; then \
+	    echo "[rotenv] installing libegl1 libgl1 (headless MuJoCo rendering)"; \
+	    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libegl1 libgl1 libgles2) >/dev/null || \
+	      { echo "[rotenv] ERROR: apt-get install libegl1 failed"; exit 1; }; \
+	  else \
+	    echo "[rotenv] ERROR: no EGL library found (MuJoCo renders headless with MUJOCO_GL=egl)."; \
+	    echo "         Install it as root: apt-get install libegl1 libgl1"; exit 1; \
+	  fi; \
+	fi
+
+$(PY):
+	@command -v python3 >/dev/null || { echo "[rotenv] ERROR: python3 (>=3.10) is required"; exit 1; }
+	python3 -m venv $(VENV)
+
+# torch==2.13.0 is pinned in the test extra: on this machine pip takes its CPU build from disk.
+$(STAMP): pyproject.toml | $(PY)
+	$(PIP) install -q --upgrade pip setuptools wheel 2>&1 | grep -v "is ignored: it is neither" || true
+	$(PIP) install -q -e '.[test]' 2>&1 | grep -v "is ignored: it is neither" ; test $${PIPESTATUS[0]} -eq 0
+	touch $(STAMP)
+
+install: sysdeps $(STAMP)
+
+test: install
+	$(PY) -m pytest -q
+
+demo: install
+	$(VENV)/bin/rotenv sweep --out $(DEMO_OUT)
+
+bench: install
+	$(VENV)/bin/rotenv bench
+
+clean:
+	rm -rf $(VENV) runs build *.egg-info

@@ -1,0 +1,1 @@
+"""Pure metric functions (DESIGN section 5)."""

@@ -1,0 +1,41 @@
+"""Point-cloud primitives: Chamfer distance, bounding-box diagonal, surface sampling.
+
+Chamfer convention (DESIGN section 2): symmetric, the average of the two directed means of nearest-
+neighbour Euclidean (not squared) distances, ``CD(A, B) = (mean_a min_b |a-b| + mean_b min_a |a-b|) / 2``.
+"""
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
+
+
+def chamfer_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """Symmetric Chamfer distance (metres) between point sets a (N, 3) and b (M, 3)."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    if len(a) == 0 or len(b) == 0:
+        raise ValueError(f"chamfer_distance needs non-empty clouds, got {len(a)} and {len(b)} points")
+    d_ab, _ = cKDTree(b).query(a)
+    d_ba, _ = cKDTree(a).query(b)
+    return float(0.5 * (d_ab.mean() + d_ba.mean()))
+
+
+def bbox_diagonal(points: np.ndarray) -> float:
+    """Length (metres) of the axis-aligned bounding-box diagonal of points (N, 3)."""
+    p = np.asarray(points, dtype=np.float64)
+    return float(np.linalg.norm(p.max(axis=0) - p.min(axis=0)))
+
+
+def sample_surface(mesh: trimesh.Trimesh, n: int, seed: int = 0) -> np.ndarray:
+    """n points (n, 3) sampled uniformly on the mesh surface, deterministic for a seed."""
+    pts, _ = trimesh.sample.sample_surface(mesh, n, seed=seed)
+    return np.asarray(pts, dtype=np.float64)
+
+
+def subsample(points: np.ndarray, n: int, seed: int = 0) -> np.ndarray:
+    """At most n rows of points, drawn without replacement with a fixed seed (order-stable)."""
+    if len(points) <= n:
+        return points
+    idx = np.random.default_rng(seed).choice(len(points), n, replace=False)
+    return points[np.sort(idx)]
