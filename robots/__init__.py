@@ -1,0 +1,1 @@
+"""Data package: robot MJCF models."""

@@ -1,0 +1,133 @@
+"""``rotenv`` command line: thin over the library and the agents; nothing happens at import."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def _json_dict(text: str) -> dict:
+    try:
+        v = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise argparse.ArgumentTypeError(f"not valid JSON: {text!r} ({e.msg}); expected e.g. '{{\"alpha\": 0.5}}'")
+    if not isinstance(v, dict):
+        raise argparse.ArgumentTypeError(f"expected a JSON object like '{{\"alpha\": 0.5}}', got {text!r}")
+    return v
+
+
+def _axes(text: str) -> tuple[str, ...]:
+    from rotenv.camera import AXES
+
+    axes = tuple(a.strip() for a in text.split(",") if a.strip())
+    bad = [a for a in axes if a not in AXES]
+    if bad or not axes:
+        raise argparse.ArgumentTypeError(f"--axes {text!r}: each must be one of {','.join(AXES)}")
+    return axes
+
+
+def _add_pipeline_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("pipeline")
+    g.add_argument("--scene", default="tabletop", help="scene name in scenes/ or a path (default: tabletop)")
+    g.add_argument("--num-objects", type=int, default=None, help="fixed object count (default: scene's 4..6)")
+    g.add_argument("--reconstructor", default="geometric", help="oracle | prior_bias | geometric (default)")
+    g.add_argument("--reconstructor-kwargs", type=_json_dict, default={}, metavar="JSON",
+                   help="options for the reconstructor, e.g. '{\"alpha\": 0.5}'")
+    g.add_argument("--depth", default="gt", help="point-map source: gt (default) | sensor")
+    g.add_argument("--depth-kwargs", type=_json_dict, default={}, metavar="JSON")
+    g.add_argument("--gar", action=argparse.BooleanOptionalAction, default=True,
+                   help="run Gravity-Aware Refinement (default: on)")
+    g.add_argument("--gar-kwargs", type=_json_dict, default={}, metavar="JSON")
+    g.add_argument("--width", type=int, default=640)
+    g.add_argument("--height", type=int, default=480)
+    g.add_argument("--render-profile", default="fast", choices=["fast", "quality"])
+
+
+def _env_kwargs(a: argparse.Namespace) -> dict:
+    kw = {"scene": a.scene, "reconstructor": a.reconstructor, "reconstructor_kwargs": a.reconstructor_kwargs,
+          "depth": a.depth, "depth_kwargs": a.depth_kwargs, "gar": a.gar, "gar_kwargs": a.gar_kwargs,
+          "width": a.width, "height": a.height, "render_profile": a.render_profile}
+    if a.num_objects is not None:
+        kw["num_objects"] = a.num_objects
+    return kw
+
+
+def cmd_sweep(a: argparse.Namespace) -> int:
+    from rotenv.agents.sweep import SweepConfig, run_sweep
+
+    cfg = SweepConfig(axes=a.axes, step_deg=a.step_deg, episodes=a.episodes, seed=a.seed, env_kwargs=_env_kwargs(a))
+    paths = run_sweep(cfg, a.out, progress=not a.quiet)
+    print(f"\nrotenv sweep wrote {a.out}/:")
+    for k, p in paths.items():
+        print(f"  {k:16s} {p}")
+    print()
+    print(Path(paths["summary"]).read_text())
+    return 0
+
+
+def cmd_report(a: argparse.Namespace) -> int:
+    from rotenv.report import plot_icp_c, write_summary
+    from rotenv.results import load_records
+
+    for d in a.dirs:
+        df = load_records(Path(d))
+        s = write_summary(df, Path(d))
+        p = plot_icp_c(df, Path(d))
+        print(f"{d}: wrote {s} and {p}")
+        print(s.read_text())
+    return 0
+
+
+def cmd_bench(a: argparse.Namespace) -> int:
+    from rotenv.bench import run_step_benchmark
+
+    run_step_benchmark(steps=a.steps, num_objects=a.num_objects, width=a.width, height=a.height, seed=a.seed)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="rotenv", description="Stress-test single-view 3D reconstruction under "
+                                "robot wrist-camera rotation (MuJoCo Franka + D435-like camera).")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("sweep", help="roll/pitch/yaw sweeps; writes records, summary.md and icp_c.png",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    s.add_argument("--axes", type=_axes, default=("roll", "pitch", "yaw"), help="comma-separated axes")
+    s.add_argument("--step-deg", type=float, default=5.0, help="angle step; each axis spans its action bounds "
+                   "(roll +-30, pitch +-20, yaw +-20 deg)")
+    s.add_argument("--episodes", type=int, default=2, help="scenes (episodes), seeds seed..seed+episodes-1")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--out", default="runs/sweep", help="output folder (a rerun resumes it)")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_pipeline_args(s)
+    s.set_defaults(func=cmd_sweep)
+
+    r = sub.add_parser("report", help="rebuild summary.md and icp_c.png from sweep folders")
+    r.add_argument("dirs", nargs="+", help="sweep output folders")
+    r.set_defaults(func=cmd_report)
+
+    b = sub.add_parser("bench", help="step time vs raw render time, GAR ms/object, penetration ms/scene",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    b.add_argument("--steps", type=int, default=20)
+    b.add_argument("--num-objects", type=int, default=5)
+    b.add_argument("--width", type=int, default=640)
+    b.add_argument("--height", type=int, default=480)
+    b.add_argument("--seed", type=int, default=0)
+    b.set_defaults(func=cmd_bench)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    from rotenv.errors import RotenvInputError
+
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (RotenvInputError, FileNotFoundError) as e:  # bad user input: one clear line, no traceback
+        print(f"rotenv {args.command}: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

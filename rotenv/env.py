@@ -1,0 +1,281 @@
+"""``rotenv/FrankaWristRotation-v0``: the Gymnasium env (DESIGN section 3). It composes scene, renderer,
+rotation protocol, pipeline and metrics; it computes nothing itself.
+
+Object slots: info arrays have ``N = max number of objects`` of the scene (``num_objects`` upper bound) so
+that vector envs can stack them; slots past the episode's objects have an empty name, ``valid = False``
+and NaN metrics.
+"""
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+from rotenv.camera import AXES, R_MJ_CV, Intrinsics, action_from_rot, rot_from_action
+from rotenv.errors import InvalidActionError, InvalidConfigError, UnknownNameError
+from rotenv.evaluation import GAR_METRICS, PER_OBJECT_METRICS, SCENE_METRICS, compare_views
+from rotenv.overlay import draw_layouts
+from rotenv.pipeline import Pipeline, PipelineConfig, ViewResult
+from rotenv.recon import ObjectTruth
+from rotenv.sim.render import RenderConfig, SceneRenderer
+from rotenv.sim.scene import Scene, build_scene, load_scene_spec
+from rotenv.views import CameraRotator, VisibilityConfig, mask_visibility
+
+ROTATION_MODES = ("camera",)
+CONTROLS = ("camera",)
+GRAVITY_SOURCES = ("gt",)
+#: reward names: the mean over valid objects of one per-object info term (0 when no object is valid)
+REWARDS = PER_OBJECT_METRICS + GAR_METRICS
+G_WORLD = np.array([0.0, 0.0, -1.0])
+
+
+class FrankaWristRotationEnv(gym.Env):
+    """Rotate the Panda's wrist camera; get layout drift, penetration and GAR-refined poses per step.
+
+    Action (``control="camera"``): the absolute camera rotation (roll, pitch, yaw) in radians relative to
+    the episode's reference view, within ``max_rotation_deg``. See :mod:`rotenv.camera` for conventions.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, scene: str = "tabletop", num_objects: int | list[int] | None = None,
+                 rotation_mode: str = "camera", control: str = "camera", depth: str = "gt",
+                 depth_kwargs: dict | None = None, reconstructor: str = "geometric",
+                 reconstructor_kwargs: dict | None = None, pose_stage: str | None = None, gar: bool = True,
+                 gar_kwargs: dict | None = None, gravity: str = "gt", width: int = 640, height: int = 480,
+                 render_profile: str = "fast", max_rotation_deg: tuple[float, float, float] = (30.0, 20.0, 20.0),
+                 reward: str = "icp_c_deg", min_visible_pixels: int = 150, render_mode: str | None = None) -> None:
+        if rotation_mode not in ROTATION_MODES:
+            raise UnknownNameError("rotation_mode", rotation_mode, ROTATION_MODES)
+        if control not in CONTROLS:
+            raise UnknownNameError("control", control, CONTROLS)
+        if gravity not in GRAVITY_SOURCES:
+            raise UnknownNameError("gravity source", gravity, GRAVITY_SOURCES)
+        if reward not in REWARDS:
+            raise UnknownNameError("reward", reward, REWARDS)
+        if render_mode not in (None, "rgb_array"):
+            raise UnknownNameError("render_mode", str(render_mode), ["rgb_array"])
+        max_rot = np.asarray(max_rotation_deg, dtype=np.float64)
+        if max_rot.shape != (3,) or not np.all((max_rot > 0) & (max_rot <= 90)):
+            raise InvalidConfigError(f"max_rotation_deg must be 3 values in (0, 90] for {AXES}, got {max_rotation_deg}")
+        self.scene_spec = load_scene_spec(scene, num_objects)
+        self.render_config = RenderConfig(width=int(width), height=int(height), profile=render_profile)
+        self.pipeline = Pipeline(PipelineConfig(
+            reconstructor=reconstructor, reconstructor_kwargs=dict(reconstructor_kwargs or {}),
+            depth=depth, depth_kwargs=dict(depth_kwargs or {}), pose_stage=pose_stage, gar=bool(gar),
+            gar_kwargs=dict(gar_kwargs or {})))
+        self.visibility = VisibilityConfig(min_pixels=int(min_visible_pixels))
+        self.reward_name = reward
+        self.render_mode = render_mode
+        self.max_rotation_rad = np.radians(max_rot)
+        self.n_slots = self.scene_spec.num_objects[1]
+
+        self.action_space = gym.spaces.Box(-self.max_rotation_rad.astype(np.float32),
+                                           self.max_rotation_rad.astype(np.float32), dtype=np.float32)
+        w, h = self.render_config.width, self.render_config.height
+        self.observation_space = gym.spaces.Dict({
+            "rgb": gym.spaces.Box(0, 255, (h, w, 3), np.uint8),
+            "depth": gym.spaces.Box(0.0, np.inf, (h, w), np.float32),
+            "segmentation": gym.spaces.Box(0, self.n_slots, (h, w), np.int32),
+            "intrinsics": gym.spaces.Box(-np.inf, np.inf, (3, 3), np.float32),
+            "gravity": gym.spaces.Box(-1.0, 1.0, (3,), np.float32),
+        })
+        self._scene: Scene | None = None
+        self._renderer: SceneRenderer | None = None
+        self._last_rgb: np.ndarray | None = None
+        self._last_overlay: dict | None = None
+
+    # -- Gymnasium's MuJoCo-env style handles
+    @property
+    def model(self) -> mujoco.MjModel:
+        self._require_reset()
+        return self._scene.model
+
+    @property
+    def data(self) -> mujoco.MjData:
+        self._require_reset()
+        return self._scene.data
+
+    @property
+    def scene(self) -> Scene:
+        self._require_reset()
+        return self._scene
+
+    def _require_reset(self) -> None:
+        if self._scene is None:
+            raise RuntimeError("call reset() before using the env")
+
+    # -- episode
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        t0 = time.perf_counter()
+        if self._renderer is not None:
+            self._renderer.close()
+        self._scene = sc = build_scene(self.scene_spec, self.np_random)
+        self._renderer = SceneRenderer(sc.model, self.render_config, sc.geom_instance)
+        self._rotator = CameraRotator(sc.model, sc.camera_id)
+        fovy = float(sc.model.cam_fovy[sc.camera_id])
+        self.intrinsics = Intrinsics.from_fovy(fovy, self.render_config.width, self.render_config.height)
+        self._rotator.reset(sc.data)
+        # Sensor noise is a function of (episode, view): a resumed or parallel sweep sees the same noise.
+        self._noise_seed = int(self.np_random.integers(2**63 - 1))
+        self._R_world_cam_ref, self._p_world_cam_ref = self._camera_pose()
+        t1 = time.perf_counter()
+        obs, view, frame_inst, rend_ms = self._observe(np.eye(3), np.zeros(3), np.zeros(3))
+        self._ref_view: ViewResult = view
+        self._ref_visible, self._ref_reasons = mask_visibility(frame_inst, len(sc.objects), self.visibility)
+        self._ref_pen_cache: dict = {}
+        self._last_overlay = None
+        info = self._layout_info(view)
+        info.update(valid=self._pad(self._ref_visible & np.array([o.ok for o in view.objects]), False),
+                    errors=self._errors(view, self._ref_reasons, self._ref_visible),
+                    settled=sc.settled, settle_time_s=sc.settle_time_s,
+                    timings_ms={"build_and_settle": 1e3 * (t1 - t0), "render": rend_ms, **view.timings_ms})
+        return obs, info
+
+    def step(self, action):
+        self._require_reset()
+        t0 = time.perf_counter()
+        a = self._check_action(action)
+        rot = rot_from_action(a)
+        self._rotator.set_rotation(self._scene.data, rot)
+        R_wc, p_wc = self._camera_pose()
+        R_cur_ref = R_wc.T @ self._R_world_cam_ref
+        t_cur_ref = R_wc.T @ (self._p_world_cam_ref - p_wc)
+        obs, view, inst, rend_ms = self._observe(R_cur_ref, t_cur_ref, a)
+        vis_cur, reasons_cur = mask_visibility(inst, len(self._scene.objects), self.visibility)
+        pair_vis = self._ref_visible & vis_cur
+        reasons = [r0 or (f"rotated view: {r1}" if r1 else "") for r0, r1 in zip(self._ref_reasons, reasons_cur)]
+        m = compare_views(self._ref_view, view, pair_vis, R_cur_ref, t_cur_ref, self.n_slots,
+                          ref_pen_cache=self._ref_pen_cache)
+        timings = {"render": rend_ms, **view.timings_ms, **m.pop("_timings_ms")}
+        valid = m.pop("valid")
+        info: dict[str, Any] = {"object_names": self._names(), "valid": valid}
+        info.update(self._layout_info(view))
+        info.update({k: m[k] for k in PER_OBJECT_METRICS + GAR_METRICS + SCENE_METRICS})
+        info["camera_rotation_rad"] = action_from_rot(self._R_world_cam_ref.T @ R_wc).astype(np.float64)
+        info["camera_translation_m"] = self._R_world_cam_ref.T @ (p_wc - self._p_world_cam_ref)
+        info["errors"] = self._errors(view, reasons, pair_vis)
+        timings["step_total"] = 1e3 * (time.perf_counter() - t0)
+        info["timings_ms"] = timings
+        reward = self.reward_from_info(info, self.reward_name)
+        self._last_overlay = {"ref": self._ref_view, "cur": view, "R_cur_ref": R_cur_ref, "t_cur_ref": t_cur_ref,
+                              "valid": valid}
+        return obs, reward, False, False, info
+
+    @staticmethod
+    def reward_from_info(info: dict, name: str = "icp_c_deg") -> float:
+        """The documented reward: mean of ``info[name]`` over valid objects, 0 when none is valid."""
+        v = np.asarray(info[name], dtype=np.float64)[np.asarray(info["valid"], dtype=bool)]
+        v = v[np.isfinite(v)]
+        return float(v.mean()) if len(v) else 0.0
+
+    def render(self):
+        if self.render_mode != "rgb_array" or self._last_rgb is None:
+            return None
+        if self._last_overlay is None:
+            return draw_layouts(self._last_rgb, self.intrinsics.K, None, self._ref_view, np.eye(3), np.zeros(3),
+                                self._ref_visible)
+        o = self._last_overlay
+        return draw_layouts(self._last_rgb, self.intrinsics.K, o["ref"], o["cur"], o["R_cur_ref"], o["t_cur_ref"],
+                            o["valid"])
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # -- helpers
+    def _check_action(self, action) -> np.ndarray:
+        try:
+            a = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError) as e:
+            raise InvalidActionError(f"action {action!r} is not numeric; expected 3 floats (roll, pitch, yaw) rad") from e
+        if a.shape != (3,):
+            raise InvalidActionError(f"action has shape {a.shape}; expected (3,) = (roll, pitch, yaw) in radians")
+        if not np.isfinite(a).all():
+            raise InvalidActionError(f"action {a.tolist()} contains NaN or inf; expected finite radians")
+        lim = self.max_rotation_rad
+        if np.any(np.abs(a) > lim + 1e-6):
+            raise InvalidActionError(
+                f"action {np.degrees(a).round(3).tolist()} deg is outside the bounds +-{np.degrees(lim).round(3).tolist()} "
+                f"deg for {AXES}; widen max_rotation_deg to allow it")
+        return a
+
+    def _camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        d, c = self._scene.data, self._scene.camera_id
+        return d.cam_xmat[c].reshape(3, 3) @ R_MJ_CV, d.cam_xpos[c].copy()
+
+    def _truth(self, R_wc: np.ndarray, p_wc: np.ndarray) -> tuple[ObjectTruth, ...]:
+        sc = self._scene
+        out = []
+        for i, a in enumerate(sc.objects):
+            R_wo, p_wo = sc.object_pose_world(i)
+            out.append(ObjectTruth(a.name, a.kind, a.symmetry, a.canonical_mesh, a.scale_m,
+                                   R_wc.T @ R_wo, R_wc.T @ (p_wo - p_wc)))
+        return tuple(out)
+
+    def _view_rng(self, action_rad: np.ndarray) -> np.random.Generator:
+        bits = np.frombuffer((np.asarray(action_rad, dtype=np.float64) + 0.0).tobytes(), dtype=np.uint32)  # -0 -> +0
+        return np.random.default_rng([self._noise_seed, *bits.tolist()])
+
+    def _observe(self, R_cur_ref, t_cur_ref, action_rad):
+        t0 = time.perf_counter()
+        frame = self._renderer.render(self._scene.data, self._scene.camera_id)
+        rend_ms = 1e3 * (time.perf_counter() - t0)
+        R_wc, p_wc = self._camera_pose()
+        g = R_wc.T @ G_WORLD
+        view = self.pipeline.run(frame.rgb, frame.depth_m, frame.instance, self.intrinsics.K, g,
+                                 self._truth(R_wc, p_wc), R_cur_ref, t_cur_ref, self._view_rng(action_rad))
+        self._last_rgb = frame.rgb
+        obs = {"rgb": frame.rgb, "depth": view.depth_m.astype(np.float32, copy=False),
+               "segmentation": frame.instance, "intrinsics": self.intrinsics.K.astype(np.float32),
+               "gravity": g.astype(np.float32)}
+        return obs, view, frame.instance, rend_ms
+
+    def _names(self) -> np.ndarray:
+        names = np.array([""] * self.n_slots, dtype=object)
+        names[: len(self._scene.objects)] = [a.name for a in self._scene.objects]
+        return names
+
+    def _pad(self, x: np.ndarray, fill) -> np.ndarray:
+        out = np.full((self.n_slots,) + x.shape[1:], fill, dtype=x.dtype)
+        out[: len(x)] = x
+        return out
+
+    def _layout_info(self, view: ViewResult) -> dict:
+        n = self.n_slots
+        R = np.full((n, 3, 3), np.nan)
+        t = np.full((n, 3), np.nan)
+        s = np.full(n, np.nan)
+        G = np.full((n, 3, 3), np.nan)
+        for i, o in enumerate(view.objects):
+            if o.ok:
+                R[i], t[i], s[i] = o.recon.R, o.recon.t, o.recon.s
+                if o.gar_R is not None:
+                    G[i] = o.gar_R
+        kinds = np.array([""] * n, dtype=object)
+        sym = np.array([""] * n, dtype=object)
+        kinds[: len(self._scene.objects)] = [a.kind for a in self._scene.objects]
+        sym[: len(self._scene.objects)] = [a.symmetry for a in self._scene.objects]
+        return {"object_names": self._names(), "object_kinds": kinds, "object_symmetry": sym, "layout_R": R, "layout_t": t, "layout_s": s, "gar_R": G}
+
+    def _errors(self, view: ViewResult, vis_reasons: list[str], visible: np.ndarray) -> list[str]:
+        errs = []
+        for i in range(self.n_slots):
+            if i >= len(view.objects):
+                errs.append("no object in this slot")
+                continue
+            o = view.objects[i]
+            if not o.ok:
+                errs.append(f"reconstruction failed: {o.error}")
+            elif not self._ref_view.objects[i].ok:
+                errs.append(f"reference reconstruction failed: {self._ref_view.objects[i].error}")
+            elif not visible[i]:
+                errs.append(f"not visible: {vis_reasons[i]}")
+            else:
+                errs.append("")
+        return errs

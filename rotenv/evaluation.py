@@ -1,0 +1,77 @@
+"""Compare a view's reconstruction with the reference view's, after undoing the known camera motion.
+
+Per object (DESIGN section 5), with ``x_cur = R_a x_ref + t_a`` the known camera motion:
+``icp_c_deg``, ``rot_err_deg``, ``trans_drift``, ``scale_drift`` for the layout and the same four for the
+GAR-refined layout (``gar_*``; GAR keeps t and s, so its translation/scale drifts equal the layout's).
+Scene level: ``pen_rate`` of the current reconstruction, ``pen_rate_ref`` of the reference one, over the
+same set of pair-valid objects, and their difference ``pen_rate_delta`` (and ``gar_*`` versions).
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from rotenv.metrics import layout as lm
+from rotenv.metrics.physics import DEFAULT_PEN_THRESHOLD, pen_rate
+from rotenv.metrics.pointcloud import bbox_diagonal
+from rotenv.pipeline import ViewResult
+
+PER_OBJECT_METRICS = ("icp_c_deg", "rot_err_deg", "trans_drift", "scale_drift")
+GAR_METRICS = tuple(f"gar_{k}" for k in PER_OBJECT_METRICS)
+SCENE_METRICS = ("pen_rate", "pen_rate_ref", "pen_rate_delta", "gar_pen_rate", "gar_pen_rate_ref", "gar_pen_rate_delta")
+
+
+def compare_views(ref: ViewResult, cur: ViewResult, pair_visible: np.ndarray, R_cur_ref: np.ndarray,
+                  t_cur_ref: np.ndarray, n_slots: int, pen_threshold: float = DEFAULT_PEN_THRESHOLD,
+                  ref_pen_cache: dict | None = None) -> dict:
+    """Metrics over ``n_slots`` object slots (arrays padded with NaN / False beyond the scene's objects).
+
+    ``pair_visible`` (N,) bool: the visibility filter's verdict for each of the scene's N objects.
+    ``ref_pen_cache``: a dict kept for one episode; the reference view's PenRate over a given object subset
+    is computed once."""
+    cache = {} if ref_pen_cache is None else ref_pen_cache
+    t0 = time.perf_counter()
+    n = len(cur.objects)
+    out = {k: np.full(n_slots, np.nan) for k in PER_OBJECT_METRICS + GAR_METRICS}
+    valid = np.zeros(n_slots, dtype=bool)
+    for i in range(n):
+        a, b = ref.objects[i], cur.objects[i]
+        if not (pair_visible[i] and a.ok and b.ok):
+            continue
+        valid[i] = True
+        X0 = a.camera_points()
+        L = bbox_diagonal(X0)
+        Xa0 = lm.to_reference_frame(b.camera_points(), R_cur_ref, t_cur_ref)
+        out["icp_c_deg"][i] = lm.icp_c_deg(X0, Xa0)
+        out["rot_err_deg"][i] = lm.rot_err_deg(a.recon.R, b.recon.R, R_cur_ref)
+        out["trans_drift"][i] = lm.trans_drift(a.recon.t, b.recon.t, R_cur_ref, L, t_cur_ref)
+        out["scale_drift"][i] = lm.scale_drift(a.recon.s, b.recon.s)
+        if a.gar_R is not None and b.gar_R is not None:
+            G0 = a.camera_points(a.gar_R)
+            Ga0 = lm.to_reference_frame(b.camera_points(b.gar_R), R_cur_ref, t_cur_ref)
+            out["gar_icp_c_deg"][i] = lm.icp_c_deg(G0, Ga0)
+            out["gar_rot_err_deg"][i] = lm.rot_err_deg(a.gar_R, b.gar_R, R_cur_ref)
+            out["gar_trans_drift"][i] = out["trans_drift"][i]
+            out["gar_scale_drift"][i] = out["scale_drift"][i]
+    t1 = time.perf_counter()
+
+    idx = np.flatnonzero(valid[:n])
+    scene = {k: np.nan for k in SCENE_METRICS}
+    if len(idx) >= 2:
+        scene["pen_rate"] = pen_rate([cur.objects[i].recon.mesh_in_camera() for i in idx], pen_threshold)
+        key = (tuple(idx), pen_threshold)
+        if key not in cache:
+            cache[key] = (pen_rate([ref.objects[i].recon.mesh_in_camera() for i in idx], pen_threshold),
+                          pen_rate([ref.objects[i].recon.mesh_in_camera(ref.objects[i].gar_R) for i in idx], pen_threshold)
+                          if all(ref.objects[i].gar_R is not None for i in idx) else np.nan)
+        scene["pen_rate_ref"] = cache[key][0]
+        scene["pen_rate_delta"] = scene["pen_rate"] - scene["pen_rate_ref"]
+        if all(cur.objects[i].gar_R is not None for i in idx):
+            scene["gar_pen_rate"] = pen_rate([cur.objects[i].recon.mesh_in_camera(cur.objects[i].gar_R) for i in idx],
+                                             pen_threshold)
+            scene["gar_pen_rate_ref"] = cache[key][1]
+            scene["gar_pen_rate_delta"] = scene["gar_pen_rate"] - scene["gar_pen_rate_ref"]
+    t2 = time.perf_counter()
+    return {"valid": valid, **out, **{k: float(v) for k, v in scene.items()},
+            "_timings_ms": {"layout_metrics": 1e3 * (t1 - t0), "penetration": 1e3 * (t2 - t1)}}
