@@ -75,7 +75,8 @@ def run_sweep(cfg: SweepConfig, out_dir: str | Path, progress: bool = True) -> d
     done = writer.done_keys(KEY_COLUMNS)
     plan = [(ep, ax, float(a)) for ep in range(cfg.episodes) for ax in cfg.axes for a in cfg.angles_deg(ax)]
     todo = [p for p in plan if (str(p[0]), p[1], str(p[2])) not in done]
-    env = gym.make(rotenv.ENV_ID, max_rotation_deg=cfg.max_rotation_deg, **cfg.env_kwargs).unwrapped
+    env = gym.make(rotenv.ENV_ID, max_rotation_deg=cfg.max_rotation_deg, record_timings=True,
+                   **cfg.env_kwargs).unwrapped
     bar = tqdm(total=len(plan), initial=len(plan) - len(todo), desc="sweep", unit="view", disable=not progress,
                dynamic_ncols=True)
     current_ep = None

@@ -17,7 +17,7 @@ import rotenv
 def run_step_benchmark(steps: int = 20, num_objects: int = 5, width: int = 640, height: int = 480,
                        seed: int = 0, verbose: bool = True) -> dict:
     env = gym.make(rotenv.ENV_ID, num_objects=num_objects, width=width, height=height,
-                   reconstructor="geometric", gar=True).unwrapped
+                   reconstructor="geometric", gar=True, record_timings=True).unwrapped
     env.reset(seed=seed)
     rng = np.random.default_rng(seed)
     actions = rng.uniform(env.action_space.low, env.action_space.high, size=(steps, 3))

@@ -47,7 +47,8 @@ class FrankaWristRotationEnv(gym.Env):
                  reconstructor_kwargs: dict | None = None, pose_stage: str | None = None, gar: bool = True,
                  gar_kwargs: dict | None = None, gravity: str = "gt", width: int = 640, height: int = 480,
                  render_profile: str = "fast", max_rotation_deg: tuple[float, float, float] = (30.0, 20.0, 20.0),
-                 reward: str = "icp_c_deg", min_visible_pixels: int = 150, render_mode: str | None = None) -> None:
+                 reward: str = "icp_c_deg", min_visible_pixels: int = 150, record_timings: bool = False,
+                 render_mode: str | None = None) -> None:
         if rotation_mode not in ROTATION_MODES:
             raise UnknownNameError("rotation_mode", rotation_mode, ROTATION_MODES)
         if control not in CONTROLS:
@@ -69,6 +70,11 @@ class FrankaWristRotationEnv(gym.Env):
             gar_kwargs=dict(gar_kwargs or {})))
         self.visibility = VisibilityConfig(min_pixels=int(min_visible_pixels))
         self.reward_name = reward
+        # Wall-clock timings differ run to run; in info they would break seeded determinism (and
+        # Gymnasium's check_env), so they go into info["timings_ms"] only on request. They are always in
+        # ``self.last_timings_ms``.
+        self.record_timings = bool(record_timings)
+        self.last_timings_ms: dict = {}
         self.render_mode = render_mode
         self.max_rotation_rad = np.radians(max_rot)
         self.n_slots = self.scene_spec.num_objects[1]
@@ -78,9 +84,9 @@ class FrankaWristRotationEnv(gym.Env):
         w, h = self.render_config.width, self.render_config.height
         self.observation_space = gym.spaces.Dict({
             "rgb": gym.spaces.Box(0, 255, (h, w, 3), np.uint8),
-            "depth": gym.spaces.Box(0.0, np.inf, (h, w), np.float32),
+            "depth": gym.spaces.Box(0.0, 100.0, (h, w), np.float32),
             "segmentation": gym.spaces.Box(0, self.n_slots, (h, w), np.int32),
-            "intrinsics": gym.spaces.Box(-np.inf, np.inf, (3, 3), np.float32),
+            "intrinsics": gym.spaces.Box(0.0, 1e5, (3, 3), np.float32),
             "gravity": gym.spaces.Box(-1.0, 1.0, (3,), np.float32),
         })
         self._scene: Scene | None = None
@@ -132,8 +138,10 @@ class FrankaWristRotationEnv(gym.Env):
         info = self._layout_info(view)
         info.update(valid=self._pad(self._ref_visible & np.array([o.ok for o in view.objects]), False),
                     errors=self._errors(view, self._ref_reasons, self._ref_visible),
-                    settled=sc.settled, settle_time_s=sc.settle_time_s,
-                    timings_ms={"build_and_settle": 1e3 * (t1 - t0), "render": rend_ms, **view.timings_ms})
+                    settled=sc.settled, settle_time_s=sc.settle_time_s)
+        self.last_timings_ms = {"build_and_settle": 1e3 * (t1 - t0), "render": rend_ms, **view.timings_ms}
+        if self.record_timings:
+            info["timings_ms"] = dict(self.last_timings_ms)
         return obs, info
 
     def step(self, action):
@@ -160,7 +168,9 @@ class FrankaWristRotationEnv(gym.Env):
         info["camera_translation_m"] = self._R_world_cam_ref.T @ (p_wc - self._p_world_cam_ref)
         info["errors"] = self._errors(view, reasons, pair_vis)
         timings["step_total"] = 1e3 * (time.perf_counter() - t0)
-        info["timings_ms"] = timings
+        self.last_timings_ms = timings
+        if self.record_timings:
+            info["timings_ms"] = dict(timings)
         reward = self.reward_from_info(info, self.reward_name)
         self._last_overlay = {"ref": self._ref_view, "cur": view, "R_cur_ref": R_cur_ref, "t_cur_ref": t_cur_ref,
                               "valid": valid}

@@ -74,6 +74,7 @@ class GARConfig:
     lambda_grav: float = 1.0
     n_points: int = 1024
     n_tree_points: int = 4096
+    coarse_points: int = 128
     max_iters: int = 30
     ftol: float = 1e-5
     xtol_rad: float = 1e-6
@@ -88,7 +89,7 @@ class GARConfig:
         v = self.irls_eps
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0:
             raise ValueError(f"GARConfig.irls_eps must be a finite number > 0, got {v!r}")
-        for name, lo in (("n_points", 1), ("n_tree_points", 1), ("max_iters", 0), ("seed", 0)):
+        for name, lo in (("n_points", 1), ("n_tree_points", 1), ("coarse_points", 0), ("max_iters", 0), ("seed", 0)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
                 raise ValueError(f"GARConfig.{name} must be an int >= {lo}, got {v!r}")
@@ -196,27 +197,39 @@ def _exp_so3(w: np.ndarray) -> np.ndarray:
     return np.eye(3) + (np.sin(theta) / theta) * K + ((1.0 - np.cos(theta)) / theta**2) * (K @ K)
 
 
-class _Problem:
-    """The subsampled objective with its two fixed KD-trees, relative to the object's centre ``t``.
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (K, 3) arrays (np.cross has a large fixed overhead)."""
+    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
+    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=1)
 
-    Model points of a rotation R are ``P = R (s C_sub)`` (camera axes, origin at t); observed points are
-    ``Q = Y_sub - t``. Model->data neighbours come from the tree on Q; data->model neighbours from the tree
-    on ``s C_sub`` queried with ``R^T Q`` (a rotation preserves distances, so the tree is built once).
+
+_MODE = "scalar"
+_KAPPA = 1.0
+_GROW = 2.0
+_SHRINK = 0.25
+_AMAX = 16.0
+_LEAF = 32
+
+
+class _Problem:
+    """A subsampled objective: fixed KD-trees plus one set of query points, relative to the centre ``t``.
+
+    Tree points: up to ``n_tree_points`` of ``s C`` and of ``Y - t``. Query points: a subset of each. The
+    subsampled loss averages the two directed means, each over its query points, of the distance to the
+    other cloud's tree points, so each directed mean is an unbiased estimate of the full one.
+    Model->data neighbours come from the tree on ``Y - t`` queried with ``R (s C_q)``; data->model
+    neighbours from the tree on ``s C`` queried with ``R^T (Y_q - t)`` (a rotation preserves distances, so
+    no tree is rebuilt while R changes).
     """
 
-    def __init__(self, t, s, C, Y, g, diag: float, cfg: GARConfig) -> None:
-        Pc_tree = s * subsample(C, cfg.n_tree_points, seed=cfg.seed)
-        Q_tree = subsample(Y, cfg.n_tree_points, seed=cfg.seed + 1) - t
-        self.Pc = subsample(Pc_tree, cfg.n_points, seed=cfg.seed + 2)
-        self.Q = subsample(Q_tree, cfg.n_points, seed=cfg.seed + 3)
-        self.Q_tree = Q_tree
-        self.Pc_tree = Pc_tree
-        self.tree_Q = cKDTree(Q_tree)
-        self.tree_P = cKDTree(Pc_tree)
-        self.g = g
-        self.lam = float(cfg.lambda_grav)
-        self.diag = diag
-        self.eps = cfg.irls_eps * diag
+    def __init__(self, Pc_tree, tree_P, Q_tree, tree_Q, Pc, Q, g, lam: float, diag: float, eps: float):
+        self.Pc_tree, self.tree_P, self.Q_tree, self.tree_Q = Pc_tree, tree_P, Q_tree, tree_Q
+        self.Pc, self.Q = Pc, Q
+        self.g, self.lam, self.diag, self.eps = g, lam, diag, eps
+        n1, n2 = len(Pc), len(Q)
+        # weight of each pair in the loss: 0.5 * mean over each direction, over L_diag
+        self.c = np.concatenate([np.full(n1, 0.5 / (n1 * diag)), np.full(n2, 0.5 / (n2 * diag))])
 
     def evaluate(self, R: np.ndarray) -> tuple[float, tuple]:
         """Exact subsampled loss of R and the state needed to linearise at R."""
@@ -226,67 +239,73 @@ class _Problem:
         loss = 0.5 * (d1.mean() + d2.mean()) / self.diag + self.lam * _gravity_term(R, self.g)
         return float(loss), (R, P, d1, i1, d2, i2)
 
-    def _pairs(self, state: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Matched pairs of both directions: model points p (K, 3), offsets r = x - y (K, 3), and the
-        IRLS weights a = c / max(|r|, eps) (K,), c being the pair's weight in the mean."""
+    def linearise(self, state: tuple) -> tuple[np.ndarray, np.ndarray]:
+        """Gradient (3,) and IRLS Gauss-Newton matrix (3, 3) for the left perturbation ``R' = Exp(w) R``.
+
+        Each matched pair (model point p about t, offset r = x - y, distance rho = |r|) contributes
+        ``c rho(w)`` with ``r(w) = r - p x w`` (to first order), c its weight in the loss. Gradient:
+        ``c (p x r) / rho``. IRLS: ``c rho = (c / rho) rho^2``, so with weights ``a = c / rho`` the
+        weighted squared distances equal the loss at the linearisation point and Gauss-Newton on
+        ``sqrt(a) rho`` gives ``H = sum a q q^T`` with ``q = p x r / rho``. The gravity residual
+        ``e = sqrt(lam) (u x g)``, ``|e|^2 = lam (1 - (u.g)^2)``, has Jacobian
+        ``sqrt(lam) (u g^T - (g.u) I)`` and adds its Gauss-Newton terms.
+        """
         R, P, d1, i1, d2, i2 = state
-        n1, n2 = len(P), len(self.Q)
         P2 = self.Pc_tree[i2] @ R.T
         p = np.concatenate([P, P2])
         r = np.concatenate([P - self.Q_tree[i1], P2 - self.Q])
-        d = np.concatenate([d1, d2])
-        c = np.concatenate([np.full(n1, 0.5 / (n1 * self.diag)), np.full(n2, 0.5 / (n2 * self.diag))])
-        return p, r, c / np.maximum(d, self.eps)
-
-    def gradient(self, state: tuple) -> np.ndarray:
-        """Gradient (3,) of the subsampled loss w.r.t. the left perturbation ``R' = Exp(w) R`` at w = 0.
-
-        Each pair contributes ``c |r(w)|`` with ``r(w) = r + J w``, ``J = -[p]_x``, so its gradient is
-        ``c J^T r / |r| = a (p x r)``. The gravity term ``lam |u x g|^2`` adds ``2 lam Jg^T (u x g)`` with
-        ``Jg = u g^T - (g.u) I`` (d(u' x g)/dw for ``u' = Exp(w) u``).
-        """
-        p, r, a = self._pairs(state)
-        grad = np.cross(p * a[:, None], r).sum(axis=0)
-        if self.lam > 0:
-            u = state[0][:, 2]
-            Jg = np.outer(u, self.g) - float(u @ self.g) * np.eye(3)
-            grad = grad + 2.0 * self.lam * (Jg.T @ np.cross(u, self.g))
-        return grad
-
-    MODE = 'floor'
-    GROW = 2.0
-    SHRINK = 0.25
-    AMAX = 16.0
-    KAPPA = 1.0
-    def hessian(self, state: tuple) -> np.ndarray:
-        """IRLS Gauss-Newton matrix (3, 3): ``sum a J^T J + 2 lam Jg^T Jg``, with ``J^T J = |p|^2 I - p p^T``.
-
-        The weights ``a = c / |r|`` make ``a |r|^2 = c |r|``: the weighted squared residuals match the
-        non-squared mean distances at the linearisation point (a majoriser of the objective for fixed
-        correspondences, hence too stiff once correspondences slide; the solver rescales it).
-        """
-        p, r, a = self._pairs(state)
-        R, P, d1, i1, d2, i2 = state
-        d = np.concatenate([d1, d2])
-        n1, n2 = len(d1), len(d2)
-        c = np.concatenate([np.full(n1, 0.5 / (n1 * self.diag)), np.full(n2, 0.5 / (n2 * self.diag))])
-        if self.MODE == 'irls':
-            aa = a
+        d = np.maximum(np.concatenate([d1, d2]), self.eps)
+        q = _cross(p, r / d[:, None])
+        grad = self.c @ q
+        if _MODE == "scalar":
+            a = self.c / (np.maximum(d, _KAPPA * d.mean()) if _KAPPA > 0 else d)
+            H = (q * a[:, None]).T @ q
         else:
-            aa = c / np.maximum(d, self.KAPPA * d.mean())
-        ap = p * aa[:, None]
-        if self.MODE == 'plane':
-            n = r / np.maximum(d, 1e-300)[:, None]
-            q = np.cross(p, n)
-            H = (q * aa[:, None]).T @ q
-        else:
+            a = self.c / (np.maximum(d, _KAPPA * d.mean()) if _KAPPA > 0 else d)
+            ap = p * a[:, None]
             H = np.eye(3) * float(np.einsum("ij,ij->", ap, p)) - ap.T @ p
         if self.lam > 0:
-            u = state[0][:, 2]
+            u = R[:, 2]
             Jg = np.outer(u, self.g) - float(u @ self.g) * np.eye(3)
-            H = H + 2.0 * self.lam * (Jg.T @ Jg)
-        # a tiny ridge keeps H invertible for degenerate clouds (all points on the rotation axis)
-        return H + (1e-12 * max(float(np.trace(H)), 1e-300)) * np.eye(3)
+            e = np.cross(u, self.g)
+            grad = grad + (2.0 * self.lam) * (Jg.T @ e)
+            H = H + (2.0 * self.lam) * (Jg.T @ Jg)
+        # a tiny ridge keeps H invertible for degenerate clouds (all points on one line through t)
+        return grad, H + (1e-9 * max(float(np.trace(H)), 1e-300)) * np.eye(3)
+
+
+def _minimise(prob: _Problem, R: np.ndarray, loss: float, state: tuple, cfg: GARConfig):
+    """IRLS Gauss-Newton on SO(3) from R (whose loss and state are given); steps only downhill.
+
+    The Gauss-Newton step d is scaled by a multiplier alpha kept across iterations (x2 after an
+    accepted step, up to 16; x1/4 after a rejected one): the Chamfer loss grows about linearly with the
+    rotation error away from its rounded minimum, so the quadratic IRLS model is too stiff far out
+    and plain Gauss-Newton steps would cover only a fraction of the way. Returns
+    (R, loss, state, steps tried).
+    """
+    alpha = 1.0
+    it = 0
+    d = None
+    while it < cfg.max_iters:
+        if d is None:
+            grad, H = prob.linearise(state)
+            d = -np.linalg.solve(H, grad)
+        it += 1
+        w = alpha * d
+        R_new = _exp_so3(w) @ R
+        loss_new, state_new = prob.evaluate(R_new)
+        if loss_new < loss:
+            improvement = loss - loss_new
+            R, loss, state = R_new, loss_new, state_new
+            d = None
+            alpha = min(alpha * _GROW, _AMAX)
+            if improvement <= cfg.ftol * loss or np.linalg.norm(w) <= cfg.xtol_rad:
+                break
+        else:
+            alpha *= _SHRINK
+            if np.linalg.norm(w) <= cfg.xtol_rad:
+                break
+    return R, loss, state, it
 
 
 def refine_rotation(
@@ -321,30 +340,24 @@ def refine_rotation(
     diag = bbox_diagonal(Y)
     if diag <= 0:
         raise ValueError(f"Y (shape {Y.shape}) has a zero bounding-box diagonal; the loss is undefined")
-    prob = _Problem(t, s, C, Y, g, diag, config)
-    loss0, state = prob.evaluate(R)
-    R_best, loss = R, loss0
-    alpha = 1.0
-    it = 0
-    d = None
-    while it < config.max_iters:
-        if d is None:
-            b = prob.gradient(state)
-            H = prob.hessian(state)
-            d = -np.linalg.solve(H, b)
-        it += 1
-        w = alpha * d
-        R_new = _exp_so3(w) @ R_best
-        loss_new, state_new = prob.evaluate(R_new)
-        if loss_new < loss:
-            improvement = loss - loss_new
-            R_best, loss, state = R_new, loss_new, state_new
-            d = None
-            alpha = min(alpha * _Problem.GROW, _Problem.AMAX)
-            if improvement <= config.ftol * loss or np.linalg.norm(w) <= config.xtol_rad:
-                break
-        else:
-            alpha *= _Problem.SHRINK
-            if np.linalg.norm(w) <= config.xtol_rad:
-                break
+    cfg = config
+    Pc_tree = s * subsample(C, cfg.n_tree_points, seed=cfg.seed)
+    Q_tree = subsample(Y, cfg.n_tree_points, seed=cfg.seed + 1) - t
+    trees = (Pc_tree, cKDTree(Pc_tree, leafsize=_LEAF), Q_tree, cKDTree(Q_tree, leafsize=_LEAF))
+    Pc = subsample(Pc_tree, cfg.n_points, seed=cfg.seed + 2)
+    Q = subsample(Q_tree, cfg.n_points, seed=cfg.seed + 3)
+    common = (g, float(cfg.lambda_grav), diag, cfg.irls_eps * diag)
+    fine = _Problem(*trees, Pc, Q, *common)
+    loss0, state = fine.evaluate(R)
+    R_best, loss, it = R, loss0, 0
+    if 0 < cfg.coarse_points < max(len(Pc), len(Q)):
+        coarse = _Problem(*trees, subsample(Pc, cfg.coarse_points, seed=cfg.seed + 4),
+                          subsample(Q, cfg.coarse_points, seed=cfg.seed + 5), *common)
+        R_c, _, _, it = _minimise(coarse, R, *coarse.evaluate(R), cfg)
+        if R_c is not R:
+            loss_c, state_c = fine.evaluate(R_c)
+            if loss_c < loss:
+                R_best, loss, state = R_c, loss_c, state_c
+    R_best, loss, _, it_fine = _minimise(fine, R_best, loss, state, cfg)
+    it += it_fine
     return GARResult(R=np.array(R_best, dtype=np.float64), loss_init=loss0, loss_final=loss, iterations=it)

@@ -35,7 +35,7 @@ def rows_from_info(info: dict, context: dict) -> list[dict]:
             row[k] = float(info[k][i])
         for k in SCENE_METRICS:
             row[k] = float(info[k])
-        row["step_ms"] = float(info["timings_ms"].get("step_total", np.nan))
+        row["step_ms"] = float(info.get("timings_ms", {}).get("step_total", np.nan))
         rows.append(row)
     return rows
 

@@ -202,7 +202,9 @@ def _write(tmp_path: Path, objects: list, **top) -> Path:
     ([{"kind": "can", "rgba": [2, 0, 0]}], {}, r"objects\[0\]\.rgba = 2"),
     ([], {}, r"objects = \[\]: expected a non-empty list"),
     ([{"kind": "can"}], {"palette": [[0.1, 0.2]]}, r"palette\[0\] = \[0\.1, 0\.2\]"),
-    ([{"kind": "bowl", "params": {"wall_m": 0.2}}], {}, r"objects\[0\] \(bowl\): its params give no valid mesh"),
+    ([{"kind": "bottle", "params": {"body_fraction": 0.7, "neck_fraction": 0.3}}], {},
+     r"objects\[0\] \(bottle\): its params give no valid mesh: .*body_fraction \+ neck_fraction = 1\.000"),
+    ([{"kind": "can", "params": {"radius_m": [0.02, 5]}}], {}, r"params\.radius_m\[1\] = 5: expected a number in"),
 ])
 def test_bad_specs_raise_clear_errors(tmp_path, objects, top, match):
     with pytest.raises(ValueError, match=match):
@@ -237,3 +239,10 @@ def test_meshes_compile_in_mujoco(spec):
         body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"m{i}", mass=a.mass_kg)
     model = ms.compile()
     assert model.nmesh == len(spec["objects"])
+
+
+def test_default_spec_is_the_tabletop_set(spec):
+    default = O.load_object_spec()
+    assert [e["name"] for e in default["objects"]] == _entries(spec)
+    a = O.sample_object("can", np.random.default_rng(0))  # spec=None -> the default set
+    assert a.kind == "can" and a.symmetry == "axial_z"

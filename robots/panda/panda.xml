@@ -17,8 +17,14 @@
       franka_assets/chain.xml + actuator.xml): torque limits 87 N m (joints 1-4) and 12 N m (5-7).
   [M] Link masses: gymnasium-robotics franka_assets/chain.xml (from vikashplus/franka); inertia tensors are
       computed by MuJoCo from the collision meshes with those masses (no identified inertials are shipped).
-  [G] Servo gains, armature and implicitfast integrator: mujoco_menagerie franka_emika_panda/panda.xml
-      (kp 4500/4500/3500/3500/2000/2000/2000, kv = kp/10, armature 0.1), reproduced from knowledge.
+  [G] Servo stiffness, armature and implicitfast integrator: mujoco_menagerie franka_emika_panda/panda.xml
+      (kp 4500/4500/3500/3500/2000/2000/2000, armature 0.1), reproduced from knowledge. Its kv = kp/10 is
+      NOT kept: with these mesh-derived inertias (joint-space inertia at the ready pose, armature included:
+      0.52 1.47 0.97 0.92 0.14 0.14 0.10 kg m^2) a force-limited servo with kv > 2 I / timestep
+      (about 100-140 for joints 5-7) chatters at the Nyquist rate under implicitfast once its force
+      saturates (seen: joint 7 stuck oscillating at +-12 N m). kv = 200 (joints 1-4) and 50 (5-7) give a
+      damping ratio of about 1.2-2 (critical kv = 2 sqrt(kp I): 96 163 117 114 33 33 29) with a factor
+      >= 2 of margin to that bound.
   [C] Camera: Intel RealSense D435 colour stream at 640x480 has fx ~ fy ~ 614 px, i.e. a vertical field of
       view of 2*atan(240/614) = 42.7 deg (rotenv DESIGN.md section 8); fovy="42.5" as DESIGN asks
       (MuJoCo then renders fy = 240/tan(21.25 deg) = 617.2 px). Body 90 x 25 x 25 mm (D435 datasheet).
@@ -166,14 +172,14 @@
   </worldbody>
 
   <actuator>
-    <!-- Joint-space position servos. ctrlrange = joint range [K]; kp, kv = kp/10 [G]; forcerange [L]. -->
-    <position name="panda_servo1" class="panda" joint="panda_joint1" ctrlrange="-2.8973 2.8973" kp="4500" kv="450"/>
-    <position name="panda_servo2" class="panda" joint="panda_joint2" ctrlrange="-1.7628 1.7628" kp="4500" kv="450"/>
-    <position name="panda_servo3" class="panda" joint="panda_joint3" ctrlrange="-2.8973 2.8973" kp="3500" kv="350"/>
-    <position name="panda_servo4" class="panda" joint="panda_joint4" ctrlrange="-3.0718 -0.0698" kp="3500" kv="350"/>
-    <position name="panda_servo5" class="panda" joint="panda_joint5" ctrlrange="-2.8973 2.8973" kp="2000" kv="200" forcerange="-12 12"/>
-    <position name="panda_servo6" class="panda" joint="panda_joint6" ctrlrange="-0.0175 3.7525" kp="2000" kv="200" forcerange="-12 12"/>
-    <position name="panda_servo7" class="panda" joint="panda_joint7" ctrlrange="-2.8973 2.8973" kp="2000" kv="200" forcerange="-12 12"/>
+    <!-- Joint-space position servos. ctrlrange = joint range [K]; kp [G]; kv see [G]; forcerange [L]. -->
+    <position name="panda_servo1" class="panda" joint="panda_joint1" ctrlrange="-2.8973 2.8973" kp="4500" kv="200"/>
+    <position name="panda_servo2" class="panda" joint="panda_joint2" ctrlrange="-1.7628 1.7628" kp="4500" kv="200"/>
+    <position name="panda_servo3" class="panda" joint="panda_joint3" ctrlrange="-2.8973 2.8973" kp="3500" kv="200"/>
+    <position name="panda_servo4" class="panda" joint="panda_joint4" ctrlrange="-3.0718 -0.0698" kp="3500" kv="200"/>
+    <position name="panda_servo5" class="panda" joint="panda_joint5" ctrlrange="-2.8973 2.8973" kp="2000" kv="50" forcerange="-12 12"/>
+    <position name="panda_servo6" class="panda" joint="panda_joint6" ctrlrange="-0.0175 3.7525" kp="2000" kv="50" forcerange="-12 12"/>
+    <position name="panda_servo7" class="panda" joint="panda_joint7" ctrlrange="-2.8973 2.8973" kp="2000" kv="50" forcerange="-12 12"/>
   </actuator>
 
   <keyframe>

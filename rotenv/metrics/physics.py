@@ -40,10 +40,10 @@ from scipy.spatial.distance import pdist
 #: tau of PenRate: a pair counts as penetrating when its depth exceeds 2 % of the smaller object's size.
 DEFAULT_PEN_THRESHOLD = 0.02
 
-# Tolerance of the Gauss-map arc test. Extra candidate axes are harmless (each is evaluated exactly and is
-# an upper bound), so ties are let through rather than risk dropping a facet to rounding.
+# Tolerance of the Gauss-map arc test. Extra candidate axes are harmless (each is re-scored exactly and
+# is an upper bound), so ties are let through rather than risk dropping a facet to rounding.
 _ARC_EPS = 1e-12
-# Directions evaluated per block when scoring edge-edge axes (bounds the (K, V) temporary arrays).
+# Directions scored per block (bounds the (V, K) temporary arrays).
 _BLOCK = 2048
 
 
@@ -52,17 +52,18 @@ class ConvexHull3:
     """Convex hull data of one mesh, in the mesh's frame (metres).
 
     vertices (V, 3); normals (F, 3) unit outward face normals with offsets (F,) (``n.x <= offset`` inside);
-    edge_v (E, 2) vertex indices of the hull edges (between non-coplanar faces), edge_n1 / edge_n2 (E, 3)
-    the normals of the two faces that meet at each edge; lo / hi (3,) bounding box; diameter_m (largest
-    vertex distance).
+    edge_v (E, 2) vertex indices of the hull's edges (between non-coplanar faces) and edge_f (E, 2) the
+    two faces meeting there; edge_keys (E,) sorted ``min(v) * V + max(v)`` with edge_order (E,) the edge
+    index of each key; lo / hi (3,) bounding box; diameter_m (largest vertex distance, metres).
     """
 
     vertices: np.ndarray
     normals: np.ndarray
     offsets: np.ndarray
     edge_v: np.ndarray
-    edge_n1: np.ndarray
-    edge_n2: np.ndarray
+    edge_f: np.ndarray
+    edge_keys: np.ndarray
+    edge_order: np.ndarray
     lo: np.ndarray
     hi: np.ndarray
     diameter_m: float
@@ -88,25 +89,29 @@ def convex_hull3(mesh: trimesh.Trimesh | np.ndarray) -> ConvexHull3:
     remap[used] = np.arange(len(used))
     verts = pts[used]
     simp = remap[hull.simplices]
-    normals = hull.equations[:, :3]
+    normals = np.ascontiguousarray(hull.equations[:, :3])
     offsets = -hull.equations[:, 3]
 
-    # Edge opposite vertex k of facet f is shared with facet neighbors[f, k]; keep each edge once.
+    # The edge opposite vertex k of facet f is shared with facet neighbors[f, k]; keep each edge once.
     nb = hull.neighbors
     f_idx, k_idx = np.nonzero(nb > np.arange(len(simp))[:, None])
     g_idx = nb[f_idx, k_idx]
     edge_v = np.stack([simp[f_idx, (k_idx + 1) % 3], simp[f_idx, (k_idx + 2) % 3]], axis=1)
-    n1, n2 = normals[f_idx], normals[g_idx]
-    # Facets split by triangulation share one plane: such an "edge" is not an edge of the solid.
-    real = np.einsum("ij,ij->i", n1, n2) < 1.0 - 1e-12
-    diameter = float(np.sqrt(pdist(verts, "sqeuclidean").max())) if len(verts) > 1 else 0.0
+    # Facets split by qhull's triangulation share one plane: such an "edge" is no edge of the solid.
+    real = np.einsum("ij,ij->i", normals[f_idx], normals[g_idx]) < 1.0 - 1e-12
+    edge_v = edge_v[real]
+    edge_f = np.stack([f_idx[real], g_idx[real]], axis=1)
+    keys = edge_v.min(axis=1) * len(verts) + edge_v.max(axis=1)
+    order = np.argsort(keys)
+    diameter = float(np.sqrt(pdist(verts, "sqeuclidean").max()))
     return ConvexHull3(
         vertices=verts,
         normals=normals,
         offsets=offsets,
-        edge_v=edge_v[real],
-        edge_n1=n1[real],
-        edge_n2=n2[real],
+        edge_v=edge_v,
+        edge_f=edge_f,
+        edge_keys=keys[order],
+        edge_order=order,
         lo=verts.min(axis=0),
         hi=verts.max(axis=0),
         diameter_m=diameter,
@@ -126,51 +131,97 @@ def _edges_near(H: ConvexHull3, lo: np.ndarray, hi: np.ndarray, margin: float) -
     """Indices of H's edges whose segment bounding box comes within ``margin`` of the box [lo, hi]."""
     p0 = H.vertices[H.edge_v[:, 0]]
     p1 = H.vertices[H.edge_v[:, 1]]
-    e_lo = np.minimum(p0, p1) - margin
-    e_hi = np.maximum(p0, p1) + margin
-    return np.nonzero(np.all((e_lo <= hi) & (e_hi >= lo), axis=1))[0]
+    near = np.all((np.minimum(p0, p1) - margin <= hi) & (np.maximum(p0, p1) + margin >= lo), axis=1)
+    return np.nonzero(near)[0]
+
+
+def _arcs_cross(A: ConvexHull3, ia: np.ndarray, B: ConvexHull3, ib: np.ndarray) -> np.ndarray:
+    """Whether the Gauss-map arc of A's edge ia[k] crosses that of -B's edge ib[k] (bool (K,)).
+
+    A's arc runs between its faces' normals a, b; -B's between c = -n1_B and d = -n2_B. Gregorius's
+    IsMinkowskiFace: (c.bxa)(d.bxa) < 0, (a.dxc)(b.dxc) < 0 and (c.bxa)(b.dxc) > 0.
+    """
+    a, b = A.normals[A.edge_f[ia, 0]], A.normals[A.edge_f[ia, 1]]
+    c, d = -B.normals[B.edge_f[ib, 0]], -B.normals[B.edge_f[ib, 1]]
+    bxa = np.cross(b, a)
+    dxc = np.cross(d, c)
+    cba = np.einsum("ij,ij->i", c, bxa)
+    dba = np.einsum("ij,ij->i", d, bxa)
+    adc = np.einsum("ij,ij->i", a, dxc)
+    bdc = np.einsum("ij,ij->i", b, dxc)
+    return (cba * dba < _ARC_EPS) & (adc * bdc < _ARC_EPS) & (cba * bdc > -_ARC_EPS)
+
+
+def _crossing_edge_pairs(
+    A: ConvexHull3, ia: np.ndarray, B: ConvexHull3, sB: np.ndarray, nB_dot: np.ndarray, minB: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Edge pairs (A's edges among ia, B's edges) whose Gauss-map arcs cross: the edge-edge facets.
+
+    On the Gauss map of -B each vertex v owns the convex cell of directions n where v minimises n.x over B.
+    A's edge arc from face normal a to b starts in the cell of sB[a] and ends in that of sB[b] (support
+    vertices of B, from the face pass). Both ends in one cell: the geodesic arc stays in it and crosses
+    nothing. Cells of the two ends adjacent along B's edge e: the arc crosses exactly that edge's arc (it
+    leaves a convex cell once). Anything else (it passes through further cells) is tested against all of
+    B's edges.
+    """
+    f1, f2 = A.edge_f[ia, 0], A.edge_f[ia, 1]
+    v1, v2 = sB[f1], sB[f2]
+    tol = 1e-12 * (1.0 + np.abs(minB[f2]))
+    moves = nB_dot[v1, f2] > minB[f2] + tol
+    ia, v1, v2 = ia[moves], v1[moves], v2[moves]
+    if len(ia) == 0:
+        return ia, ia
+    keys = np.minimum(v1, v2) * len(B.vertices) + np.maximum(v1, v2)
+    pos = np.minimum(np.searchsorted(B.edge_keys, keys), len(B.edge_keys) - 1)
+    adjacent = B.edge_keys[pos] == keys
+    jb = B.edge_order[pos]
+    simple = adjacent.copy()
+    simple[adjacent] = _arcs_cross(A, ia[adjacent], B, jb[adjacent])
+    out_a, out_b = [ia[simple]], [jb[simple]]
+    rest = ia[~simple]
+    if len(rest):
+        ra = np.repeat(rest, len(B.edge_v))
+        rb = np.tile(np.arange(len(B.edge_v)), len(rest))
+        ok = _arcs_cross(A, ra, B, rb)
+        out_a.append(ra[ok])
+        out_b.append(rb[ok])
+    return np.concatenate(out_a), np.concatenate(out_b)
 
 
 def hull_penetration_depth_m(A: ConvexHull3, B: ConvexHull3) -> float:
     """Exact penetration depth (metres, >= 0) of two convex hulls in one frame; 0 if disjoint or touching."""
     if np.any(A.lo > B.hi) or np.any(B.lo > A.hi):
         return 0.0
-    # Face axes. For A's face k, max_A n.a is its offset; for B's face k the axis is -n_k.
-    g_faces_a = A.offsets - (B.vertices @ A.normals.T).min(axis=0)
-    g_faces_b = (A.vertices @ -B.normals.T).max(axis=0) + B.offsets
+    # Face axes: for A's face k, max_A n.a is its offset; for B's face k the axis is -n_k.
+    nB_dot = B.vertices @ A.normals.T  # (V_B, F_A)
+    minB = nB_dot.min(axis=0)
+    g_faces_a = A.offsets - minB
+    g_faces_b = B.offsets - (A.vertices @ B.normals.T).min(axis=0)
     upper = float(min(g_faces_a.min(), g_faces_b.min()))
     if upper <= 0.0:
         return 0.0
-
+    # The edge pair that realises the depth d lies within d <= upper of each other.
     ia = _edges_near(A, B.lo, B.hi, upper)
-    ib = _edges_near(B, A.lo, A.hi, upper)
-    if len(ia) == 0 or len(ib) == 0:
+    if len(ia) == 0:
         return upper
-    # Gauss-map test: A's edge arc runs from a to b; the arc of B's edge in the Minkowski difference
-    # A + (-B) runs from c = -n1_B to d = -n2_B. They cross iff (Gregorius's IsMinkowskiFace)
-    # (c.bxa)(d.bxa) < 0, (a.dxc)(b.dxc) < 0 and (c.bxa)(b.dxc) > 0.
-    a, b = A.edge_n1[ia], A.edge_n2[ia]
-    c, d = -B.edge_n1[ib], -B.edge_n2[ib]
-    bxa = np.cross(b, a)
-    dxc = np.cross(d, c)
-    cba = bxa @ c.T
-    dba = bxa @ d.T
-    adc = a @ dxc.T
-    bdc = b @ dxc.T
-    ii, jj = np.nonzero((cba * dba < _ARC_EPS) & (adc * bdc < _ARC_EPS) & (cba * bdc > -_ARC_EPS))
+    ii, jj = _crossing_edge_pairs(A, ia, B, nB_dot.argmin(axis=0), nB_dot, minB)
     if len(ii) == 0:
         return upper
-    ua = A.vertices[A.edge_v[ia[ii], 1]] - A.vertices[A.edge_v[ia[ii], 0]]
-    ub = B.vertices[B.edge_v[ib[jj], 1]] - B.vertices[B.edge_v[ib[jj], 0]]
-    n = np.cross(ua, ub)
+    pa = A.vertices[A.edge_v[ii, 0]]
+    pb = B.vertices[B.edge_v[jj, 0]]
+    n = np.cross(A.vertices[A.edge_v[ii, 1]] - pa, B.vertices[B.edge_v[jj, 1]] - pb)
     norm = np.linalg.norm(n, axis=1)
-    keep = norm > 1e-12 * np.linalg.norm(ua, axis=1) * np.linalg.norm(ub, axis=1)
-    if not np.any(keep):
-        return upper
+    keep = norm > 1e-15 * max(A.diameter_m, B.diameter_m) ** 2
     n = n[keep] / norm[keep, None]
-    # Both signs: each is a valid separating direction, so the extra one cannot lower the minimum wrongly.
-    g_edges = _overlap_along(A, B, np.vstack([n, -n]))
-    return float(max(0.0, min(upper, g_edges.min())))
+    # Orient n into A's arc. On a crossing pair the supports are the edges' own vertices, so
+    # g(n) = n.(pa - pb); that shortcut only picks the axes that could beat the face bound, which are then
+    # re-scored with full supports (exact for any n, so a mis-picked axis cannot lower the result).
+    fa = A.edge_f[ii[keep]]
+    n *= np.sign(np.einsum("ij,ij->i", n, A.normals[fa[:, 0]] + A.normals[fa[:, 1]]))[:, None]
+    n = n[np.einsum("ij,ij->i", n, pa[keep] - pb[keep]) < upper]
+    if len(n) == 0:
+        return upper
+    return float(max(0.0, min(upper, _overlap_along(A, B, n).min())))
 
 
 def penetration_depth_m(mesh_a: trimesh.Trimesh, mesh_b: trimesh.Trimesh) -> float:

@@ -13,7 +13,7 @@ not install, and geometry must not change with what happens to be installed):
   which is a *union of overlapping watertight parts*, concatenated: the mug's hollow revolved body and a
   handle tube whose end caps are sunk into the body wall. The result is still watertight (each part is
   closed) and renders correctly; ``volume`` and ``center_mass`` count the tiny overlap twice, and
-  ``sample_surface`` sees the hidden handle-end faces inside the wall (well under 1 % of the area).
+  ``sample_surface`` sees the hidden handle-end faces inside the wall (about 1 % of the area).
 - ``bowl``, ``mug`` and ``cup`` have real cavities. MuJoCo collides with a mesh's convex hull, which
   fills them; ``ObjectAsset.convex_parts`` gives a better decomposition where one is cheap (mug: body +
   handle, l_block: two boxes).
@@ -134,7 +134,7 @@ def canonicalize(mesh: trimesh.Trimesh, up_axis: str = "z") -> tuple[trimesh.Tri
     """
     T, scale = canonical_transform(mesh, up_axis)
     out = trimesh.Trimesh(np.asarray(mesh.vertices, dtype=np.float64) @ T[:3, :3].T + T[:3, 3],
-                          np.asarray(mesh.faces), process=False)
+                          np.array(mesh.faces, dtype=np.int64), process=False)
     # exact centring and unit extent, free of the rounding of the matrix product
     lo, hi = out.vertices.min(axis=0), out.vertices.max(axis=0)
     out.vertices = (out.vertices - 0.5 * (lo + hi)) / (hi - lo).max()
@@ -236,12 +236,14 @@ def _gen_can(rng: np.random.Generator, p: dict) -> trimesh.Trimesh:
 
 
 def _cup_profile(r_bot: float, r_top: float, h: float, wall: float) -> list[tuple[float, float]]:
+    wall = min(wall, 0.25 * r_bot, 0.25 * h)  # a wall this thick would leave no cavity: cap it
     r_in_bot = r_bot - wall + (r_top - r_bot) * wall / h  # inner wall parallel to the outer one
     return [(0, 0), (r_bot, 0), (r_top, h), (r_top - wall, h), (r_in_bot, wall), (0, wall)]
 
 
 def _gen_mug(rng: np.random.Generator, p: dict) -> trimesh.Trimesh:
     r, h, wall = _draw(rng, p, "radius_m"), _draw(rng, p, "height_m"), _draw(rng, p, "wall_m")
+    wall = min(wall, 0.25 * r, 0.25 * h)
     body = _revolve(_cup_profile(r, r, h, wall), p["sections"], "mug body")
     sink = 0.6 * wall  # handle ends sit inside the wall, clear of the cavity (r - wall) and of the outside
     tube = min(_draw(rng, p, "handle_tube_m"), 0.9 * np.sqrt(2 * r * sink - sink**2))
@@ -256,6 +258,7 @@ def _gen_mug(rng: np.random.Generator, p: dict) -> trimesh.Trimesh:
 def _gen_bowl(rng: np.random.Generator, p: dict) -> trimesh.Trimesh:
     r, h, wall = _draw(rng, p, "radius_m"), _draw(rng, p, "height_m"), _draw(rng, p, "wall_m")
     r_foot = _draw(rng, p, "foot_ratio") * r
+    wall = min(wall, 0.25 * r_foot, 0.25 * h)  # a wall this thick would leave no cavity: cap it
     r_foot_in = max(r_foot - wall, 0.5 * r_foot)
     u = np.linspace(0, 1, int(p["curve_steps"]) + 1)[1:] * np.pi / 2
     outer = [(r_foot + (r - r_foot) * np.sin(t), h * (1 - np.cos(t))) for t in u]
@@ -269,6 +272,9 @@ def _gen_bottle(rng: np.random.Generator, p: dict) -> trimesh.Trimesh:
     rn = _draw(rng, p, "neck_radius_ratio") * r
     hb, hn = _draw(rng, p, "body_fraction") * h, _draw(rng, p, "neck_fraction") * h
     hs = h - hb - hn
+    if hs < 0.05 * h:
+        raise ValueError(f"bottle: body_fraction + neck_fraction = {(hb + hn) / h:.3f}; expected at most 0.95 "
+                         "(the rest is the shoulder)")
     shoulder = [(rn + (r - rn) * np.cos(t), hb + hs * np.sin(t)) for t in np.linspace(0, np.pi / 2, 4)]
     profile = [(0, 0), (r, 0)] + shoulder + [(rn, h), (0, h)]
     return _revolve(profile, p["sections"], "bottle")
@@ -318,7 +324,7 @@ class ObjectKind:
 
 
 OBJECT_KINDS: dict[str, ObjectKind] = {
-    "box": ObjectKind(_gen_box, "z2", {"length_m": [0.07, 0.16], "width_m": [0.04, 0.11],
+    "box": ObjectKind(_gen_box, "z2", {"length_m": [0.06, 0.14], "width_m": [0.04, 0.1],
                                        "height_m": [0.03, 0.12], "max_width_ratio": 0.85},
                       350.0, "rectangular box with distinct side lengths"),
     "can": ObjectKind(_gen_can, "axial_z", {"radius_m": [0.028, 0.042], "height_m": [0.07, 0.16], "sections": 24},
@@ -327,7 +333,7 @@ OBJECT_KINDS: dict[str, ObjectKind] = {
                                          "wall_m": [0.004, 0.006], "handle_radius_m": [0.022, 0.032],
                                          "handle_tube_m": [0.005, 0.008], "sections": 20},
                       2000.0, "hollow cylinder with a half-ring handle (two overlapping parts)"),
-    "bowl": ObjectKind(_gen_bowl, "axial_z", {"radius_m": [0.06, 0.095], "height_m": [0.04, 0.07],
+    "bowl": ObjectKind(_gen_bowl, "axial_z", {"radius_m": [0.055, 0.075], "height_m": [0.04, 0.07],
                                               "wall_m": [0.004, 0.007], "foot_ratio": [0.45, 0.6],
                                               "curve_steps": 4, "sections": 20},
                        2000.0, "revolved bowl with a cavity and a flat foot"),
@@ -338,7 +344,7 @@ OBJECT_KINDS: dict[str, ObjectKind] = {
     "cup": ObjectKind(_gen_cup, "axial_z", {"bottom_radius_m": [0.022, 0.032], "top_ratio": [1.25, 1.5],
                                             "height_m": [0.07, 0.12], "wall_m": [0.003, 0.005], "sections": 24},
                       1000.0, "hollow frustum cup, wider at the top"),
-    "wedge": ObjectKind(_gen_wedge, "none", {"length_m": [0.08, 0.16], "width_m": [0.04, 0.09],
+    "wedge": ObjectKind(_gen_wedge, "none", {"length_m": [0.07, 0.14], "width_m": [0.04, 0.08],
                                              "height_m": [0.04, 0.1], "tip_ratio": [0.05, 0.25]},
                         600.0, "ramp: a trapezoid prism, tall at one end"),
     "l_block": ObjectKind(_gen_l_block, "none", {"length_m": [0.08, 0.15], "height_m": [0.06, 0.12],
@@ -369,7 +375,7 @@ def _number(where: str, v: Any, lo: float = -np.inf, hi: float = np.inf) -> floa
 def _range(where: str, v: Any, lo: float = 0.0, hi: float = np.inf) -> list[float]:
     if not isinstance(v, (list, tuple)) or len(v) != 2:
         raise ObjectSpecError(f"{where} = {v!r}: expected [min, max] with {lo} <= min <= max <= {hi}")
-    a, b = _number(where, v[0], lo, hi), _number(where, v[1], lo, hi)
+    a, b = _number(f"{where}[0]", v[0], lo, hi), _number(f"{where}[1]", v[1], lo, hi)
     if a > b:
         raise ObjectSpecError(f"{where} = {v!r}: expected [min, max] with min <= max")
     return [a, b]
@@ -450,7 +456,8 @@ def validate_object_spec(raw: Any, base_dir: str | Path, source: str = "<dict>")
         else:
             out["params"] = {**OBJECT_KINDS[kind].params, **_check_params(where, kind, e.get("params", {}))}
             try:  # catch parameter combinations no generator can build, here rather than mid-episode
-                OBJECT_KINDS[kind](np.random.default_rng(0), out["params"])
+                for seed in range(8):
+                    OBJECT_KINDS[kind](np.random.default_rng(seed), out["params"])
             except ValueError as err:
                 raise ObjectSpecError(f"{where} ({kind}): its params give no valid mesh: {err}") from err
         entries.append(out)
@@ -540,8 +547,9 @@ def _colour(rng: np.random.Generator, spec: dict, entry: dict, index: int) -> tu
 
 def _build(entry: dict, rng: np.random.Generator, spec: dict, name: str, colour_index: int) -> ObjectAsset:
     if entry["kind"] == "mesh":
-        src = _load_mesh_file(entry["path"], Path(entry["path"]).stat().st_mtime_ns).copy()
-        parts_m: list = []
+        src = _load_mesh_file(entry["path"], Path(entry["path"]).stat().st_mtime_ns)
+        parts_m: list = []  # a user mesh collides as its convex hull
+        T = np.eye(4)
         canonical, _ = canonicalize(src, entry["up_axis"])
         scale_m = float(rng.uniform(*entry["size_m"]))
         symmetry = entry["symmetry"]

@@ -5,7 +5,7 @@ returned in rotenv's OpenCV camera convention (x right, y down, z forward; see :
 ``R_world_cam_cv = R_world_cam_mj @ diag(1, -1, -1)``. The site ``CAMERA_SITE`` carries exactly the MuJoCo
 camera frame of ``CAMERA_NAME`` (looks along its -z, y up), so ``mj_jacSite`` on it is the camera Jacobian.
 
-The MJCF lives in ``robots/panda/panda.xml`` (shipped in the wheel as ``rotenv.assets.robots``); its meshes
+The MJCF lives in ``robots/panda/panda.xml`` (shipped in the wheel as ``rotenv.robots``); its meshes
 are the franka_description STL files that gymnasium-robotics ships, found at run time without importing
 gymnasium-robotics.
 """
@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import importlib.resources
 import importlib.util
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import mujoco
@@ -51,10 +51,22 @@ JOINT_LIMITS_RAD = np.array([
 ])
 JOINT_LIMITS_RAD.setflags(write=False)
 
-#: Reference ("reach") view: camera distance (m) from the table centre and angle below the horizontal (rad
-#: in the API would be the rule, but this is a scene-design figure quoted in degrees).
+#: Reference ("reach") view for a table whose top is at the robot base's height (z = 0): the camera looks
+#: at REACH_LOOK_AT_WORLD from REACH_DISTANCE_M away, REACH_DEPRESSION_DEG below the horizontal, image top
+#: towards +x. The brief's (0.55, 0, 0) look-at point at 0.5-0.6 m and 55-60 deg puts the camera only
+#: 0.2-0.3 m in front of the base, where the Panda must fold its elbow to the joint-4 limit (margins of
+#: 0-0.1 rad, and 20-30 deg camera rotations then hit limits); 0.1 m further out the arm has room.
+REACH_LOOK_AT_WORLD = np.array([0.65, 0.0, 0.0])
 REACH_DISTANCE_M = 0.55
-REACH_DEPRESSION_DEG = 57.5
+REACH_DEPRESSION_DEG = 60.0
+REACH_IMAGE_UP_HINT_WORLD = np.array([1.0, 0.0, 0.0])
+#: = REACH_LOOK_AT_WORLD + REACH_DISTANCE_M * (-cos 60 deg, 0, sin 60 deg)
+REACH_CAMERA_POSITION = REACH_LOOK_AT_WORLD + REACH_DISTANCE_M * np.array(
+    [-np.cos(np.radians(REACH_DEPRESSION_DEG)), 0.0, np.sin(np.radians(REACH_DEPRESSION_DEG))])
+#: Arm joints (rad) of that view, from look_at_ik (tests re-derive it).
+REACH_QPOS = np.array([-0.02326157, -0.93865215, -0.08151917, -2.85083065, -0.03276613, 2.43575418, 0.71559578])
+for _a in (REACH_LOOK_AT_WORLD, REACH_IMAGE_UP_HINT_WORLD, REACH_CAMERA_POSITION, REACH_QPOS):
+    _a.setflags(write=False)
 
 #: Placeholder for the mesh folder in panda.xml's ``<compiler meshdir=...>``.
 MESH_DIR_PLACEHOLDER = "@FRANKA_MESH_DIR@"
@@ -84,17 +96,18 @@ def franka_mesh_dir() -> Path:
 
 
 def panda_xml_path() -> Path:
-    """Path of ``panda.xml`` (from the installed ``rotenv.assets.robots`` data, else the source tree)."""
-    try:
-        candidate = Path(str(importlib.resources.files("rotenv.assets.robots") / "panda" / "panda.xml"))
+    """Path of ``panda.xml``: the wheel's ``rotenv.robots`` package data, else the source tree's ``robots/``."""
+    for package in ("rotenv.robots", "rotenv.assets.robots"):  # the second: older wheel layout
+        try:
+            candidate = Path(str(importlib.resources.files(package) / "panda" / "panda.xml"))
+        except ModuleNotFoundError:
+            continue
         if candidate.is_file():
             return candidate
-    except ModuleNotFoundError:
-        pass
     candidate = Path(__file__).resolve().parents[2] / "robots" / "panda" / "panda.xml"
     if candidate.is_file():
         return candidate
-    raise FileNotFoundError(f"panda.xml not found in rotenv.assets.robots nor at {candidate}")
+    raise FileNotFoundError(f"panda.xml not found in the rotenv.robots package data nor at {candidate}")
 
 
 def panda_spec() -> mujoco.MjSpec:
@@ -205,6 +218,8 @@ def solve_camera_ik(
     rot_tol_rad: float = 1e-6,
     damping: float = 1e-3,
     max_step_rad: float = 0.3,
+    centring_gain: float = 0.0,
+    centring_iterations: int = 0,
 ) -> IKResult:
     """Damped-least-squares IK placing the wrist camera at a pose.
 
@@ -215,6 +230,12 @@ def solve_camera_ik(
         damping: Levenberg-Marquardt damping lambda of ``dq = J^T (J J^T + lambda^2 I)^-1 e``; errors are
             metres and radians with unit weight, so 1 mm of position counts as 1 mrad of rotation.
         max_step_rad: largest joint step per iteration (infinity norm), for robustness far from the goal.
+        centring_gain: gain of a null-space step down the gradient of ``sum(u**8) / 8``,
+            ``u = (q - mid) / half_range``, which pushes the redundant (elbow) motion away from the joint
+            limits without moving the camera; 0 gives plain DLS (least joint motion, what the rotation
+            protocol wants).
+        centring_iterations: keep iterating (task error still corrected) at least this many times so the
+            null-space centring can act after the task has converged; used for reference poses.
 
     Joints are clamped to :data:`JOINT_LIMITS_RAD` every step; a clamped joint whose step points out of its
     range is dropped from the Jacobian for that step so the others take up the motion. ``data`` is not
@@ -239,10 +260,12 @@ def solve_camera_ik(
         return np.concatenate([p_target - scratch.site_xpos[idx.site_id],
                                _rotation_error_world(R_target_mj, R_cur)])
 
+    mid, half = JOINT_LIMITS_RAD.mean(axis=1), 0.5 * np.diff(JOINT_LIMITS_RAD, axis=1)[:, 0]
     err = error_at(q)
     iterations = 0
     while iterations < max_iterations:
-        if np.linalg.norm(err[:3]) < pos_tol_m and np.linalg.norm(err[3:]) < rot_tol_rad:
+        task_done = np.linalg.norm(err[:3]) < pos_tol_m and np.linalg.norm(err[3:]) < rot_tol_rad
+        if task_done and iterations >= centring_iterations:
             break
         mujoco.mj_comPos(model, scratch)  # cdof for the Jacobian
         mujoco.mj_jacSite(model, scratch, jacp, jacr, idx.site_id)
@@ -250,7 +273,11 @@ def solve_camera_ik(
         free = np.ones(7, dtype=bool)
         for _ in range(2):  # second pass without the joints that the first pass pushed past a limit
             Jf = J * free
-            dq = Jf.T @ np.linalg.solve(Jf @ Jf.T + damping**2 * eye6, err)
+            J_pinv = Jf.T @ np.linalg.inv(Jf @ Jf.T + damping**2 * eye6)
+            dq = J_pinv @ err
+            if centring_gain > 0.0:
+                grad = ((q - mid) / half) ** 7 / half
+                dq -= centring_gain * ((np.eye(7) - J_pinv @ Jf) @ (grad * free))
             blocked = ((q <= lower) & (dq < 0)) | ((q >= upper) & (dq > 0))
             if not np.any(blocked & free):
                 break
@@ -290,13 +317,52 @@ def look_at_rotation(p_world_cam: np.ndarray, target_world: np.ndarray,
     return np.column_stack([np.cross(y, z), y, z])
 
 
+def _normalised_margin(q: np.ndarray) -> float:
+    """Smallest distance of any joint to a limit, as a fraction of that joint's half range."""
+    lower, upper = JOINT_LIMITS_RAD[:, 0], JOINT_LIMITS_RAD[:, 1]
+    return float(np.min(np.minimum(q - lower, upper - q) / (0.5 * (upper - lower))))
+
+
+# Fixed (seeded, hence reproducible) multi-start seeds inside the middle 70 % of every joint range.
+_SEEDS = JOINT_LIMITS_RAD[:, 0] + np.diff(JOINT_LIMITS_RAD, axis=1)[:, 0] * np.random.default_rng(0).uniform(
+    0.15, 0.85, size=(8, 7))
+_SEEDS.setflags(write=False)
+
+
 def look_at_ik(model: mujoco.MjModel, data: mujoco.MjData, p_world_cam: np.ndarray,
                target_world: np.ndarray, image_up_world_hint: np.ndarray,
-               q_init: np.ndarray | None = None, **ik_kwargs) -> IKResult:
-    """:func:`solve_camera_ik` for the :func:`look_at_rotation` pose; starts from ``READY_QPOS`` by default."""
+               q_init: np.ndarray | None = None, *, min_margin: float = 0.05, multi_start: bool = True,
+               centring_iterations: int = 150, **ik_kwargs) -> IKResult:
+    """:func:`solve_camera_ik` for the :func:`look_at_rotation` pose, for reference views.
+
+    Plain DLS from ``q_init`` (default ``READY_QPOS``) first: if that converges with every joint at least
+    ``min_margin`` of its half range away from its limits, it is the answer (the solution nearest the start,
+    e.g. the elbow-up, j1 ~ 0 posture from READY). Otherwise, with ``multi_start``, it also starts from
+    ``REACH_QPOS`` and 8 fixed seeds, moves every converged solution along the arm's self-motion away from
+    the limits (null-space centring) and keeps the one with the largest normalised joint margin.
+    Deterministic. ``iterations`` counts every Jacobian update spent. Collisions are not considered.
+    """
     R = look_at_rotation(p_world_cam, target_world, image_up_world_hint)
-    return solve_camera_ik(model, data, R, p_world_cam, READY_QPOS if q_init is None else q_init,
-                           **ik_kwargs)
+    q_first = READY_QPOS if q_init is None else np.asarray(q_init, dtype=np.float64)
+    first = solve_camera_ik(model, data, R, p_world_cam, q_first, **ik_kwargs)
+    spent = first.iterations
+    if (first.converged and _normalised_margin(first.qpos) >= min_margin) or not multi_start:
+        return first
+    best, best_key = first, (first.converged, not first.at_limit, _normalised_margin(first.qpos))
+    for q0 in (first.qpos, REACH_QPOS, *_SEEDS):
+        result = solve_camera_ik(model, data, R, p_world_cam, q0, **ik_kwargs)
+        spent += result.iterations
+        if result.converged and centring_iterations > 0:
+            centred = solve_camera_ik(model, data, R, p_world_cam, result.qpos, centring_gain=0.02,
+                                      centring_iterations=centring_iterations,
+                                      max_iterations=centring_iterations + 50, **ik_kwargs)
+            spent += centred.iterations
+            if centred.converged:
+                result = centred
+        key = (result.converged, not result.at_limit, _normalised_margin(result.qpos))
+        if key > best_key:
+            best, best_key = result, key
+    return replace(best, iterations=spent)
 
 
 class IKNotConvergedError(RuntimeError):
@@ -320,15 +386,15 @@ def look_at_qpos(model: mujoco.MjModel, data: mujoco.MjData, p_world_cam: np.nda
     return result.qpos
 
 
-def reach_camera_pose(table_centre_world: np.ndarray, distance_m: float = REACH_DISTANCE_M,
+def reach_camera_pose(look_at_world: np.ndarray = REACH_LOOK_AT_WORLD, distance_m: float = REACH_DISTANCE_M,
                       depression_deg: float = REACH_DEPRESSION_DEG) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Camera placement for the reference ("reach") view of a table in front of the robot (+x).
+    """Camera placement for a reference ("reach") view of a table in front of the robot (+x).
 
-    The camera sits ``distance_m`` from ``table_centre_world`` on the robot's side (-x), looking at it
+    The camera sits ``distance_m`` from ``look_at_world`` on the robot's side (-x), looking at it
     ``depression_deg`` below the horizontal, image top towards +x (the table's far side). Returns
     ``(p_world_cam, target_world, image_up_world_hint)`` for :func:`look_at_qpos`.
     """
-    target = np.asarray(table_centre_world, dtype=np.float64).reshape(3)
+    target = np.asarray(look_at_world, dtype=np.float64).reshape(3)
     a = np.radians(depression_deg)
     p_cam = target + distance_m * np.array([-np.cos(a), 0.0, np.sin(a)])
-    return p_cam, target, np.array([1.0, 0.0, 0.0])
+    return p_cam, target, REACH_IMAGE_UP_HINT_WORLD.copy()

@@ -120,7 +120,7 @@ def _place(spec: SceneSpec, assets_: list, rng: np.random.Generator) -> list[tup
     cx, cy = spec.placement_center_xy
     hx, hy = spec.placement_half_extent_xy
     radii = [0.5 * float(np.hypot(*a.physical_mesh.extents[:2])) for a in assets_]
-    for _attempt in range(100):  # restart the whole layout when one object finds no room
+    for _attempt in range(30):  # restart the whole layout when one object finds no room
         placed: list[tuple[np.ndarray, float]] = []
         for r in radii:
             for _ in range(100):
@@ -141,8 +141,14 @@ def _place(spec: SceneSpec, assets_: list, rng: np.random.Generator) -> list[tup
 def build_scene(spec: SceneSpec, rng: np.random.Generator) -> Scene:
     """Draw objects, compile the model, put the arm in the reach pose and settle. Uses only ``rng``."""
     n = int(rng.integers(spec.num_objects[0], spec.num_objects[1] + 1))
-    objs = objects_mod.sample_object_set(rng, n, spec.object_spec)
-    poses = _place(spec, objs, rng)
+    for redraw in range(20):  # a set too large for the region is redrawn (deterministically, from rng)
+        objs = objects_mod.sample_object_set(rng, n, spec.object_spec)
+        try:
+            poses = _place(spec, objs, rng)
+            break
+        except InvalidSceneError:
+            if redraw == 19:
+                raise
 
     mj = robot.panda_spec()
     mj.option.timestep = spec.settle_timestep_s
