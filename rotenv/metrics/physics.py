@@ -43,6 +43,10 @@ DEFAULT_PEN_THRESHOLD = 0.02
 # Tolerance of the Gauss-map arc test. Extra candidate axes are harmless (each is re-scored exactly and
 # is an upper bound), so ties are let through rather than risk dropping a facet to rounding.
 _ARC_EPS = 1e-12
+# Directions of the k-DOP used to prune edges far from the other hull: the 6 axes and 8 cube diagonals.
+_PRUNE_DIRS = np.vstack(
+    [np.eye(3), -np.eye(3), np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T / np.sqrt(3)]
+)
 # Directions scored per block (bounds the (V, K) temporary arrays).
 _BLOCK = 2048
 
@@ -53,8 +57,8 @@ class ConvexHull3:
 
     vertices (V, 3); normals (F, 3) unit outward face normals with offsets (F,) (``n.x <= offset`` inside);
     edge_v (E, 2) vertex indices of the hull's edges (between non-coplanar faces) and edge_f (E, 2) the
-    two faces meeting there; edge_keys (E,) sorted ``min(v) * V + max(v)`` with edge_order (E,) the edge
-    index of each key; lo / hi (3,) bounding box; diameter_m (largest vertex distance, metres).
+    two faces meeting there; vert_edges (V, D) the edges at each vertex (-1 padded); lo / hi (3,) bounding
+    box; diameter_m (largest vertex distance, metres).
     """
 
     vertices: np.ndarray
@@ -62,19 +66,46 @@ class ConvexHull3:
     offsets: np.ndarray
     edge_v: np.ndarray
     edge_f: np.ndarray
-    edge_keys: np.ndarray
-    edge_order: np.ndarray
+    vert_edges: np.ndarray
     lo: np.ndarray
     hi: np.ndarray
     diameter_m: float
 
+    def transformed(self, R: np.ndarray, t: np.ndarray, s: float = 1.0) -> "ConvexHull3":
+        """The hull of the points ``s * R @ x + t`` (R (3, 3) a rotation, t (3,) metres, s > 0), no qhull.
 
-def convex_hull3(mesh: trimesh.Trimesh | np.ndarray) -> ConvexHull3:
-    """:class:`ConvexHull3` of a mesh (its vertices) or of an (N, 3) point array, metres.
+        For a layout ``(R, t, s)`` this turns the hull of a canonical mesh into its camera-space hull, so a
+        canonical mesh's hull can be built once and reused for every view.
+        """
+        R = np.asarray(R, dtype=np.float64)
+        t = np.asarray(t, dtype=np.float64).reshape(3)
+        if R.shape != (3, 3) or not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) <= 0:
+            raise ValueError(f"R must be a (3, 3) rotation matrix, got {R.tolist()}")
+        if not (np.isfinite(s) and s > 0) or not np.all(np.isfinite(t)):
+            raise ValueError(f"need a finite t and a positive scale, got t={t.tolist()}, s={s}")
+        verts = s * self.vertices @ R.T + t
+        normals = self.normals @ R.T
+        return ConvexHull3(
+            vertices=verts,
+            normals=normals,
+            offsets=s * self.offsets + normals @ t,
+            edge_v=self.edge_v,
+            edge_f=self.edge_f,
+            vert_edges=self.vert_edges,
+            lo=verts.min(axis=0),
+            hi=verts.max(axis=0),
+            diameter_m=s * self.diameter_m,
+        )
+
+
+def convex_hull3(mesh: trimesh.Trimesh | np.ndarray | ConvexHull3) -> ConvexHull3:
+    """:class:`ConvexHull3` of a mesh (its vertices) or of an (N, 3) point array, metres (a hull: itself).
 
     scipy's qhull is used directly: trimesh's ``convex_hull`` wraps the same call with mesh processing that
     is ~4x slower. Flat input (all points coplanar) is joggled (qhull ``QJ``) into a thin solid.
     """
+    if isinstance(mesh, ConvexHull3):
+        return mesh
     pts = np.asarray(getattr(mesh, "vertices", mesh), dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 4:
         raise ValueError(f"a convex hull needs at least 4 points (N, 3), got shape {pts.shape}")
@@ -84,7 +115,7 @@ def convex_hull3(mesh: trimesh.Trimesh | np.ndarray) -> ConvexHull3:
         hull = ConvexHull(pts)
     except QhullError:
         hull = ConvexHull(pts, qhull_options="QJ")
-    used = np.unique(hull.simplices)
+    used = np.sort(hull.vertices)
     remap = np.full(len(pts), -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
     verts = pts[used]
@@ -101,8 +132,14 @@ def convex_hull3(mesh: trimesh.Trimesh | np.ndarray) -> ConvexHull3:
     real = np.einsum("ij,ij->i", normals[f_idx], normals[g_idx]) < 1.0 - 1e-12
     edge_v = edge_v[real]
     edge_f = np.stack([f_idx[real], g_idx[real]], axis=1)
-    keys = edge_v.min(axis=1) * len(verts) + edge_v.max(axis=1)
-    order = np.argsort(keys)
+    # Incidence table vertex -> edges, padded with -1 (vertex degree D is small on a hull).
+    ends = edge_v.ravel()
+    order = np.argsort(ends, kind="stable")
+    ends_sorted = ends[order]
+    counts = np.bincount(ends_sorted, minlength=len(verts))
+    col = np.arange(len(ends)) - (np.cumsum(counts) - counts)[ends_sorted]
+    vert_edges = np.full((len(verts), max(int(counts.max(initial=0)), 1)), -1, dtype=np.int64)
+    vert_edges[ends_sorted, col] = order // 2
     diameter = float(np.sqrt(pdist(verts, "sqeuclidean").max()))
     return ConvexHull3(
         vertices=verts,
@@ -110,8 +147,7 @@ def convex_hull3(mesh: trimesh.Trimesh | np.ndarray) -> ConvexHull3:
         offsets=offsets,
         edge_v=edge_v,
         edge_f=edge_f,
-        edge_keys=keys[order],
-        edge_order=order,
+        vert_edges=vert_edges,
         lo=verts.min(axis=0),
         hi=verts.max(axis=0),
         diameter_m=diameter,
@@ -127,12 +163,49 @@ def _overlap_along(A: ConvexHull3, B: ConvexHull3, dirs: np.ndarray) -> np.ndarr
     return out
 
 
-def _edges_near(H: ConvexHull3, lo: np.ndarray, hi: np.ndarray, margin: float) -> np.ndarray:
-    """Indices of H's edges whose segment bounding box comes within ``margin`` of the box [lo, hi]."""
-    p0 = H.vertices[H.edge_v[:, 0]]
-    p1 = H.vertices[H.edge_v[:, 1]]
-    near = np.all((np.minimum(p0, p1) - margin <= hi) & (np.maximum(p0, p1) + margin >= lo), axis=1)
-    return np.nonzero(near)[0]
+def _edges_near(A: ConvexHull3, B: ConvexHull3, margin: float, axis: np.ndarray) -> np.ndarray:
+    """Indices of A's edges that may come within ``margin`` (metres) of B (a necessary test, a k-DOP).
+
+    A point p within ``margin`` of B satisfies ``m.p >= min_B m.x - margin`` for every unit m; an edge is
+    kept if its endpoints reach that far for each of the 6 axes, the 8 cube diagonals and ``+-axis``.
+    """
+    dirs = np.vstack([_PRUNE_DIRS, axis, -axis])
+    floor = (B.vertices @ dirs.T).min(axis=0) - margin  # (D,)
+    proj = A.vertices @ dirs.T  # (V_A, D)
+    reach = np.maximum(proj[A.edge_v[:, 0]], proj[A.edge_v[:, 1]])  # (E_A, D)
+    return np.nonzero(np.all(reach >= floor, axis=1))[0]
+
+
+def _edge_pierces(A: ConvexHull3, ia: np.ndarray, plane_val: np.ndarray) -> bool:
+    """Whether one of A's edges ia passes through the interior of B.
+
+    plane_val (V_A, F_B) holds ``n_k.v - offset_k`` of A's vertices for B's face planes; each segment is
+    clipped against all of B's half-spaces (Cyrus-Beck).
+    """
+    if len(ia) == 0:
+        return False
+    s0 = plane_val[A.edge_v[ia, 0]]
+    s1 = plane_val[A.edge_v[ia, 1]]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = s0 / (s0 - s1)
+    enter = np.where((s0 > 0) & (s1 <= 0), t, 0.0).max(axis=1)
+    leave = np.where((s0 <= 0) & (s1 > 0), t, 1.0).min(axis=1)
+    outside = np.any((s0 > 0) & (s1 > 0), axis=1)
+    return bool(np.any(~outside & (enter < leave)))
+
+
+def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (K, 3) arrays (np.cross has a large fixed overhead at these sizes)."""
+    out = np.empty(np.broadcast_shapes(u.shape, v.shape))
+    out[:, 0] = u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1]
+    out[:, 1] = u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2]
+    out[:, 2] = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+    return out
+
+
+def _dot(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Row-wise dot product of (K, 3) arrays."""
+    return u[:, 0] * v[:, 0] + u[:, 1] * v[:, 1] + u[:, 2] * v[:, 2]
 
 
 def _arcs_cross(A: ConvexHull3, ia: np.ndarray, B: ConvexHull3, ib: np.ndarray) -> np.ndarray:
@@ -143,12 +216,12 @@ def _arcs_cross(A: ConvexHull3, ia: np.ndarray, B: ConvexHull3, ib: np.ndarray) 
     """
     a, b = A.normals[A.edge_f[ia, 0]], A.normals[A.edge_f[ia, 1]]
     c, d = -B.normals[B.edge_f[ib, 0]], -B.normals[B.edge_f[ib, 1]]
-    bxa = np.cross(b, a)
-    dxc = np.cross(d, c)
-    cba = np.einsum("ij,ij->i", c, bxa)
-    dba = np.einsum("ij,ij->i", d, bxa)
-    adc = np.einsum("ij,ij->i", a, dxc)
-    bdc = np.einsum("ij,ij->i", b, dxc)
+    bxa = _cross(b, a)
+    dxc = _cross(d, c)
+    cba = _dot(c, bxa)
+    dba = _dot(d, bxa)
+    adc = _dot(a, dxc)
+    bdc = _dot(b, dxc)
     return (cba * dba < _ARC_EPS) & (adc * bdc < _ARC_EPS) & (cba * bdc > -_ARC_EPS)
 
 
@@ -157,34 +230,53 @@ def _crossing_edge_pairs(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Edge pairs (A's edges among ia, B's edges) whose Gauss-map arcs cross: the edge-edge facets.
 
-    On the Gauss map of -B each vertex v owns the convex cell of directions n where v minimises n.x over B.
-    A's edge arc from face normal a to b starts in the cell of sB[a] and ends in that of sB[b] (support
-    vertices of B, from the face pass). Both ends in one cell: the geodesic arc stays in it and crosses
-    nothing. Cells of the two ends adjacent along B's edge e: the arc crosses exactly that edge's arc (it
-    leaves a convex cell once). Anything else (it passes through further cells) is tested against all of
-    B's edges.
+    On the Gauss map of -B each vertex v owns the convex cell of directions n where v minimises n.x over B;
+    the cells are bounded by the arcs of v's edges. A's edge arc from face normal a to b starts in the cell
+    of sB[a] (support vertices of B from the face pass). The arc is walked cell by cell: it leaves a convex
+    cell at most once, through one of the cell's edges, into the cell of that edge's other vertex, until
+    it reaches a cell containing b. Arcs whose walk is ambiguous (an arc through a cell corner, rounding)
+    are tested against all of B's edges instead.
     """
-    f1, f2 = A.edge_f[ia, 0], A.edge_f[ia, 1]
-    v1, v2 = sB[f1], sB[f2]
+    f2 = A.edge_f[ia, 1]
     tol = 1e-12 * (1.0 + np.abs(minB[f2]))
-    moves = nB_dot[v1, f2] > minB[f2] + tol
-    ia, v1, v2 = ia[moves], v1[moves], v2[moves]
-    if len(ia) == 0:
-        return ia, ia
-    keys = np.minimum(v1, v2) * len(B.vertices) + np.maximum(v1, v2)
-    pos = np.minimum(np.searchsorted(B.edge_keys, keys), len(B.edge_keys) - 1)
-    adjacent = B.edge_keys[pos] == keys
-    jb = B.edge_order[pos]
-    simple = adjacent.copy()
-    simple[adjacent] = _arcs_cross(A, ia[adjacent], B, jb[adjacent])
-    out_a, out_b = [ia[simple]], [jb[simple]]
-    rest = ia[~simple]
+
+    def arrived(cur: np.ndarray, k: np.ndarray) -> np.ndarray:
+        return nB_dot[cur, f2[k]] <= minB[f2[k]] + tol[k]
+
+    cur = sB[A.edge_f[ia, 0]]
+    prev = np.full(len(ia), -1, dtype=np.int64)
+    act = np.nonzero(~arrived(cur, np.arange(len(ia))))[0]
+    out_a, out_b, brute = [], [], []
+    for _ in range(len(B.edge_v) + 1):
+        if len(act) == 0:
+            break
+        cand = B.vert_edges[cur[act]]  # (K, D)
+        ok = (cand >= 0) & (cand != prev[act, None])
+        rows, cols = np.nonzero(ok)
+        hit = np.zeros(cand.shape, dtype=bool)
+        hit[rows, cols] = _arcs_cross(A, ia[act[rows]], B, cand[rows, cols])
+        nhit = hit.sum(axis=1)
+        one = nhit == 1
+        brute.append(act[~one])
+        step = act[one]
+        e = cand[one][hit[one]]
+        out_a.append(ia[step])
+        out_b.append(e)
+        ev = B.edge_v[e]
+        cur[step] = np.where(ev[:, 0] == cur[step], ev[:, 1], ev[:, 0])
+        prev[step] = e
+        act = step[~arrived(cur[step], step)]
+    else:  # pragma: no cover - a walk cannot be longer than B's edge count
+        brute.append(act)
+    rest = ia[np.concatenate(brute)] if brute else ia[:0]
     if len(rest):
         ra = np.repeat(rest, len(B.edge_v))
         rb = np.tile(np.arange(len(B.edge_v)), len(rest))
-        ok = _arcs_cross(A, ra, B, rb)
-        out_a.append(ra[ok])
-        out_b.append(rb[ok])
+        hit = _arcs_cross(A, ra, B, rb)
+        out_a.append(ra[hit])
+        out_b.append(rb[hit])
+    if not out_a:
+        return ia[:0], ia[:0]
     return np.concatenate(out_a), np.concatenate(out_b)
 
 
@@ -194,14 +286,31 @@ def hull_penetration_depth_m(A: ConvexHull3, B: ConvexHull3) -> float:
         return 0.0
     # Face axes: for A's face k, max_A n.a is its offset; for B's face k the axis is -n_k.
     nB_dot = B.vertices @ A.normals.T  # (V_B, F_A)
+    nA_dot = A.vertices @ B.normals.T  # (V_A, F_B)
     minB = nB_dot.min(axis=0)
     g_faces_a = A.offsets - minB
-    g_faces_b = B.offsets - (A.vertices @ B.normals.T).min(axis=0)
-    upper = float(min(g_faces_a.min(), g_faces_b.min()))
+    g_faces_b = B.offsets - nA_dot.min(axis=0)
+    ka, kb = int(g_faces_a.argmin()), int(g_faces_b.argmin())
+    if g_faces_a[ka] <= g_faces_b[kb]:
+        upper, axis = float(g_faces_a[ka]), A.normals[ka]
+    else:
+        upper, axis = float(g_faces_b[kb]), -B.normals[kb]
     if upper <= 0.0:
         return 0.0
-    # The edge pair that realises the depth d lies within d <= upper of each other.
-    ia = _edges_near(A, B.lo, B.hi, upper)
+    # No face axis separates them, but an edge-edge axis still may. They overlap iff a vertex of one lies
+    # inside the other or an edge of one pierces the other (a vertex of the intersection is one of these).
+    val_a_in_b = nA_dot - B.offsets  # (V_A, F_B)
+    val_b_in_a = nB_dot - A.offsets  # (V_B, F_A)
+    overlap = (
+        bool(np.any(val_a_in_b.max(axis=1) < 0.0))
+        or bool(np.any(val_b_in_a.max(axis=1) < 0.0))
+        or _edge_pierces(A, _edges_near(A, B, 0.0, axis), val_a_in_b)
+        or _edge_pierces(B, _edges_near(B, A, 0.0, -axis), val_b_in_a)
+    )
+    if not overlap:
+        return 0.0
+    # Overlapping, so the edge pair that realises the depth d lies within d <= upper of each other.
+    ia = _edges_near(A, B, upper, axis)
     if len(ia) == 0:
         return upper
     ii, jj = _crossing_edge_pairs(A, ia, B, nB_dot.argmin(axis=0), nB_dot, minB)
@@ -209,7 +318,7 @@ def hull_penetration_depth_m(A: ConvexHull3, B: ConvexHull3) -> float:
         return upper
     pa = A.vertices[A.edge_v[ii, 0]]
     pb = B.vertices[B.edge_v[jj, 0]]
-    n = np.cross(A.vertices[A.edge_v[ii, 1]] - pa, B.vertices[B.edge_v[jj, 1]] - pb)
+    n = _cross(A.vertices[A.edge_v[ii, 1]] - pa, B.vertices[B.edge_v[jj, 1]] - pb)
     norm = np.linalg.norm(n, axis=1)
     keep = norm > 1e-15 * max(A.diameter_m, B.diameter_m) ** 2
     n = n[keep] / norm[keep, None]
@@ -217,23 +326,24 @@ def hull_penetration_depth_m(A: ConvexHull3, B: ConvexHull3) -> float:
     # g(n) = n.(pa - pb); that shortcut only picks the axes that could beat the face bound, which are then
     # re-scored with full supports (exact for any n, so a mis-picked axis cannot lower the result).
     fa = A.edge_f[ii[keep]]
-    n *= np.sign(np.einsum("ij,ij->i", n, A.normals[fa[:, 0]] + A.normals[fa[:, 1]]))[:, None]
-    n = n[np.einsum("ij,ij->i", n, pa[keep] - pb[keep]) < upper]
+    n *= np.where(_dot(n, A.normals[fa[:, 0]] + A.normals[fa[:, 1]]) >= 0.0, 1.0, -1.0)[:, None]
+    n = n[_dot(n, pa[keep] - pb[keep]) < upper]
     if len(n) == 0:
         return upper
     return float(max(0.0, min(upper, _overlap_along(A, B, n).min())))
 
 
-def penetration_depth_m(mesh_a: trimesh.Trimesh, mesh_b: trimesh.Trimesh) -> float:
+def penetration_depth_m(mesh_a: trimesh.Trimesh | ConvexHull3, mesh_b: trimesh.Trimesh | ConvexHull3) -> float:
     """Penetration depth (metres) of the convex hulls of two meshes given in one frame (module docstring)."""
     return hull_penetration_depth_m(convex_hull3(mesh_a), convex_hull3(mesh_b))
 
 
-def pairwise_penetration(meshes: Sequence[trimesh.Trimesh | None]) -> np.ndarray:
+def pairwise_penetration(meshes: Sequence[trimesh.Trimesh | ConvexHull3 | None]) -> np.ndarray:
     """Normalised penetration ``phi`` (N, N), symmetric, for N meshes in one frame (metres).
 
     ``phi[i, j] = d_ij / min(L_i, L_j)`` (module docstring); the diagonal is 0. ``None`` entries (invalid
-    objects) get NaN rows and columns. Each convex hull is built once.
+    objects) get NaN rows and columns. Each convex hull is built once; prebuilt :class:`ConvexHull3`
+    entries are used as they are.
     """
     n = len(meshes)
     hulls = [None if m is None else convex_hull3(m) for m in meshes]
@@ -252,9 +362,14 @@ def pairwise_penetration(meshes: Sequence[trimesh.Trimesh | None]) -> np.ndarray
 
 
 def pen_rate(
-    meshes: Sequence[trimesh.Trimesh | None], threshold: float = DEFAULT_PEN_THRESHOLD
+    meshes: Sequence[trimesh.Trimesh | ConvexHull3 | None], threshold: float = DEFAULT_PEN_THRESHOLD
 ) -> float:
-    """PenRate: fraction of valid pairs ``i < j`` with ``phi_ij > threshold``; NaN with < 2 valid meshes."""
+    """PenRate: fraction of valid pairs ``i < j`` with ``phi_ij > threshold``; NaN with < 2 valid meshes.
+
+    ``None`` entries (invalid objects) are left out of the pairs, as the paper's valid-pair set.
+    """
+    if not (np.isfinite(threshold) and threshold >= 0):
+        raise ValueError(f"threshold must be a finite phi >= 0, got {threshold}")
     valid = [i for i, m in enumerate(meshes) if m is not None]
     if len(valid) < 2:
         return float("nan")

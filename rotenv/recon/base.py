@@ -7,6 +7,7 @@ layout ``(R, t, s)`` with ``X = s * R @ C + t`` (OpenCV camera frame, metres).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Protocol
 
 import numpy as np
@@ -52,9 +53,22 @@ class ReconInput:
         return self.instance == i + 1
 
     def object_points(self, i: int) -> np.ndarray:
-        """(M, 3) point-map points inside object i's mask with valid depth (camera frame, metres)."""
-        m = self.mask(i) & (self.point_map_cam[..., 2] > 0)
-        return self.point_map_cam[m].astype(np.float64)
+        """(M, 3) point-map points inside object i's mask with valid depth (camera frame, metres), in
+        row-major pixel order."""
+        return self._points_by_object.get(i + 1, np.empty((0, 3)))
+
+    @cached_property
+    def _points_by_object(self) -> dict[int, np.ndarray]:
+        # one pass over the image for all objects (a mask per object costs a full-image compare each)
+        inst = self.instance.ravel()
+        pts = self.point_map_cam.reshape(-1, 3)
+        idx = np.flatnonzero((inst > 0) & (pts[:, 2] > 0))
+        ids = inst[idx]
+        order = np.argsort(ids, kind="stable")
+        idx, ids = idx[order], ids[order]
+        bounds = np.flatnonzero(np.diff(ids)) + 1
+        return {int(g[0]): pts[j].astype(np.float64) for g, j in
+                zip(np.split(ids, bounds), np.split(idx, bounds)) if len(g)}
 
 
 @dataclass(frozen=True)

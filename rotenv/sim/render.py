@@ -44,6 +44,10 @@ def prepare_model_for_rendering(model: mujoco.MjModel, config: RenderConfig) -> 
     model.vis.global_.offwidth = max(model.vis.global_.offwidth, config.width)
     model.vis.global_.offheight = max(model.vis.global_.offheight, config.height)
     model.vis.quality.offsamples = 0 if config.profile == "fast" else 4
+    if config.profile == "quality":  # a finer, tighter shadow map: less shadow acne on curved sides
+        model.vis.quality.shadowsize = 8192
+        model.vis.map.shadowclip = 0.5
+        model.vis.map.shadowscale = 0.3
     # The headlight follows the camera: with it on, rotated views are not a pure rotation of one another.
     model.vis.headlight.active = 0
 
