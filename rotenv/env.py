@@ -130,9 +130,9 @@ class FrankaWristRotationEnv(gym.Env):
         self._noise_seed = int(self.np_random.integers(2**63 - 1))
         self._R_world_cam_ref, self._p_world_cam_ref = self._camera_pose()
         t1 = time.perf_counter()
-        obs, view, frame_inst, rend_ms = self._observe(np.eye(3), np.zeros(3), np.zeros(3))
+        self._ref_visible = np.ones(len(sc.objects), dtype=bool)
+        obs, view, self._ref_visible, self._ref_reasons, rend_ms = self._observe(np.eye(3), np.zeros(3), np.zeros(3))
         self._ref_view: ViewResult = view
-        self._ref_visible, self._ref_reasons = mask_visibility(frame_inst, len(sc.objects), self.visibility)
         self._ref_pen_cache: dict = {}
         self._last_overlay = None
         info = self._layout_info(view)
@@ -153,8 +153,7 @@ class FrankaWristRotationEnv(gym.Env):
         R_wc, p_wc = self._camera_pose()
         R_cur_ref = R_wc.T @ self._R_world_cam_ref
         t_cur_ref = R_wc.T @ (self._p_world_cam_ref - p_wc)
-        obs, view, inst, rend_ms = self._observe(R_cur_ref, t_cur_ref, a)
-        vis_cur, reasons_cur = mask_visibility(inst, len(self._scene.objects), self.visibility)
+        obs, view, vis_cur, reasons_cur, rend_ms = self._observe(R_cur_ref, t_cur_ref, a)
         pair_vis = self._ref_visible & vis_cur
         reasons = [r0 or (f"rotated view: {r1}" if r1 else "") for r0, r1 in zip(self._ref_reasons, reasons_cur)]
         m = compare_views(self._ref_view, view, pair_vis, R_cur_ref, t_cur_ref, self.n_slots,
@@ -233,18 +232,22 @@ class FrankaWristRotationEnv(gym.Env):
         return np.random.default_rng([self._noise_seed, *bits.tolist()])
 
     def _observe(self, R_cur_ref, t_cur_ref, action_rad):
+        """Render, apply the visibility filter, reconstruct the objects that can count in the pair (those
+        fully visible here and in the reference view; the others are invalid anyway and are skipped)."""
         t0 = time.perf_counter()
         frame = self._renderer.render(self._scene.data, self._scene.camera_id)
         rend_ms = 1e3 * (time.perf_counter() - t0)
+        visible, reasons = mask_visibility(frame.instance, len(self._scene.objects), self.visibility)
         R_wc, p_wc = self._camera_pose()
         g = R_wc.T @ G_WORLD
         view = self.pipeline.run(frame.rgb, frame.depth_m, frame.instance, self.intrinsics.K, g,
-                                 self._truth(R_wc, p_wc), R_cur_ref, t_cur_ref, self._view_rng(action_rad))
+                                 self._truth(R_wc, p_wc), R_cur_ref, t_cur_ref, self._view_rng(action_rad),
+                                 only=visible & self._ref_visible)
         self._last_rgb = frame.rgb
         obs = {"rgb": frame.rgb, "depth": view.depth_m.astype(np.float32, copy=False),
                "segmentation": frame.instance, "intrinsics": self.intrinsics.K.astype(np.float32),
                "gravity": g.astype(np.float32)}
-        return obs, view, frame.instance, rend_ms
+        return obs, view, visible, reasons, rend_ms
 
     def _names(self) -> np.ndarray:
         names = np.array([""] * self.n_slots, dtype=object)
@@ -280,12 +283,12 @@ class FrankaWristRotationEnv(gym.Env):
                 errs.append("no object in this slot")
                 continue
             o = view.objects[i]
-            if not o.ok:
+            if not visible[i]:
+                errs.append(f"not visible: {vis_reasons[i]}")
+            elif not o.ok:
                 errs.append(f"reconstruction failed: {o.error}")
             elif not self._ref_view.objects[i].ok:
                 errs.append(f"reference reconstruction failed: {self._ref_view.objects[i].error}")
-            elif not visible[i]:
-                errs.append(f"not visible: {vis_reasons[i]}")
             else:
                 errs.append("")
         return errs

@@ -59,16 +59,16 @@ def compare_views(ref: ViewResult, cur: ViewResult, pair_visible: np.ndarray, R_
     idx = np.flatnonzero(valid[:n])
     scene = {k: np.nan for k in SCENE_METRICS}
     if len(idx) >= 2:
-        scene["pen_rate"] = pen_rate([cur.objects[i].recon.mesh_in_camera() for i in idx], pen_threshold)
+        scene["pen_rate"] = pen_rate([cur.objects[i].hull_in_camera() for i in idx], pen_threshold)
         key = (tuple(idx), pen_threshold)
         if key not in cache:
-            cache[key] = (pen_rate([ref.objects[i].recon.mesh_in_camera() for i in idx], pen_threshold),
-                          pen_rate([ref.objects[i].recon.mesh_in_camera(ref.objects[i].gar_R) for i in idx], pen_threshold)
+            cache[key] = (pen_rate([ref.objects[i].hull_in_camera() for i in idx], pen_threshold),
+                          pen_rate([ref.objects[i].hull_in_camera(ref.objects[i].gar_R) for i in idx], pen_threshold)
                           if all(ref.objects[i].gar_R is not None for i in idx) else np.nan)
         scene["pen_rate_ref"] = cache[key][0]
         scene["pen_rate_delta"] = scene["pen_rate"] - scene["pen_rate_ref"]
         if all(cur.objects[i].gar_R is not None for i in idx):
-            scene["gar_pen_rate"] = pen_rate([cur.objects[i].recon.mesh_in_camera(cur.objects[i].gar_R) for i in idx],
+            scene["gar_pen_rate"] = pen_rate([cur.objects[i].hull_in_camera(cur.objects[i].gar_R) for i in idx],
                                              pen_threshold)
             scene["gar_pen_rate_ref"] = cache[key][1]
             scene["gar_pen_rate_delta"] = scene["gar_pen_rate"] - scene["gar_pen_rate_ref"]

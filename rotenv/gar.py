@@ -50,16 +50,17 @@ __all__ = ["GARConfig", "GARResult", "gar_loss", "refine_rotation"]
 #: Tolerances for inputs to count as valid: max |R^T R - I| entry, and | |g| - 1 |.
 _ROT_TOL = 1e-5
 _UNIT_TOL = 1e-3
-#: Step-length multiplier of the Gauss-Newton step: x2 after an accepted step (at most 16), x1/4 after a
-#: rejected one. Tuned on 24 bumped boxes, mugs and blobs, full and partial noisy views, 10-15 deg starts.
+#: Multiplier alpha of the Gauss-Newton step, kept across iterations: x2 (at most 16) after an accepted step
+#: that achieved more than 0.9 of its first-order predicted decrease, x1/2 below 0.3, x1/4 after a rejected
+#: step. Tuned on 24 bumped boxes, mugs and blobs, full and partial noisy views, 10-15 deg starts (median 4-7
+#: steps, against 9 for a plain grow-on-accept rule and 25-30 for undamped Gauss-Newton).
 _GROW, _SHRINK, _ALPHA_MAX = 2.0, 0.25, 16.0
+_RHO_GROW, _RHO_SHRINK = 0.9, 0.3
 #: Largest rotation (radians) of one step; guards directions the data barely constrains (symmetric shapes).
 _MAX_STEP_RAD = 0.5
-#: KD-tree leaf size (a little faster than scipy's 16 for these ~2000-point clouds).
-_LEAF = 32
-_RATIO = True
-_RHO_HI = 0.75
-_RHO_LO = 0.25
+#: KD-tree settings: for ~2000-point clouds, leaves of 32 and sliding-midpoint splits (unbalanced, not
+#: compacted) build in half the time of scipy's defaults and query as fast.
+_TREE_KW = dict(leafsize=32, balanced_tree=False, compact_nodes=False)
 
 
 @dataclass(frozen=True)
@@ -68,27 +69,33 @@ class GARConfig:
 
     Attributes:
         lambda_grav: weight (dimensionless, >= 0) of the gravity term ``1 - (u'^T g)^2``. The paper gives no
-            value; default 0.5. Measured on 24 objects (bumped boxes, mugs, blobs; full views and partial
-            views with 1 mm noise): rotating an object by ``theta`` raises ``CD / L_diag`` by about
-            ``0.04 * theta`` (0.0027 at 5 deg, 0.007 at 10 deg), while a tilt ``theta`` costs
-            ``lambda * sin(theta)^2`` (0.0038 at 5 deg for 0.5), so with 0.5 gravity outweighs the point
-            map for tilts beyond about 4 deg and the point map decides smaller ones and the yaw about
-            gravity, which gravity cannot fix. With correct gravity on partial noisy views, 0.5 already
-            gives the whole benefit (median rotation error after GAR 1.10 deg at 0, 0.54 at 0.5, 0.54 at 1,
-            0.53 at 4), while a gravity cue 3 deg off tilts the result by 1.5 deg at 0.5 against 2.1 deg
-            at 1 and 2.7 deg at 4 (full views): the smallest weight with the full benefit.
+            value; default 0.5, from measurements on 24 objects (bumped boxes, mugs, blobs; full views, and
+            partial camera-facing views with 1 mm noise; upright objects, starts 10-15 deg off):
+
+            * scale: rotating an object by ``theta`` raises ``CD / L_diag`` by about ``0.04 theta``
+              (0.0027 at 5 deg, 0.007 at 10 deg), while a tilt costs ``lambda sin(theta)^2`` (0.0038 at
+              5 deg for 0.5): gravity outweighs the point map for tilts beyond about 4 deg, the point map
+              decides smaller ones and the yaw about gravity, which gravity cannot fix;
+            * benefit with a correct gravity cue, partial views: median rotation error after GAR 1.05 deg
+              at lambda 0, 0.69 at 0.25, 0.51 at 0.5, 0.44 at 1, 0.38 at 4;
+            * cost with a cue 3 deg off (full views): the result's tilt error is 1.0 deg at 0.25, 1.5 at
+              0.5, 2.1 at 1, 2.7 at 4.
+
+            0.5 takes about 80% of the attainable gain while inheriting about half of a gravity error
+            (single-image estimators such as GeoCalib are off by 1-3 deg); raise it when the cue is exact
+            (the paper's ground-truth gravity) and the point map poor, lower it for estimated gravity.
         n_points: query points drawn from each of ``C`` and ``Y`` (at most; without replacement, fixed
-            seed). The solver's time grows about linearly with it. 512 refines a 2000 + 2000-point object in
-            a few ms on two cores with the result within a median 0.2-0.7 deg (90th percentile 0.6-1.6
-            deg) of the full-point optimum; 256 is ~1.6x faster at about twice that spread, 1024 ~2x
-            slower at half of it.
-        n_tree_points: points of each cloud kept in the KD-trees (the nearest-neighbour targets). Using
-            more targets than query points makes each directed mean an unbiased, low-noise estimate of
-            the full one; only caps the cost of very large clouds.
+            seed); the time grows about linearly with it. With 2000 + 2000-point objects the result lies
+            within a median 0.2-0.4 deg (90th percentile 0.6-1.1 deg) of the full-point optimum at 512,
+            0.3-0.6 (1.1-1.4) at 256 for ~0.7x the time, 0.1-0.2 (0.2-0.6) at 1024 for ~1.8x.
+        n_tree_points: points of each cloud kept in the KD-trees (the nearest-neighbour targets). More
+            targets than query points make each directed mean an unbiased, low-noise estimate of the full
+            one (with 512-point trees instead, the spread above roughly doubles); the cap only bounds the
+            cost for very large clouds.
         max_iters: most Gauss-Newton steps tried (accepted or rejected); 0 returns the start.
         ftol: stop when the predicted or the achieved decrease of the subsampled loss is below
-            ``ftol * loss``. 1e-3 stops where further steps move the rotation by less than the
-            subsampling noise.
+            ``ftol * loss``. At 1e-4 the solver ended within 0.03% of the loss of a run to convergence
+            (about 3x more steps), a few tenths of a degree away at most, below the subsampling spread.
         xtol_rad: stop when a step rotates by less than this angle (radians).
         irls_eps: floor of a pair's distance in the IRLS weight, relative to ``L_diag(Y)``; keeps the
             weights finite where points coincide.
@@ -194,7 +201,7 @@ def gar_loss(
         s: isotropic scale, metres (the object's largest extent).
         C: (N, 3) canonical points (canonical frame, unitless, inside [-0.5, 0.5]^3).
         Y: (M, 3) observed points, camera frame, metres; its bounding box must not be a single point.
-        g: (3,) unit gravity direction, camera frame.
+        g: (3,) unit gravity direction, camera frame (|g| = 1 within 1e-3; normalised).
         lambda_grav: weight of the gravity term, >= 0.
 
     Returns:
@@ -239,8 +246,8 @@ class _Problem:
     def __init__(self, t, s, C, Y, g, diag: float, cfg: GARConfig) -> None:
         self.Pc_tree = s * subsample(C, cfg.n_tree_points, seed=cfg.seed)
         self.Q_tree = subsample(Y, cfg.n_tree_points, seed=cfg.seed + 1) - t
-        self.tree_P = cKDTree(self.Pc_tree, leafsize=_LEAF)
-        self.tree_Q = cKDTree(self.Q_tree, leafsize=_LEAF)
+        self.tree_P = cKDTree(self.Pc_tree, **_TREE_KW)
+        self.tree_Q = cKDTree(self.Q_tree, **_TREE_KW)
         self.Pc = subsample(self.Pc_tree, cfg.n_points, seed=cfg.seed + 2)
         self.Q = subsample(self.Q_tree, cfg.n_points, seed=cfg.seed + 3)
         self.g, self.lam, self.diag = g, float(cfg.lambda_grav), diag
@@ -309,14 +316,14 @@ def _minimise(prob: _Problem, R: np.ndarray, cfg: GARConfig) -> tuple[np.ndarray
         loss_new, state_new = prob.evaluate(R_new)
         if loss_new < loss:
             improvement = loss - loss_new
-            if _RATIO:
-                rho = improvement / max(-float(grad @ w), 1e-300)
-                if rho > _RHO_HI:
-                    alpha = min(alpha * _GROW, _ALPHA_MAX)
-                elif rho < _RHO_LO:
-                    alpha = alpha * 0.5
-            else:
+            # achieved / first-order-predicted decrease: ~1 where the loss is still linear in the angle
+            # (far from the minimum, Gauss-Newton steps too short: lengthen), 1/2 for an exact Newton
+            # step on a quadratic, small where the model over-promised (shorten)
+            rho = improvement / max(-float(grad @ w), 1e-300)
+            if rho > _RHO_GROW:
                 alpha = min(alpha * _GROW, _ALPHA_MAX)
+            elif rho < _RHO_SHRINK:
+                alpha *= 0.5
             R, loss, state, d = R_new, loss_new, state_new, None
             if improvement <= cfg.ftol * loss:
                 break
@@ -344,7 +351,7 @@ def refine_rotation(
         s: isotropic scale (metres, the object's largest extent), kept fixed.
         C: (N, 3) canonical points (canonical frame: bbox-centred, +Z upright, inside [-0.5, 0.5]^3).
         Y: (M, 3) the object's observed masked point-map segment, camera frame, metres.
-        g: (3,) unit gravity direction, camera frame (e.g. ``g_a = R_a g_0``).
+        g: (3,) unit gravity direction, camera frame (e.g. ``g_a = R_a g_0``); |g| = 1 within 1e-3.
         config: solver settings, see :class:`GARConfig`.
 
     Returns:

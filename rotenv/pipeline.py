@@ -14,6 +14,7 @@ import numpy as np
 from rotenv.camera import backproject
 from rotenv.depth import make_depth_source
 from rotenv.gar import GARConfig, refine_rotation
+from rotenv.metrics.physics import ConvexHull3, convex_hull3
 from rotenv.metrics.pointcloud import sample_surface, subsample
 from rotenv.recon import ObjectRecon, ObjectTruth, ReconInput, make_reconstructor
 from rotenv.errors import InvalidConfigError
@@ -30,7 +31,7 @@ class PipelineConfig:
     pose_stage: str | None = None
     gar: bool = True
     gar_kwargs: dict = field(default_factory=dict)
-    n_canonical_points: int = 1000  # canonical samples per object used by GAR and the layout metrics
+    n_canonical_points: int = 500   # canonical samples per object used by GAR and the layout metrics
     n_observed_points: int = 1500   # observed point-map samples per object used by GAR
 
     def __post_init__(self) -> None:
@@ -49,6 +50,7 @@ class ObjectResult:
     canonical_points: np.ndarray | None = None  # (n, 3) samples of the canonical mesh
     observed_points: np.ndarray | None = None   # (m, 3) masked point-map segment (subsampled)
     gar_R: np.ndarray | None = None             # (3, 3) GAR-refined rotation (None when GAR is off)
+    canonical_hull: ConvexHull3 | None = None   # convex hull of the canonical mesh (penetration)
 
     @property
     def ok(self) -> bool:
@@ -59,6 +61,11 @@ class ObjectResult:
         r = self.recon
         R = r.R if R is None else R
         return r.s * self.canonical_points @ R.T + r.t
+
+    def hull_in_camera(self, R: np.ndarray | None = None) -> ConvexHull3:
+        """The placed mesh's convex hull in the camera frame (with GAR's R if given)."""
+        r = self.recon
+        return self.canonical_hull.transformed(r.R if R is None else R, r.t, r.s)
 
 
 @dataclass
@@ -80,22 +87,25 @@ class Pipeline:
                                      f"{sorted(GARConfig.__dataclass_fields__)}") from e
         self._canonical_cache: dict[int, tuple] = {}
 
-    def _canonical_points(self, recon: ObjectRecon, seed: int) -> np.ndarray:
-        # The same mesh object (oracle, prior_bias) gets the same samples in every view.
-        # The cache keeps the mesh alive, so its id cannot be reused by another mesh while cached.
+    def _canonical(self, recon: ObjectRecon, seed: int) -> tuple[np.ndarray, ConvexHull3]:
+        """Surface samples (n, 3) and convex hull of a canonical mesh, computed once per mesh object (the
+        same mesh, as oracle and prior_bias return, gets the same samples in every view). The cache keeps
+        the mesh alive, so its id cannot be reused by another mesh while cached."""
         mesh = recon.canonical_mesh
         hit = self._canonical_cache.get(id(mesh))
         if hit is not None and hit[0] is mesh:
-            return hit[1]
+            return hit[1], hit[2]
         pts = sample_surface(mesh, self.config.n_canonical_points, seed=seed)
+        hull = convex_hull3(np.asarray(mesh.vertices, dtype=np.float64))
         if len(self._canonical_cache) > 64:
             self._canonical_cache.clear()
-        self._canonical_cache[id(mesh)] = (mesh, pts)
-        return pts
+        self._canonical_cache[id(mesh)] = (mesh, pts, hull)
+        return pts, hull
 
     def run(self, rgb: np.ndarray, depth_gt_m: np.ndarray, instance: np.ndarray, K: np.ndarray,
             gravity_cam: np.ndarray, truth: tuple[ObjectTruth, ...], R_cur_ref: np.ndarray,
-            t_cur_ref: np.ndarray, rng: np.random.Generator) -> ViewResult:
+            t_cur_ref: np.ndarray, rng: np.random.Generator, only: np.ndarray | None = None) -> ViewResult:
+        """Reconstruct (and refine) every object, or those with ``only[i]`` True (the rest are skipped)."""
         t0 = time.perf_counter()
         depth = self.depth_source(depth_gt_m, K, rng)
         point_map = backproject(depth, K)
@@ -105,6 +115,9 @@ class Pipeline:
         results: list[ObjectResult] = []
         t_gar = 0.0
         for i in range(len(truth)):
+            if only is not None and not only[i]:
+                results.append(ObjectResult(None, error="skipped (not visible in this pair)"))
+                continue
             try:
                 recon = self.reconstructor.reconstruct(inp, i)
                 if recon is None:
@@ -113,7 +126,8 @@ class Pipeline:
             except Exception as e:  # a model's failure marks the object invalid; the episode goes on
                 results.append(ObjectResult(None, error=f"{type(e).__name__}: {e}"))
                 continue
-            res = ObjectResult(recon, canonical_points=self._canonical_points(recon, seed=i),
+            pts, hull = self._canonical(recon, seed=i)
+            res = ObjectResult(recon, canonical_points=pts, canonical_hull=hull,
                                observed_points=subsample(inp.object_points(i), self.config.n_observed_points, seed=i))
             if self.config.gar:
                 tg = time.perf_counter()

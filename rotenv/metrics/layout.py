@@ -23,7 +23,8 @@ from rotenv.metrics.rotation import geodesic_angle_deg
 ICP_C_MAX_CORR_FRAC = 0.5
 
 #: ICP iteration cap for ICP-C. Point-to-point ICP converges linearly; 30 deg needs ~60-100 iterations on
-#: elongated shapes, so the cap is set well above that. It stops earlier on convergence (1e-8 relative).
+#: elongated shapes, so the cap is set well above that. It stops earlier on convergence (1e-6 relative change
+#: of fitness and RMSE: on exact correspondences that leaves < 1e-4 deg, at ~30 % less time than 1e-8).
 ICP_C_MAX_ITER = 200
 
 
@@ -64,7 +65,7 @@ def icp_rotation(
         float(max_corr_m),
         np.eye(4),
         reg.TransformationEstimationPointToPoint(),
-        reg.ICPConvergenceCriteria(relative_fitness=1e-8, relative_rmse=1e-8, max_iteration=int(max_iter)),
+        reg.ICPConvergenceCriteria(relative_fitness=1e-6, relative_rmse=1e-6, max_iteration=int(max_iter)),
     )
     return np.array(result.transformation[:3, :3], dtype=np.float64)
 
@@ -145,7 +146,10 @@ def trans_drift(
 
 
 def scale_drift(s_ref: float, s_rot: float) -> float:
-    """Fractional scale drift (unitless, >= 0): ``max(s_rot / s_ref, s_ref / s_rot) - 1`` (paper's ScaleErr)."""
+    """Fractional scale drift (unitless, >= 0): ``max(s_rot / s_ref, s_ref / s_rot) - 1`` (paper's ScaleErr).
+
+    ``s_ref``, ``s_rot`` are the object's layout scales (metres, > 0) in the reference and rotated views.
+    """
     if not (np.isfinite(s_ref) and np.isfinite(s_rot) and s_ref > 0 and s_rot > 0):
         raise ValueError(f"scale_drift needs positive finite scales, got s_ref={s_ref}, s_rot={s_rot}")
     r = float(s_rot) / float(s_ref)

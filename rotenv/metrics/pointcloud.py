@@ -28,9 +28,23 @@ def bbox_diagonal(points: np.ndarray) -> float:
 
 
 def sample_surface(mesh: trimesh.Trimesh, n: int, seed: int = 0) -> np.ndarray:
-    """n points (n, 3) sampled uniformly on the mesh surface, deterministic for a seed."""
-    pts, _ = trimesh.sample.sample_surface(mesh, n, seed=seed)
-    return np.asarray(pts, dtype=np.float64)
+    """n points (n, 3) sampled uniformly (area-weighted) on the mesh surface, deterministic for a seed.
+
+    The same algorithm as ``trimesh.sample.sample_surface`` written on the raw arrays: trimesh's cached
+    properties hash the whole mesh on access, which cost more than the sampling on the env's hot path."""
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    f = np.asarray(mesh.faces)
+    if len(f) == 0:
+        raise ValueError("sample_surface needs a mesh with faces")
+    tri = v[f]
+    e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    area = 0.5 * np.linalg.norm(np.cross(e1, e2), axis=1)
+    rng = np.random.default_rng(seed)
+    face = rng.choice(len(f), size=n, p=area / area.sum())
+    r = rng.random((n, 2))
+    flip = r.sum(axis=1) > 1.0
+    r[flip] = 1.0 - r[flip]
+    return tri[face, 0] + r[:, :1] * e1[face] + r[:, 1:] * e2[face]
 
 
 def subsample(points: np.ndarray, n: int, seed: int = 0) -> np.ndarray:

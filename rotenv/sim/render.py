@@ -1,8 +1,12 @@
-"""Headless RGB, metric depth and instance segmentation from ``mujoco.Renderer``.
+"""Headless RGB, metric depth and instance segmentation of one MuJoCo camera.
 
-Facts this relies on (DESIGN section 8): ``mujoco.Renderer`` depth is metric planar z; empty pixels read
-the far plane (we zero them using the segmentation); segmentation is (H, W, 2) int32 [object id, object
-type] with -1 for background. One ``update_scene`` serves the three passes.
+Two GPU passes per view instead of ``mujoco.Renderer``'s three: the colour pass's depth buffer is read
+together with its colours (``mjr_readPixels(rgb, depth)``), and a second pass with MuJoCo's segmentation
+flags gives the ids. The depth conversion and id decoding follow ``mujoco.Renderer`` exactly (mujoco
+4.0 ``rendering/classic/renderer.py``); ``tests/test_render.py`` checks all three images against it.
+
+Facts this relies on (DESIGN section 8): depth is metric planar z; empty pixels read the far plane (we
+zero them using the segmentation); segmentation decodes to [object id, object type] with -1 for background.
 """
 from __future__ import annotations
 
@@ -10,6 +14,7 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+from mujoco import gl_context
 
 PROFILES = ("fast", "quality")
 
@@ -40,7 +45,8 @@ class Frame:
 
 
 def prepare_model_for_rendering(model: mujoco.MjModel, config: RenderConfig) -> None:
-    """Settings that must be on the model before a Renderer is created (MSAA, framebuffer, headlight)."""
+    """Settings that must be on the model before a render context is created (MSAA, framebuffer,
+    shadow map, headlight)."""
     model.vis.global_.offwidth = max(model.vis.global_.offwidth, config.width)
     model.vis.global_.offheight = max(model.vis.global_.offheight, config.height)
     model.vis.quality.offsamples = 0 if config.profile == "fast" else 4
@@ -60,35 +66,87 @@ class SceneRenderer:
         prepare_model_for_rendering(model, config)
         self.config = config
         self._model = model
-        self._renderer = mujoco.Renderer(model, height=config.height, width=config.width)
-        flags = self._renderer.scene.flags
+        w, h = config.width, config.height
+        self._gl = gl_context.GLContext(w, h) if gl_context.GLContext is not None else None
+        if self._gl is not None:
+            self._gl.make_current()
+        self._con = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150.value)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, self._con)
+        self._con.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
+        self._scene = mujoco.MjvScene(model, maxgeom=10000)
+        self._opt = mujoco.MjvOption()
+        self._rect = mujoco.MjrRect(0, 0, w, h)
+        flags = self._scene.flags
         quality = config.profile == "quality"
         flags[mujoco.mjtRndFlag.mjRND_SHADOW] = quality
         flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = quality
         flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = False
+        self._rgb = np.empty((h, w, 3), np.uint8)
+        self._seg_rgb = np.empty((h, w, 3), np.uint8)
+        self._depth = np.empty((h, w), np.float32)
         # segmentation id -> instance lookup; index 0 is for background (-1 -> 0 after the +1 shift).
         self._geom_instance = np.concatenate([[0], np.asarray(geom_instance, dtype=np.int32)])
 
-    def render(self, data: mujoco.MjData, camera: str | int) -> Frame:
-        r = self._renderer
-        r.update_scene(data, camera=camera)
-        rgb = r.render()
-        r.enable_depth_rendering()
-        depth = r.render()
-        r.disable_depth_rendering()
-        r.enable_segmentation_rendering()
-        seg = r.render()
-        r.disable_segmentation_rendering()
-        hit = seg[..., 0] >= 0
-        is_geom = seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)
-        geom_ids = np.where(hit & is_geom, seg[..., 0], -1)
-        instance = self._geom_instance[geom_ids + 1]
-        depth = np.where(hit, depth, 0.0).astype(np.float32)
-        return Frame(rgb=rgb, depth_m=depth, instance=instance.astype(np.int32))
+    def _update(self, data: mujoco.MjData, camera: int) -> None:
+        cam = mujoco.MjvCamera()
+        cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        cam.fixedcamid = int(camera)
+        mujoco.mjv_updateScene(self._model, data, self._opt, None, cam, mujoco.mjtCatBit.mjCAT_ALL.value,
+                               self._scene)
 
-    def render_rgb(self, data: mujoco.MjData, camera: str | int) -> np.ndarray:
-        self._renderer.update_scene(data, camera=camera)
-        return self._renderer.render()
+    def _metric_depth(self, buf: np.ndarray) -> np.ndarray:
+        # reversed-Z perspective depth -> metric planar z, as mujoco.Renderer does it (float64 math)
+        extent = self._model.stat.extent
+        znear = np.float32(self._model.vis.map.znear * extent)
+        zfar = np.float32(self._model.vis.map.zfar * extent)
+        c_coef = -(zfar + znear) / (zfar - znear)
+        d_coef = -(np.float32(2) * zfar * znear) / (zfar - znear)
+        c_coef = np.float32(-0.5) * c_coef - np.float32(0.5)
+        d_coef = np.float32(-0.5) * d_coef
+        return (d_coef / (buf.astype(np.float64) + c_coef)).astype(np.float32)
+
+    def render(self, data: mujoco.MjData, camera: int) -> Frame:
+        if self._gl is not None:
+            self._gl.make_current()
+        self._update(data, camera)
+        mujoco.mjr_render(self._rect, self._scene, self._con)
+        mujoco.mjr_readPixels(self._rgb, self._depth, self._rect, self._con)
+        flags = self._scene.flags
+        saved = flags.copy()
+        flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = True
+        flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = True
+        try:
+            mujoco.mjr_render(self._rect, self._scene, self._con)
+            mujoco.mjr_readPixels(self._seg_rgb, None, self._rect, self._con)
+        finally:
+            np.copyto(flags, saved)
+        # GL images are bottom-up
+        rgb = np.ascontiguousarray(self._rgb[::-1])
+        seg = self._seg_rgb[::-1].astype(np.int32)
+        segid = seg[..., 0] + (seg[..., 1] << 8) + (seg[..., 2] << 16)  # 0 = background, else geom segid + 1
+        lut = np.zeros(self._scene.ngeom + 1, dtype=np.int32)
+        geoms = self._scene.geoms
+        for k in range(self._scene.ngeom):
+            g = geoms[k]
+            if g.segid != -1 and g.objtype == mujoco.mjtObj.mjOBJ_GEOM:
+                lut[g.segid + 1] = self._geom_instance[g.objid + 1]
+        hit = segid > 0
+        instance = lut[segid]
+        depth = np.where(hit, self._metric_depth(self._depth[::-1]), 0.0).astype(np.float32)
+        return Frame(rgb=rgb, depth_m=depth, instance=instance)
 
     def close(self) -> None:
-        self._renderer.close()
+        if self._con is not None:
+            if self._gl is not None:
+                self._gl.make_current()
+            self._con.free()
+            self._con = None
+        if self._gl is not None:
+            self._gl.free()
+            self._gl = None
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:
+            pass
