@@ -20,12 +20,13 @@ from rotenv.evaluation import GAR_METRICS, PER_OBJECT_METRICS, SCENE_METRICS, co
 from rotenv.overlay import draw_layouts
 from rotenv.pipeline import Pipeline, PipelineConfig, ViewResult
 from rotenv.recon import ObjectTruth
+from rotenv.sim import robot
 from rotenv.sim.render import RenderConfig, SceneRenderer
 from rotenv.sim.scene import Scene, build_scene, load_scene_spec
 from rotenv.views import CameraRotator, VisibilityConfig, mask_visibility
 
 ROTATION_MODES = ("camera",)
-CONTROLS = ("camera",)
+CONTROLS = ("camera", "joints")
 GRAVITY_SOURCES = ("gt",)
 #: reward names: the mean over valid objects of one per-object info term (0 when no object is valid)
 REWARDS = PER_OBJECT_METRICS + GAR_METRICS
@@ -79,8 +80,14 @@ class FrankaWristRotationEnv(gym.Env):
         self.max_rotation_rad = np.radians(max_rot)
         self.n_slots = self.scene_spec.num_objects[1]
 
-        self.action_space = gym.spaces.Box(-self.max_rotation_rad.astype(np.float32),
-                                           self.max_rotation_rad.astype(np.float32), dtype=np.float32)
+        self.control = control
+        if control == "camera":
+            self.action_space = gym.spaces.Box(-self.max_rotation_rad.astype(np.float32),
+                                               self.max_rotation_rad.astype(np.float32), dtype=np.float32)
+        else:  # the 7 arm joint positions (rad), within the Panda's limits; the camera follows by FK
+            lim = robot.JOINT_LIMITS_RAD
+            self.action_space = gym.spaces.Box(lim[:, 0].astype(np.float32), lim[:, 1].astype(np.float32),
+                                               dtype=np.float32)
         w, h = self.render_config.width, self.render_config.height
         self.observation_space = gym.spaces.Dict({
             "rgb": gym.spaces.Box(0, 255, (h, w, 3), np.uint8),
@@ -126,6 +133,9 @@ class FrankaWristRotationEnv(gym.Env):
         fovy = float(sc.model.cam_fovy[sc.camera_id])
         self.intrinsics = Intrinsics.from_fovy(fovy, self.render_config.width, self.render_config.height)
         self._rotator.reset(sc.data)
+        arm_q = (options or {}).get("arm_qpos")
+        if arm_q is not None:  # the reference view from another arm pose (e.g. a trajectory's first frame)
+            robot.set_arm_qpos(sc.model, sc.data, self._check_joints(arm_q, "options['arm_qpos']"))
         # Sensor noise is a function of (episode, view): a resumed or parallel sweep sees the same noise.
         self._noise_seed = int(self.np_random.integers(2**63 - 1))
         self._R_world_cam_ref, self._p_world_cam_ref = self._camera_pose()
@@ -148,8 +158,10 @@ class FrankaWristRotationEnv(gym.Env):
         self._require_reset()
         t0 = time.perf_counter()
         a = self._check_action(action)
-        rot = rot_from_action(a)
-        self._rotator.set_rotation(self._scene.data, rot)
+        if self.control == "camera":
+            self._rotator.set_rotation(self._scene.data, rot_from_action(a))
+        else:
+            robot.set_arm_qpos(self._scene.model, self._scene.data, a)
         R_wc, p_wc = self._camera_pose()
         R_cur_ref = R_wc.T @ self._R_world_cam_ref
         t_cur_ref = R_wc.T @ (self._p_world_cam_ref - p_wc)
@@ -198,7 +210,27 @@ class FrankaWristRotationEnv(gym.Env):
             self._renderer = None
 
     # -- helpers
+    def _check_joints(self, q, what: str = "action") -> np.ndarray:
+        try:
+            q = np.asarray(q, dtype=np.float64)
+        except (TypeError, ValueError) as e:
+            raise InvalidActionError(f"{what} {q!r} is not numeric; expected 7 joint positions (rad)") from e
+        lim = robot.JOINT_LIMITS_RAD
+        if q.shape != (7,):
+            raise InvalidActionError(f"{what} has shape {q.shape}; expected (7,) arm joint positions in radians "
+                                     f"({', '.join(robot.ARM_JOINTS)})")
+        if not np.isfinite(q).all():
+            raise InvalidActionError(f"{what} {q.tolist()} contains NaN or inf; expected finite radians")
+        bad = np.flatnonzero((q < lim[:, 0] - 1e-6) | (q > lim[:, 1] + 1e-6))
+        if len(bad):
+            j = bad[0]
+            raise InvalidActionError(f"{what}: joint {j + 1} = {q[j]:.4f} rad is outside its limits "
+                                     f"[{lim[j, 0]}, {lim[j, 1]}] rad (franka_description)")
+        return q
+
     def _check_action(self, action) -> np.ndarray:
+        if self.control == "joints":
+            return self._check_joints(action)
         try:
             a = np.asarray(action, dtype=np.float64)
         except (TypeError, ValueError) as e:
