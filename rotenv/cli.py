@@ -34,6 +34,8 @@ def _add_pipeline_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--reconstructor", default="geometric", help="oracle | prior_bias | geometric (default)")
     g.add_argument("--reconstructor-kwargs", type=_json_dict, default={}, metavar="JSON",
                    help="options for the reconstructor, e.g. '{\"alpha\": 0.5}'")
+    g.add_argument("--pose-stage", default=None, help="two-stage pipeline: icp (default: none, one-stage)")
+    g.add_argument("--pose-stage-kwargs", type=_json_dict, default={}, metavar="JSON")
     g.add_argument("--depth", default="gt", help="point-map source: gt (default) | sensor")
     g.add_argument("--depth-kwargs", type=_json_dict, default={}, metavar="JSON")
     g.add_argument("--gar", action=argparse.BooleanOptionalAction, default=True,
@@ -48,6 +50,9 @@ def _env_kwargs(a: argparse.Namespace) -> dict:
     kw = {"scene": a.scene, "reconstructor": a.reconstructor, "reconstructor_kwargs": a.reconstructor_kwargs,
           "depth": a.depth, "depth_kwargs": a.depth_kwargs, "gar": a.gar, "gar_kwargs": a.gar_kwargs,
           "width": a.width, "height": a.height, "render_profile": a.render_profile}
+    if a.pose_stage:
+        kw["pose_stage"] = a.pose_stage
+        kw["pose_stage_kwargs"] = a.pose_stage_kwargs
     if a.num_objects is not None:
         kw["num_objects"] = a.num_objects
     return kw
@@ -67,16 +72,42 @@ def cmd_sweep(a: argparse.Namespace) -> int:
 
 
 def cmd_report(a: argparse.Namespace) -> int:
-    from rotenv.report import plot_icp_c, write_summary
+    import pandas as pd
+
+    from rotenv.report import plot_icp_c, write_study_report, write_summary
     from rotenv.results import load_records
 
+    frames = []
     for d in a.dirs:
         df = load_records(Path(d))
-        s = write_summary(df, Path(d))
-        p = plot_icp_c(df, Path(d))
-        print(f"{d}: wrote {s} and {p}")
-        print(s.read_text())
+        write_summary(df, Path(d))
+        plot_icp_c(df, Path(d))
+        frames.append(df)
+    out = Path(a.out) if a.out else (Path(a.dirs[0]) if len(a.dirs) == 1 else Path("runs/report"))
+    paths = write_study_report(pd.concat(frames, ignore_index=True), out)
+    print(f"rotenv report: pooled {len(a.dirs)} run(s) into {out}/")
+    for k, p in paths.items():
+        print(f"  {k:20s} {p}")
+    print()
+    print(Path(paths["report"]).read_text())
     return 0
+
+
+def cmd_check(a: argparse.Namespace) -> int:
+    from rotenv.protocol_check import check_protocol, format_protocol_report
+
+    seeds = tuple(int(x) for x in a.seeds.split(","))
+    df = check_protocol(env_kwargs={"reconstructor": "oracle", "gar": False, "width": a.width, "height": a.height},
+                        seeds=seeds)
+    text = format_protocol_report(df)
+    print(text)
+    if a.out:
+        out = Path(a.out)
+        out.mkdir(parents=True, exist_ok=True)
+        df.to_csv(out / "protocol_check.csv", index=False)
+        (out / "protocol_check.md").write_text(text + "\n")
+        print(f"wrote {out / 'protocol_check.csv'} and {out / 'protocol_check.md'}")
+    return 0 if bool(df["passed"].all()) else 1
 
 
 def cmd_bench(a: argparse.Namespace) -> int:
@@ -103,9 +134,19 @@ def build_parser() -> argparse.ArgumentParser:
     _add_pipeline_args(s)
     s.set_defaults(func=cmd_sweep)
 
-    r = sub.add_parser("report", help="rebuild summary.md and icp_c.png from sweep folders")
-    r.add_argument("dirs", nargs="+", help="sweep output folders")
+    r = sub.add_parser("report", help="study-style tables (I-III, PDE triple) and figures from sweep folders")
+    r.add_argument("dirs", nargs="+", help="sweep output folders (one pipeline each; they are pooled)")
+    r.add_argument("--out", default=None, help="report folder (default: the folder itself for one run, "
+                   "runs/report for several)")
     r.set_defaults(func=cmd_report)
+
+    c = sub.add_parser("check", help="physical checks: 'protocol' = homography views vs true re-renders")
+    c.add_argument("what", choices=["protocol"])
+    c.add_argument("--seeds", default="0,1", help="comma-separated scene seeds")
+    c.add_argument("--width", type=int, default=640)
+    c.add_argument("--height", type=int, default=480)
+    c.add_argument("--out", default=None, help="also write protocol_check.csv / .md here")
+    c.set_defaults(func=cmd_check)
 
     b = sub.add_parser("bench", help="step time vs raw render time, GAR ms/object, penetration ms/scene",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)

@@ -16,7 +16,8 @@ import numpy as np
 
 from rotenv.camera import AXES, R_MJ_CV, Intrinsics, action_from_rot, rot_from_action
 from rotenv.errors import InvalidActionError, InvalidConfigError, UnknownNameError
-from rotenv.evaluation import GAR_METRICS, PER_OBJECT_METRICS, SCENE_METRICS, compare_views
+from rotenv.evaluation import (GAR_METRICS, MDE_OBJECT_METRICS, OBJECT_METRICS, PER_OBJECT_METRICS, SCENE_METRICS,
+                               compare_views, scene_depth_errors)
 from rotenv.overlay import draw_layouts
 from rotenv.pipeline import Pipeline, PipelineConfig, ViewResult
 from rotenv.recon import ObjectTruth
@@ -25,7 +26,7 @@ from rotenv.sim.render import RenderConfig, SceneRenderer
 from rotenv.sim.scene import Scene, build_scene, load_scene_spec
 from rotenv.views import CameraRotator, VisibilityConfig, mask_visibility
 
-ROTATION_MODES = ("camera",)
+ROTATION_MODES = ("camera", "homography", "robot")
 CONTROLS = ("camera", "joints")
 GRAVITY_SOURCES = ("gt",)
 #: reward names: the mean over valid objects of one per-object info term (0 when no object is valid)
@@ -45,10 +46,12 @@ class FrankaWristRotationEnv(gym.Env):
     def __init__(self, scene: str = "tabletop", num_objects: int | list[int] | None = None,
                  rotation_mode: str = "camera", control: str = "camera", depth: str = "gt",
                  depth_kwargs: dict | None = None, reconstructor: str = "geometric",
-                 reconstructor_kwargs: dict | None = None, pose_stage: str | None = None, gar: bool = True,
+                 reconstructor_kwargs: dict | None = None, pose_stage: str | None = None,
+                 pose_stage_kwargs: dict | None = None, gar: bool = True,
                  gar_kwargs: dict | None = None, gravity: str = "gt", width: int = 640, height: int = 480,
                  render_profile: str = "fast", max_rotation_deg: tuple[float, float, float] = (30.0, 20.0, 20.0),
                  reward: str = "icp_c_deg", min_visible_pixels: int = 150, record_timings: bool = False,
+                 mde_metrics: bool | None = None, homography_kwargs: dict | None = None,
                  render_mode: str | None = None) -> None:
         if rotation_mode not in ROTATION_MODES:
             raise UnknownNameError("rotation_mode", rotation_mode, ROTATION_MODES)
@@ -67,10 +70,14 @@ class FrankaWristRotationEnv(gym.Env):
         self.render_config = RenderConfig(width=int(width), height=int(height), profile=render_profile)
         self.pipeline = Pipeline(PipelineConfig(
             reconstructor=reconstructor, reconstructor_kwargs=dict(reconstructor_kwargs or {}),
-            depth=depth, depth_kwargs=dict(depth_kwargs or {}), pose_stage=pose_stage, gar=bool(gar),
+            depth=depth, depth_kwargs=dict(depth_kwargs or {}), pose_stage=pose_stage,
+            pose_stage_kwargs=dict(pose_stage_kwargs or {}), gar=bool(gar),
             gar_kwargs=dict(gar_kwargs or {})))
         self.visibility = VisibilityConfig(min_pixels=int(min_visible_pixels))
         self.reward_name = reward
+        # MDE-side metrics (SC-nIoD, AbsRel, normal error, propagation channels) need a non-ground-truth
+        # point map to say anything; by default they run only then (with "gt" they are ~0 by construction)
+        self.mde_metrics = (depth != "gt") if mde_metrics is None else bool(mde_metrics)
         # Wall-clock timings differ run to run; in info they would break seeded determinism (and
         # Gymnasium's check_env), so they go into info["timings_ms"] only on request. They are always in
         # ``self.last_timings_ms``.
@@ -81,6 +88,12 @@ class FrankaWristRotationEnv(gym.Env):
         self.n_slots = self.scene_spec.num_objects[1]
 
         self.control = control
+        self.rotation_mode = rotation_mode
+        if rotation_mode == "homography" and control != "camera":
+            raise InvalidConfigError("rotation_mode='homography' synthesises rotations of one reference image; "
+                                     f"it needs control='camera', got control={control!r}")
+        self.homography_kwargs = dict(homography_kwargs or {})
+        self._homography = None
         if control == "camera":
             self.action_space = gym.spaces.Box(-self.max_rotation_rad.astype(np.float32),
                                                self.max_rotation_rad.astype(np.float32), dtype=np.float32)
@@ -127,12 +140,20 @@ class FrankaWristRotationEnv(gym.Env):
         t0 = time.perf_counter()
         if self._renderer is not None:
             self._renderer.close()
+        if self._homography is not None:
+            self._homography.close()
+            self._homography = None
         self._scene = sc = build_scene(self.scene_spec, self.np_random)
         self._renderer = SceneRenderer(sc.model, self.render_config, sc.geom_instance)
         self._rotator = CameraRotator(sc.model, sc.camera_id)
         fovy = float(sc.model.cam_fovy[sc.camera_id])
         self.intrinsics = Intrinsics.from_fovy(fovy, self.render_config.width, self.render_config.height)
         self._rotator.reset(sc.data)
+        self._driver = None
+        if self.rotation_mode == "robot":  # the arm moves the camera: IK, position servos, physics
+            from rotenv.robot_motion import ArmDriver
+
+            self._driver = ArmDriver(sc.model, sc.data, sc.arm_qpos)
         arm_q = (options or {}).get("arm_qpos")
         if arm_q is not None:  # the reference view from another arm pose (e.g. a trajectory's first frame)
             robot.set_arm_qpos(sc.model, sc.data, self._check_joints(arm_q, "options['arm_qpos']"))
@@ -140,9 +161,14 @@ class FrankaWristRotationEnv(gym.Env):
         self._noise_seed = int(self.np_random.integers(2**63 - 1))
         self._R_world_cam_ref, self._p_world_cam_ref = self._camera_pose()
         t1 = time.perf_counter()
+        if self.rotation_mode == "homography":  # one wide-FOV source render; every view is a crop of it
+            self._homography = self._make_homography(sc)
+            self._homography.render_reference(sc.data, sc.camera_id)
         self._ref_visible = np.ones(len(sc.objects), dtype=bool)
         obs, view, self._ref_visible, self._ref_reasons, rend_ms = self._observe(np.eye(3), np.zeros(3), np.zeros(3))
         self._ref_view: ViewResult = view
+        self._ref_scene_err = (scene_depth_errors(view.depth_m, view.depth_gt_m, self.intrinsics.K)
+                               if self.mde_metrics else (np.nan, np.nan))
         self._ref_pen_cache: dict = {}
         self._last_overlay = None
         info = self._layout_info(view)
@@ -158,10 +184,14 @@ class FrankaWristRotationEnv(gym.Env):
         self._require_reset()
         t0 = time.perf_counter()
         a = self._check_action(action)
-        if self.control == "camera":
-            self._rotator.set_rotation(self._scene.data, rot_from_action(a))
-        else:
+        motion = None
+        if self.control == "joints":
             robot.set_arm_qpos(self._scene.model, self._scene.data, a)
+        elif self._driver is not None:
+            self._driver.reset()  # every step starts from the reference state: steps do not depend on order
+            motion = self._driver.move_to_camera_rotation(rot_from_action(a))
+        else:
+            self._rotator.set_rotation(self._scene.data, rot_from_action(a))
         R_wc, p_wc = self._camera_pose()
         R_cur_ref = R_wc.T @ self._R_world_cam_ref
         t_cur_ref = R_wc.T @ (self._p_world_cam_ref - p_wc)
@@ -169,15 +199,28 @@ class FrankaWristRotationEnv(gym.Env):
         pair_vis = self._ref_visible & vis_cur
         reasons = [r0 or (f"rotated view: {r1}" if r1 else "") for r0, r1 in zip(self._ref_reasons, reasons_cur)]
         m = compare_views(self._ref_view, view, pair_vis, R_cur_ref, t_cur_ref, self.n_slots,
-                          ref_pen_cache=self._ref_pen_cache)
+                          ref_pen_cache=self._ref_pen_cache, mde=self.mde_metrics)
         timings = {"render": rend_ms, **view.timings_ms, **m.pop("_timings_ms")}
         valid = m.pop("valid")
         info: dict[str, Any] = {"object_names": self._names(), "valid": valid}
         info.update(self._layout_info(view))
-        info.update({k: m[k] for k in PER_OBJECT_METRICS + GAR_METRICS + SCENE_METRICS})
+        info.update({k: m[k] for k in OBJECT_METRICS + SCENE_METRICS
+                     if self.mde_metrics or k not in MDE_OBJECT_METRICS})
+        if self.mde_metrics:
+            tm = time.perf_counter()
+            err = scene_depth_errors(view.depth_m, view.depth_gt_m, self.intrinsics.K)
+            ref = self._ref_scene_err
+            info.update(abs_rel=err[0], abs_rel_ref=ref[0], abs_rel_delta=err[0] - ref[0], normal_err_deg=err[1],
+                        normal_err_ref_deg=ref[1], normal_err_delta_deg=err[1] - ref[1])
+            timings["mde_scene"] = 1e3 * (time.perf_counter() - tm)
         info["camera_rotation_rad"] = action_from_rot(self._R_world_cam_ref.T @ R_wc).astype(np.float64)
         info["camera_translation_m"] = self._R_world_cam_ref.T @ (p_wc - self._p_world_cam_ref)
         info["errors"] = self._errors(view, reasons, pair_vis)
+        if motion is not None:  # robot mode: what the arm achieved (metrics compensate the achieved pose)
+            info.update(robot_ok=bool(motion.ok), robot_warning=motion.warning,
+                        camera_rotation_error_deg=float(motion.rotation_error_deg),
+                        ik_converged=bool(motion.ik_converged), at_joint_limit=bool(motion.at_joint_limit),
+                        arm_settle_time_s=float(motion.settle_time_s))
         timings["step_total"] = 1e3 * (time.perf_counter() - t0)
         self.last_timings_ms = timings
         if self.record_timings:
@@ -208,6 +251,9 @@ class FrankaWristRotationEnv(gym.Env):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+        if self._homography is not None:
+            self._homography.close()
+            self._homography = None
 
     # -- helpers
     def _check_joints(self, q, what: str = "action") -> np.ndarray:
@@ -263,13 +309,29 @@ class FrankaWristRotationEnv(gym.Env):
         bits = np.frombuffer((np.asarray(action_rad, dtype=np.float64) + 0.0).tobytes(), dtype=np.uint32)  # -0 -> +0
         return np.random.default_rng([self._noise_seed, *bits.tolist()])
 
+    def _make_homography(self, sc: Scene):
+        from rotenv.homography import HomographyConfig, HomographySource
+
+        kw = self.homography_kwargs
+        unknown = set(kw) - {"source"}
+        if unknown:
+            raise InvalidConfigError(f"homography_kwargs: unknown keys {sorted(unknown)}; allowed: ['source'] "
+                                     "(source intrinsics as {fx, fy, cx, cy, width, height})")
+        cfg = (HomographyConfig(source=Intrinsics(**kw["source"]), target=self.intrinsics) if "source" in kw
+               else HomographyConfig.default_for(self.intrinsics))
+        return HomographySource(sc.model, sc.geom_instance, cfg, profile=self.render_config.profile)
+
     def _observe(self, R_cur_ref, t_cur_ref, action_rad):
         """Render, apply the visibility filter, reconstruct the objects that can count in the pair (those
         fully visible here and in the reference view; the others are invalid anyway and are skipped)."""
         t0 = time.perf_counter()
-        frame = self._renderer.render(self._scene.data, self._scene.camera_id)
+        if self._homography is not None:  # the paper's constant-FOV crop of the wide reference image
+            frame, valid_px = self._homography.view(R_cur_ref)
+        else:
+            frame = self._renderer.render(self._scene.data, self._scene.camera_id)
+            valid_px = None
         rend_ms = 1e3 * (time.perf_counter() - t0)
-        visible, reasons = mask_visibility(frame.instance, len(self._scene.objects), self.visibility)
+        visible, reasons = mask_visibility(frame.instance, len(self._scene.objects), self.visibility, valid_px)
         R_wc, p_wc = self._camera_pose()
         g = R_wc.T @ G_WORLD
         view = self.pipeline.run(frame.rgb, frame.depth_m, frame.instance, self.intrinsics.K, g,

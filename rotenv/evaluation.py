@@ -12,19 +12,65 @@ import time
 
 import numpy as np
 
+from rotenv.camera import backproject
 from rotenv.metrics import layout as lm
+from rotenv.metrics.canonical import rot_can_deg
+from rotenv.metrics.mde import abs_rel, normal_angle_error_deg, sc_niod
+from rotenv.metrics.propagation import CHANNELS, layout_relative, mde_relative, relative_channels
 from rotenv.metrics.physics import DEFAULT_PEN_THRESHOLD, pen_rate
 from rotenv.metrics.pointcloud import bbox_diagonal
 from rotenv.pipeline import ViewResult
 
 PER_OBJECT_METRICS = ("icp_c_deg", "rot_err_deg", "trans_drift", "scale_drift")
 GAR_METRICS = tuple(f"gar_{k}" for k in PER_OBJECT_METRICS)
+#: accuracy against the simulator's ground truth in the current view (not a cross-view quantity): the angle
+#: between the predicted and the true upright axis (R e_z), which symmetric objects do not make ambiguous
+ACCURACY_METRICS = ("tilt_err_deg", "gar_tilt_err_deg")
+#: canonical-mesh stability (paper Eq. 6)
+CANONICAL_METRICS = ("rot_can_deg",)
+#: MDE side (object point clouds), computed when the depth source is not ground truth (or on request):
+#: SC-nIoD and the matched propagation channels of the MDE (``mde_*``) and layout (``lay_*``) sides
+MDE_OBJECT_METRICS = ("sc_niod",) + tuple(f"mde_{c}" for c in CHANNELS) + tuple(f"lay_{c}" for c in CHANNELS)
+#: MDE scene level: AbsRel and normal-angle error of the point map against the rendered ground truth
+MDE_SCENE_METRICS = ("abs_rel", "abs_rel_ref", "abs_rel_delta", "normal_err_deg", "normal_err_ref_deg",
+                     "normal_err_delta_deg")
+#: SC-nIoD: the Sim(3) alignment runs on 2000 points per cloud, the Chamfer distance on all (<= 20000):
+#: its ground-truth-depth floor (two discrete samplings of one surface) grows as the clouds thin out
+SC_NIOD_ALIGN_POINTS = 2000
+OBJECT_METRICS = PER_OBJECT_METRICS + GAR_METRICS + ACCURACY_METRICS + CANONICAL_METRICS + MDE_OBJECT_METRICS
 SCENE_METRICS = ("pen_rate", "pen_rate_ref", "pen_rate_delta", "gar_pen_rate", "gar_pen_rate_ref", "gar_pen_rate_delta")
+
+
+def _mde_pair(out: dict, i: int, a, b, R_cur_ref, t_cur_ref, L_layout: float) -> None:
+    """SC-nIoD of the object's observed point clouds and the matched MDE / layout channels (Eq. 8)."""
+    P0 = a.segment_points
+    Pa0 = lm.to_reference_frame(b.segment_points, R_cur_ref, t_cur_ref)
+    out["sc_niod"][i], A = sc_niod(P0, Pa0, align_points=SC_NIOD_ALIGN_POINTS)
+    mde_ch = relative_channels(*mde_relative(A), bbox_diagonal(P0), center=P0.mean(axis=0))
+    R_a_in_ref = R_cur_ref.T @ b.recon.R
+    t_a_in_ref = lm.to_reference_frame(b.recon.t[None], R_cur_ref, t_cur_ref)[0]
+    lay_ch = relative_channels(*layout_relative(a.recon.R, a.recon.t, a.recon.s, R_a_in_ref, t_a_in_ref, b.recon.s),
+                               L_layout, center=a.recon.t)
+    for c in CHANNELS:
+        out[f"mde_{c}"][i] = mde_ch[c]
+        out[f"lay_{c}"][i] = lay_ch[c]
+
+
+def tilt_error_deg(R_pred: np.ndarray, R_true: np.ndarray) -> float:
+    """Angle (deg) between the predicted and the true upright axis, both ``R @ e_z`` in one camera frame."""
+    c = float(np.clip(R_pred[:, 2] @ R_true[:, 2], -1.0, 1.0))
+    return float(np.degrees(np.arccos(c)))
+
+
+def scene_depth_errors(depth_m: np.ndarray, depth_gt_m: np.ndarray, K: np.ndarray) -> tuple[float, float]:
+    """Scene-level MDE metrics of one view: AbsRel and mean normal-angle error (deg) against ground truth."""
+    return (abs_rel(depth_m, depth_gt_m),
+            normal_angle_error_deg(backproject(depth_m, K), backproject(depth_gt_m, K)))
 
 
 def compare_views(ref: ViewResult, cur: ViewResult, pair_visible: np.ndarray, R_cur_ref: np.ndarray,
                   t_cur_ref: np.ndarray, n_slots: int, pen_threshold: float = DEFAULT_PEN_THRESHOLD,
-                  ref_pen_cache: dict | None = None) -> dict:
+                  ref_pen_cache: dict | None = None, mde: bool = False) -> dict:
     """Metrics over ``n_slots`` object slots (arrays padded with NaN / False beyond the scene's objects).
 
     ``pair_visible`` (N,) bool: the visibility filter's verdict for each of the scene's N objects.
@@ -33,7 +79,7 @@ def compare_views(ref: ViewResult, cur: ViewResult, pair_visible: np.ndarray, R_
     cache = {} if ref_pen_cache is None else ref_pen_cache
     t0 = time.perf_counter()
     n = len(cur.objects)
-    out = {k: np.full(n_slots, np.nan) for k in PER_OBJECT_METRICS + GAR_METRICS}
+    out = {k: np.full(n_slots, np.nan) for k in OBJECT_METRICS}
     valid = np.zeros(n_slots, dtype=bool)
     for i in range(n):
         a, b = ref.objects[i], cur.objects[i]
@@ -47,6 +93,13 @@ def compare_views(ref: ViewResult, cur: ViewResult, pair_visible: np.ndarray, R_
         out["rot_err_deg"][i] = lm.rot_err_deg(a.recon.R, b.recon.R, R_cur_ref)
         out["trans_drift"][i] = lm.trans_drift(a.recon.t, b.recon.t, R_cur_ref, L, t_cur_ref)
         out["scale_drift"][i] = lm.scale_drift(a.recon.s, b.recon.s)
+        out["rot_can_deg"][i] = rot_can_deg(a.canonical_points, b.canonical_points)
+        if mde and len(a.observed_points) >= 10 and len(b.observed_points) >= 10:
+            _mde_pair(out, i, a, b, R_cur_ref, t_cur_ref, L)
+        if cur.truth:
+            out["tilt_err_deg"][i] = tilt_error_deg(b.recon.R, cur.truth[i].R_cam_obj)
+            if b.gar_R is not None:
+                out["gar_tilt_err_deg"][i] = tilt_error_deg(b.gar_R, cur.truth[i].R_cam_obj)
         if a.gar_R is not None and b.gar_R is not None:
             G0 = a.camera_points(a.gar_R)
             Ga0 = lm.to_reference_frame(b.camera_points(b.gar_R), R_cur_ref, t_cur_ref)

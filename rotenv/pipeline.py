@@ -28,15 +28,14 @@ class PipelineConfig:
     reconstructor_kwargs: dict = field(default_factory=dict)
     depth: str = "gt"
     depth_kwargs: dict = field(default_factory=dict)
-    pose_stage: str | None = None
+    pose_stage: str | None = None   # None (one-stage) | "icp" (two-stage: register the stage-1 mesh)
+    pose_stage_kwargs: dict = field(default_factory=dict)
     gar: bool = True
     gar_kwargs: dict = field(default_factory=dict)
     n_canonical_points: int = 500   # canonical samples per object used by GAR and the layout metrics
     n_observed_points: int = 1500   # observed point-map samples per object used by GAR
 
     def __post_init__(self) -> None:
-        if self.pose_stage is not None:
-            raise InvalidConfigError(f"pose_stage {self.pose_stage!r} is not available; known pose stages: None")
         if self.n_canonical_points < 10 or self.n_observed_points < 10:
             raise InvalidConfigError("n_canonical_points and n_observed_points must be >= 10")
 
@@ -49,6 +48,7 @@ class ObjectResult:
     error: str = ""
     canonical_points: np.ndarray | None = None  # (n, 3) samples of the canonical mesh
     observed_points: np.ndarray | None = None   # (m, 3) masked point-map segment (subsampled)
+    segment_points: np.ndarray | None = None    # (M, 3) the whole masked point-map segment
     gar_R: np.ndarray | None = None             # (3, 3) GAR-refined rotation (None when GAR is off)
     canonical_hull: ConvexHull3 | None = None   # convex hull of the canonical mesh (penetration)
 
@@ -73,6 +73,8 @@ class ViewResult:
     depth_m: np.ndarray
     objects: list[ObjectResult]
     timings_ms: dict
+    truth: tuple = ()  # ObjectTruth per object in this view's camera frame (for accuracy metrics)
+    depth_gt_m: np.ndarray | None = None  # the rendered depth the depth source started from
 
 
 class Pipeline:
@@ -86,6 +88,11 @@ class Pipeline:
             raise InvalidConfigError(f"gar_kwargs {config.gar_kwargs}: {e}; allowed: "
                                      f"{sorted(GARConfig.__dataclass_fields__)}") from e
         self._canonical_cache: dict[int, tuple] = {}
+        self.pose_stage = None
+        if config.pose_stage is not None:
+            from rotenv.recon.pose_icp import make_pose_stage
+
+            self.pose_stage = make_pose_stage(config.pose_stage, **config.pose_stage_kwargs)
 
     def _canonical(self, recon: ObjectRecon, seed: int) -> tuple[np.ndarray, ConvexHull3]:
         """Surface samples (n, 3) and convex hull of a canonical mesh, computed once per mesh object (the
@@ -113,7 +120,7 @@ class Pipeline:
         inp = ReconInput(rgb=rgb, depth_m=depth, point_map_cam=point_map, instance=instance, K=K,
                          gravity_cam=gravity_cam, truth=truth, R_cur_ref=R_cur_ref, t_cur_ref=t_cur_ref)
         results: list[ObjectResult] = []
-        t_gar = 0.0
+        t_gar = t_pose = 0.0
         for i in range(len(truth)):
             if only is not None and not only[i]:
                 results.append(ObjectResult(None, error="skipped (not visible in this pair)"))
@@ -123,12 +130,17 @@ class Pipeline:
                 if recon is None:
                     raise ValueError("reconstructor returned None")
                 recon = recon.check()
+                if self.pose_stage is not None:  # two-stage: keep mesh and scale, re-estimate R, t
+                    tp = time.perf_counter()
+                    recon = self.pose_stage.refine(recon, inp.object_points(i), inp.K).check()
+                    t_pose += time.perf_counter() - tp
             except Exception as e:  # a model's failure marks the object invalid; the episode goes on
                 results.append(ObjectResult(None, error=f"{type(e).__name__}: {e}"))
                 continue
             pts, hull = self._canonical(recon, seed=i)
-            res = ObjectResult(recon, canonical_points=pts, canonical_hull=hull,
-                               observed_points=subsample(inp.object_points(i), self.config.n_observed_points, seed=i))
+            seg = inp.object_points(i)
+            res = ObjectResult(recon, canonical_points=pts, canonical_hull=hull, segment_points=seg,
+                               observed_points=subsample(seg, self.config.n_observed_points, seed=i))
             if self.config.gar:
                 tg = time.perf_counter()
                 if len(res.observed_points) >= 10:
@@ -139,5 +151,5 @@ class Pipeline:
                 t_gar += time.perf_counter() - tg
             results.append(res)
         t2 = time.perf_counter()
-        return ViewResult(depth, results, {"depth": 1e3 * (t1 - t0), "reconstruct": 1e3 * (t2 - t1 - t_gar),
-                                          "gar": 1e3 * t_gar})
+        return ViewResult(depth, results, truth=truth, depth_gt_m=depth_gt_m, timings_ms={"depth": 1e3 * (t1 - t0), "reconstruct": 1e3 * (t2 - t1 - t_gar - t_pose),
+                                          "pose_stage": 1e3 * t_pose, "gar": 1e3 * t_gar})

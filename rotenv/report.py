@@ -1,11 +1,26 @@
-"""Records -> paper-style summaries (Markdown) and plots.
+"""Records -> the study's tables and figures (Markdown, CSV, PNG).
 
-Table II style (the study's layout table): axis-pooled medians over valid (object, rotated view) pairs of
-ICP-C (deg), normalised translation drift and scale drift, and the mean PenRate delta over rotated views;
-one row per pipeline, without and with GAR. The reference view (angle 0) is excluded from the pooling.
+One or more sweep folders (one pipeline each) are pooled. A *pipeline* is (depth source, reconstructor
+with its kwargs, pose stage); each run also carries the GAR-refined variant in its ``gar_*`` columns, so
+every pipeline gives two rows, without and with GAR, as in the study's Table II. Pooling follows the
+paper: medians over valid (object, rotated view) pairs of all three axes for the layout errors, the mean
+over rotated views for PenRate and the scene-level MDE deltas; the reference view (angle 0) is left out.
+
+* Table I (MDE): SC-nIoD median per axis, scene AbsRel and normal-angle error deltas (rotated - reference,
+  means per axis), per depth source.
+* Table II (layout/physics): ICP-C, translation drift, scale drift (medians), PenRate delta (mean).
+* Table III (propagation): per axis and channel, Pearson r and Spearman rho (with p-value stars) between
+  the MDE-side (Sim(3) of the object point clouds) and layout-side (relative layout transform) channels.
+* PDE-style triple per axis on the upright-axis error against ground truth (``tilt_err_deg``): mean error
+  over the sweep, instability (standard deviation over the sweep) and inconsistency with the base view
+  (mean |e(theta) - e(0)|), averaged over objects.
+* Fig. 5 style: SC-nIoD and canonical rotation error against angle; Fig. 6 style: ICP-C against angle
+  per pipeline family (one-stage, two-stage), without and with GAR.
+Best values (lowest) are bold.
 """
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import matplotlib
@@ -16,31 +31,76 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 AXIS_ORDER = ("roll", "pitch", "yaw")
+AXIS_LETTER = {"roll": "r", "pitch": "p", "yaw": "y"}
+
+
+# ----------------------------------------------------------------------------------------------- labels
+def _kw_label(kw) -> str:
+    kw = str(kw)
+    if kw in ("{}", "", "nan", "None"):
+        return ""
+    try:
+        d = json.loads(kw)
+        return "[" + ",".join(f"{k}={v}" for k, v in d.items()) + "]"
+    except (json.JSONDecodeError, AttributeError):
+        return kw
 
 
 def pipeline_label(row: pd.Series | dict, with_gar: bool) -> str:
-    depth = {"gt": "GTdep", "sensor": "SENSORdep"}.get(str(row["depth"]), f"{row['depth']}dep")
-    name = f"{depth}-{row['reconstructor']}"
-    kw = str(row.get("reconstructor_kwargs", "{}"))
-    if kw not in ("{}", "", "nan"):
-        name += kw.replace('"', "").replace(" ", "")
+    """Study-style name, e.g. ``GTdep-geometric``, ``SENSORdep-prior_bias[alpha=0.5]-ICP-GAR``."""
+    depth = {"gt": "GTdep", "sensor": "SENSORdep"}.get(str(row["depth"]), f"{str(row['depth']).upper()}dep")
+    name = f"{depth}-{row['reconstructor']}{_kw_label(row.get('reconstructor_kwargs', ''))}"
+    stage = row.get("pose_stage", None)
+    if isinstance(stage, str) and stage not in ("", "None", "none", "nan"):
+        name += f"-{stage.upper()}"
     return name + ("-GAR" if with_gar else "")
 
 
+def _stage(row) -> str:
+    stage = row.get("pose_stage", None)
+    return "two-stage" if isinstance(stage, str) and stage not in ("", "None", "none", "nan") else "one-stage"
+
+
+def _group_cols(df: pd.DataFrame) -> list[str]:
+    return [c for c in ("depth", "reconstructor", "reconstructor_kwargs", "pose_stage") if c in df]
+
+
+def _rotated(df: pd.DataFrame) -> pd.DataFrame:
+    return df[df["angle_deg"] != 0]
+
+
+def _axes(df: pd.DataFrame) -> list[str]:
+    present = set(df["axis"])
+    return [a for a in AXIS_ORDER if a in present]
+
+
+def _groups(df: pd.DataFrame):
+    cols = _group_cols(df)
+    for key, g in df.groupby(cols, dropna=False, sort=True):
+        yield dict(zip(cols, key if isinstance(key, tuple) else (key,))), g
+
+
+def _has(df: pd.DataFrame, col: str) -> bool:
+    return col in df and df[col].notna().any()
+
+
+def _scene_rows(g: pd.DataFrame) -> pd.DataFrame:
+    keys = [c for c in ("scene", "episode", "axis", "angle_deg", "view") if c in g]
+    return g.drop_duplicates(keys)
+
+
+# ----------------------------------------------------------------------------------------------- tables
 def layout_table(df: pd.DataFrame) -> pd.DataFrame:
-    """One row per pipeline variant: pooled medians (and the number of valid pairs)."""
+    """Table II: one row per pipeline and GAR variant, with the number of valid pairs."""
     rows = []
-    rot = df[(df["angle_deg"] != 0)]
-    group_cols = [c for c in ("reconstructor", "reconstructor_kwargs", "depth") if c in rot]
-    for key, g in rot.groupby(group_cols, dropna=False):
-        meta = dict(zip(group_cols, key if isinstance(key, tuple) else (key,)))
+    rot = _rotated(df)
+    for meta, g in _groups(rot):
         v = g[g["valid"]]
-        scene = g.drop_duplicates(["episode", "axis", "angle_deg"])
-        variants = [(False, "")]
-        if v["gar_icp_c_deg"].notna().any():
-            variants.append((True, "gar_"))
+        scene = _scene_rows(g)
+        variants = [(False, "")] + ([(True, "gar_")] if _has(v, "gar_icp_c_deg") else [])
         for with_gar, p in variants:
             rows.append({
+                "stage": _stage(meta),
                 "pipeline": pipeline_label(meta, with_gar),
                 "rot_icp_c_deg": v[f"{p}icp_c_deg"].median(),
                 "rot_err_deg": v[f"{p}rot_err_deg"].median(),
@@ -50,17 +110,96 @@ def layout_table(df: pd.DataFrame) -> pd.DataFrame:
                 "valid_pairs": int(len(v)),
                 "all_pairs": int(len(g)),
             })
-    return pd.DataFrame(rows)
+    out = pd.DataFrame(rows)
+    return out.sort_values(["stage", "pipeline"], kind="stable").reset_index(drop=True) if len(out) else out
 
 
 def per_axis_table(df: pd.DataFrame) -> pd.DataFrame:
-    rot = df[(df["angle_deg"] != 0) & df["valid"]]
-    out = rot.groupby("axis")[["icp_c_deg", "gar_icp_c_deg", "rot_err_deg", "trans_drift", "scale_drift"]].median()
-    out["valid_pairs"] = rot.groupby("axis").size()
-    return out.reindex([a for a in AXIS_ORDER if a in out.index])
+    """Medians per axis of the layout errors (valid rotated pairs), per pipeline."""
+    rows = []
+    for meta, g in _groups(_rotated(df)):
+        v = g[g["valid"]]
+        for axis in _axes(v):
+            a = v[v["axis"] == axis]
+            row = {"pipeline": pipeline_label(meta, False), "axis": axis, "icp_c_deg": a["icp_c_deg"].median()}
+            if _has(a, "gar_icp_c_deg"):
+                row["gar_icp_c_deg"] = a["gar_icp_c_deg"].median()
+            row.update(rot_err_deg=a["rot_err_deg"].median(), trans_drift=a["trans_drift"].median(),
+                       scale_drift=a["scale_drift"].median(), valid_pairs=int(len(a)))
+            rows.append(row)
+    return pd.DataFrame(rows)
 
 
+def mde_table(df: pd.DataFrame) -> pd.DataFrame:
+    """Table I: per depth source, SC-nIoD median per axis and scene AbsRel / NormErr delta means per axis."""
+    if not _has(df, "sc_niod"):
+        return pd.DataFrame()
+    rows = []
+    rot = _rotated(df)
+    for depth, g in rot.groupby("depth", sort=True):
+        row = {"depth": pipeline_label({"depth": depth, "reconstructor": ""}, False).rstrip("-")}
+        v = g[g["valid"]]
+        scene = _scene_rows(g)
+        for axis in AXIS_ORDER:
+            row[f"sc_niod_{AXIS_LETTER[axis]}"] = v.loc[v["axis"] == axis, "sc_niod"].median()
+        for axis in AXIS_ORDER:
+            row[f"abs_rel_delta_{AXIS_LETTER[axis]}"] = scene.loc[scene["axis"] == axis, "abs_rel_delta"].mean() \
+                if "abs_rel_delta" in scene else np.nan
+        for axis in AXIS_ORDER:
+            row[f"normal_err_delta_deg_{AXIS_LETTER[axis]}"] = \
+                scene.loc[scene["axis"] == axis, "normal_err_delta_deg"].mean() if "normal_err_delta_deg" in scene else np.nan
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def pde_table(df: pd.DataFrame, col: str = "tilt_err_deg") -> pd.DataFrame:
+    """Per pipeline, GAR variant and axis: (mean error, instability, inconsistency) of ``col`` over sweeps.
+
+    Per (episode, object, axis) series e(theta) over the sweep's valid views: mean error = mean e;
+    instability = std e; inconsistency = mean |e(theta) - e(0)| over rotated views. Averaged over series."""
+    if not _has(df, col):
+        return pd.DataFrame()
+    rows = []
+    for meta, g in _groups(df):
+        variants = [(False, col)] + ([(True, f"gar_{col}")] if _has(g, f"gar_{col}") else [])
+        for with_gar, c in variants:
+            for axis in _axes(g):
+                trip = []
+                for _, s in g[(g["axis"] == axis) & g["valid"]].groupby(["episode", "object"]):
+                    base = s.loc[s["angle_deg"] == 0, c]
+                    e = s[c].dropna()
+                    if len(e) < 2 or base.empty or not np.isfinite(base.iloc[0]):
+                        continue
+                    rotv = s.loc[s["angle_deg"] != 0, c].dropna()
+                    trip.append((e.mean(), e.std(ddof=0), (rotv - base.iloc[0]).abs().mean()))
+                if trip:
+                    m = np.mean(trip, axis=0)
+                    rows.append({"pipeline": pipeline_label(meta, with_gar), "axis": axis, "mean_err_deg": m[0],
+                                 "instability_deg": m[1], "inconsistency_deg": m[2], "series": len(trip)})
+    return pd.DataFrame(rows)
+
+
+def propagation_tables(df: pd.DataFrame) -> pd.DataFrame:
+    """Table III for every pipeline that has the matched channels (``mde_*`` and ``lay_*`` columns)."""
+    from rotenv.metrics.propagation import CHANNELS, propagation_table
+
+    if not all(f"mde_{c}" in df and f"lay_{c}" in df for c in CHANNELS):
+        return pd.DataFrame()
+    out = []
+    for meta, g in _groups(_rotated(df)):
+        v = g[g["valid"]]
+        if not v[[f"mde_{c}" for c in CHANNELS]].notna().any().any():
+            continue
+        t = propagation_table(v)
+        t.insert(0, "pipeline", pipeline_label(meta, False))
+        out.append(t)
+    return pd.concat(out, ignore_index=True) if out else pd.DataFrame()
+
+
+# ----------------------------------------------------------------------------------------------- markdown
 def _md(df: pd.DataFrame, floatfmt: str = ".4f", bold_min: tuple[str, ...] = ()) -> str:
+    if df is None or not len(df):
+        return "_(no data)_"
     cols = list(df.columns)
     best = {c: df[c].min() for c in bold_min if c in df and df[c].notna().any()}
     lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
@@ -70,7 +209,7 @@ def _md(df: pd.DataFrame, floatfmt: str = ".4f", bold_min: tuple[str, ...] = ())
             x = r[c]
             if isinstance(x, (float, np.floating)):
                 s = "n/a" if not np.isfinite(x) else format(x, floatfmt)
-                if c in best and np.isfinite(x) and x == best[c]:
+                if c in best and np.isfinite(x) and np.isclose(x, best[c], rtol=0, atol=1e-12):
                     s = f"**{s}**"
             else:
                 s = str(x)
@@ -79,40 +218,97 @@ def _md(df: pd.DataFrame, floatfmt: str = ".4f", bold_min: tuple[str, ...] = ())
     return "\n".join(lines)
 
 
+def _prop_md(t: pd.DataFrame) -> str:
+    if not len(t):
+        return "_(no pipeline with a non-ground-truth depth source and matched channels)_"
+    show = t.copy()
+    show["pearson_r"] = [f"{r:.3f}{s}" if np.isfinite(r) else "n/a" for r, s in zip(t["pearson_r"], t["stars"])]
+    show["spearman_rho"] = [f"{r:.3f}{s}" if np.isfinite(r) else "n/a"
+                            for r, s in zip(t["spearman_rho"], t["spearman_stars"])]
+    return _md(show[["pipeline", "axis", "channel", "pearson_r", "spearman_rho", "n"]])
+
+
 def write_summary(df: pd.DataFrame, out_dir: Path, title: str = "rotenv sweep") -> Path:
+    """``summary.md`` + ``layout_table.csv`` for one sweep folder (Table II and per-axis medians)."""
     out_dir = Path(out_dir)
     lt = layout_table(df)
-    pa = per_axis_table(df)
     lt.to_csv(out_dir / "layout_table.csv", index=False)
-    n_ep = df["episode"].nunique()
-    valid_rate = df[df["angle_deg"] != 0]["valid"].mean()
-    text = [f"# {title}", "",
-            f"{n_ep} episode(s), axes {', '.join(sorted(df['axis'].unique(), key=AXIS_ORDER.index))}, "
-            f"angles {df['angle_deg'].min():g}..{df['angle_deg'].max():g} deg; "
-            f"{100 * valid_rate:.1f} % of (object, rotated view) pairs pass the visibility filter.", "",
+    rot = _rotated(df)
+    text = [f"# {title}", "", _coverage(df, rot), "",
             "## Layout consistency (Table II style)", "",
             "Axis-pooled medians over valid (object, rotated view) pairs; PenRate delta is the mean over rotated "
             "views of PenRate(rotated) - PenRate(reference). Lower is better; best in bold.", "",
             _md(lt, bold_min=("rot_icp_c_deg", "rot_err_deg", "trans_drift", "scale_drift", "pen_rate_delta")), "",
-            "## Per axis (medians, no GAR vs GAR ICP-C)", "", _md(pa.reset_index()), ""]
+            "## Per axis (medians)", "", _md(per_axis_table(df)), ""]
     path = out_dir / "summary.md"
     path.write_text("\n".join(text))
     return path
 
 
+def _coverage(df: pd.DataFrame, rot: pd.DataFrame) -> str:
+    return (f"{df['episode'].nunique()} episode(s), axes {', '.join(_axes(df))}, angles "
+            f"{df['angle_deg'].min():g}..{df['angle_deg'].max():g} deg; {100 * rot['valid'].mean():.1f} % of "
+            f"(object, rotated view) pairs pass the visibility filter.")
+
+
+def write_study_report(df: pd.DataFrame, out_dir: Path, title: str = "rotenv study report") -> dict:
+    """All tables (Markdown ``report.md`` + CSVs) and figures for pooled records of several pipelines."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t1, t2, t3, pde = mde_table(df), layout_table(df), propagation_tables(df), pde_table(df)
+    paths = {}
+    for name, t in (("table1_mde", t1), ("table2_layout", t2), ("table3_propagation", t3), ("pde_triple", pde)):
+        p = out / f"{name}.csv"
+        t.to_csv(p, index=False)
+        paths[name] = p
+    figs = {"fig5_mde_canonical": plot_mde_canonical(df, out), "fig6_icp_c": plot_icp_c_families(df, out)}
+    paths.update({k: v for k, v in figs.items() if v is not None})
+    text = [f"# {title}", "", _coverage(df, _rotated(df)), "",
+            "Pipelines: " + ", ".join(sorted({pipeline_label(m, False) for m, _ in _groups(df)})) + ".", "",
+            "## Table I: object-level MDE errors", "",
+            "SC-nIoD: raw axis-pooled medians over rotated views (valid objects). Scene deltas: means per axis of "
+            "metric(rotated) - metric(reference). Ground-truth depth gives ~0 by construction.", "",
+            _md(t1, bold_min=tuple(c for c in t1.columns if c != "depth")), "",
+            "## Table II: layout consistency and physical plausibility", "",
+            "Rot = ICP-C (deg), Trans = normalised translation drift, Scale = fractional scale drift: medians over "
+            "valid (object, rotated view) pairs of all axes; PenRate delta: mean over rotated views.", "",
+            _md(t2, bold_min=("rot_icp_c_deg", "rot_err_deg", "trans_drift", "scale_drift", "pen_rate_delta")), "",
+            "## Table III: direction-resolved error propagation", "",
+            "Pearson r and Spearman rho between matched MDE-side and layout-side channels over the same valid pairs; "
+            "* p<0.05, ** p<0.01, *** p<0.001.", "", _prop_md(t3), "",
+            "## PDE-style triple (upright-axis error against ground truth, deg)", "",
+            "Per axis: mean error over the sweep, instability (std over the sweep), inconsistency with the base view "
+            "(mean |e(theta) - e(0)|); averaged over (episode, object) series.", "",
+            _md(pde, floatfmt=".3f", bold_min=("mean_err_deg", "instability_deg", "inconsistency_deg")), "",
+            "## Figures", ""]
+    for k, p in figs.items():
+        if p is not None:
+            text.append(f"![{k}]({p.name})")
+    path = out / "report.md"
+    path.write_text("\n".join(text) + "\n")
+    paths["report"] = path
+    return paths
+
+
+# ----------------------------------------------------------------------------------------------- figures
+def _median_band(ax, d: pd.DataFrame, col: str, label: str, colour, style: str = "-o") -> None:
+    if not _has(d, col):
+        return
+    g = d.groupby("angle_deg")[col]
+    med, q1, q3 = g.median(), g.quantile(0.25), g.quantile(0.75)
+    ax.plot(med.index, med.values, style, ms=3, color=colour, label=label)
+    ax.fill_between(med.index, q1.values, q3.values, color=colour, alpha=0.12, lw=0)
+
+
 def plot_icp_c(df: pd.DataFrame, out_dir: Path) -> Path:
     """ICP-C against angle, one panel per axis, median and inter-quartile band, without and with GAR."""
-    axes_present = [a for a in AXIS_ORDER if a in set(df["axis"])]
+    axes_present = _axes(df)
     fig, axs = plt.subplots(1, len(axes_present), figsize=(4.2 * len(axes_present), 3.4), squeeze=False)
     v = df[df["valid"]]
     for ax, axis in zip(axs[0], axes_present):
         d = v[v["axis"] == axis]
-        for col, label, colour in (("icp_c_deg", "layout", "tab:red"), ("gar_icp_c_deg", "layout + GAR", "tab:blue")):
-            if d[col].notna().any():
-                g = d.groupby("angle_deg")[col]
-                med, q1, q3 = g.median(), g.quantile(0.25), g.quantile(0.75)
-                ax.plot(med.index, med.values, "-o", ms=3, color=colour, label=label)
-                ax.fill_between(med.index, q1.values, q3.values, color=colour, alpha=0.15, lw=0)
+        _median_band(ax, d, "icp_c_deg", "layout", "tab:red")
+        _median_band(ax, d, "gar_icp_c_deg", "layout + GAR", "tab:blue")
         ax.set_title(f"{axis} sweep")
         ax.set_xlabel(f"{axis} angle (deg)")
         ax.grid(alpha=0.3)
@@ -122,6 +318,66 @@ def plot_icp_c(df: pd.DataFrame, out_dir: Path) -> Path:
                  f" {', '.join(sorted(set(df['depth'])))} depth)", fontsize=10)
     fig.tight_layout()
     path = Path(out_dir) / "icp_c.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_mde_canonical(df: pd.DataFrame, out_dir: Path) -> Path | None:
+    """Fig. 5 style: SC-nIoD (top, per depth source) and canonical rotation error (bottom, per pipeline)."""
+    if not (_has(df, "sc_niod") or _has(df, "rot_can_deg")):
+        return None
+    axes_present = _axes(df)
+    fig, axs = plt.subplots(2, len(axes_present), figsize=(4.2 * len(axes_present), 6.2), squeeze=False)
+    v = df[df["valid"]]
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for j, axis in enumerate(axes_present):
+        d = v[v["axis"] == axis]
+        for k, (depth, g) in enumerate(d.groupby("depth", sort=True)):
+            _median_band(axs[0][j], g.drop_duplicates(["episode", "object", "angle_deg"]), "sc_niod",
+                         pipeline_label({"depth": depth, "reconstructor": ""}, False).rstrip("-"), colours[k % 10])
+        for k, (meta, g) in enumerate(_groups(d)):
+            _median_band(axs[1][j], g, "rot_can_deg", pipeline_label(meta, False), colours[k % 10])
+        axs[0][j].set_title(f"{axis} sweep")
+        axs[1][j].set_xlabel(f"{axis} angle (deg)")
+        for r in (0, 1):
+            axs[r][j].grid(alpha=0.3)
+    axs[0][0].set_ylabel("SC-nIoD (median, IQR)")
+    axs[1][0].set_ylabel("canonical rotation error (deg)")
+    for r in (0, 1):
+        if axs[r][-1].get_legend_handles_labels()[0]:
+            axs[r][-1].legend(fontsize=7)
+    fig.tight_layout()
+    path = Path(out_dir) / "fig5_mde_canonical.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_icp_c_families(df: pd.DataFrame, out_dir: Path) -> Path:
+    """Fig. 6 style: ICP-C against angle; rows one-stage / two-stage, one line per pipeline (+ GAR dashed)."""
+    axes_present = _axes(df)
+    stages = [s for s in ("one-stage", "two-stage") if any(_stage(m) == s for m, _ in _groups(df))]
+    fig, axs = plt.subplots(len(stages), len(axes_present), figsize=(4.2 * len(axes_present), 3.2 * len(stages)),
+                            squeeze=False)
+    v = df[df["valid"]]
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for k, (meta, g) in enumerate(_groups(v)):
+        r = stages.index(_stage(meta))
+        for j, axis in enumerate(axes_present):
+            d = g[g["axis"] == axis]
+            _median_band(axs[r][j], d, "icp_c_deg", pipeline_label(meta, False), colours[k % 10])
+            _median_band(axs[r][j], d, "gar_icp_c_deg", pipeline_label(meta, True), colours[k % 10], style="--s")
+    for r, stage in enumerate(stages):
+        axs[r][0].set_ylabel(f"{stage}: ICP-C (deg)")
+        for j, axis in enumerate(axes_present):
+            axs[r][j].grid(alpha=0.3)
+            axs[r][j].set_title(f"{stage}, {axis} sweep", fontsize=9)
+            axs[r][j].set_xlabel(f"{axis} angle (deg)")
+        if axs[r][-1].get_legend_handles_labels()[0]:
+            axs[r][-1].legend(fontsize=6)
+    fig.tight_layout()
+    path = Path(out_dir) / "fig6_icp_c.png"
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path

@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from rotenv.evaluation import GAR_METRICS, PER_OBJECT_METRICS, SCENE_METRICS
+from rotenv.evaluation import MDE_SCENE_METRICS, OBJECT_METRICS, SCENE_METRICS
 
-METRIC_COLUMNS = PER_OBJECT_METRICS + GAR_METRICS + SCENE_METRICS
+METRIC_COLUMNS = OBJECT_METRICS + SCENE_METRICS + MDE_SCENE_METRICS
 
 
 def rows_from_info(info: dict, context: dict) -> list[dict]:
@@ -31,10 +31,12 @@ def rows_from_info(info: dict, context: dict) -> list[dict]:
         row = dict(context)
         row.update(object=str(name), kind=str(kinds[i]), symmetry=str(sym[i]), valid=bool(info["valid"][i]),
                    error=str(info["errors"][i]))
-        for k in PER_OBJECT_METRICS + GAR_METRICS:
-            row[k] = float(info[k][i])
-        for k in SCENE_METRICS:
-            row[k] = float(info[k])
+        for k in OBJECT_METRICS:
+            if k in info:
+                row[k] = float(info[k][i])
+        for k in SCENE_METRICS + MDE_SCENE_METRICS:
+            if k in info:
+                row[k] = float(info[k])
         row["step_ms"] = float(info.get("timings_ms", {}).get("step_total", np.nan))
         rows.append(row)
     return rows

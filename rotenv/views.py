@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import mujoco
 import numpy as np
 
@@ -56,15 +57,20 @@ class VisibilityConfig:
             raise ValueError(f"visibility needs min_pixels >= 1 and border_px >= 0, got {self}")
 
 
-def mask_visibility(instance: np.ndarray, n_objects: int, config: VisibilityConfig) -> tuple[np.ndarray, list[str]]:
+def mask_visibility(instance: np.ndarray, n_objects: int, config: VisibilityConfig,
+                    valid_px: np.ndarray | None = None) -> tuple[np.ndarray, list[str]]:
     """Per object (N,) bool "fully visible in this view" and a reason string ('' when visible).
 
-    ``instance`` (H, W) int32 with ids 1..N for objects."""
+    ``instance`` (H, W) int32 with ids 1..N for objects. ``valid_px`` (H, W) bool, for synthesised views
+    (homography): pixels that have source data; an object touching the rest is outside the shared field of
+    view and counts as truncated."""
     counts = np.bincount(instance.ravel(), minlength=n_objects + 1)[1 : n_objects + 1]
     b = config.border_px
     edge = np.zeros_like(instance, dtype=bool)
     edge[: b + 1, :] = edge[-(b + 1) :, :] = True
     edge[:, : b + 1] = edge[:, -(b + 1) :] = True
+    if valid_px is not None and not valid_px.all():
+        edge |= cv2.dilate((~valid_px).astype(np.uint8), np.ones((2 * b + 3, 2 * b + 3), np.uint8)) > 0
     edge_counts = np.bincount(instance[edge].ravel(), minlength=n_objects + 1)[1 : n_objects + 1]
     ok = np.zeros(n_objects, dtype=bool)
     reasons = []
@@ -72,7 +78,7 @@ def mask_visibility(instance: np.ndarray, n_objects: int, config: VisibilityConf
         if counts[i] < config.min_pixels:
             reasons.append(f"only {counts[i]} mask pixels (< {config.min_pixels})")
         elif edge_counts[i] > 0:
-            reasons.append("mask truncated by the image border")
+            reasons.append("mask truncated by the image border or outside the shared field of view")
         else:
             ok[i] = True
             reasons.append("")

@@ -1,0 +1,176 @@
+"""Where a sweep's episodes run: in this process, in a pool of spawned processes, or on a Ray cluster.
+
+The three executors run the same work function ``fn(task, emit)``, which calls ``emit(item)`` once per
+finished unit (a view of the episode) and returns nothing. The parent gets every item through
+``on_item(task, item)``, always in the parent process, so only the parent writes files:
+
+* ``serial``: ``on_item`` is called as each view finishes (a kill loses at most the view in flight).
+* ``process``: ``concurrent.futures.ProcessPoolExecutor`` with the ``spawn`` start method; each worker is
+  a fresh interpreter (its own MuJoCo EGL context; ``MUJOCO_GL=egl`` unless the caller set another). A
+  worker sends one progress tick per finished view through a queue; an episode's items reach ``on_item``
+  when the whole episode is done (a kill loses the episodes in flight, never part of one).
+* ``ray``: the same function as a Ray remote task (``num_cpus=1`` each); a local Ray instance with
+  ``num_cpus=workers`` unless an ``address`` is given (or Ray is already initialised). Progress ticks per
+  finished episode. Needs the optional extra: ``pip install 'rotenv[ray]'``.
+
+Nothing here imports MuJoCo: a spawned worker sets its GL variables before the work function's module
+(and MuJoCo with it) is imported.
+"""
+from __future__ import annotations
+
+import os
+import queue as queue_mod
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from rotenv.errors import InvalidConfigError
+
+EXECUTORS = ("serial", "process", "ray")
+#: set in every worker before any work is done (``setdefault``: a caller's own choice wins)
+WORKER_ENV = {"MUJOCO_GL": "egl", "PYOPENGL_PLATFORM": "egl"}
+
+_TICKS: Any = None  # the progress queue of a process-pool worker
+
+
+def _set_worker_env() -> None:
+    for k, v in WORKER_ENV.items():
+        os.environ.setdefault(k, v)
+
+
+def _init_process_worker(ticks, env: dict) -> None:
+    global _TICKS
+    for k, v in env.items():
+        os.environ.setdefault(k, v)
+    _TICKS = ticks
+
+
+def _collect_in_process(fn: Callable, task_id: int, task) -> list:
+    items: list = []
+
+    def emit(item) -> None:
+        items.append(item)
+        if _TICKS is not None:
+            _TICKS.put(task_id)
+
+    fn(task, emit)
+    return items
+
+
+def _collect_in_ray(fn: Callable, task) -> list:
+    _set_worker_env()
+    items: list = []
+    fn(task, items.append)
+    return items
+
+
+def import_ray():
+    try:
+        import ray
+    except ImportError as e:
+        raise InvalidConfigError("executor 'ray' needs Ray, which is not installed: pip install 'rotenv[ray]'") from e
+    return ray
+
+
+def run_tasks(fn: Callable, tasks: Sequence, on_item: Callable[[Any, Any], None], *, executor: str = "serial",
+              workers: int = 1, on_progress: Callable[[int], None] | None = None, serial_fn: Callable | None = None,
+              ray_address: str | None = None) -> None:
+    """Run ``fn(task, emit)`` for every task; ``on_item(task, item)`` in this process for each emitted item.
+
+    ``serial_fn`` (default ``fn``) is what the serial executor calls, e.g. ``fn`` bound to a local env
+    cache. ``on_progress(n)`` is told when ``n`` more items are finished. Items of one task arrive in the
+    order they were emitted; tasks finish in any order in parallel executors. A task's exception is
+    raised here after the tasks still queued are cancelled; items already delivered stay delivered.
+    """
+    tick = on_progress or (lambda n: None)
+    if executor not in EXECUTORS:
+        raise InvalidConfigError(f"unknown executor {executor!r}; known executors: {', '.join(EXECUTORS)}")
+    if not tasks:
+        return
+    if executor == "serial":
+        f = serial_fn or fn
+        for task in tasks:
+            def emit(item, task=task) -> None:
+                on_item(task, item)
+                tick(1)
+            f(task, emit)
+    elif executor == "process":
+        _run_process_pool(fn, tasks, on_item, max(1, min(int(workers), len(tasks))), tick)
+    else:
+        _run_ray(fn, tasks, on_item, max(1, int(workers)), tick, ray_address)
+
+
+def _run_process_pool(fn, tasks, on_item, workers, tick) -> None:
+    import multiprocessing as mp
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    ctx = mp.get_context("spawn")
+    ticks = ctx.Queue()
+    env = {k: os.environ.get(k, v) for k, v in WORKER_ENV.items()}
+    ticked = [0] * len(tasks)
+    finished = [False] * len(tasks)
+
+    def drain() -> None:
+        while True:
+            try:
+                i = ticks.get_nowait()
+            except queue_mod.Empty:
+                return
+            if not finished[i]:
+                ticked[i] += 1
+                tick(1)
+
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_process_worker,
+                               initargs=(ticks, env))
+    ok = False
+    try:
+        futures = {pool.submit(_collect_in_process, fn, i, t): i for i, t in enumerate(tasks)}
+        pending = set(futures)
+        while pending:
+            done, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
+            drain()
+            for fut in sorted(done, key=futures.get):  # deterministic order among those done together
+                i = futures[fut]
+                items = fut.result()  # re-raises the worker's exception
+                finished[i] = True
+                for item in items:
+                    on_item(tasks[i], item)
+                if len(items) > ticked[i]:
+                    tick(len(items) - ticked[i])
+        ok = True
+    finally:
+        pool.shutdown(wait=ok, cancel_futures=True)
+        ticks.close()
+        ticks.join_thread()
+
+
+def _run_ray(fn, tasks, on_item, workers, tick, address) -> None:
+    ray = import_ray()
+    started = False
+    if not ray.is_initialized():
+        import logging
+
+        if address:
+            ray.init(address=address, logging_level=logging.WARNING)
+        else:
+            ray.init(num_cpus=workers, include_dashboard=False, logging_level=logging.WARNING)
+        started = True
+    try:
+        remote = ray.remote(num_cpus=1, max_retries=0)(_collect_in_ray)
+        refs = {remote.remote(fn, t): i for i, t in enumerate(tasks)}
+        pending = list(refs)
+        try:
+            while pending:
+                done, pending = ray.wait(pending, num_returns=1)
+                for ref in done:
+                    i = refs[ref]
+                    items = ray.get(ref)
+                    for item in items:
+                        on_item(tasks[i], item)
+                    tick(len(items))
+        except BaseException:
+            for ref in pending:
+                ray.cancel(ref, force=True)
+            raise
+    finally:
+        if started:
+            ray.shutdown()

@@ -1,0 +1,183 @@
+"""MDE-side and canonical metrics against analytic cases (DESIGN section 5)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from rotenv.metrics.canonical import rot_can_deg
+from rotenv.metrics.mde import (
+    Sim3,
+    abs_rel,
+    normal_angle_error_deg,
+    normals_from_point_map,
+    sc_niod,
+    sim3_align,
+)
+from rotenv.metrics.pointcloud import sample_surface
+from rotenv.metrics.rotation import geodesic_angle_deg, so3_exp
+
+
+def _unit(v) -> np.ndarray:
+    v = np.asarray(v, dtype=float)
+    return v / np.linalg.norm(v)
+
+
+def _asymmetric_cloud(n: int = 1500, seed: int = 0) -> np.ndarray:
+    """An asymmetric object (a box with an off-centre block on top), centred near the origin, ~0.4 m."""
+    body = trimesh.creation.box((0.30, 0.18, 0.10))
+    knob = trimesh.creation.box((0.08, 0.06, 0.12))
+    knob.apply_translation((0.09, 0.04, 0.11))
+    return np.vstack([sample_surface(body, n, seed), sample_surface(knob, n // 3, seed + 1)])
+
+
+def _random_sim3(rng: np.random.Generator, max_deg: float = 20.0) -> Sim3:
+    w = _unit(rng.normal(size=3)) * np.radians(rng.uniform(0.3, 1.0) * max_deg)
+    return Sim3(so3_exp(w), rng.normal(scale=0.05, size=3), float(rng.uniform(0.8, 1.25)))
+
+
+OBJ_CENTRE = np.array([0.1, -0.05, 1.2])  # the object sits 1.2 m in front of the camera
+
+
+def test_sim3_helpers_roundtrip() -> None:
+    rng = np.random.default_rng(0)
+    T = _random_sim3(rng)
+    x = rng.normal(size=(10, 3))
+    np.testing.assert_allclose(T.inverse().apply(T.apply(x)), x, atol=1e-12)
+    U = Sim3.from_matrix(T.matrix)
+    np.testing.assert_allclose(U.R, T.R, atol=1e-12)
+    np.testing.assert_allclose(U.t, T.t, atol=1e-12)
+    assert U.s == pytest.approx(T.s, rel=1e-12)
+    np.testing.assert_allclose(T.apply(x), np.array([T.s * T.R @ p + T.t for p in x]), atol=1e-12)
+
+
+def test_sim3_align_recovers_known_similarity() -> None:
+    rng = np.random.default_rng(1)
+    P = _asymmetric_cloud() + OBJ_CENTRE
+    for _ in range(3):
+        T = _random_sim3(rng)
+        Q = T.apply(P)
+        A = sim3_align(Q, P)  # A(Q) ~ P, so A = T^-1
+        inv = T.inverse()
+        assert geodesic_angle_deg(A.R.T @ inv.R) < 1e-3
+        assert A.s == pytest.approx(inv.s, rel=1e-5)
+        np.testing.assert_allclose(A.t, inv.t, atol=1e-5)
+        np.testing.assert_allclose(A.apply(Q), P, atol=1e-5)
+
+
+def test_sc_niod_zero_for_a_similar_copy() -> None:
+    rng = np.random.default_rng(2)
+    P = _asymmetric_cloud() + OBJ_CENTRE
+    for _ in range(4):
+        T = _random_sim3(rng)
+        value, A = sc_niod(P, T.apply(P))
+        assert 0.0 <= value < 1e-3
+        assert A.s == pytest.approx(1.0 / T.s, rel=1e-4)
+
+
+def test_sc_niod_grows_with_anisotropic_stretch() -> None:
+    rng = np.random.default_rng(3)
+    P = _asymmetric_cloud() + OBJ_CENTRE
+    c = P.mean(axis=0)
+    T = _random_sim3(rng)
+    values = []
+    for k in (0.0, 0.05, 0.1, 0.2):
+        stretched = c + (P - c) * np.array([1.0 + k, 1.0, 1.0])
+        values.append(sc_niod(P, T.apply(stretched))[0])
+    assert values[0] < 1e-3
+    assert all(b > a for a, b in zip(values, values[1:])), values
+    assert values[1] > 2e-3
+
+
+def test_sc_niod_subsampling_and_validation() -> None:
+    P = _asymmetric_cloud() + OBJ_CENTRE
+    value, _ = sc_niod(P, P, max_points=500)
+    assert value < 0.05  # different random subsets of the same surface
+    assert sc_niod(P, P, max_points=None)[0] == pytest.approx(0.0, abs=1e-9)
+    with pytest.raises(ValueError):
+        sc_niod(np.zeros((0, 3)), P)
+    with pytest.raises(ValueError):
+        sc_niod(np.ones((5, 3)), P)  # zero diagonal
+    with pytest.raises(ValueError):
+        sc_niod(P, np.full((4, 3), np.nan))
+
+
+def test_abs_rel_hand_computed() -> None:
+    gt = np.array([[1.0, 2.0, 4.0], [0.0, 2.0, np.nan]])
+    pred = np.array([[1.5, 2.0, 3.0], [5.0, 0.0, 1.0]])
+    # valid in both: (0,0), (0,1), (0,2) -> |0.5|/1, 0/2, 1/4
+    assert abs_rel(pred, gt) == pytest.approx((0.5 + 0.0 + 0.25) / 3)
+    assert abs_rel(gt, gt) == 0.0
+    # median alignment removes a global scale
+    assert abs_rel(3.0 * gt, gt, align="median") == pytest.approx(0.0, abs=1e-12)
+    assert np.isnan(abs_rel(np.zeros((2, 2)), np.ones((2, 2))))
+    with pytest.raises(ValueError):
+        abs_rel(np.ones((2, 2)), np.ones((2, 3)))
+
+
+def _plane_point_map(normal, dist: float, H: int = 24, W: int = 32, f: float = 30.0) -> np.ndarray:
+    """Point map (H, W, 3) of the plane ``{x : n . x = -dist}`` (n unit, pointing towards the camera)."""
+    n = _unit(normal)
+    u, v = np.meshgrid(np.arange(W, dtype=float), np.arange(H, dtype=float))
+    rays = np.stack([(u - (W - 1) / 2) / f, (v - (H - 1) / 2) / f, np.ones_like(u)], axis=2)
+    lam = -dist / (rays @ n)
+    return rays * lam[..., None]
+
+
+def test_normals_of_a_plane_equal_its_normal() -> None:
+    n = _unit([0.3, -0.2, -1.0])  # towards the camera (n . x < 0 for points in front)
+    P = _plane_point_map(n, dist=1.5)
+    N = normals_from_point_map(P)
+    assert np.all(np.isnan(N[0])) and np.all(np.isnan(N[:, -1]))  # border undefined
+    inner = N[1:-1, 1:-1].reshape(-1, 3)
+    assert np.all(np.isfinite(inner))
+    np.testing.assert_allclose(np.linalg.norm(inner, axis=1), 1.0, atol=1e-12)
+    ang = np.degrees(np.arccos(np.clip(inner @ n, -1, 1)))
+    assert ang.max() < 0.5
+    # orientation does not depend on the pixel order: flipping the image keeps the normal
+    flipped = normals_from_point_map(P[:, ::-1])[1:-1, 1:-1].reshape(-1, 3)
+    assert np.degrees(np.arccos(np.clip(flipped @ n, -1, 1))).max() < 0.5
+    # invalid pixels (z = 0) poison their neighbours, not the rest
+    Q = P.copy()
+    Q[10, 10] = 0.0
+    NQ = normals_from_point_map(Q)
+    for v, u in [(10, 10), (9, 10), (11, 10), (10, 9), (10, 11)]:
+        assert np.all(np.isnan(NQ[v, u]))
+    assert np.all(np.isfinite(NQ[5, 5]))
+
+
+@pytest.mark.parametrize("angle_deg", [10.0, 30.0])
+def test_normal_error_of_two_planes_is_their_angle(angle_deg: float) -> None:
+    n1 = _unit([0.0, 0.0, -1.0])
+    a = np.radians(angle_deg)
+    n2 = np.array([np.sin(a), 0.0, -np.cos(a)])
+    P1, P2 = _plane_point_map(n1, 2.0), _plane_point_map(n2, 1.0)
+    assert normal_angle_error_deg(P2, P1) == pytest.approx(angle_deg, abs=0.05)
+    assert normal_angle_error_deg(P1, P1) == pytest.approx(0.0, abs=1e-5)
+    # scale-invariant in the prediction; a mask restricts the pixels
+    assert normal_angle_error_deg(3.0 * P2, P1) == pytest.approx(angle_deg, abs=0.05)
+    mask = np.zeros(P1.shape[:2], dtype=bool)
+    assert np.isnan(normal_angle_error_deg(P2, P1, mask=mask))
+    mask[5:8, 5:8] = True
+    assert normal_angle_error_deg(P2, P1, mask=mask) == pytest.approx(angle_deg, abs=0.05)
+
+
+def _canonical_cloud() -> np.ndarray:
+    """An asymmetric canonical cloud (largest extent 1, centred at its bounding-box centre)."""
+    C = _asymmetric_cloud(1200, seed=5)
+    C = C - 0.5 * (C.max(axis=0) + C.min(axis=0))
+    return C / np.max(C.max(axis=0) - C.min(axis=0))
+
+
+def test_rot_can_zero_for_identical_clouds() -> None:
+    C = _canonical_cloud()
+    assert rot_can_deg(C, C) == pytest.approx(0.0, abs=1e-6)
+
+
+@pytest.mark.parametrize("theta_deg", [5.0, 15.0, 25.0])
+def test_rot_can_recovers_the_rotation(theta_deg: float) -> None:
+    C = _canonical_cloud()
+    rng = np.random.default_rng(int(theta_deg))
+    R = so3_exp(_unit(rng.normal(size=3)) * np.radians(theta_deg))
+    assert rot_can_deg(C, C @ R.T) == pytest.approx(theta_deg, abs=0.05)
+    assert rot_can_deg(C @ R.T, C) == pytest.approx(theta_deg, abs=0.05)

@@ -1,0 +1,142 @@
+"""Adversarial worst-angle search (rotenv.agents.search) on ``prior_bias``, whose failure grows with the
+rotation angle: the search must do at least as well as a same-budget regular grid and random search."""
+import json
+
+import gymnasium as gym
+import numpy as np
+import pandas as pd
+import pytest
+
+import rotenv
+from rotenv.agents.search import (METRICS, SearchConfig, evaluate, grid_points, grid_shape, metric_value,
+                                  run_search)
+
+ENV_KW = dict(reconstructor="prior_bias", reconstructor_kwargs={"alpha": 0.5}, gar=False, width=320, height=240,
+              num_objects=4)
+BUDGET = 24
+LANDSCAPE = 3
+CFG = SearchConfig(budget=BUDGET, seed=0, episode_seed=0, env_kwargs=ENV_KW, grid_baseline=True,
+                   landscape_grid=LANDSCAPE)
+SEARCH_ROWS = ["warm_start", "cma"]
+
+
+@pytest.fixture(scope="module")
+def searched(tmp_path_factory):
+    out = tmp_path_factory.mktemp("search")
+    return run_search(CFG, out_dir=out, progress=False), out
+
+
+def test_search_at_least_as_bad_as_grid_and_random(searched):
+    res, _ = searched
+    assert res.grid_best_value is not None and res.random_best_value is not None
+    assert res.value > 0
+    # equal values can differ in the last bits between mirror-image corners: a 1e-9 deg slack
+    assert res.value >= res.grid_best_value - 1e-9
+    assert res.value >= res.random_best_value
+    # same budget: the search spent exactly BUDGET env evaluations, each baseline too
+    t = res.trace
+    assert t["method"].isin(SEARCH_ROWS).sum() == BUDGET
+    assert (t["method"] == "random").sum() == BUDGET
+    assert (t["method"] == "grid").sum() == int(np.prod(grid_shape(BUDGET, -np.ones(3), np.ones(3)))) <= BUDGET
+
+
+def test_outputs_written_with_documented_fields(searched):
+    res, out = searched
+    w = json.loads((out / "worst.json").read_text())
+    for k in ("roll_deg", "pitch_deg", "yaw_deg", "value", "metric", "n_valid", "random_best", "random_best_value",
+              "grid_best", "grid_best_value", "budget", "evaluations", "config"):
+        assert k in w, k
+    assert w["metric"] == "reward"
+    assert w["value"] == pytest.approx(res.value)
+    assert w["random_best_value"] == pytest.approx(res.random_best_value)
+    assert w["random_best"]["value"] == pytest.approx(res.random_best_value)
+    lim = np.array([30.0, 20.0, 20.0]) + 1e-4
+    assert np.all(np.abs([w["roll_deg"], w["pitch_deg"], w["yaw_deg"]]) <= lim)
+
+    t = pd.read_parquet(out / "trace.parquet")
+    assert (out / "trace.csv").exists()
+    for c in ("method", "index", "roll_deg", "pitch_deg", "yaw_deg", "value", "n_valid"):
+        assert c in t.columns, c
+    assert set(t["method"]) == {"warm_start", "cma", "random", "grid", "landscape"}
+    assert (t["method"] == "landscape").sum() == 3 * LANDSCAPE ** 2
+    assert list(t["index"]) == list(range(len(t)))
+    assert np.all(np.abs(t[["roll_deg", "pitch_deg", "yaw_deg"]].to_numpy()) <= lim)
+    # the reported worst is the best of the search's own evaluations, and it is in the trace
+    s = t[t["method"].isin(SEARCH_ROWS)]
+    assert w["value"] == pytest.approx(s["value"].max())
+    best = s.loc[s["value"].idxmax()]
+    assert [best["roll_deg"], best["pitch_deg"], best["yaw_deg"]] == pytest.approx(
+        [w["roll_deg"], w["pitch_deg"], w["yaw_deg"]])
+    # a view with no valid object counts 0 (the documented value)
+    assert (t.loc[t["n_valid"] == 0, "value"] == 0).all()
+
+    png = out / "landscape.png"
+    assert png.exists() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
+
+
+def test_deterministic(searched):
+    res, _ = searched
+    again = run_search(SearchConfig(**{**CFG.__dict__, "grid_baseline": False}), out_dir=None, progress=False)
+    assert again.value == res.value
+    np.testing.assert_array_equal(again.worst_deg, res.worst_deg)
+    assert again.random_best_value == res.random_best_value
+    cols = ["method", "roll_deg", "pitch_deg", "yaw_deg", "value", "n_valid"]
+    a = again.trace[again.trace["method"].isin(SEARCH_ROWS + ["random"])][cols].reset_index(drop=True)
+    b = res.trace[res.trace["method"].isin(SEARCH_ROWS + ["random"])][cols].reset_index(drop=True)
+    pd.testing.assert_frame_equal(a, b)
+
+
+def test_bad_metric_lists_allowed_names():
+    with pytest.raises(ValueError) as e:
+        SearchConfig(metric="icp_c", env_kwargs=ENV_KW)
+    msg = str(e.value)
+    for name in ("reward", "icp_c_deg", "gar_icp_c_deg", "trans_drift", "pen_rate_delta"):
+        assert name in msg
+    for name in ("reward", "icp_c_deg", "gar_icp_c_deg", "trans_drift", "pen_rate_delta"):
+        assert name in METRICS
+
+
+@pytest.mark.parametrize("bad", [dict(budget=1), dict(warm_start_fraction=0.0), dict(cma_sigma0_frac=0.0),
+                                 dict(landscape_grid=1), dict(warm_start="lhs"), dict(env_kwargs={"x": object()})])
+def test_bad_config_raises(bad):
+    with pytest.raises(ValueError):
+        SearchConfig(**bad)
+
+
+def test_metric_value_aggregation():
+    info = {"valid": np.array([True, True, False]), "icp_c_deg": np.array([2.0, 4.0, 100.0]),
+            "pen_rate_delta": 0.25}
+    assert metric_value(info, 7.0, "reward") == (7.0, 2)
+    assert metric_value(info, 7.0, "icp_c_deg") == (3.0, 2)
+    assert metric_value(info, 7.0, "pen_rate_delta") == (0.25, 2)
+    none = {"valid": np.zeros(3, bool), "icp_c_deg": np.full(3, np.nan), "pen_rate_delta": np.nan}
+    assert metric_value(none, 0.0, "icp_c_deg") == (0.0, 0)
+    assert metric_value(none, 0.0, "pen_rate_delta", invalid_value=-1.0) == (-1.0, 0)
+
+
+def test_evaluate_clips_and_matches_env_reward():
+    env = gym.make(rotenv.ENV_ID, **ENV_KW)
+    try:
+        env.reset(seed=0)
+        hi = env.action_space.high.astype(np.float64)
+        a = np.array([0.2, -0.1, 0.15])
+        _, reward, _, _, info = env.unwrapped.step(a)
+        assert evaluate(env, a) == pytest.approx(reward)
+        assert evaluate(env, a, "icp_c_deg") == pytest.approx(env.unwrapped.reward_from_info(info, "icp_c_deg"))
+        far = np.array([1.0, 0.9, -0.05])  # outside the roll and pitch bounds: clipped onto them
+        assert evaluate(env, far) == evaluate(env, [hi[0], hi[1], -0.05])
+        with pytest.raises(ValueError):
+            evaluate(env, [np.nan, 0.0, 0.0])
+        with pytest.raises(ValueError):
+            evaluate(env, [0.0, 0.0])
+    finally:
+        env.close()
+
+
+def test_grid_points_regular_and_within_budget():
+    lo, hi = -np.radians([30, 20, 20]), np.radians([30, 20, 20])
+    for b in (8, 24, 60):
+        g = grid_points(b, lo, hi)
+        assert len(g) <= b and len(g) == np.prod(grid_shape(b, lo, hi))
+        assert np.all(g >= lo) and np.all(g <= hi)
+    assert np.prod(grid_shape(60, lo, hi)) == 60 and np.prod(grid_shape(24, lo, hi)) == 24
