@@ -8,7 +8,7 @@ export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 DEMO_OUT ?= runs/demo
 
-.PHONY: demo test install sysdeps bench clean
+.PHONY: demo test install sysdeps bench study clean
 
 # open3d needs the Debian library libusb-1.0-0 to import; install it when we can (root + apt), otherwise
 # say exactly what is missing.
@@ -54,6 +54,10 @@ demo: install
 
 bench: install
 	$(VENV)/bin/rotenv bench
+
+# the study's pipelines on a few seeded scenes -> runs/study/report.md (STUDY_FLAGS=--full to scale up)
+study: install
+	$(VENV)/bin/rotenv study --out runs/study $(STUDY_FLAGS)
 
 clean:
 	rm -rf $(VENV) runs build *.egg-info

@@ -80,9 +80,14 @@ def cmd_report(a: argparse.Namespace) -> int:
     frames = []
     for d in a.dirs:
         df = load_records(Path(d))
+        if not df["axis"].isin(["roll", "pitch", "yaw"]).any():
+            print(f"{d}: no roll/pitch/yaw sweep records (a replay?); its own summary.md stays as it is")
+            continue
         write_summary(df, Path(d))
         plot_icp_c(df, Path(d))
         frames.append(df)
+    if not frames:
+        raise FileNotFoundError(f"none of {a.dirs} holds sweep records")
     out = Path(a.out) if a.out else (Path(a.dirs[0]) if len(a.dirs) == 1 else Path("runs/report"))
     paths = write_study_report(pd.concat(frames, ignore_index=True), out)
     print(f"rotenv report: pooled {len(a.dirs)} run(s) into {out}/")
@@ -90,6 +95,36 @@ def cmd_report(a: argparse.Namespace) -> int:
         print(f"  {k:20s} {p}")
     print()
     print(Path(paths["report"]).read_text())
+    return 0
+
+
+def cmd_study(a: argparse.Namespace) -> int:
+    from rotenv.agents.study import StudyConfig, run_study
+
+    episodes, step = (a.episodes, a.step_deg) if not a.full else (max(a.episodes, 5), min(a.step_deg, 5.0))
+    cfg = StudyConfig(episodes=episodes, step_deg=step, seed=a.seed, width=a.width, height=a.height,
+                      num_objects=a.num_objects)
+    paths = run_study(cfg, a.out, progress=not a.quiet)
+    print(f"\nrotenv study wrote {a.out}/ (one folder per pipeline, pooled report):")
+    for k, p in paths.items():
+        print(f"  {k:20s} {p}")
+    print()
+    print(Path(paths["report"]).read_text())
+    return 0
+
+
+def cmd_replay(a: argparse.Namespace) -> int:
+    from rotenv.agents.replay import run_replay
+
+    res = run_replay(a.file, a.out, _env_kwargs(a), seed=a.seed, every_n=a.every_n, progress=not a.quiet,
+                     episode=a.episode, max_frames=a.max_frames)
+    print(f"\nrotenv replay wrote {a.out}/:")
+    for k, p in res["paths"].items():
+        print(f"  {k:16s} {p}")
+    summary = Path(a.out) / "summary.md"
+    if summary.exists():
+        print()
+        print(summary.read_text())
     return 0
 
 
@@ -139,6 +174,32 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default=None, help="report folder (default: the folder itself for one run, "
                    "runs/report for several)")
     r.set_defaults(func=cmd_report)
+
+    rp = sub.add_parser("replay", help="replay a recorded Franka trajectory (CSV/NPZ/LeRobot parquet) with the "
+                        "real arm; per-frame records and drift.png", formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    rp.add_argument("file", nargs="?", default=None, help="trajectory file (default: the shipped wrist-rotation sweep, "
+                    "robots/panda/trajectories/wrist_rotation_sweep.csv; schema in its README.md)")
+    rp.add_argument("--out", default="runs/replay")
+    rp.add_argument("--seed", type=int, default=0, help="scene seed")
+    rp.add_argument("--every-n", type=int, default=1, help="replay every n-th frame")
+    rp.add_argument("--max-frames", type=int, default=None)
+    rp.add_argument("--episode", type=int, default=None, help="LeRobot parquet: episode_index to replay")
+    rp.add_argument("--quiet", action="store_true")
+    _add_pipeline_args(rp)
+    rp.set_defaults(func=cmd_replay)
+
+    st = sub.add_parser("study", help="run the study's pipelines (one/two-stage, GAR, gt/sensor depth) and "
+                        "write the study-style report", formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    st.add_argument("--episodes", type=int, default=1, help="scenes per pipeline")
+    st.add_argument("--step-deg", type=float, default=10.0)
+    st.add_argument("--full", action="store_true", help="scale up: >= 5 scenes and 5 deg steps")
+    st.add_argument("--seed", type=int, default=0)
+    st.add_argument("--width", type=int, default=640)
+    st.add_argument("--height", type=int, default=480)
+    st.add_argument("--num-objects", type=int, default=None)
+    st.add_argument("--out", default="runs/study")
+    st.add_argument("--quiet", action="store_true")
+    st.set_defaults(func=cmd_study)
 
     c = sub.add_parser("check", help="physical checks: 'protocol' = homography views vs true re-renders")
     c.add_argument("what", choices=["protocol"])

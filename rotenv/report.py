@@ -255,6 +255,9 @@ def write_study_report(df: pd.DataFrame, out_dir: Path, title: str = "rotenv stu
     """All tables (Markdown ``report.md`` + CSVs) and figures for pooled records of several pipelines."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    df = df[df["axis"].isin(AXIS_ORDER)]  # sweep axes only (replays have their own drift report)
+    if not len(df):
+        raise ValueError("no roll/pitch/yaw sweep records to report (replay folders have their own summary.md)")
     t1, t2, t3, pde = mde_table(df), layout_table(df), propagation_tables(df), pde_table(df)
     paths = {}
     for name, t in (("table1_mde", t1), ("table2_layout", t2), ("table3_propagation", t3), ("pde_triple", pde)):

@@ -97,8 +97,8 @@ def load_records(path: Path) -> pd.DataFrame:
     for c in ("valid", "gar"):
         if c in df and df[c].dtype == object:
             df[c] = df[c].astype(str).str.lower().eq("true")
-    if "error" in df:
-        df["error"] = df["error"].fillna("")
+    if "error" in df:  # an all-empty column reads as float NaN
+        df["error"] = [x if isinstance(x, str) else "" for x in df["error"]]
     return df
 
 

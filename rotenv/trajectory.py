@@ -138,8 +138,9 @@ def _validate(path: Path, t: np.ndarray, q: np.ndarray, where, time_field: str, 
     out = (q < lo - LIMIT_TOLERANCE_RAD) | (q > hi + LIMIT_TOLERANCE_RAD)
     if out.any():
         k, j = np.argwhere(out)[0]
+        field = joint_fields[j] if ARM_JOINTS[j] in joint_fields[j] else f"{joint_fields[j]} ({ARM_JOINTS[j]})"
         raise TrajectoryError(
-            f"{path}: {where(k)} (frame {k}): {joint_fields[j]} ({ARM_JOINTS[j]}) = {q[k, j]:.6f} rad is outside "
+            f"{path}: {where(k)} (frame {k}): {field} = {q[k, j]:.6f} rad is outside "
             f"the Panda's limits [{lo[j]}, {hi[j]}] rad (franka_description); is it in degrees, or a "
             f"different joint order?")
     return np.clip(q, lo, hi)
@@ -324,9 +325,10 @@ def _load_npz(path: Path, time_unit: str | None) -> Trajectory:
             raise TrajectoryError(f"{path}: field {name!r} has dtype {a.dtype}; expected real numbers")
     q = q[:, :N_JOINTS]
     unit = time_unit or "s"
+    exact = (t.astype(np.int64) - np.int64(t[0])) if np.issubdtype(t.dtype, np.integer) and len(t) else None
     return _finish(path, "npz", t.astype(np.float64), q, lambda k: f"row {k}", f"field {t_key!r}",
                    [f"field '{q_key}[:, {j}]'" for j in range(N_JOINTS)], TIME_UNITS[unit],
-                   f"arrays {t_key!r} [{unit}], {q_key!r}")
+                   f"arrays {t_key!r} [{unit}], {q_key!r}", exact)
 
 
 # -- LeRobot Parquet -------------------------------------------------------------------------------------

@@ -252,7 +252,7 @@ def test_csv_out_of_limit_joint_and_too_few_frames(tmp_path):
     rows = _good_csv_rows()
     rows[2][4] = "0.5"  # panda_joint4 must be in [-3.0718, -0.0698]
     p = _write_csv(tmp_path / "limit.csv", ["time_s"] + JOINT_HEADER, rows)
-    with pytest.raises(TrajectoryError, match=r"line 4 \(frame 2\): column 'panda_joint4' \(panda_joint4\) = 0\.500000 rad "
+    with pytest.raises(TrajectoryError, match=r"line 4 \(frame 2\): column 'panda_joint4' = 0\.500000 rad "
                                               r"is outside the Panda's limits \[-3\.0718, -0\.0698\]"):
         load_trajectory(p)
     p = _write_csv(tmp_path / "one.csv", ["time_s"] + JOINT_HEADER, _good_csv_rows(1))

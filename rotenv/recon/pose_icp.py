@@ -50,7 +50,8 @@ from rotenv.recon.base import ObjectRecon, ReconstructionFailed
 HYPOTHESIS_KINDS = ("icosahedral", "cube", "uniform", "stage1")
 _GROUP_SIZE = {"icosahedral": 60, "cube": 24, "stage1": 1}
 SCORING_RULES = ("fitness_coverage", "fitness_rmse")
-ICP_METHODS = ("point_to_plane", "point_to_point")
+ICP_METHODS = ("point_to_plane", "point_to_point", "symmetric", "generalized")
+_GICP_EPS = 1e-3
 
 
 @dataclass(frozen=True)
@@ -135,6 +136,11 @@ def _angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
 
 
+def _plane_covariances(normals: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) GICP covariances of surface points: unit spread in the tangent plane, eps along the normal."""
+    return np.eye(3) - (1.0 - _GICP_EPS) * normals[:, :, None] * normals[:, None, :]
+
+
 def _orthonormal(R: np.ndarray) -> np.ndarray:
     u, _, vt = np.linalg.svd(R)
     d = np.sign(np.linalg.det(u @ vt))
@@ -188,7 +194,9 @@ class IcpPoseStage:
         self._o3d = o3d
         reg = o3d.pipelines.registration
         self._estimation = {"point_to_plane": reg.TransformationEstimationPointToPlane(),
-                            "point_to_point": reg.TransformationEstimationPointToPoint()}
+                            "point_to_point": reg.TransformationEstimationPointToPoint(),
+                            "symmetric": reg.TransformationEstimationSymmetric(),
+                            "generalized": reg.TransformationEstimationForGeneralizedICP(_GICP_EPS)}
 
     # ------------------------------------------------------------------ helpers
     def _model(self, mesh: trimesh.Trimesh, s: float) -> _Model:
@@ -242,8 +250,12 @@ class IcpPoseStage:
         tp, tn = self._visible(model, R, t)
         tgt = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(tp))
         tgt.normals = o3d.utility.Vector3dVector(tn)
-        res = reg.registration_icp(src_pcd, tgt, radius, np.eye(4), self._estimation[method],
-                                   reg.ICPConvergenceCriteria(1e-7, 1e-7, iters))
+        crit = reg.ICPConvergenceCriteria(1e-7, 1e-7, iters)
+        if method == "generalized":
+            tgt.covariances = o3d.utility.Matrix3dVector(_plane_covariances(tn))
+            res = reg.registration_generalized_icp(src_pcd, tgt, radius, np.eye(4), self._estimation[method], crit)
+        else:
+            res = reg.registration_icp(src_pcd, tgt, radius, np.eye(4), self._estimation[method], crit)
         T = np.asarray(res.transformation)  # T @ segment ~ model; the model moves by T^-1
         A, b = T[:3, :3], T[:3, 3]
         return _orthonormal(A.T @ R), A.T @ (t - b)
@@ -297,10 +309,17 @@ class IcpPoseStage:
             return obs_all[np.sort(rng.choice(len(obs_all), n, replace=False))]
 
         o3d = self._o3d
-        coarse = pick(cfg.n_coarse_points)
         fine = pick(cfg.n_fine_points)
-        coarse_pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(coarse))
         fine_pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(fine))
+        if any(m in ("symmetric", "generalized") for m in cfg.methods):  # these need the segment's normals
+            fine_pcd.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(12))
+            fine_pcd.orient_normals_towards_camera_location(np.zeros(3))
+            fn = np.asarray(fine_pcd.normals)
+            fine_pcd.covariances = o3d.utility.Matrix3dVector(_plane_covariances(fn))
+        sub = (np.sort(rng.choice(len(fine), cfg.n_coarse_points, replace=False)) if len(fine) > cfg.n_coarse_points
+               else np.arange(len(fine)))
+        coarse = fine[sub]
+        coarse_pcd = fine_pcd.select_by_index(sub.tolist())
         fine_tree = cKDTree(fine)
         coarse_tree = cKDTree(coarse)
         c_obs = obs_all.mean(axis=0)
