@@ -102,6 +102,7 @@ def run_tasks(fn: Callable, tasks: Sequence, on_item: Callable[[Any, Any], None]
 def _run_process_pool(fn, tasks, on_item, workers, tick) -> None:
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
 
     ctx = mp.get_context("spawn")
     ticks = ctx.Queue()
@@ -130,7 +131,13 @@ def _run_process_pool(fn, tasks, on_item, workers, tick) -> None:
             drain()
             for fut in sorted(done, key=futures.get):  # deterministic order among those done together
                 i = futures[fut]
-                items = fut.result()  # re-raises the worker's exception
+                try:
+                    items = fut.result()  # re-raises the worker's exception
+                except BrokenProcessPool as e:
+                    raise RuntimeError(
+                        "a sweep worker process died (see its error above). With the 'spawn' start method the "
+                        "main script is imported again in each worker: start the sweep under "
+                        "`if __name__ == '__main__':`") from e
                 finished[i] = True
                 for item in items:
                     on_item(tasks[i], item)
@@ -138,7 +145,10 @@ def _run_process_pool(fn, tasks, on_item, workers, tick) -> None:
                     tick(len(items) - ticked[i])
         ok = True
     finally:
-        pool.shutdown(wait=ok, cancel_futures=True)
+        if not ok:  # an error or an interrupt: stop the workers now rather than after their episodes
+            for proc in list((getattr(pool, "_processes", None) or {}).values()):
+                proc.terminate()
+        pool.shutdown(wait=True, cancel_futures=True)
         ticks.close()
         ticks.join_thread()
 

@@ -13,8 +13,10 @@ Method (``run_search``), for an evaluation budget ``B``:
    clipped rotation is what gets evaluated, and CMA sees a penalty for the distance it was clipped. So the
    faces and corners of the box (where a failure that grows with the angle peaks) are reached exactly;
    ``cma.BoundTransform`` (``cma_boundary="transform"``) reaches them only asymptotically. When a run
-   stops (cma's own criteria, or ``cma_stall_generations`` generations that propose only rotations already
-   evaluated) it restarts from the next-best warm-start point not used yet, then from the best so far.
+   stops (cma's own criteria, ``cma_patience`` generations without improving its best, or
+   ``cma_stall_generations`` generations that propose only rotations already evaluated) CMA-ES restarts
+   from the next-best warm-start point that lies at least ``sigma0`` from the earlier starts and run bests
+   (the failure landscapes are rugged: objects leave the view, GAR switches hypotheses).
 3. **Baselines on the same env and scene, same budget**: uniform random search (seeded) and, with
    ``grid_baseline=True``, the best point of a regular grid (``grid_shape``: the grid with the most points
    <= B, endpoints included, ties broken by the smallest largest spacing).
@@ -33,9 +35,12 @@ Value of an evaluation (``evaluate``): metric ``"reward"`` is the env's reward (
 ``env.reward_from_info``); a scene term (``pen_rate_delta``, ``gar_pen_rate_delta``, ``abs_rel_delta``, ...)
 is taken as is. A term the pipeline does not compute (the MDE terms with ground-truth depth) raises
 ``InvalidConfigError`` at the first evaluation.
+
 A view where the metric is undefined (no valid object; for the scene terms, fewer than two, where the env
-reports NaN) has the value ``invalid_value`` (default 0): a view that loses every object is not counted as
-a failure of the reconstruction. ``n_valid`` is recorded with every evaluation.
+reports NaN), or with fewer than ``min_valid`` valid objects (default 1), has the value ``invalid_value``
+(default 0): a view that loses every object is not counted as a failure of the reconstruction. (With one
+valid object the value is that object's alone, so spikes are common; ``min_valid=2`` asks for more.)
+``n_valid`` is recorded with every evaluation.
 
 One env instance and one ``reset(seed=episode_seed)``: the action is the absolute rotation relative to the
 reference view and the view noise is keyed by the action, so evaluations are independent of their order.
@@ -84,10 +89,12 @@ class SearchConfig:
     cma_popsize: int | None = None        # None: cma's default (7 in 3-D)
     cma_boundary: str = "penalty"         # "penalty" (clip + penalty; bounds reachable) | "transform"
     cma_stall_generations: int = 2        # restart after this many generations with no new rotation
+    cma_patience: int = 3                 # restart after this many generations not improving the run (0: off)
     random_baseline: bool = True          # same-budget uniform random search
     grid_baseline: bool = False           # same-budget regular-grid best (``--best-grid``)
     landscape_grid: int = 7               # points per axis of each landscape slice (0: no slices)
     invalid_value: float = 0.0            # value of a view where the metric is undefined
+    min_valid: int = 1                    # fewer valid objects than this: the view counts invalid_value
 
     def __post_init__(self) -> None:
         if not isinstance(self.budget, (int, np.integer)) or isinstance(self.budget, bool) or self.budget < 2:
@@ -108,9 +115,13 @@ class SearchConfig:
             raise InvalidConfigError(f"cma_popsize must be None or an integer >= 2, got {self.cma_popsize!r}")
         if not (isinstance(self.cma_stall_generations, (int, np.integer)) and self.cma_stall_generations >= 1):
             raise InvalidConfigError(f"cma_stall_generations must be an integer >= 1, got {self.cma_stall_generations!r}")
+        if not (isinstance(self.cma_patience, (int, np.integer)) and self.cma_patience >= 0):
+            raise InvalidConfigError(f"cma_patience must be an integer >= 0, got {self.cma_patience!r}")
         if not (isinstance(self.landscape_grid, (int, np.integer)) and (self.landscape_grid == 0
                                                                          or self.landscape_grid >= 2)):
             raise InvalidConfigError(f"landscape_grid must be 0 (off) or an integer >= 2, got {self.landscape_grid!r}")
+        if not (isinstance(self.min_valid, (int, np.integer)) and self.min_valid >= 1):
+            raise InvalidConfigError(f"min_valid must be an integer >= 1, got {self.min_valid!r}")
         if not math.isfinite(float(self.invalid_value)):
             raise InvalidConfigError(f"invalid_value must be finite, got {self.invalid_value}")
         if not isinstance(self.env_kwargs, dict):
@@ -167,7 +178,8 @@ def _clip(env, angles_rad) -> np.ndarray:
     return np.clip(a, lo, hi) + 0.0  # -0.0 -> +0.0
 
 
-def metric_value(info: dict, reward: float, metric: str, invalid_value: float = 0.0) -> tuple[float, int]:
+def metric_value(info: dict, reward: float, metric: str, invalid_value: float = 0.0,
+                 min_valid: int = 1) -> tuple[float, int]:
     """(value, n_valid) of one step's ``info`` (and env ``reward``) for ``metric`` (see the module doc)."""
     if metric not in METRICS:
         raise UnknownNameError("metric", str(metric), METRICS)
@@ -186,24 +198,25 @@ def metric_value(info: dict, reward: float, metric: str, invalid_value: float = 
         v = float(x.mean()) if len(x) else float("nan")
     else:  # scene level
         v = float(info[metric])
-    if n_valid == 0 or not math.isfinite(v):
+    if n_valid < max(int(min_valid), 1) or not math.isfinite(v):
         v = float(invalid_value)
     return v, n_valid
 
 
-def _evaluate_full(env, angles_rad, metric: str, invalid_value: float) -> tuple[np.ndarray, float, int, dict]:
+def _evaluate_full(env, angles_rad, metric: str, invalid_value: float,
+                   min_valid: int = 1) -> tuple[np.ndarray, float, int, dict]:
     a = _clip(env, angles_rad)
     base = env.unwrapped  # the search steps one episode far past the registered TimeLimit
     _, reward, _, _, info = base.step(a)
-    value, n_valid = metric_value(info, reward, metric, invalid_value)
+    value, n_valid = metric_value(info, reward, metric, invalid_value, min_valid)
     extras = {m: metric_value(info, reward, m, np.nan)[0] for m in METRIC_COLUMNS if m in info}
     return a, value, n_valid, extras
 
 
-def evaluate(env, angles_rad, metric: str = "reward", invalid_value: float = 0.0) -> float:
+def evaluate(env, angles_rad, metric: str = "reward", invalid_value: float = 0.0, min_valid: int = 1) -> float:
     """The metric at the absolute rotation ``angles_rad`` (roll, pitch, yaw; clipped into the action bounds)
     of an env that has been reset. See the module doc for the value of a view with no valid object."""
-    return _evaluate_full(env, angles_rad, metric, invalid_value)[1]
+    return _evaluate_full(env, angles_rad, metric, invalid_value, min_valid)[1]
 
 
 # -- point sets ---------------------------------------------------------------------------------------
@@ -283,7 +296,8 @@ class _Recorder:
         if key in self.cache:
             value, n_valid, extras = self.cache[key]
         else:
-            a, value, n_valid, extras = _evaluate_full(self.env, a, self.cfg.metric, self.cfg.invalid_value)
+            a, value, n_valid, extras = _evaluate_full(self.env, a, self.cfg.metric, self.cfg.invalid_value,
+                                                        self.cfg.min_valid)
             self.cache[key] = (value, n_valid, extras)
         d = np.degrees(a)
         self.rows.append({"index": len(self.rows), "method": method, "method_index": self.counts[method],
@@ -302,25 +316,36 @@ class _Recorder:
         return pd.DataFrame(self.rows, columns=cols)
 
 
+def _next_start(rec: _Recorder, used: list[np.ndarray], centre, half, min_dist: float) -> np.ndarray:
+    """The best warm-start point not used yet and at least ``min_dist`` (normalised units) from every start
+    and run best so far; failing that the best unused one; failing that the best rotation so far."""
+    warm = sorted((r for r in rec.rows if r["method"] == "warm_start"), key=lambda r: (-r["value"], r["index"]))
+    pts = [(np.radians([r["roll_deg"], r["pitch_deg"], r["yaw_deg"]]) - centre) / half for r in warm]
+    unused = [u for u in pts if all(np.linalg.norm(u - v) > 1e-12 for v in used)]
+    for u in unused:
+        if all(np.linalg.norm(u - v) >= min_dist for v in used):
+            return u
+    if unused:
+        return unused[0]
+    best = max((r for r in rec.rows if r["method"] in SEARCH_METHODS), key=lambda r: (r["value"], -r["index"]))
+    return (np.radians([best["roll_deg"], best["pitch_deg"], best["yaw_deg"]]) - centre) / half
+
+
 def _cma_refine(rec: _Recorder, cfg: SearchConfig, lo: np.ndarray, hi: np.ndarray, n_evals: int) -> dict:
-    """CMA-ES (maximising) in normalised coordinates u = (a - centre) / half_range in [-1, 1]^3."""
+    """CMA-ES (maximising) in normalised coordinates u = (a - centre) / half_range in [-1, 1]^3, restarted
+    from the next-best distinct warm-start point when a run stops, stalls or stops improving."""
     import cma
 
     centre, half = (lo + hi) / 2, (hi - lo) / 2
-    warm = [r for r in rec.rows if r["method"] == "warm_start"]
-    order = sorted(warm, key=lambda r: (-r["value"], r["index"]))
-    starts = [np.radians([r["roll_deg"], r["pitch_deg"], r["yaw_deg"]]) for r in order]
+    sigma0 = 2.0 * float(cfg.cma_sigma0_frac)
     spent, restart, generations = 0, 0, 0
     handler = cma.BoundPenalty if cfg.cma_boundary == "penalty" else cma.BoundTransform
-    stop_reasons = []
+    used: list[np.ndarray] = []
+    runs = []
     max_generations = 50 * cfg.budget + 50  # a hard stop; never reached in practice
     while spent < n_evals and generations < max_generations:
-        if restart < len(starts):
-            x0 = starts[restart]
-        else:  # every warm-start point used: restart around the best rotation so far
-            best = max((r for r in rec.rows if r["method"] in SEARCH_METHODS), key=lambda r: (r["value"], -r["index"]))
-            x0 = np.radians([best["roll_deg"], best["pitch_deg"], best["yaw_deg"]])
-        u0 = np.clip((x0 - centre) / half, -1.0, 1.0)
+        u0 = np.clip(_next_start(rec, used, centre, half, sigma0), -1.0, 1.0)
+        used.append(u0)
         opts = {"bounds": [[-1.0] * 3, [1.0] * 3], "BoundaryHandler": handler, "verbose": -9,
                 "seed": int(np.random.SeedSequence([int(cfg.seed), 1, restart]).generate_state(1)[0] % (2**31 - 2)) + 1,
                 "maxfevals": 10 * n_evals + 100}
@@ -328,11 +353,14 @@ def _cma_refine(rec: _Recorder, cfg: SearchConfig, lo: np.ndarray, hi: np.ndarra
             opts["popsize"] = int(cfg.cma_popsize)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # cma warns when x0 lies on a bound
-            es = cma.CMAEvolutionStrategy(u0.tolist(), 2.0 * float(cfg.cma_sigma0_frac), opts)
-        stall = 0
-        while spent < n_evals and not es.stop() and generations < max_generations:
+            es = cma.CMAEvolutionStrategy(u0.tolist(), sigma0, opts)
+        stall, since_best, run_best, run_best_u, reason, run_spent = 0, 0, -np.inf, u0, "budget", 0
+        while spent < n_evals and generations < max_generations:
+            if es.stop():
+                reason = ",".join(sorted(es.stop()))
+                break
             U = es.ask()
-            fit, new_count = [], 0
+            fit, new_count, improved = [], 0, False
             for u in U:
                 if spent >= n_evals:
                     break
@@ -340,19 +368,28 @@ def _cma_refine(rec: _Recorder, cfg: SearchConfig, lo: np.ndarray, hi: np.ndarra
                 a = np.where(u >= 1.0, hi, np.where(u <= -1.0, lo, centre + u * half))
                 v, new = rec(a, "cma", restart=restart, generation=es.countiter)
                 spent += int(new)
+                run_spent += int(new)
                 new_count += int(new)
+                if v > run_best:
+                    run_best, run_best_u, improved = v, (a - centre) / half, True
                 fit.append(-v)  # cma minimises
             generations += 1
             if len(fit) < len(U):
                 break  # budget spent mid-generation
             es.tell(U, fit)
             stall = 0 if new_count else stall + 1
+            since_best = 0 if improved else since_best + 1
             if stall >= cfg.cma_stall_generations:
+                reason = "stall"
                 break
-        stop_reasons.append({k: (v if isinstance(v, (int, float, str)) else str(v)) for k, v in es.stop().items()}
-                            or ({"stall": stall} if stall else {"budget": True}))
+            if cfg.cma_patience and since_best >= cfg.cma_patience:
+                reason = "patience"
+                break
+        used.append(run_best_u)
+        runs.append({"start_deg": np.degrees(centre + u0 * half).round(4).tolist(), "best": float(run_best),
+                     "evaluations": run_spent, "generations_told": int(es.countiter), "stop": reason})
         restart += 1
-    return {"restarts": restart, "generations": generations, "stop": stop_reasons}
+    return {"restarts": restart, "generations": generations, "runs": runs}
 
 
 def _best(df: pd.DataFrame, methods) -> dict | None:
@@ -494,7 +531,7 @@ def run_search(cfg: SearchConfig, out_dir: str | Path | None = None, progress: b
         "cache_hits": rec.cache_hits, "cma": cma_info,
         "bounds_deg": {"low": np.degrees(lo).tolist(), "high": np.degrees(hi).tolist()},
         "scene": kw.get("scene", "tabletop"), "episode_seed": cfg.episode_seed, "seed": cfg.seed,
-        "invalid_value": cfg.invalid_value,
+        "invalid_value": cfg.invalid_value, "min_valid": cfg.min_valid,
         "config": json.loads(json.dumps(asdict(cfg), default=list)),
         "rotenv_version": rotenv.__version__,
     }

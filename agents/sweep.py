@@ -416,7 +416,8 @@ def _context(cfg: SweepConfig, scene: str, episode: int, seed: int, view: View) 
             "angle_deg": float(view.angle_deg), "roll_deg": r, "pitch_deg": p, "yaw_deg": y,
             "reconstructor": kw.get("reconstructor", "geometric"),
             "reconstructor_kwargs": json.dumps(kw.get("reconstructor_kwargs", {}) or {}, sort_keys=True),
-            "depth": kw.get("depth", "gt"), "gar": bool(kw.get("gar", True))}
+            "depth": kw.get("depth", "gt"), "gar": bool(kw.get("gar", True)),
+            "pose_stage": str(kw.get("pose_stage") or "")}
 
 
 def _key(scene, episode, axis, view) -> tuple[str, str, str, str]:

@@ -128,6 +128,24 @@ def cmd_replay(a: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_search(a: argparse.Namespace) -> int:
+    from rotenv.agents.search import SearchConfig, run_search
+
+    cfg = SearchConfig(budget=a.budget, metric=a.metric, seed=a.seed, episode_seed=a.episode_seed,
+                       warm_start_fraction=a.warm_start_fraction, landscape_grid=a.landscape_grid,
+                       min_valid=a.min_valid, grid_baseline=a.best_grid, env_kwargs=_env_kwargs(a))
+    res = run_search(cfg, a.out, progress=not a.quiet)
+    worst = json.loads((Path(a.out) / "worst.json").read_text())
+    print(f"\nrotenv search ({cfg.metric}, budget {cfg.budget}) wrote {a.out}/ worst.json, trace.parquet, landscape.png")
+    print(f"  worst rotation: roll {worst['roll_deg']:+.2f}, pitch {worst['pitch_deg']:+.2f}, yaw {worst['yaw_deg']:+.2f} deg"
+          f" -> {worst['value']:.3f}")
+    if worst.get("random_best_value") is not None:
+        print(f"  random search (same budget) best: {worst['random_best_value']:.3f}")
+    if worst.get("grid_best_value") is not None:
+        print(f"  grid (same budget) best: {worst['grid_best_value']:.3f}")
+    return 0
+
+
 def cmd_check(a: argparse.Namespace) -> int:
     from rotenv.protocol_check import check_protocol, format_protocol_report
 
@@ -187,6 +205,22 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--quiet", action="store_true")
     _add_pipeline_args(rp)
     rp.set_defaults(func=cmd_replay)
+
+    se = sub.add_parser("search", help="adversarial worst-angle search (Sobol warm start + CMA-ES, random-search "
+                        "baseline); worst.json, trace.parquet, landscape.png",
+                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    se.add_argument("--budget", type=int, default=60, help="env evaluations for the search (and for each baseline)")
+    se.add_argument("--metric", default="reward", help="reward, or an info term (e.g. gar_icp_c_deg, pen_rate_delta)")
+    se.add_argument("--seed", type=int, default=0, help="optimiser seed")
+    se.add_argument("--episode-seed", type=int, default=0, help="scene seed")
+    se.add_argument("--warm-start-fraction", type=float, default=0.35)
+    se.add_argument("--landscape-grid", type=int, default=7, help="grid per slice of landscape.png (0: no plot)")
+    se.add_argument("--min-valid", type=int, default=1, help="views with fewer valid objects score 0")
+    se.add_argument("--best-grid", action="store_true", help="also run a same-budget regular grid")
+    se.add_argument("--out", default="runs/search")
+    se.add_argument("--quiet", action="store_true")
+    _add_pipeline_args(se)
+    se.set_defaults(func=cmd_search)
 
     st = sub.add_parser("study", help="run the study's pipelines (one/two-stage, GAR, gt/sensor depth) and "
                         "write the study-style report", formatter_class=argparse.ArgumentDefaultsHelpFormatter)

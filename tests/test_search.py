@@ -97,7 +97,7 @@ def test_bad_metric_lists_allowed_names():
 
 
 @pytest.mark.parametrize("bad", [dict(budget=1), dict(warm_start_fraction=0.0), dict(cma_sigma0_frac=0.0),
-                                 dict(landscape_grid=1), dict(warm_start="lhs"), dict(env_kwargs={"x": object()})])
+                                 dict(landscape_grid=1), dict(min_valid=0), dict(warm_start="lhs"), dict(env_kwargs={"x": object()})])
 def test_bad_config_raises(bad):
     with pytest.raises(ValueError):
         SearchConfig(**bad)
@@ -112,6 +112,7 @@ def test_metric_value_aggregation():
     none = {"valid": np.zeros(3, bool), "icp_c_deg": np.full(3, np.nan), "pen_rate_delta": np.nan}
     assert metric_value(none, 0.0, "icp_c_deg") == (0.0, 0)
     assert metric_value(none, 0.0, "pen_rate_delta", invalid_value=-1.0) == (-1.0, 0)
+    assert metric_value(info, 7.0, "icp_c_deg", min_valid=3) == (0.0, 2)
 
 
 def test_evaluate_clips_and_matches_env_reward():
@@ -129,6 +130,9 @@ def test_evaluate_clips_and_matches_env_reward():
             evaluate(env, [np.nan, 0.0, 0.0])
         with pytest.raises(ValueError):
             evaluate(env, [0.0, 0.0])
+        if "abs_rel" not in info:  # an MDE term with ground-truth depth: not computed, said so
+            with pytest.raises(ValueError, match="abs_rel"):
+                evaluate(env, a, "abs_rel")
     finally:
         env.close()
 
