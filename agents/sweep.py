@@ -22,9 +22,11 @@ journalled. Config files: :meth:`SweepConfig.from_file` (TOML or YAML); see
 """
 from __future__ import annotations
 
+import csv
 import inspect
 import json
 import math
+import os
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -186,6 +188,9 @@ class SweepConfig:
             hint = " (max_rotation_deg is a top-level sweep setting)" if "max_rotation_deg" in unknown else ""
             raise InvalidConfigError(f"unknown env setting(s) {', '.join(map(repr, unknown))}{hint}; "
                                      f"allowed: {', '.join(sorted(allowed))}")
+        if kw.get("control", "camera") != "camera":
+            raise InvalidConfigError(f"a sweep drives the camera rotation: env control must be 'camera', got "
+                                     f"{kw['control']!r} (replay arm trajectories with `rotenv replay`)")
         if self.scenes is not None:
             scenes = tuple(str(s) for s in _seq(self.scenes, "scenes"))
             if not scenes:
@@ -337,7 +342,8 @@ class SweepConfig:
         d = self.to_dict()
         for k in RUN_FIELDS:
             d.pop(k, None)
-        d.pop("episodes", None), d.pop("seed", None)
+        for k in ("episodes", "seed"):  # as seeds
+            d.pop(k, None)
         d["seeds"] = list(self.seed_list)
         return d
 
@@ -491,17 +497,38 @@ class _Journal:
         if csv_size == 0:
             self.path.touch()
             return set()
-        # A records.csv without a journal (copied or hand-made): drop a half-written last line, keep the rest.
-        raw = self.csv_path.read_bytes()
-        if not raw.endswith(b"\n"):
-            with self.csv_path.open("r+b") as f:
-                f.truncate(raw.rfind(b"\n") + 1)
-        writer = RecordWriter(self.csv_path.parent, self.csv_path.stem)
-        missing = [c for c in KEY_COLUMNS if c not in (writer._columns or [])]
+        # A records.csv without a journal (copied, or from a run that lost it): keep the complete records
+        # but drop the last view's, which a kill may have left part-written (it is simply run again).
+        rows: list[list[str]] = []
+        with self.csv_path.open(newline="") as f:
+            try:
+                for r in csv.reader(f):
+                    rows.append(r)
+            except csv.Error:  # a torn quoted field at the end
+                pass
+        if not rows or not rows[0]:
+            self.csv_path.write_bytes(b"")
+            self.path.touch()
+            return set()
+        header, body = rows[0], rows[1:]
+        missing = [c for c in KEY_COLUMNS if c not in header]
         if missing:
             raise InvalidConfigError(f"{self.csv_path} has no column(s) {missing} (written by an older rotenv "
                                      f"sweep?); use another output folder")
-        done = writer.done_keys(KEY_COLUMNS)
+        idx = [header.index(c) for c in KEY_COLUMNS]
+        while body and len(body[-1]) != len(header):
+            body.pop()
+        if body:
+            last = [body[-1][i] for i in idx]
+            while body and [body[-1][i] for i in idx] == last:
+                body.pop()
+        tmp = self.csv_path.with_suffix(".csv.tmp")
+        with tmp.open("w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(header)
+            w.writerows(body)
+        os.replace(tmp, self.csv_path)
+        done = {_key(*(r[i] for i in idx)) for r in body}
         size = self.csv_path.stat().st_size
         with self.path.open("w") as f:
             for k in sorted(done):

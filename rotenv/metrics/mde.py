@@ -241,27 +241,30 @@ def normals_from_point_map(points: np.ndarray) -> np.ndarray:
     degenerate (zero-length) cross products. No depth-discontinuity test is made: a pixel on an occlusion
     edge with valid neighbours gets the normal of the bridging surface.
     """
-    P = np.asarray(points, dtype=np.float64)
+    P = np.asarray(points)
     if P.ndim != 3 or P.shape[2] != 3:
         raise ValueError(f"points must be an (H, W, 3) point map, got shape {P.shape}")
+    P = P.astype(np.float64, copy=False)  # component-wise maths: np.cross on (H, W, 3) is several times slower
     H, W, _ = P.shape
     out = np.full((H, W, 3), np.nan)
     if H < 3 or W < 3:
         return out
     valid = np.all(np.isfinite(P), axis=2) & (np.nan_to_num(P[..., 2], nan=0.0) > 0)
-    c = P[1:-1, 1:-1]
-    du = P[1:-1, 2:] - P[1:-1, :-2]
-    dv = P[2:, 1:-1] - P[:-2, 1:-1]
     ok = valid[1:-1, 1:-1] & valid[1:-1, 2:] & valid[1:-1, :-2] & valid[2:, 1:-1] & valid[:-2, 1:-1]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        n = np.cross(du, dv)
-        norm = np.linalg.norm(n, axis=2, keepdims=True)
-        n = n / norm
-        sign = np.where(np.sum(n * c, axis=2, keepdims=True) > 0, -1.0, 1.0)
-        n = n * sign
-    ok &= np.isfinite(norm[..., 0]) & (norm[..., 0] > 0)
-    n[~ok] = np.nan
-    out[1:-1, 1:-1] = n
+    du = [P[1:-1, 2:, k] - P[1:-1, :-2, k] for k in range(3)]
+    dv = [P[2:, 1:-1, k] - P[:-2, 1:-1, k] for k in range(3)]
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        nx = du[1] * dv[2] - du[2] * dv[1]
+        ny = du[2] * dv[0] - du[0] * dv[2]
+        nz = du[0] * dv[1] - du[1] * dv[0]
+        norm = np.sqrt(nx * nx + ny * ny + nz * nz)
+        facing = nx * P[1:-1, 1:-1, 0] + ny * P[1:-1, 1:-1, 1] + nz * P[1:-1, 1:-1, 2]
+        scale = np.where(facing > 0, -1.0, 1.0) / norm
+    ok &= np.isfinite(norm) & (norm > 0)
+    scale[~ok] = np.nan
+    out[1:-1, 1:-1, 0] = nx * scale
+    out[1:-1, 1:-1, 1] = ny * scale
+    out[1:-1, 1:-1, 2] = nz * scale
     return out
 
 
@@ -275,8 +278,8 @@ def normal_angle_error_deg(
     boolean ``mask`` (H, W), are skipped. Scale-invariant in the predicted map. This is our reading of the
     paper's "normal-based depth error". Returns NaN when no pixel is valid.
     """
-    a = np.asarray(points_pred, dtype=np.float64)
-    b = np.asarray(points_gt, dtype=np.float64)
+    a = np.asarray(points_pred)
+    b = np.asarray(points_gt)
     if a.shape != b.shape:
         raise ValueError(f"point maps differ in shape: {a.shape} vs {b.shape}")
     na, nb = normals_from_point_map(a), normals_from_point_map(b)
@@ -290,5 +293,5 @@ def normal_angle_error_deg(
         return float("nan")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        cos = np.clip(np.sum(na[valid] * nb[valid], axis=1), -1.0, 1.0)
+        cos = np.clip(np.sum(na[valid].astype(np.float64) * nb[valid], axis=1), -1.0, 1.0)
     return float(np.degrees(np.arccos(cos)).mean())

@@ -61,6 +61,9 @@ _GICP_EPS = 1e-3
 _W_POINT = 0.1      # weight of the point-to-point residuals in the coarse pass
 _DAMPING = 1e-6     # Levenberg damping of the coarse pass, x (number of correspondences)
 _MAX_GRID = 64      # voxels per axis at most (the cell grows beyond)
+_N_BACKWARD = 150   # model samples that look for overhang in the coarse pass
+_MIN_COS = 0.25     # samples seen more obliquely than this do not look for overhang
+_MAX_DENSE = 4000   # segment points kept for the coverage / overhang look-ups
 _VIS_EPS = 2e-3     # a ray may stop this much (x s) short of a sample that still counts as seen
 
 
@@ -71,12 +74,17 @@ class IcpPoseConfig:
 
     hypotheses: str = "icosahedral"          # one of HYPOTHESIS_KINDS
     n_hypotheses: int | None = None          # "uniform": how many (>= 1, the first is R_1); others: None or the set's size
-    top_k: int = 4                           # distinct hypotheses kept after the coarse pass
+    top_k: int = 3                           # distinct hypotheses kept after the coarse pass
+    screen_iterations: tuple[int, ...] = (2, 3)  # coarse screening rounds before the last coarse round
+    screen_keep: float = 0.34                # fraction of hypotheses kept after each screening round
+    spins: int = 12                          # turns about canonical z tried on the best coarse results (<= 1: none)
+    spin_candidates: int = 2                 # how many coarse results get them
     n_model_points: int = 800                # samples of the scaled canonical mesh
+    n_coarse_model_points: int = 400         # the first this many of them serve the coarse pass
     n_coarse_points: int = 100               # segment points of the coarse pass
-    n_fine_points: int = 600                 # segment points of the fine passes and the score
+    n_fine_points: int = 400                 # segment points of the fine passes and the score
     max_corr: tuple[float, ...] = (0.25, 0.08, 0.03)  # correspondence radius per pass (coarse first), x s
-    iterations: tuple[int, ...] = (15, 10, 10)        # ICP iterations per pass
+    iterations: tuple[int, ...] = (6, 6, 10)          # ICP iterations per pass (the coarse one: per round)
     methods: tuple[str, ...] = ("bidirectional", "point_to_plane")  # the fine passes' ICP_METHODS
     coarse_cell: float = 0.03                # voxel of the coarse pass's nearest-sample grid, x s
     coarse_score_radius: float = 0.06        # inlier radius of the coarse ranking, x s
@@ -105,11 +113,24 @@ class IcpPoseConfig:
         elif self.n_hypotheses is not None and self.n_hypotheses != _GROUP_SIZE[self.hypotheses]:
             bad("n_hypotheses", self.n_hypotheses,
                 f"None or {_GROUP_SIZE[self.hypotheses]} for hypotheses={self.hypotheses!r} (a fixed set)")
-        for name, lo in (("top_k", 1), ("n_model_points", 20), ("n_coarse_points", 10),
+        for name, lo in (("top_k", 1), ("spins", 0), ("spin_candidates", 0), ("n_model_points", 20), ("n_coarse_model_points", 20),
+                         ("n_coarse_points", 10),
                          ("n_fine_points", 10), ("min_points", 6)):
             v = getattr(self, name)
             if not (is_int(v) and v >= lo):
                 bad(name, v, f"an int >= {lo}")
+        if is_int(self.n_coarse_model_points) and is_int(self.n_model_points) and \
+                self.n_coarse_model_points > self.n_model_points:
+            bad("n_coarse_model_points", self.n_coarse_model_points, f"at most n_model_points ({self.n_model_points})")
+        try:
+            sc = tuple(self.screen_iterations)
+        except TypeError:
+            sc = None
+        if sc is None or not all(is_int(x) and x >= 1 for x in sc):
+            bad("screen_iterations", self.screen_iterations, "a sequence (possibly empty) of ints >= 1")
+        object.__setattr__(self, "screen_iterations", tuple(int(x) for x in sc))
+        if not (is_num(self.screen_keep) and 0 < self.screen_keep <= 1):
+            bad("screen_keep", self.screen_keep, "a fraction in (0, 1]")
         if not is_int(self.seed):
             bad("seed", self.seed, "an int")
         try:
@@ -178,6 +199,45 @@ def _exp_so3(w: np.ndarray) -> np.ndarray:
     a = np.where(small, 1.0, np.sin(ths) / ths)
     b = np.where(small, 0.5, (1.0 - np.cos(ths)) / ths**2)
     return np.eye(3) + a * K + b * (K @ K)
+
+
+def _nearest_grid(points: np.ndarray, margin: float, cell: float) -> tuple:
+    """Voxel grid over the box of ``points`` (n, 3) plus ``margin`` (metres): per voxel the index of a point
+    in the nearest occupied voxel (Euclidean distance transform), so a nearest-point look-up is one array
+    read, accurate to about a cell. Returns ``(lo, cell, dims, nearest)``."""
+    lo = points.min(axis=0) - margin
+    span = points.max(axis=0) + margin - lo
+    cell = max(cell, float(span.max()) / _MAX_GRID)
+    dims = np.maximum(np.ceil(span / cell).astype(int), 1)
+    vox = np.minimum(((points - lo) / cell).astype(int), dims - 1)
+    rep = np.full(int(np.prod(dims)), -1, dtype=np.int64)
+    rep[np.ravel_multi_index(vox.T, dims)] = np.arange(len(points))  # deterministic: the last point wins
+    ind = ndimage.distance_transform_edt((rep < 0).reshape(dims), return_distances=False, return_indices=True)
+    return lo, cell, dims, rep[np.ravel_multi_index(ind.reshape(3, -1), dims)]
+
+
+def _lookup(grid: tuple, x: list[np.ndarray]) -> np.ndarray:
+    """Indices of the nearest grid points for coordinates ``x = [x0, x1, x2]`` (arrays of one shape)."""
+    lo, cell, dims, nearest = grid
+    v = [np.clip((x[k] - lo[k]) * (1.0 / cell), 0, dims[k] - 1).astype(np.int64) for k in range(3)]
+    return nearest[(v[0] * dims[1] + v[1]) * dims[2] + v[2]]
+
+
+def _point_normal_eq(Q: np.ndarray, r: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Newton normal equations (H, 6, 6), (H, 6) of weighted point-to-point residuals
+    ``r + omega x q + v`` (``Q``, ``r`` (H, k, 3), ``w`` (H, k)), in closed form with batched 3x3 products."""
+    Qw = Q * w[..., None]
+    QQ = np.matmul(Qw.transpose(0, 2, 1), Q)          # sum w q q^T
+    QR = np.matmul(Qw.transpose(0, 2, 1), r)          # sum w q r^T
+    sq, sr, sw = Qw.sum(axis=1), (r * w[..., None]).sum(axis=1), w.sum(axis=1)
+    H = len(Q)
+    A = np.zeros((H, 6, 6))
+    A[:, :3, :3] = np.trace(QQ, axis1=1, axis2=2)[:, None, None] * np.eye(3) - QQ
+    S = _skew(sq)
+    A[:, :3, 3:], A[:, 3:, :3], A[:, 3:, 3:] = S, -S, sw[:, None, None] * np.eye(3)
+    b = np.concatenate([np.stack([QR[:, 1, 2] - QR[:, 2, 1], QR[:, 2, 0] - QR[:, 0, 2], QR[:, 0, 1] - QR[:, 1, 0]],
+                                 axis=1), sr], axis=1)
+    return A, b
 
 
 def _plane_covariances(normals: np.ndarray) -> np.ndarray:
@@ -279,59 +339,56 @@ class IcpPoseStage:
         return model
 
     def _grid(self, model: _Model, margin: float) -> tuple:
-        """Voxel grid over the model's box plus ``margin`` (metres): per voxel the index of a sample in the
-        nearest occupied voxel (Euclidean distance transform), so a lookup is one array read."""
+        """The coarse model samples' :func:`_nearest_grid` (cached per model)."""
         key = (self.config.coarse_cell, margin)
-        hit = model.grid.get(key)
-        if hit is not None:
-            return hit
-        P = model.points
-        lo = P.min(axis=0) - margin
-        span = P.max(axis=0) + margin - lo
-        cell = max(self.config.coarse_cell * model.s, float(span.max()) / _MAX_GRID)
-        dims = np.maximum(np.ceil(span / cell).astype(int), 1)
-        vox = np.minimum(((P - lo) / cell).astype(int), dims - 1)
-        flat = np.ravel_multi_index(vox.T, dims)
-        rep = np.full(int(np.prod(dims)), -1, dtype=np.int64)
-        rep[flat] = np.arange(len(P))  # deterministic: the last sample of a voxel represents it
-        empty = (rep < 0).reshape(dims)
-        ind = ndimage.distance_transform_edt(empty, return_distances=False, return_indices=True)
-        nearest = rep[np.ravel_multi_index(ind.reshape(3, -1), dims)]
-        out = (lo, cell, dims, nearest)
-        model.grid[key] = out
-        return out
+        if key not in model.grid:
+            model.grid[key] = _nearest_grid(model.points[:self.config.n_coarse_model_points], margin,
+                                            self.config.coarse_cell * model.s)
+        return model.grid[key]
 
-    def _visibility(self, model: _Model, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    def _visibility(self, model: _Model, R: np.ndarray, t: np.ndarray, n: int | None = None,
+                    split: bool = False):
         """(H, n) bool: sample j is seen by the camera at pose h, i.e. its normal faces the camera and the ray
-        from the camera centre to it meets the mesh no earlier than it (open3d ray casting; self-occlusion
-        by the object itself, not by other objects). ``R`` (H, 3, 3), ``t`` (H, 3)."""
+        from the camera centre to it meets the mesh no earlier than it (open3d ray casting, cast for the
+        facing samples only; self-occlusion by the object itself, not by other objects). ``R`` (H, 3, 3),
+        ``t`` (H, 3); the first ``n`` samples (default all). ``split=True`` returns ``(facing, unoccluded)``
+        instead, with back-facing samples counted unoccluded: the coarse pass re-tests facing every
+        iteration (cheap) and keeps the occlusion test of the round's start."""
         o3d = self._o3d
-        P = model.points
+        P, Nrm = model.points[:n], model.normals[:n]
         cam = -np.einsum("hji,hj->hi", R, t)                 # camera centres in the canonical frame
         d = P[None] - cam[:, None]                            # (H, n, 3)
-        facing = np.einsum("hnj,nj->hn", d, model.normals) < 0.0
-        L = np.linalg.norm(d, axis=2)
-        rays = np.concatenate([np.broadcast_to(cam[:, None], d.shape), d / L[..., None]], axis=2)
-        hit = model.scene.cast_rays(o3d.core.Tensor(rays.reshape(-1, 6).astype(np.float32)))["t_hit"].numpy()
-        seen = hit.reshape(L.shape) >= L - _VIS_EPS * model.s
-        vis = facing & seen
+        facing = np.einsum("hnj,nj->hn", d, Nrm) < 0.0
+        unocc = np.ones_like(facing)
+        hi, ni = np.nonzero(facing)
+        if len(hi):
+            dd = d[hi, ni]
+            L = np.linalg.norm(dd, axis=1)
+            rays = np.hstack([cam[hi], dd / L[:, None]]).astype(np.float32)
+            hit = model.scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+            unocc[hi, ni] = hit >= L - _VIS_EPS * model.s
+        if split:
+            return facing, unocc
+        vis = facing & unocc
         few = vis.sum(axis=1) < 3
         vis[few] = facing[few] if facing[few].sum() >= 3 else True  # degenerate views: fall back
         return vis
 
-    def _image_centroid(self, model: _Model, R: np.ndarray, t: np.ndarray) -> np.ndarray:
-        """(H, 3) canonical-frame centroid of the seen samples weighted by their pixel density, as the point
+    def _image_centroid(self, model: _Model, R: np.ndarray, t: np.ndarray, n: int | None = None) -> np.ndarray:
+        """(H, 3) canonical-frame centroid of the seen samples (and the (H, n) seen mask) weighted by their
+        pixel density, as the point
         map samples the surface: ``cos(incidence) / range^2`` (a surface seen head-on and close gets more
         pixels). Matching it to the segment's centroid gives a hypothesis its starting translation."""
-        vis = self._visibility(model, R, t)
+        P, Nrm = model.points[:n], model.normals[:n]
+        vis = self._visibility(model, R, t, n)
         cam = -np.einsum("hji,hj->hi", R, t)
-        d = model.points[None] - cam[:, None]
+        d = P[None] - cam[:, None]
         r2 = np.einsum("hnj,hnj->hn", d, d)
-        w = vis * np.maximum(-np.einsum("hnj,nj->hn", d, model.normals), 0.0) / (r2 * np.sqrt(r2))
+        w = vis * np.maximum(-np.einsum("hnj,nj->hn", d, Nrm), 0.0) / (r2 * np.sqrt(r2))
         w_sum = w.sum(axis=1, keepdims=True)
         flat = w_sum[:, 0] <= 0
-        w[flat], w_sum[flat] = 1.0, len(model.points)
-        return np.matmul(w, model.points) / w_sum
+        w[flat], w_sum[flat] = 1.0, len(P)
+        return np.matmul(w, P) / w_sum, vis
 
     def _visible(self, model: _Model, R: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Camera-frame points and normals of the samples seen at pose (R, t)."""
@@ -339,65 +396,78 @@ class IcpPoseStage:
         return model.points[vis] @ R.T + t, model.normals[vis] @ R.T
 
     # ------------------------------------------------------------------ passes
-    def _coarse(self, model: _Model, X: np.ndarray, R: np.ndarray, t: np.ndarray, radius: float,
+    def _coarse(self, model: _Model, X: np.ndarray, dense: np.ndarray, ogrid: tuple, overhang: float,
+                R: np.ndarray, t: np.ndarray, unocc: np.ndarray, radius: float,
                 iters: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Batched ICP of the segment ``X`` (n, 3) for all hypotheses ``R`` (H, 3, 3), ``t`` (H, 3); returns
-        the refined poses and the coarse score (H,). Written on (H, n) component arrays: numpy's batched
-        small-matrix routines cost more than the arithmetic here."""
-        lo, cell, dims, nearest = self._grid(model, radius)
-        P, N = model.points, model.normals
-        Px, Py, Pz = P.T
-        Nx, Ny, Nz = N.T
-        inv = 1.0 / cell
+        """Batched ICP of the segment for all hypotheses ``R`` (H, 3, 3), ``t`` (H, 3) at once; returns the
+        refined poses and the coarse score (H,).
+
+        A sample counts as seen when it faces the camera (tested every iteration) and ``unocc`` (H, m)
+        (:meth:`_visibility` with ``split``, from the round's start) allows it. Residuals, each iteration a
+        damped Gauss-Newton step: every point of ``X`` (n, 3) to its nearest seen sample (point-to-plane +
+        0.1 x point-to-point), and every seen sample of a fixed subset that lies farther than ``overhang``
+        (scaled by 1 / cos incidence) from all points of ``dense`` to its nearest one (point-to-point, as in
+        :meth:`_bidirectional`). Nearest neighbours come from voxel grids (:func:`_nearest_grid`; ``ogrid``
+        is the one of ``dense``), accurate to about a cell."""
+        cfg = self.config
+        mgrid = self._grid(model, radius)
+        P, N = model.points[:cfg.n_coarse_model_points], model.normals[:cfg.n_coarse_model_points]
+        m = len(P)
+        sub = np.arange(0, m, max(1, m // _N_BACKWARD))      # the samples that check for overhang
+        Ps, Ns = P[sub], N[sub]
+        Pn, PsNs, Ps2 = np.einsum("ij,ij->i", P, N), np.einsum("ij,ij->i", Ps, Ns), np.einsum("ij,ij->i", Ps, Ps)
         r2max = radius * radius
-        X0, X1, X2 = X.T
-        H, m = len(R), len(P)
-        eye3 = np.eye(3)
-        rows = np.arange(H)[:, None] * m
+        rows = np.arange(len(R))[:, None] * m
+        unocc_sub = unocc[:, sub]
+        unocc = unocc.ravel()
         for it in range(iters + 1):
-            if it in (0, iters // 2):  # the seen samples of each hypothesis, refreshed half-way
-                seen = self._visibility(model, R, t).ravel()
-            D0, D1, D2 = X0 - t[:, 0:1], X1 - t[:, 1:2], X2 - t[:, 2:3]
-            Q = [D0 * R[:, 0, k:k + 1] + D1 * R[:, 1, k:k + 1] + D2 * R[:, 2, k:k + 1] for k in range(3)]
-            v = [np.clip((Q[k] - lo[k]) * inv, 0, dims[k] - 1).astype(np.int64) for k in range(3)]
-            j = nearest[(v[0] * dims[1] + v[1]) * dims[2] + v[2]]
-            n0, n1, n2 = Nx[j], Ny[j], Nz[j]
-            r0, r1, r2 = Q[0] - Px[j], Q[1] - Py[j], Q[2] - Pz[j]
-            d2 = r0 * r0 + r1 * r1 + r2 * r2
-            w = ((d2 < r2max) & seen[rows + j]).astype(np.float64)
-            rpl = r0 * n0 + r1 * n1 + r2 * n2
+            cam = -np.einsum("hji,hj->hi", R, t)  # camera centres, canonical frame
+            # forward: segment points in the canonical frame, (x - t) R, to their nearest seen samples
+            Q = np.matmul(X[None] - t[:, None], R)
+            j = _lookup(mgrid, [Q[..., 0], Q[..., 1], Q[..., 2]])
+            p, nrm = P[j], N[j]
+            r = Q - p
+            d2 = np.einsum("hnk,hnk->hn", r, r)
+            facing = Pn[j] < np.einsum("hnk,hk->hn", nrm, cam)   # n . (p - cam) < 0
+            w = ((d2 < r2max) & facing & unocc[rows + j]).astype(np.float64)
+            rpl = np.einsum("hnk,hnk->hn", r, nrm)
+            # backward: subset samples seen at a fair angle, in the camera frame, to their nearest segment
+            # points; the overhang test is scaled by the point map's expected spacing (~ 1 / cos incidence)
+            ncam = PsNs[None] - cam @ Ns.T                       # n . (p - cam)
+            cos = -ncam / np.sqrt(np.maximum(Ps2[None] - 2.0 * cam @ Ps.T + np.einsum("hk,hk->h", cam, cam)[:, None],
+                                             1e-18))
+            C = np.matmul(Ps[None], R.transpose(0, 2, 1)) + t[:, None]
+            i = _lookup(ogrid, [C[..., 0], C[..., 1], C[..., 2]])
+            xb = dense[i]
+            g2 = np.einsum("hnk,hnk->hn", xb - C, xb - C)
             if it == iters:
                 break
-            # point-to-plane: residual rpl, Jacobian (q x n, n) w.r.t. (omega, v) of q' = q + omega x q + v
-            J = np.stack([Q[1] * n2 - Q[2] * n1, Q[2] * n0 - Q[0] * n2, Q[0] * n1 - Q[1] * n0, n0, n1, n2], axis=1)
-            Jw = J * w[:, None, :]
-            A = np.matmul(Jw, J.transpose(0, 2, 1))
-            b = np.einsum("hkn,hn->hk", Jw, rpl)
-            # point-to-point: residual r + omega x q + v, normal equations in closed form
-            Qm = np.stack(Q, axis=1)                                   # (H, 3, n)
-            Qw = Qm * w[:, None, :]
-            sw, sq = w.sum(axis=1), Qw.sum(axis=2)
-            App = np.zeros((H, 6, 6))
-            App[:, :3, :3] = np.einsum("hkn,hkn->h", Qw, Qm)[:, None, None] * eye3 - np.matmul(Qw, Qm.transpose(0, 2, 1))
-            S = _skew(sq)
-            App[:, :3, 3:], App[:, 3:, :3], App[:, 3:, 3:] = S, -S, sw[:, None, None] * eye3
-            rw0, rw1, rw2 = r0 * w, r1 * w, r2 * w
-            bpp = np.stack([(Q[1] * rw2 - Q[2] * rw1).sum(axis=1), (Q[2] * rw0 - Q[0] * rw2).sum(axis=1),
-                            (Q[0] * rw1 - Q[1] * rw0).sum(axis=1), rw0.sum(axis=1), rw1.sum(axis=1),
-                            rw2.sum(axis=1)], axis=1)
-            A = A + _W_POINT * App + (_DAMPING * np.maximum(sw, 1.0))[:, None, None] * np.eye(6)
-            x = -np.linalg.solve(A, (b + _W_POINT * bpp)[..., None])[..., 0]
+            thr2 = (overhang / np.maximum(cos, _MIN_COS)) ** 2
+            wb = (unocc_sub & (cos > _MIN_COS) & (g2 > thr2) & (g2 < r2max)).astype(np.float64)
+            # point-to-plane rows (q x n, n) . (omega, v) + rpl for q' = q + omega x q + v
+            J = np.concatenate([np.cross(Q, nrm), nrm], axis=2)
+            Jw = J * w[..., None]
+            A = np.matmul(Jw.transpose(0, 2, 1), J)
+            b = np.einsum("hnk,hn->hk", Jw, rpl)
+            A2, b2 = _point_normal_eq(Q, r, _W_POINT * w)
+            qb = np.matmul(xb - t[:, None], R)
+            A3, b3 = _point_normal_eq(qb, qb - Ps[None], wb)
+            A = A + A2 + A3 + (_DAMPING * np.maximum(w.sum(axis=1), 1.0))[:, None, None] * np.eye(6)
+            x = -np.linalg.solve(A, (b + b2 + b3)[..., None])[..., 0]
             R = np.matmul(R, _exp_so3(x[:, :3]).transpose(0, 2, 1))   # q' = A q + v  =>  R' = R A^T
             t = t - np.einsum("hij,hj->hi", R, x[:, 3:])               #                 t' = t - R' v
-        tau = self.config.coarse_score_radius * model.s
+        tau = cfg.coarse_score_radius * model.s
         inl = w * (d2 < tau * tau)
         mean_res = (inl * np.abs(rpl)).sum(axis=1) / np.maximum(inl.sum(axis=1), 1.0)
-        return R, t, inl.mean(axis=1) - mean_res / tau
+        seen_sub = unocc_sub & (cos > 0.0)
+        cover = (seen_sub & (g2 < tau * tau)).sum(axis=1) / np.maximum(seen_sub.sum(axis=1), 1)
+        return R, t, inl.mean(axis=1) + cover - mean_res / tau
 
-    def _fine(self, method: str, src_pcd, obs: np.ndarray, obs_tree: cKDTree, model: _Model, R: np.ndarray,
-              t: np.ndarray, radius: float, iters: int) -> tuple[np.ndarray, np.ndarray]:
+    def _fine(self, method: str, src_pcd, obs: np.ndarray, dense: np.ndarray, dense_tree: cKDTree,
+              overhang: float, model: _Model, R: np.ndarray, t: np.ndarray, radius: float,
+              iters: int) -> tuple[np.ndarray, np.ndarray]:
         if method == "bidirectional":
-            return self._bidirectional(obs, obs_tree, model, R, t, radius, iters)
+            return self._bidirectional(obs, dense, dense_tree, overhang, model, R, t, radius, iters)
         o3d = self._o3d
         reg = o3d.pipelines.registration
         tp, tn = self._visible(model, R, t)
@@ -413,8 +483,9 @@ class IcpPoseStage:
         A, b = T[:3, :3], T[:3, 3]
         return _orthonormal(A.T @ R), A.T @ (t - b)
 
-    def _bidirectional(self, obs: np.ndarray, obs_tree: cKDTree, model: _Model, R: np.ndarray, t: np.ndarray,
-                       radius: float, iters: int) -> tuple[np.ndarray, np.ndarray]:
+    def _bidirectional(self, obs: np.ndarray, dense: np.ndarray, dense_tree: cKDTree, overhang: float,
+                       model: _Model, R: np.ndarray, t: np.ndarray, radius: float,
+                       iters: int) -> tuple[np.ndarray, np.ndarray]:
         """ICP with correspondences both ways: each segment point to its nearest seen sample (point-to-plane
         plus 0.1 x point-to-point) and each seen sample to its nearest segment point (point-to-point). The
         second set pulls back a model that overhangs the segment, which the first cannot see on flat views
@@ -422,18 +493,18 @@ class IcpPoseStage:
         vis = self._visibility(model, R[None], t[None])[0]
         M, Nm = model.points[vis], model.normals[vis]
         tree = cKDTree(M)
+        dv = M + R.T @ t  # sample minus camera centre, canonical frame
+        cos = -np.einsum("ij,ij->i", dv, Nm) / np.linalg.norm(dv, axis=1)
+        thr = np.where(cos > _MIN_COS, overhang / np.maximum(cos, _MIN_COS), np.inf)  # as in _coarse
         eye3 = np.eye(3)
-        # a seen sample farther than this from every segment point lies outside the segment (the segment's
-        # own point spacing sets it): only those pull, so the samples over the segment add no stiffness
-        overhang = 2.0 * float(np.median(obs_tree.query(obs, k=2)[0][:, 1]))
         for _ in range(iters):
             Q = (obs - t) @ R                                   # segment, canonical frame
             d, j = tree.query(Q, distance_upper_bound=radius)
             f = np.isfinite(d)
             qf, pf, nf = Q[f], M[j[f]], Nm[j[f]]
-            d, k = obs_tree.query(M @ R.T + t, distance_upper_bound=radius)
-            g = np.isfinite(d) & (d > overhang)
-            qb, pb = Q[k[g]], M[g]
+            d, k = dense_tree.query(M @ R.T + t, distance_upper_bound=radius)
+            g = np.isfinite(d) & (d > thr)
+            qb, pb = (dense[k[g]] - t) @ R, M[g]
             if len(qf) + len(qb) < 6:
                 break
             rpl = np.einsum("ij,ij->i", qf - pf, nf)
@@ -454,8 +525,9 @@ class IcpPoseStage:
             t = t - R @ x[3:]
         return _orthonormal(R), t
 
-    def score(self, model: _Model, cand: _Candidate, obs: np.ndarray, obs_tree: cKDTree) -> _Candidate:
-        """Fill in ``cand``'s fitness, coverage, rmse and score (module docstring, step 6)."""
+    def score(self, model: _Model, cand: _Candidate, obs: np.ndarray, dense_tree: cKDTree) -> _Candidate:
+        """Fill in ``cand``'s fitness, coverage, rmse and score (module docstring, step 6): fitness and rmse
+        from the segment points ``obs``, coverage against ``dense_tree`` (a tree of all of them)."""
         cfg = self.config
         tau = cfg.score_radius * model.s
         o3d = self._o3d
@@ -470,12 +542,24 @@ class IcpPoseStage:
         cand.fitness = float(inl.mean())
         cand.rmse = float(np.sqrt(np.mean(d[inl] ** 2))) if inl.any() else tau
         vis, _ = self._visible(model, cand.R, cand.t)
-        d_mod, _ = obs_tree.query(vis, distance_upper_bound=tau)
+        d_mod, _ = dense_tree.query(vis, distance_upper_bound=tau)
         cand.coverage = float(np.isfinite(d_mod).mean())
         cand.score = cand.fitness - cand.rmse / tau
         if cfg.scoring == "fitness_coverage":
             cand.score += cand.coverage
         return cand
+
+    def _distinct(self, R: np.ndarray, t: np.ndarray, score: np.ndarray, k: int, s: float) -> list[int]:
+        """Indices of the ``k`` best-scoring poses, skipping any within ``dedupe_deg`` and ``0.1 s`` of one
+        already taken."""
+        out: list[int] = []
+        for h in np.argsort(-score, kind="stable"):
+            if all(_angle_deg(R[h], R[i]) > self.config.dedupe_deg or np.linalg.norm(t[h] - t[i]) > 0.1 * s
+                   for i in out):
+                out.append(int(h))
+                if len(out) == k:
+                    break
+        return out
 
     # ------------------------------------------------------------------ API
     def refine(self, recon: ObjectRecon, observed_points: np.ndarray, K: np.ndarray | None = None) -> ObjectRecon:
@@ -502,22 +586,47 @@ class IcpPoseStage:
         coarse = fine if len(fine) <= cfg.n_coarse_points else \
             fine[np.sort(rng.choice(len(fine), cfg.n_coarse_points, replace=False))]
 
-        # hypotheses, translation from the visible centroid
+        # hypotheses, translation from the seen samples' centroid
         R = np.matmul(R1[None], self._G)
         c_obs = obs_all.mean(axis=0)
         t = c_obs - R @ model.points.mean(axis=0)
-        for _ in range(2):  # the centroid moves the camera relative to the model: once more with the new t
-            t = c_obs - np.einsum("hij,hj->hi", R, self._image_centroid(model, R, t))
+        nc = cfg.n_coarse_model_points
+        centroid, _ = self._image_centroid(model, R, t, nc)
+        t = c_obs - np.einsum("hij,hj->hi", R, centroid)
 
-        # coarse pass, all hypotheses; keep the best top_k distinct ones
-        R, t, coarse_score = self._coarse(model, coarse, R, t, cfg.max_corr[0] * s, cfg.iterations[0])
-        kept: list[_Candidate] = []
-        for h in np.argsort(-coarse_score, kind="stable"):
-            Rh = _orthonormal(R[h])
-            if all(_angle_deg(Rh, k.R) > cfg.dedupe_deg or np.linalg.norm(t[h] - k.t) > 0.1 * s for k in kept):
-                kept.append(_Candidate(Rh, t[h].copy(), coarse_score=float(coarse_score[h])))
-                if len(kept) == cfg.top_k:
-                    break
+        # coarse pass, successive halving: every round refines the hypotheses left, then the worse half goes
+        dense = obs_all if len(obs_all) <= _MAX_DENSE else \
+            obs_all[np.sort(rng.choice(len(obs_all), _MAX_DENSE, replace=False))]
+        dense_tree = cKDTree(dense)  # every segment point (capped): coverage and overhang need the density
+        # a seen sample farther than this from every segment point overhangs the segment
+        overhang = 2.0 * float(np.median(dense_tree.query(fine, k=2)[0][:, 1]))
+        radius = cfg.max_corr[0] * s
+        ogrid = _nearest_grid(dense, radius, cfg.coarse_cell * s)
+        rounds = cfg.screen_iterations + (cfg.iterations[0],)
+        for rnd, iters in enumerate(rounds):
+            _, unocc = self._visibility(model, R, t, nc, split=True)
+            R, t, coarse_score = self._coarse(model, coarse, dense, ogrid, max(overhang, cfg.coarse_cell * s), R, t,
+                                              unocc, radius, iters)
+            if rnd < len(rounds) - 1:
+                n_keep = max(2 * cfg.top_k, int(math.ceil(cfg.screen_keep * len(R))))
+                keep = np.sort(np.argsort(-coarse_score, kind="stable")[:n_keep])
+                R, t = R[keep], t[keep]
+        if cfg.spins > 1 and cfg.spin_candidates > 0:
+            # spin the best few about their canonical z: a shape that is nearly a solid of revolution (a
+            # mug and its handle) fits its body at any spin, and ICP cannot turn it onto a small feature
+            best = self._distinct(R, t, coarse_score, cfg.spin_candidates, s)
+            ang = 2.0 * np.pi * np.arange(1, cfg.spins) / cfg.spins
+            Rz = Rotation.from_euler("z", ang[:, None]).as_matrix()
+            Rs = np.concatenate([np.matmul(R[h][None], Rz) for h in best])
+            ts = np.repeat(t[best], len(ang), axis=0)
+            centroid, _ = self._image_centroid(model, Rs, ts, nc)
+            ts = c_obs - np.einsum("hij,hj->hi", Rs, centroid)
+            _, unocc = self._visibility(model, Rs, ts, nc, split=True)
+            Rs, ts, sc = self._coarse(model, coarse, dense, ogrid, max(overhang, cfg.coarse_cell * s), Rs, ts,
+                                      unocc, radius, cfg.iterations[0])
+            R, t, coarse_score = np.concatenate([R, Rs]), np.concatenate([t, ts]), np.concatenate([coarse_score, sc])
+        kept = [_Candidate(_orthonormal(R[h]), t[h].copy(), coarse_score=float(coarse_score[h]))
+                for h in self._distinct(R, t, coarse_score, cfg.top_k, s)]
 
         # fine passes on the survivors
         o3d = self._o3d
@@ -526,13 +635,12 @@ class IcpPoseStage:
             fine_pcd.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(12))
             fine_pcd.orient_normals_towards_camera_location(np.zeros(3))
             fine_pcd.covariances = o3d.utility.Matrix3dVector(_plane_covariances(np.asarray(fine_pcd.normals)))
-        fine_tree = cKDTree(fine)
         for c in kept:
-            self.score(model, c, fine, fine_tree)
+            self.score(model, c, fine, dense_tree)
             for j in range(1, len(cfg.max_corr)):
-                Rj, tj = self._fine(cfg.methods[j - 1], fine_pcd, fine, fine_tree, model, c.R, c.t,
+                Rj, tj = self._fine(cfg.methods[j - 1], fine_pcd, fine, dense, dense_tree, overhang, model, c.R, c.t,
                                     cfg.max_corr[j] * s, cfg.iterations[j])
-                new = self.score(model, _Candidate(Rj, tj), fine, fine_tree)
+                new = self.score(model, _Candidate(Rj, tj), fine, dense_tree)
                 if new.score >= c.score:  # a pass that makes the fit worse (a degenerate flat view) is undone
                     c.R, c.t, c.score, c.fitness, c.coverage, c.rmse = Rj, tj, new.score, new.fitness, new.coverage, new.rmse
             c.prior_deg = _angle_deg(c.R, R1)

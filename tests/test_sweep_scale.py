@@ -1,0 +1,298 @@
+"""Sweeps at scale: config files, resume after an interruption or a kill, parallel workers and Ray give the
+serial run's records, and Gymnasium's async vector env works on the env."""
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pandas as pd
+import pytest
+
+import rotenv
+from rotenv.agents.sweep import KEY_COLUMNS, TIMING_COLUMNS, SweepConfig, run_sweep, view_label
+from rotenv.errors import InvalidConfigError
+
+REPO = Path(__file__).resolve().parent.parent
+SMALL_ENV = dict(width=320, height=240, num_objects=4, reconstructor="prior_bias",
+                 reconstructor_kwargs={"alpha": 0.5}, gar=False)
+# 2 episodes x (7 roll + 5 pitch + 5 yaw + 4 grid) views = 42 views
+BASE = SweepConfig(step_deg=10.0, episodes=2, env_kwargs=SMALL_ENV, grid=({"roll": [-10, 10], "pitch": [-10, 10]},))
+N_VIEWS = 2 * (7 + 5 + 5 + 4)
+
+
+def _records(out: Path) -> pd.DataFrame:
+    return pd.read_parquet(out / "records.parquet")
+
+
+def assert_same_records(a: pd.DataFrame, b: pd.DataFrame) -> None:
+    drop = [c for c in TIMING_COLUMNS if c in a]
+    pd.testing.assert_frame_equal(a.drop(columns=drop), b.drop(columns=drop), check_exact=True)
+
+
+def assert_no_duplicates(out: Path, df: pd.DataFrame) -> None:
+    keys = list(KEY_COLUMNS) + ["object"]
+    assert not df.duplicated(keys).any()
+    csv = pd.read_csv(out / "records.csv", keep_default_na=False)
+    assert len(csv) == len(df) and not csv.duplicated(keys).any()
+
+
+@pytest.fixture(scope="module")
+def serial_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("serial")
+    run_sweep(BASE, out, progress=False)
+    df = _records(out)
+    assert df[list(KEY_COLUMNS)].drop_duplicates().shape[0] == N_VIEWS
+    return out, df
+
+
+# ----------------------------------------------------------------------------------------- config files
+def test_example_config_file_loads_and_plans():
+    cfg = SweepConfig.from_file(REPO / "docs" / "sweep_config_example.toml")
+    assert cfg.scene_list == ("tabletop",) and cfg.seed_list == (0, 1, 2, 3) and cfg.workers == 2
+    views = cfg.views()
+    labels = [v.label for v in views if v.axis == "grid"]
+    assert len(labels) == len(set(labels))  # repeated grid views run once
+    assert "roll=+10,pitch=-5,yaw=+0" in labels and "roll=-30,pitch=+20,yaw=+0" in labels
+    plan = cfg.plan()
+    keys = [(s, e, v.axis, v.label) for s, e, _, v in plan]
+    assert len(keys) == len(set(keys)) == 4 * len(views)
+
+
+def test_config_round_trip_toml_yaml_json(tmp_path):
+    toml = tmp_path / "sweep.toml"
+    toml.write_text('scenes = ["tabletop"]\nseeds = [3, 5]\naxes = ["roll"]\nstep_deg = 15\n'
+                    'workers = 2\n[env]\nwidth = 320\nheight = 240\ngar = false\n'
+                    '[[grid]]\nroll = [-10, 10]\npitch = [5]\n[[grid]]\nviews = [[1, 2, 3]]\n')
+    cfg = SweepConfig.from_file(toml)
+    assert cfg.axes == ("roll",) and cfg.step_deg == 15.0 and cfg.seed_list == (3, 5)
+    assert cfg.env_kwargs == {"width": 320, "height": 240, "gar": False}
+    assert cfg.resolved_executor == "process"
+    assert [v.label for v in cfg.views()] == ["roll=-30,pitch=+0,yaw=+0", "roll=-15,pitch=+0,yaw=+0",
+                                              "roll=+0,pitch=+0,yaw=+0", "roll=+15,pitch=+0,yaw=+0",
+                                              "roll=+30,pitch=+0,yaw=+0", "roll=-10,pitch=+5,yaw=+0",
+                                              "roll=+10,pitch=+5,yaw=+0", "roll=+1,pitch=+2,yaw=+3"]
+    grid = [v for v in cfg.views() if v.axis == "grid"]
+    assert grid[-1].angle_deg > 3.0 and all(v.angle_deg > 0 for v in grid)
+    # JSON (what config.json holds) round trip
+    js = tmp_path / "sweep.json"
+    js.write_text(json.dumps(cfg.to_dict()))
+    again = SweepConfig.from_file(js)
+    assert again.identity() == cfg.identity() and again.workers == 2
+    # overrides (what CLI flags do on top of a file): top-level replaced, env merged
+    ov = SweepConfig.from_file(toml, overrides={"seeds": [7], "env": {"width": 160}})
+    assert ov.seed_list == (7,) and ov.env_kwargs["width"] == 160 and ov.env_kwargs["height"] == 240
+    # how it runs is not part of what it computes
+    assert dataclasses.replace(cfg, workers=1, executor="ray").identity() == cfg.identity()
+    yml = tmp_path / "sweep.yaml"
+    yml.write_text("seeds: [3, 5]\naxes: [roll]\nstep_deg: 15\nscenes: [tabletop]\nworkers: 2\n"
+                   "env: {width: 320, height: 240, gar: false}\n"
+                   "grid:\n  - {roll: [-10, 10], pitch: [5]}\n  - {views: [[1, 2, 3]]}\n")
+    try:
+        import yaml  # noqa: F401
+    except ImportError:
+        with pytest.raises(InvalidConfigError, match="pip install pyyaml"):
+            SweepConfig.from_file(yml)
+    else:
+        assert SweepConfig.from_file(yml).identity() == cfg.identity()
+
+
+def test_yaml_without_pyyaml_is_a_clear_error(tmp_path, monkeypatch):
+    yml = tmp_path / "s.yml"
+    yml.write_text("axes: [roll]\n")
+    monkeypatch.setitem(sys.modules, "yaml", None)  # import yaml -> ImportError
+    with pytest.raises(InvalidConfigError, match="pyyaml"):
+        SweepConfig.from_file(yml)
+
+
+@pytest.mark.parametrize("text, needle", [
+    ('axis = ["roll"]\n', "unknown key(s) 'axis'"),
+    ('reconstructor = "oracle"\n', "[env] table"),
+    ('[env]\nwidht = 320\n', "unknown env setting(s) 'widht'"),
+    ('[env]\nscene = "tabletop"\n', "scenes = [...]"),
+    ('[[grid]]\nrol = [10]\n', "grid[0]: unknown key(s) 'rol'"),
+    ('[[grid]]\nroll = [45]\n', "outside max_rotation_deg"),
+    ('[[grid]]\nviews = [[1, 2]]\n', "[roll, pitch, yaw]"),
+    ('[[grid]]\nstep_deg = 5\n', "needs axes"),
+    ('axes = []\n', "nothing to sweep"),
+    ('seeds = [1, 1]\n', "duplicates"),
+    ('seeds = [1, 2]\nepisodes = 3\n', "episodes=3"),
+    ('step_deg = "5"\n', "expected a finite number"),
+    ('executor = "dask"\n', "known executors"),
+    ('workers = 0\n', "workers must be >= 1"),
+    ('axes = ["roll", "spin"]\n', "each must be one of"),
+    ('scenes = "tabletop"\n', "expected a list"),
+    ('step_deg = = 3\n', "not valid TOML"),
+])
+def test_bad_config_files_name_the_problem(tmp_path, text, needle):
+    f = tmp_path / "bad.toml"
+    f.write_text(text)
+    with pytest.raises(InvalidConfigError) as e:
+        SweepConfig.from_file(f)
+    msg = str(e.value)
+    assert needle in msg and str(f) in msg
+    if "unknown key" in needle and "grid" not in needle:
+        assert "allowed:" in msg and "seeds" in msg and "grid" in msg
+
+
+def test_other_config_errors(tmp_path):
+    with pytest.raises(FileNotFoundError):
+        SweepConfig.from_file(tmp_path / "missing.toml")
+    (tmp_path / "c.ini").write_text("")
+    with pytest.raises(InvalidConfigError, match=".toml, .yaml"):
+        SweepConfig.from_file(tmp_path / "c.ini")
+    with pytest.raises(InvalidConfigError, match="disagrees"):
+        SweepConfig(scenes=("a", "b"), env_kwargs={"scene": "a"})
+    with pytest.raises(InvalidConfigError, match="control"):
+        SweepConfig(env_kwargs={"control": "joints"})
+    assert view_label((-0.0, 2.5, 10.000000001)) == "roll=+0,pitch=+2.5,yaw=+10"
+
+
+def test_config_change_is_refused_but_workers_may_change(tmp_path):
+    cfg = SweepConfig(axes=("roll",), step_deg=30.0, episodes=1, env_kwargs=SMALL_ENV)
+    out = tmp_path / "run"
+    run_sweep(cfg, out, progress=False, max_views=1)
+    with pytest.raises(InvalidConfigError, match="different configuration"):
+        run_sweep(dataclasses.replace(cfg, step_deg=15.0), out, progress=False)
+    run_sweep(dataclasses.replace(cfg, executor="serial", workers=3), out, progress=False)  # resumes
+    assert len(_records(out)) == 4 * 3
+
+
+# ------------------------------------------------------------------------------------------------ resume
+def test_resume_after_stop_and_torn_last_line_equals_uninterrupted(serial_run, tmp_path):
+    ref_out, ref = serial_run
+    out = tmp_path / "stopped"
+    run_sweep(BASE, out, progress=False, max_views=9)  # stops inside episode 0
+    part = pd.read_csv(out / "records.csv")
+    assert part[list(KEY_COLUMNS)].drop_duplicates().shape[0] == 9
+    # a kill in the middle of writing: half a row in the CSV and half an entry in the journal
+    with (out / "records.csv").open("a") as f:
+        f.write('tabletop,0,0,pitch,"roll=+0,pitch=+10,yaw=+0",10.0,0.0,10')
+    with (out / "records.journal").open("a") as f:
+        f.write('{"key": ["tabletop", "0", "pitch", "roll=+0,pi')
+    run_sweep(dataclasses.replace(BASE, workers=2), out, progress=False)  # resumed in parallel
+    df = _records(out)
+    assert_same_records(df, ref)
+    assert_no_duplicates(out, df)
+    # rerunning a finished sweep adds nothing
+    run_sweep(BASE, out, progress=False)
+    assert_no_duplicates(out, _records(out))
+
+
+def test_resume_without_journal_drops_torn_csv_line(serial_run, tmp_path):
+    _, ref = serial_run
+    out = tmp_path / "nojournal"
+    run_sweep(BASE, out, progress=False, max_views=20)
+    (out / "records.journal").unlink()
+    raw = (out / "records.csv").read_bytes()
+    (out / "records.csv").write_bytes(raw[: len(raw) - 37])  # the last row cut short
+    run_sweep(BASE, out, progress=False)
+    df = _records(out)
+    assert_same_records(df, ref)
+    assert_no_duplicates(out, df)
+
+
+def test_killed_sweep_resumes_without_duplicates(serial_run, tmp_path):
+    _, ref = serial_run
+    out = tmp_path / "killed"
+    cfg_file = tmp_path / "cfg.json"
+    cfg_file.write_text(json.dumps(BASE.to_dict()))
+    code = ("from rotenv.agents.sweep import SweepConfig, run_sweep\n"
+            f"run_sweep(SweepConfig.from_file({str(cfg_file)!r}), {str(out)!r}, progress=False)\n")
+    env = {**os.environ, "MUJOCO_GL": "egl", "PYOPENGL_PLATFORM": "egl"}
+    proc = subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE)
+    journal = out / "records.journal"
+    deadline = time.monotonic() + 120  # a safety net, not a timing assertion
+    try:
+        while proc.poll() is None and time.monotonic() < deadline:
+            if journal.exists() and journal.read_bytes().count(b"\n") >= 5:
+                break
+            time.sleep(0.02)
+        assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.stderr.close()
+    n_before = journal.read_bytes().count(b"\n")
+    assert 5 <= n_before < N_VIEWS
+    run_sweep(BASE, out, progress=False)
+    df = _records(out)
+    assert_same_records(df, ref)
+    assert_no_duplicates(out, df)
+
+
+# --------------------------------------------------------------------------------------------- parallel
+def test_two_workers_equal_serial(serial_run, tmp_path):
+    _, ref = serial_run
+    out = tmp_path / "workers2"
+    run_sweep(dataclasses.replace(BASE, workers=2), out, progress=False)
+    df = _records(out)
+    assert_same_records(df, ref)
+    assert_no_duplicates(out, df)
+
+
+def test_ray_local_equals_serial(serial_run, tmp_path):
+    pytest.importorskip("ray", reason="Ray is not installed (optional extra: pip install 'rotenv[ray]')")
+    _, ref = serial_run
+    out = tmp_path / "ray"
+    run_sweep(dataclasses.replace(BASE, executor="ray", workers=2), out, progress=False)
+    df = _records(out)
+    assert_same_records(df, ref)
+    assert_no_duplicates(out, df)
+
+
+def test_ray_missing_is_a_clear_error(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)
+    cfg = SweepConfig(axes=("roll",), step_deg=30.0, episodes=1, env_kwargs=SMALL_ENV, executor="ray")
+    with pytest.raises(InvalidConfigError, match=r"pip install 'rotenv\[ray\]'"):
+        run_sweep(cfg, tmp_path / "r", progress=False)
+
+
+def test_several_scenes_get_their_own_keys(tmp_path):
+    scene_dir = str(REPO / "scenes" / "tabletop")  # the same scene by path: a second scene name
+    cfg = SweepConfig(axes=("yaw",), step_deg=20.0, episodes=1, scenes=("tabletop", scene_dir),
+                      env_kwargs=SMALL_ENV)
+    run_sweep(cfg, tmp_path / "scenes", progress=False)
+    df = _records(tmp_path / "scenes")
+    assert list(df["scene"].unique()) == ["tabletop", scene_dir]
+    a, b = (df[df["scene"] == s].drop(columns=["scene", "step_ms"]).reset_index(drop=True)
+            for s in ("tabletop", scene_dir))
+    pd.testing.assert_frame_equal(a, b)  # same scene file, same seed: same records
+    assert set(df["view"]) == {"roll=+0,pitch=+0,yaw=-20", "roll=+0,pitch=+0,yaw=+0", "roll=+0,pitch=+0,yaw=+20"}
+
+
+# ---------------------------------------------------------------------------------------- vector envs
+def test_make_vec_async_resets_steps_and_stacks_infos():
+    # "spawn": this test process has rendered with EGL already (other tests); forking a process that has
+    # rendered can hang the child's first render, so the workers start fresh.
+    envs = gym.make_vec(rotenv.ENV_ID, num_envs=2, vectorization_mode="async",
+                        vector_kwargs={"context": "spawn"}, **SMALL_ENV)
+    try:
+        obs, infos = envs.reset(seed=[11, 12])
+        assert obs["rgb"].shape == (2, 240, 320, 3) and obs["depth"].shape == (2, 240, 320)
+        action = np.zeros((2, 3), dtype=np.float32)
+        action[0, 0] = np.radians(10.0)
+        action[1, 1] = np.radians(-10.0)
+        obs, reward, term, trunc, infos = envs.step(action)
+        n_slots = 4  # num_objects=4: the scene's max objects
+        assert reward.shape == (2,) and np.isfinite(reward).all()
+        assert infos["object_names"].shape == (2, n_slots) and infos["object_names"].dtype == object
+        assert all(isinstance(n, str) and n for n in infos["object_names"].ravel())
+        assert infos["valid"].shape == (2, n_slots) and infos["valid"].dtype == bool
+        assert infos["icp_c_deg"].shape == (2, n_slots) and infos["pen_rate"].shape == (2,)
+        assert infos["layout_R"].shape == (2, n_slots, 3, 3)
+        assert infos["errors"].shape == (2,) and all(len(e) == n_slots for e in infos["errors"])
+        np.testing.assert_allclose(infos["camera_rotation_rad"][0], [np.radians(10.0), 0, 0], atol=1e-6)
+        # the prior_bias reconstructor's rotation error is alpha * angle on valid objects
+        v = infos["valid"][0]
+        np.testing.assert_allclose(infos["rot_err_deg"][0][v], 5.0, atol=0.5)
+    finally:
+        envs.close()
