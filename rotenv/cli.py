@@ -46,6 +46,12 @@ def _add_pipeline_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--render-profile", default="fast", choices=["fast", "quality"])
 
 
+def _pipeline_defaults() -> argparse.Namespace:
+    p = argparse.ArgumentParser()
+    _add_pipeline_args(p)
+    return p.parse_args([])
+
+
 def _env_kwargs(a: argparse.Namespace) -> dict:
     kw = {"scene": a.scene, "reconstructor": a.reconstructor, "reconstructor_kwargs": a.reconstructor_kwargs,
           "depth": a.depth, "depth_kwargs": a.depth_kwargs, "gar": a.gar, "gar_kwargs": a.gar_kwargs,
@@ -58,11 +64,34 @@ def _env_kwargs(a: argparse.Namespace) -> dict:
     return kw
 
 
+_SWEEP_DEFAULTS = {"axes": ("roll", "pitch", "yaw"), "step_deg": 5.0, "episodes": 2, "seed": 0}
+
+
 def cmd_sweep(a: argparse.Namespace) -> int:
     from rotenv.agents.sweep import SweepConfig, run_sweep
 
-    cfg = SweepConfig(axes=a.axes, step_deg=a.step_deg, episodes=a.episodes, seed=a.seed, env_kwargs=_env_kwargs(a))
-    paths = run_sweep(cfg, a.out, progress=not a.quiet)
+    run_kw = {"workers": a.workers, "executor": a.executor or "auto"}
+    if a.ray_address:
+        run_kw["ray_address"] = a.ray_address
+    seeds = [int(x) for x in a.seeds.split(",")] if a.seeds else None
+    if a.config:
+        # the file is the base; a flag overrides it only when given (differs from its default)
+        over: dict = {k: getattr(a, k) for k, d in _SWEEP_DEFAULTS.items() if getattr(a, k) != d}
+        env_given = {k: v for k, v in _env_kwargs(a).items() if v != _env_kwargs(_pipeline_defaults()).get(k)}
+        if "scene" in env_given:
+            over["scenes"] = env_given.pop("scene").split(",")
+        if env_given:
+            over["env"] = env_given
+        if seeds:
+            over["seeds"] = seeds
+        over.update({k: v for k, v in run_kw.items() if k != "executor" or a.executor})
+        cfg = SweepConfig.from_file(a.config, overrides=over)
+    else:
+        env_kw = _env_kwargs(a)
+        scenes = env_kw.pop("scene").split(",")
+        extra = {"seeds": seeds} if seeds else {"episodes": a.episodes, "seed": a.seed}
+        cfg = SweepConfig(axes=a.axes, step_deg=a.step_deg, env_kwargs=env_kw, scenes=scenes, **extra, **run_kw)
+    paths = run_sweep(cfg, a.out, progress=not a.quiet, max_views=a.max_views)
     print(f"\nrotenv sweep wrote {a.out}/:")
     for k, p in paths.items():
         print(f"  {k:16s} {p}")
@@ -184,6 +213,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--out", default="runs/sweep", help="output folder (a rerun resumes it)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.add_argument("--config", default=None, metavar="FILE", help="sweep config (TOML/YAML/JSON; see "
+                   "docs/sweep_config_example.toml): grids, combined rotations, scenes, seeds; flags override it")
+    s.add_argument("--seeds", default=None, help="explicit comma-separated scene seeds (instead of --episodes/--seed)")
+    s.add_argument("--workers", type=int, default=1, help="parallel episode processes (each its own EGL context)")
+    s.add_argument("--executor", default=None, choices=["serial", "process", "ray"],
+                   help="default: serial for 1 worker, process otherwise; ray needs pip install 'rotenv[ray]'")
+    s.add_argument("--ray-address", default=None, help="Ray cluster address (default: a local Ray instance)")
+    s.add_argument("--max-views", type=int, default=None, help="stop after this many views (rerun to resume)")
     _add_pipeline_args(s)
     s.set_defaults(func=cmd_sweep)
 

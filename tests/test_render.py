@@ -32,3 +32,30 @@ def test_two_pass_render_matches_mujoco_renderer():
     assert (frame.depth_m[~hit] == 0).all()
     np.testing.assert_allclose(frame.depth_m[hit], depth[hit], rtol=1e-6, atol=1e-6)
     assert (frame.instance > 0).sum() > 1000
+
+
+def _render_in_child(q):
+    try:
+        env = make_env(num_objects=3, width=160, height=120)
+        env.reset(seed=0)
+        q.put("rendered")
+    except RuntimeError as e:
+        q.put(str(e))
+
+
+def test_forked_child_gets_a_clear_error_instead_of_a_hang():
+    import multiprocessing as mp
+
+    env = make_env(num_objects=3, width=160, height=120)
+    env.reset(seed=0)  # this process has rendered
+    ctx = mp.get_context("fork")
+    q = ctx.Queue()
+    p = ctx.Process(target=_render_in_child, args=(q,))
+    p.start()
+    p.join(60)
+    alive = p.is_alive()
+    if alive:
+        p.kill()
+    assert not alive, "the forked child hung"
+    assert "spawn" in q.get(timeout=5)
+    env.close()

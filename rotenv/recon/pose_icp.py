@@ -61,7 +61,7 @@ _GICP_EPS = 1e-3
 _W_POINT = 0.1      # weight of the point-to-point residuals in the coarse pass
 _DAMPING = 1e-6     # Levenberg damping of the coarse pass, x (number of correspondences)
 _MAX_GRID = 64      # voxels per axis at most (the cell grows beyond)
-_N_BACKWARD = 150   # model samples that look for overhang in the coarse pass
+_N_BACKWARD = 400   # coarse model samples that look for overhang in the coarse pass
 _MIN_COS = 0.25     # samples seen more obliquely than this do not look for overhang
 _MAX_DENSE = 4000   # segment points kept for the coverage / overhang look-ups
 _VIS_EPS = 2e-3     # a ray may stop this much (x s) short of a sample that still counts as seen
@@ -223,20 +223,20 @@ def _lookup(grid: tuple, x: list[np.ndarray]) -> np.ndarray:
     return nearest[(v[0] * dims[1] + v[1]) * dims[2] + v[2]]
 
 
-def _point_normal_eq(Q: np.ndarray, r: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _point_normal_eq(QT: np.ndarray, rT: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Gauss-Newton normal equations (H, 6, 6), (H, 6) of weighted point-to-point residuals
-    ``r + omega x q + v`` (``Q``, ``r`` (H, k, 3), ``w`` (H, k)), in closed form with batched 3x3 products."""
-    Qw = Q * w[..., None]
-    QQ = np.matmul(Qw.transpose(0, 2, 1), Q)          # sum w q q^T
-    QR = np.matmul(Qw.transpose(0, 2, 1), r)          # sum w q r^T
-    sq, sr, sw = Qw.sum(axis=1), (r * w[..., None]).sum(axis=1), w.sum(axis=1)
-    H = len(Q)
+    ``r + omega x q + v``, component-major: ``QT``, ``rT`` (H, 3, k), ``w`` (H, k)."""
+    QwT = QT * w[:, None, :]
+    QQ = np.matmul(QwT, QT.transpose(0, 2, 1))        # sum w q q^T
+    QR = np.matmul(QwT, rT.transpose(0, 2, 1))        # sum w q r^T
+    H = len(QT)
     A = np.zeros((H, 6, 6))
     A[:, :3, :3] = np.trace(QQ, axis1=1, axis2=2)[:, None, None] * np.eye(3) - QQ
-    S = _skew(sq)
-    A[:, :3, 3:], A[:, 3:, :3], A[:, 3:, 3:] = S, -S, sw[:, None, None] * np.eye(3)
-    b = np.concatenate([np.stack([QR[:, 1, 2] - QR[:, 2, 1], QR[:, 2, 0] - QR[:, 0, 2], QR[:, 0, 1] - QR[:, 1, 0]],
-                                 axis=1), sr], axis=1)
+    S = _skew(QwT.sum(axis=2))
+    A[:, :3, 3:], A[:, 3:, :3], A[:, 3:, 3:] = S, -S, w.sum(axis=1)[:, None, None] * np.eye(3)
+    b = np.empty((H, 6))
+    b[:, 0], b[:, 1], b[:, 2] = QR[:, 1, 2] - QR[:, 2, 1], QR[:, 2, 0] - QR[:, 0, 2], QR[:, 0, 1] - QR[:, 1, 0]
+    b[:, 3:] = (rT * w[:, None, :]).sum(axis=2)
     return A, b
 
 
@@ -413,49 +413,55 @@ class IcpPoseStage:
         mgrid = self._grid(model, radius)
         P, N = model.points[:cfg.n_coarse_model_points], model.normals[:cfg.n_coarse_model_points]
         m = len(P)
-        sub = np.arange(0, m, max(1, m // _N_BACKWARD))      # the samples that check for overhang
-        Ps, Ns = P[sub], N[sub]
+        nb = min(m, _N_BACKWARD)                             # the first nb samples check for overhang
+        Ps, Ns = P[:nb], N[:nb]
+        PT, NT, DT = P.T.copy(), N.T.copy(), dense.T.copy()  # component-major: (3, m), (3, m), (3, M)
         Pn, PsNs, Ps2 = np.einsum("ij,ij->i", P, N), np.einsum("ij,ij->i", Ps, Ns), np.einsum("ij,ij->i", Ps, Ps)
         r2max = radius * radius
-        rows = np.arange(len(R))[:, None] * m
-        unocc_sub = unocc[:, sub]
+        H, n = len(R), len(X)
+        rows = np.arange(H)[:, None] * m
+        unocc_sub = unocc[:, :nb]
         unocc = unocc.ravel()
         for it in range(iters + 1):
-            cam = -np.einsum("hji,hj->hi", R, t)  # camera centres, canonical frame
-            # forward: segment points in the canonical frame, (x - t) R, to their nearest seen samples
-            Q = np.matmul(X[None] - t[:, None], R)
-            j = _lookup(mgrid, [Q[..., 0], Q[..., 1], Q[..., 2]])
-            p, nrm = P[j], N[j]
-            r = Q - p
-            d2 = np.einsum("hnk,hnk->hn", r, r)
-            facing = Pn[j] < np.einsum("hnk,hk->hn", nrm, cam)   # n . (p - cam) < 0
+            RT = R.transpose(0, 2, 1)
+            cam = -np.matmul(RT, t[..., None])[..., 0]            # camera centres, canonical frame
+            # forward: segment points in the canonical frame, R^T (x - t), to their nearest seen samples
+            QT = (RT.reshape(-1, 3) @ X.T).reshape(H, 3, n) + cam[..., None]
+            j = _lookup(mgrid, [QT[:, 0], QT[:, 1], QT[:, 2]])
+            pT, nT = PT[:, j].transpose(1, 0, 2), NT[:, j].transpose(1, 0, 2)
+            rT = QT - pT
+            r0, r1, r2 = rT[:, 0], rT[:, 1], rT[:, 2]
+            n0, n1, n2 = nT[:, 0], nT[:, 1], nT[:, 2]
+            d2 = r0 * r0 + r1 * r1 + r2 * r2
+            facing = Pn[j] < n0 * cam[:, 0:1] + n1 * cam[:, 1:2] + n2 * cam[:, 2:3]   # n . (p - cam) < 0
             w = ((d2 < r2max) & facing & unocc[rows + j]).astype(np.float64)
-            rpl = np.einsum("hnk,hnk->hn", r, nrm)
+            rpl = r0 * n0 + r1 * n1 + r2 * n2
             # backward: subset samples seen at a fair angle, in the camera frame, to their nearest segment
             # points; the overhang test is scaled by the point map's expected spacing (~ 1 / cos incidence)
-            ncam = PsNs[None] - cam @ Ns.T                       # n . (p - cam)
-            cos = -ncam / np.sqrt(np.maximum(Ps2[None] - 2.0 * cam @ Ps.T + np.einsum("hk,hk->h", cam, cam)[:, None],
-                                             1e-18))
-            C = np.matmul(Ps[None], R.transpose(0, 2, 1)) + t[:, None]
-            i = _lookup(ogrid, [C[..., 0], C[..., 1], C[..., 2]])
-            xb = dense[i]
-            g2 = np.einsum("hnk,hnk->hn", xb - C, xb - C)
+            cos = -(PsNs[None] - cam @ Ns.T) / np.sqrt(np.maximum(
+                Ps2[None] - 2.0 * cam @ Ps.T + (cam * cam).sum(axis=1)[:, None], 1e-18))
+            CT = (R.reshape(-1, 3) @ Ps.T).reshape(H, 3, nb) + t[..., None]
+            i = _lookup(ogrid, [CT[:, 0], CT[:, 1], CT[:, 2]])
+            xT = DT[:, i].transpose(1, 0, 2)
+            eT = xT - CT
+            g2 = eT[:, 0] ** 2 + eT[:, 1] ** 2 + eT[:, 2] ** 2
             if it == iters:
                 break
             thr2 = (overhang / np.maximum(cos, _MIN_COS)) ** 2
             wb = (unocc_sub & (cos > _MIN_COS) & (g2 > thr2) & (g2 < r2max)).astype(np.float64)
             # point-to-plane rows (q x n, n) . (omega, v) + rpl for q' = q + omega x q + v
-            J = np.concatenate([np.cross(Q, nrm), nrm], axis=2)
-            Jw = J * w[..., None]
-            A = np.matmul(Jw.transpose(0, 2, 1), J)
-            b = np.einsum("hnk,hn->hk", Jw, rpl)
-            A2, b2 = _point_normal_eq(Q, r, _W_POINT * w)
-            qb = np.matmul(xb - t[:, None], R)
-            A3, b3 = _point_normal_eq(qb, qb - Ps[None], wb)
+            q0, q1, q2 = QT[:, 0], QT[:, 1], QT[:, 2]
+            JT = np.stack([q1 * n2 - q2 * n1, q2 * n0 - q0 * n2, q0 * n1 - q1 * n0, n0, n1, n2], axis=1)
+            JwT = JT * w[:, None, :]
+            A = np.matmul(JwT, JT.transpose(0, 2, 1))
+            b = np.matmul(JwT, rpl[..., None])[..., 0]
+            A2, b2 = _point_normal_eq(QT, rT, _W_POINT * w)
+            qbT = np.matmul(RT, xT - t[..., None])               # segment points, canonical frame
+            A3, b3 = _point_normal_eq(qbT, qbT - Ps.T[None], wb)
             A = A + A2 + A3 + (_DAMPING * np.maximum(w.sum(axis=1), 1.0))[:, None, None] * np.eye(6)
             x = -np.linalg.solve(A, (b + b2 + b3)[..., None])[..., 0]
             R = np.matmul(R, _exp_so3(x[:, :3]).transpose(0, 2, 1))   # q' = A q + v  =>  R' = R A^T
-            t = t - np.einsum("hij,hj->hi", R, x[:, 3:])               #                 t' = t - R' v
+            t = t - np.matmul(R, x[:, 3:, None])[..., 0]               #                 t' = t - R' v
         tau = cfg.coarse_score_radius * model.s
         inl = w * (d2 < tau * tau)
         mean_res = (inl * np.abs(rpl)).sum(axis=1) / np.maximum(inl.sum(axis=1), 1.0)

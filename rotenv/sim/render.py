@@ -10,6 +10,7 @@ zero them using the segmentation); segmentation decodes to [object id, object ty
 """
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import mujoco
@@ -17,6 +18,11 @@ import numpy as np
 from mujoco import gl_context
 
 PROFILES = ("fast", "quality")
+
+# The process that created the first GL context. Mesa's llvmpipe keeps worker threads that do not survive
+# fork(): a forked child that renders after its parent has rendered hangs in mjr_render. We refuse clearly
+# instead (the fix is the "spawn" start method).
+_GL_OWNER_PID: int | None = None
 
 
 @dataclass(frozen=True)
@@ -63,6 +69,14 @@ class SceneRenderer:
 
     def __init__(self, model: mujoco.MjModel, config: RenderConfig, geom_instance: np.ndarray) -> None:
         """``geom_instance`` (ngeom,) int32: instance id of each geom (0 for non-objects)."""
+        global _GL_OWNER_PID
+        if _GL_OWNER_PID is not None and _GL_OWNER_PID != os.getpid():
+            raise RuntimeError(
+                "rotenv cannot render in a process forked from one that already rendered (Mesa llvmpipe/EGL "
+                "state does not survive fork and rendering would hang). Use the 'spawn' start method, e.g. "
+                "gymnasium.make_vec(..., vectorization_mode='async', vector_kwargs={'context': 'spawn'}) or "
+                "multiprocessing.get_context('spawn').")
+        _GL_OWNER_PID = os.getpid()
         prepare_model_for_rendering(model, config)
         self.config = config
         self._model = model
