@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 
 from rotenv.camera import AXES, R_MJ_CV, Intrinsics, action_from_rot, rot_from_action
-from rotenv.errors import InvalidActionError, InvalidConfigError, UnknownNameError
+from rotenv.errors import InvalidActionError, InvalidConfigError, UnknownNameError, as_finite_vector
 from rotenv.evaluation import (GAR_METRICS, MDE_OBJECT_METRICS, OBJECT_METRICS, PER_OBJECT_METRICS, SCENE_METRICS,
                                compare_views, scene_depth_errors)
 from rotenv.overlay import draw_layouts
@@ -257,16 +257,8 @@ class FrankaWristRotationEnv(gym.Env):
 
     # -- helpers
     def _check_joints(self, q, what: str = "action") -> np.ndarray:
-        try:
-            q = np.asarray(q, dtype=np.float64)
-        except (TypeError, ValueError) as e:
-            raise InvalidActionError(f"{what} {q!r} is not numeric; expected 7 joint positions (rad)") from e
+        q = as_finite_vector(q, 7, what, f"arm joint positions in radians ({', '.join(robot.ARM_JOINTS)})")
         lim = robot.JOINT_LIMITS_RAD
-        if q.shape != (7,):
-            raise InvalidActionError(f"{what} has shape {q.shape}; expected (7,) arm joint positions in radians "
-                                     f"({', '.join(robot.ARM_JOINTS)})")
-        if not np.isfinite(q).all():
-            raise InvalidActionError(f"{what} {q.tolist()} contains NaN or inf; expected finite radians")
         bad = np.flatnonzero((q < lim[:, 0] - 1e-6) | (q > lim[:, 1] + 1e-6))
         if len(bad):
             j = bad[0]
@@ -277,14 +269,7 @@ class FrankaWristRotationEnv(gym.Env):
     def _check_action(self, action) -> np.ndarray:
         if self.control == "joints":
             return self._check_joints(action)
-        try:
-            a = np.asarray(action, dtype=np.float64)
-        except (TypeError, ValueError) as e:
-            raise InvalidActionError(f"action {action!r} is not numeric; expected 3 floats (roll, pitch, yaw) rad") from e
-        if a.shape != (3,):
-            raise InvalidActionError(f"action has shape {a.shape}; expected (3,) = (roll, pitch, yaw) in radians")
-        if not np.isfinite(a).all():
-            raise InvalidActionError(f"action {a.tolist()} contains NaN or inf; expected finite radians")
+        a = as_finite_vector(action, 3, "action", "(roll, pitch, yaw) in radians")
         lim = self.max_rotation_rad
         if np.any(np.abs(a) > lim + 1e-6):
             raise InvalidActionError(

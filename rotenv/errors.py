@@ -29,3 +29,19 @@ class InvalidSceneError(RotenvInputError):
 
 class InvalidConfigError(RotenvInputError):
     pass
+
+
+def as_finite_vector(x, n: int, what: str, expected: str) -> "np.ndarray":
+    """``x`` as a finite float64 (n,) array, else :class:`InvalidActionError` saying what was given and what
+    was expected (``expected`` e.g. "(roll, pitch, yaw) in radians")."""
+    import numpy as np
+
+    try:
+        a = np.asarray(x, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise InvalidActionError(f"{what} {x!r} is not numeric; expected {n} floats: {expected}") from e
+    if a.shape != (n,):
+        raise InvalidActionError(f"{what} has shape {a.shape}; expected ({n},) = {expected}")
+    if not np.isfinite(a).all():
+        raise InvalidActionError(f"{what} {a.tolist()} contains NaN or inf; expected finite values: {expected}")
+    return a

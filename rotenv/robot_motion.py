@@ -38,7 +38,7 @@ import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from rotenv.errors import InvalidActionError, InvalidConfigError
+from rotenv.errors import InvalidActionError, InvalidConfigError, as_finite_vector
 from rotenv.sim import robot as rb
 
 _LIMIT_EPS_RAD = 1e-9
@@ -242,14 +242,7 @@ class ArmDriver:
         """Drive the arm to joint positions ``q`` (7,) rad, clipped to :data:`rotenv.sim.robot.JOINT_LIMITS_RAD`
         (reported in ``at_joint_limit`` / ``limited_joints`` / ``warning``). The requested camera pose is
         the forward kinematics of the unclipped ``q``, so clipping shows in ``rotation_error_deg``."""
-        try:
-            q = np.asarray(q, dtype=np.float64)
-        except (TypeError, ValueError) as e:
-            raise InvalidActionError(f"joint target {q!r} is not numeric; expected 7 floats in radians") from e
-        if q.shape != (7,):
-            raise InvalidActionError(f"joint target has shape {q.shape}; expected (7,) = {rb.ARM_JOINTS} in radians")
-        if not np.isfinite(q).all():
-            raise InvalidActionError(f"joint target {q.tolist()} contains NaN or inf; expected finite radians")
+        q = as_finite_vector(q, 7, "joint target", f"{rb.ARM_JOINTS} in radians")
         R_req, p_req = self._fk(q)
         q_target = np.clip(q, self._lower, self._upper)
         warnings = []

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from rotenv.metrics.layout import ICP_C_MAX_ITER, icp_rotation
-from rotenv.metrics.pointcloud import bbox_diagonal
+from rotenv.metrics.pointcloud import as_cloud, bbox_diagonal
 from rotenv.metrics.rotation import geodesic_angle_deg
 
 #: Correspondence radius of Rot_can as a fraction of the reference canonical cloud's bounding-box diagonal,
@@ -17,15 +17,6 @@ from rotenv.metrics.rotation import geodesic_angle_deg
 #: theta <= 30 deg moves a point at radius r <= diag / 2 by <= 0.26 diag, inside 0.5 diag. For a canonical
 #: object (largest extent 1) the diagonal lies in [1, sqrt(3)], so the radius is 0.5 to 0.87 canonical units.
 ROT_CAN_MAX_CORR_FRAC = 0.5
-
-
-def _cloud(points: np.ndarray, name: str) -> np.ndarray:
-    p = np.asarray(points, dtype=np.float64)
-    if p.ndim != 2 or p.shape[1] != 3 or len(p) == 0:
-        raise ValueError(f"{name} must be a non-empty (N, 3) point array, got shape {p.shape}")
-    if not np.all(np.isfinite(p)):
-        raise ValueError(f"{name} contains non-finite coordinates")
-    return p
 
 
 def rot_can_deg(
@@ -44,8 +35,8 @@ def rot_can_deg(
     centred by construction. 0 means the canonical orientation did not change across views; rotations about
     a shape's symmetry axes are invisible, as in the paper.
     """
-    a = _cloud(C_ref, "C_ref")
-    b = _cloud(C_rot, "C_rot")
+    a = as_cloud(C_ref, "C_ref")
+    b = as_cloud(C_rot, "C_rot")
     diag = bbox_diagonal(a)
     if not diag > 0:
         raise ValueError("C_ref has a zero bounding-box diagonal (all points coincide)")

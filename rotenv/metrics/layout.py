@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rotenv.metrics.pointcloud import bbox_diagonal
+from rotenv.metrics.pointcloud import as_cloud, bbox_diagonal
 from rotenv.metrics.rotation import geodesic_angle_deg
 
 #: ICP-C correspondence radius as a fraction of the reference cloud's bounding-box diagonal. After centring,
@@ -28,15 +28,6 @@ ICP_C_MAX_CORR_FRAC = 0.5
 ICP_C_MAX_ITER = 200
 
 
-def _cloud(points: np.ndarray, name: str) -> np.ndarray:
-    p = np.asarray(points, dtype=np.float64)
-    if p.ndim != 2 or p.shape[1] != 3 or len(p) == 0:
-        raise ValueError(f"{name} must be a non-empty (N, 3) point array, got shape {p.shape}")
-    if not np.all(np.isfinite(p)):
-        raise ValueError(f"{name} contains non-finite coordinates")
-    return p
-
-
 def icp_rotation(
     source: np.ndarray, target: np.ndarray, max_corr_m: float, max_iter: int = 50
 ) -> np.ndarray:
@@ -46,8 +37,8 @@ def icp_rotation(
     correspondence radius in metres. The returned R satisfies ``R @ s + t ~ target`` for the estimated t,
     which is dropped. Both clouds must be in the same frame.
     """
-    src = _cloud(source, "source")
-    tgt = _cloud(target, "target")
+    src = as_cloud(source, "source")
+    tgt = as_cloud(target, "target")
     if not (np.isfinite(max_corr_m) and max_corr_m > 0):
         raise ValueError(f"max_corr_m must be a positive distance in metres, got {max_corr_m}")
     try:
@@ -86,8 +77,8 @@ def icp_c_deg(
     view's reconstruction followed the camera exactly (up to translation). Symmetric shapes can hide
     rotations about their symmetry axes, as in the paper.
     """
-    a = _cloud(X_ref, "X_ref")
-    b = _cloud(X_rot_in_ref, "X_rot_in_ref")
+    a = as_cloud(X_ref, "X_ref")
+    b = as_cloud(X_rot_in_ref, "X_rot_in_ref")
     diag = bbox_diagonal(a)
     if not diag > 0:
         raise ValueError("X_ref has a zero bounding-box diagonal (all points coincide)")

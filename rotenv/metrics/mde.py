@@ -19,7 +19,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from rotenv.metrics.pointcloud import bbox_diagonal, chamfer_distance, subsample
+from rotenv.metrics.pointcloud import as_cloud, bbox_diagonal, chamfer_distance, subsample
 from rotenv.metrics.rotation import project_to_so3
 
 #: Correspondence radius of the first Sim(3)-ICP stage, as a fraction of the target cloud's bounding-box
@@ -81,15 +81,6 @@ class Sim3(NamedTuple):
         return cls(project_to_so3(A / s), M[:3, 3].copy(), s)
 
 
-def _cloud(points: np.ndarray, name: str) -> np.ndarray:
-    p = np.asarray(points, dtype=np.float64)
-    if p.ndim != 2 or p.shape[1] != 3 or len(p) == 0:
-        raise ValueError(f"{name} must be a non-empty (N, 3) point array, got shape {p.shape}")
-    if not np.all(np.isfinite(p)):
-        raise ValueError(f"{name} contains non-finite coordinates")
-    return p
-
-
 def _rms_radius(p: np.ndarray) -> float:
     return float(np.sqrt(((p - p.mean(axis=0)) ** 2).sum(axis=1).mean()))
 
@@ -123,8 +114,8 @@ def sim3_align(
     source->target nearest neighbours, inliers only), a local optimum near the init, not a global minimiser of
     the symmetric Chamfer distance; for clouds that are similar copies of each other both agree.
     """
-    src = _cloud(source, "source")
-    tgt = _cloud(target, "target")
+    src = as_cloud(source, "source")
+    tgt = as_cloud(target, "target")
     diag = bbox_diagonal(tgt)
     if not diag > 0:
         raise ValueError("target has a zero bounding-box diagonal (all points coincide)")
@@ -189,8 +180,8 @@ def sc_niod(
     the rotated view relative to the reference (the direction of
     :func:`rotenv.metrics.propagation.layout_relative`) is ``A.inverse()``.
     """
-    ref = _cloud(P_ref, "P_ref")
-    rot = _cloud(P_rot_in_ref, "P_rot_in_ref")
+    ref = as_cloud(P_ref, "P_ref")
+    rot = as_cloud(P_rot_in_ref, "P_rot_in_ref")
     diag = bbox_diagonal(ref)
     if not diag > 0:
         raise ValueError("P_ref has a zero bounding-box diagonal (all points coincide)")

@@ -10,6 +10,16 @@ import trimesh
 from scipy.spatial import cKDTree
 
 
+def as_cloud(points: np.ndarray, name: str) -> np.ndarray:
+    """``points`` as a float64 (N, 3) array with N >= 1 and finite values; ValueError naming ``name`` otherwise."""
+    p = np.asarray(points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3 or len(p) == 0:
+        raise ValueError(f"{name} must be a non-empty (N, 3) point array, got shape {p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise ValueError(f"{name} contains non-finite coordinates")
+    return p
+
+
 def chamfer_distance(a: np.ndarray, b: np.ndarray) -> float:
     """Symmetric Chamfer distance (metres) between point sets a (N, 3) and b (M, 3)."""
     a = np.asarray(a, dtype=np.float64)
