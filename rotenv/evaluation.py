@@ -18,7 +18,7 @@ from rotenv.metrics.canonical import rot_can_deg
 from rotenv.metrics.mde import abs_rel, normal_angle_error_deg, sc_niod
 from rotenv.metrics.propagation import CHANNELS, layout_relative, mde_relative, relative_channels
 from rotenv.metrics.physics import DEFAULT_PEN_THRESHOLD, pen_rate
-from rotenv.metrics.pointcloud import bbox_diagonal
+from rotenv.metrics.pointcloud import bbox_diagonal, subsample
 from rotenv.pipeline import ViewResult
 
 PER_OBJECT_METRICS = ("icp_c_deg", "rot_err_deg", "trans_drift", "scale_drift")
@@ -39,6 +39,15 @@ MDE_SCENE_METRICS = ("abs_rel", "abs_rel_ref", "abs_rel_delta", "normal_err_deg"
 SC_NIOD_ALIGN_POINTS = 2000
 OBJECT_METRICS = PER_OBJECT_METRICS + GAR_METRICS + ACCURACY_METRICS + CANONICAL_METRICS + MDE_OBJECT_METRICS
 SCENE_METRICS = ("pen_rate", "pen_rate_ref", "pen_rate_delta", "gar_pen_rate", "gar_pen_rate_ref", "gar_pen_rate_delta")
+
+
+#: points per cloud for the ICP-based metrics (ICP-C, Rot_can). The same indices are drawn from both views'
+#: clouds (equal lengths, same seed), so corresponding canonical samples stay paired.
+ICP_POINTS = 300
+
+
+def _icp_sub(points: np.ndarray) -> np.ndarray:
+    return subsample(points, ICP_POINTS, seed=0)
 
 
 def _mde_pair(out: dict, i: int, a, b, R_cur_ref, t_cur_ref, L_layout: float) -> None:
@@ -89,11 +98,13 @@ def compare_views(ref: ViewResult, cur: ViewResult, pair_visible: np.ndarray, R_
         X0 = a.camera_points()
         L = bbox_diagonal(X0)
         Xa0 = lm.to_reference_frame(b.camera_points(), R_cur_ref, t_cur_ref)
-        out["icp_c_deg"][i] = lm.icp_c_deg(X0, Xa0)
+        out["icp_c_deg"][i] = lm.icp_c_deg(_icp_sub(X0), _icp_sub(Xa0))
         out["rot_err_deg"][i] = lm.rot_err_deg(a.recon.R, b.recon.R, R_cur_ref)
         out["trans_drift"][i] = lm.trans_drift(a.recon.t, b.recon.t, R_cur_ref, L, t_cur_ref)
         out["scale_drift"][i] = lm.scale_drift(a.recon.s, b.recon.s)
-        out["rot_can_deg"][i] = rot_can_deg(a.canonical_points, b.canonical_points)
+        # identical canonical samples (oracle, prior_bias: one mesh in both views): ICP from identity is exact
+        out["rot_can_deg"][i] = (0.0 if a.canonical_points is b.canonical_points else
+                                 rot_can_deg(_icp_sub(a.canonical_points), _icp_sub(b.canonical_points)))
         if mde and len(a.observed_points) >= 10 and len(b.observed_points) >= 10:
             _mde_pair(out, i, a, b, R_cur_ref, t_cur_ref, L)
         if cur.truth:
@@ -103,7 +114,7 @@ def compare_views(ref: ViewResult, cur: ViewResult, pair_visible: np.ndarray, R_
         if a.gar_R is not None and b.gar_R is not None:
             G0 = a.camera_points(a.gar_R)
             Ga0 = lm.to_reference_frame(b.camera_points(b.gar_R), R_cur_ref, t_cur_ref)
-            out["gar_icp_c_deg"][i] = lm.icp_c_deg(G0, Ga0)
+            out["gar_icp_c_deg"][i] = lm.icp_c_deg(_icp_sub(G0), _icp_sub(Ga0))
             out["gar_rot_err_deg"][i] = lm.rot_err_deg(a.gar_R, b.gar_R, R_cur_ref)
             out["gar_trans_drift"][i] = out["trans_drift"][i]
             out["gar_scale_drift"][i] = out["scale_drift"][i]

@@ -3,41 +3,52 @@
 The paper's two-stage pipeline keeps SAM3D's canonical mesh and scale and replaces its layout branch with
 FoundationPose. :class:`IcpPoseStage` plays FoundationPose's role with geometry instead of a learned
 scorer: it keeps the stage-1 canonical mesh ``C`` and scale ``s`` and re-estimates the camera-space pose
-``(R, t)`` (``X = s R C + t``, OpenCV camera frame) by registering the scaled mesh to the object's masked
-point-map segment. Everything is deterministic for a config (seeded sampling, no threads in the logic).
+``(R, t)`` (``X = s R C + t``, OpenCV camera frame, metres) by registering the scaled mesh to the object's
+masked point-map segment. Deterministic for a config (seeded sampling; no randomness in the search).
+Distances in the config are fractions of ``s``.
 
-1. **Model.** ``n_model_points`` area-weighted samples of ``s C`` with their face normals, a nearest-sample
-   voxel grid of them (cell ``coarse_cell * s``) and an exact closest-point structure (open3d
-   ``RaycastingScene``) of ``s C``; cached per mesh object and scale.
-2. **Hypotheses.** ``R_h = R_1 G_k`` for the stage-1 rotation ``R_1`` and a set ``{G_k}`` of canonical-frame
-   rotations that starts with the identity (so ``R_1`` itself is always tried): the 60 rotations of the
+1. **Model** (cached per mesh object and scale): ``n_model_points`` area-weighted samples of ``s C`` with
+   their face normals (the first ``n_coarse_model_points`` of them serve the coarse pass, through a
+   nearest-sample voxel grid), and an open3d ``RaycastingScene`` of ``s C`` for exact closest points and
+   visibility rays.
+2. **Seen surface.** The point map sees one side of the object. A sample counts as seen at a pose when its
+   normal faces the camera and the ray from the camera centre reaches it before any other part of the
+   mesh (self-occlusion; occlusion by *other* objects is not modelled). Correspondences only go to seen
+   samples.
+3. **Hypotheses.** ``R_h = R_1 G_k``: the stage-1 rotation ``R_1`` composed with canonical-frame rotations
+   ``G_k`` that start with the identity (so ``R_1`` itself is always tried): the 60 rotations of the
    icosahedral group (default; every rotation lies within 44 deg of one of them), the 24 of the cube group
    (within 62 deg), ``n_hypotheses`` seeded uniform draws, or ``R_1`` alone. Each starts with the translation
-   that puts the centroid of its *visible* model samples on the centroid of the segment.
-3. **Visible surface.** The point map sees one side of the object: at every pose the model is cut to the
-   samples whose normal faces the camera (``n_cam . x_cam < 0``, back-face culling; self-occlusion and
-   occlusion by other objects are not modelled). Correspondences only ever go to visible samples.
-4. **Coarse pass** (``max_corr[0]``, ``iterations[0]``), all hypotheses at once, vectorised: ICP of
-   ``n_coarse_points`` segment points onto the visible samples (nearest sample from the voxel grid,
-   correspondences within ``max_corr[0] * s``), each step a damped Gauss-Newton solve of point-to-plane
-   plus ``0.1 x`` point-to-point residuals (the point-to-point term keeps flat views from sliding).
-   Hypotheses are then ranked by the coarse score, near-duplicates (within ``dedupe_deg`` and ``0.1 s``)
-   merged, and the best ``top_k`` go on.
-5. **Fine passes** (``max_corr[1:]``, ``iterations[1:]``): open3d ``registration_icp`` (``method``;
-   default point-to-plane with the mesh's exact normals) of up to ``n_fine_points`` segment points onto
-   the visible samples, the visible set recomputed before each pass. A pass that lowers the candidate's
-   score is undone.
-6. **Score and choice** (:meth:`IcpPoseStage.score`), at ``tau = score_radius * s`` with exact point-to-
-   mesh distances: ``fitness`` = fraction of segment points within ``tau`` of the mesh at a camera-facing
-   triangle, ``rmse`` = RMS distance of those inliers, ``coverage`` = fraction of the visible samples within
-   ``tau`` of a segment point. ``scoring="fitness_coverage"`` (default) ranks by
-   ``fitness + coverage - rmse / tau``; ``scoring="fitness_rmse"`` by ``fitness - rmse / tau`` (open3d's
-   criterion: fitness first, RMSE for the rest). Candidates within ``tie_tol`` of the best score are taken
-   as geometrically indistinguishable (a symmetric object's equivalent poses, a hidden mug handle): among
-   them the one closest in rotation to the stage-1 rotation wins, so stage 1's choice survives where the
-   geometry cannot decide.
+   that puts the seen samples' centroid, weighted by their expected pixel density (``cos(incidence) /
+   range^2``, as the point map samples the surface), on the segment's centroid.
+4. **Coarse pass**, all hypotheses at once (vectorised numpy): ICP of ``n_coarse_points`` segment points
+   onto the seen samples within ``max_corr[0]``, each iteration a damped Gauss-Newton step on
+   point-to-plane + 0.1 x point-to-point residuals *plus* "overhang" residuals: seen samples farther from
+   every segment point than the point map's spacing (scaled by 1 / cos incidence) are pulled to their
+   nearest segment point, which stops a model from sliding along a flat face or off the segment. Screening
+   (successive halving): ``screen_iterations[i]`` iterations on the hypotheses left, then the best
+   ``screen_keep`` fraction (at least ``2 top_k``) goes on; a last round of ``iterations[0]``. Then the best
+   ``spin_candidates`` results are also tried turned about their canonical z by multiples of 360 /
+   ``spins`` deg (one more round): a nearly rotationally symmetric shape (a mug, its handle) fits its body
+   at any turn, and ICP cannot rotate it onto a small feature. The best ``top_k`` distinct results
+   (``dedupe_deg`` apart or ``0.1 s``) become candidates; the coarse ranking is
+   ``fitness + coverage - mean |point-to-plane residual| / tau`` at ``tau = coarse_score_radius``.
+5. **Fine passes** on each candidate, radius ``max_corr[j]`` and ``iterations[j]`` for ``j >= 1`` with
+   ``methods[j - 1]``: ``"bidirectional"`` (numpy: nearest seen sample per segment point, point-to-plane +
+   0.1 x point-to-point, plus the overhang pairs from the segment's kd-tree) or an open3d
+   ``registration_icp`` estimator (``"point_to_plane"`` with the mesh's exact normals, ``"point_to_point"``,
+   ``"symmetric"``, ``"generalized"``; segment normals estimated where needed), onto the seen samples,
+   visibility recomputed at the start of each pass. A pass that lowers the candidate's score is undone.
+6. **Score and choice** (:meth:`IcpPoseStage.score`), at ``tau = score_radius`` with exact point-to-mesh
+   distances: ``fitness`` = fraction of (``n_fine_points``) segment points within ``tau`` of the mesh at a
+   camera-facing triangle, ``rmse`` = RMS distance of those inliers, ``coverage`` = fraction of the seen
+   samples within ``tau`` of some segment point. ``scoring="fitness_coverage"`` (default) ranks by
+   ``fitness + coverage - rmse / tau``; ``"fitness_rmse"`` by ``fitness - rmse / tau`` (open3d's criterion).
+   Candidates within ``tie_tol`` of the best are geometrically indistinguishable (a symmetric object's
+   equivalent poses, a hidden mug handle); among them the one closest in rotation to ``R_1`` wins, so stage
+   1's choice stands where the geometry cannot decide.
 
-Failure: a segment with fewer than ``min_points`` valid points raises :class:`ReconstructionFailed`.
+A segment with fewer than ``min_points`` valid points raises :class:`ReconstructionFailed`.
 """
 from __future__ import annotations
 
@@ -59,9 +70,14 @@ SCORING_RULES = ("fitness_coverage", "fitness_rmse")
 ICP_METHODS = ("point_to_plane", "point_to_point", "symmetric", "generalized", "bidirectional")
 _GICP_EPS = 1e-3
 _W_POINT = 0.1      # weight of the point-to-point residuals in the coarse pass
+_W_POINT_FINE = 0.1  # the same in the bidirectional pass
+_EXACT_FORWARD = True
 _DAMPING = 1e-6     # Levenberg damping of the coarse pass, x (number of correspondences)
 _MAX_GRID = 64      # voxels per axis at most (the cell grows beyond)
-_N_BACKWARD = 400   # coarse model samples that look for overhang in the coarse pass
+_N_BACKWARD = 400   # coarse model samples (the first ones) that look for overhang in the coarse pass
+_OVERHANG = 0.7     # overhang distance, x the segment's median point spacing
+_DEAD_ZONE = True
+_MIN_OVERHANG = 0.005  # floor of the overhang distance, x s
 _MIN_COS = 0.25     # samples seen more obliquely than this do not look for overhang
 _MAX_DENSE = 4000   # segment points kept for the coverage / overhang look-ups
 _VIS_EPS = 2e-3     # a ray may stop this much (x s) short of a sample that still counts as seen
@@ -74,23 +90,23 @@ class IcpPoseConfig:
 
     hypotheses: str = "icosahedral"          # one of HYPOTHESIS_KINDS
     n_hypotheses: int | None = None          # "uniform": how many (>= 1, the first is R_1); others: None or the set's size
-    top_k: int = 3                           # distinct hypotheses kept after the coarse pass
-    screen_iterations: tuple[int, ...] = (2, 3)  # coarse screening rounds before the last coarse round
-    screen_keep: float = 0.34                # fraction of hypotheses kept after each screening round
+    top_k: int = 3                           # distinct candidates kept after the coarse pass
+    screen_iterations: tuple[int, ...] = (4,)    # coarse iterations of each screening round (may be empty)
+    screen_keep: float = 0.25                # fraction of the hypotheses kept after each screening round
     spins: int = 12                          # turns about canonical z tried on the best coarse results (<= 1: none)
-    spin_candidates: int = 2                 # how many coarse results get them
+    spin_candidates: int = 1                 # how many coarse results get them
     n_model_points: int = 800                # samples of the scaled canonical mesh
     n_coarse_model_points: int = 400         # the first this many of them serve the coarse pass
     n_coarse_points: int = 100               # segment points of the coarse pass
     n_fine_points: int = 400                 # segment points of the fine passes and the score
     max_corr: tuple[float, ...] = (0.25, 0.08, 0.03)  # correspondence radius per pass (coarse first), x s
-    iterations: tuple[int, ...] = (6, 6, 10)          # ICP iterations per pass (the coarse one: per round)
+    iterations: tuple[int, ...] = (8, 6, 10)          # ICP iterations per pass (coarse: its last round)
     methods: tuple[str, ...] = ("bidirectional", "point_to_plane")  # the fine passes' ICP_METHODS
     coarse_cell: float = 0.03                # voxel of the coarse pass's nearest-sample grid, x s
     coarse_score_radius: float = 0.06        # inlier radius of the coarse ranking, x s
     scoring: str = "fitness_coverage"        # one of SCORING_RULES
     score_radius: float = 0.03               # inlier radius of the final score, x s
-    tie_tol: float = 0.02                    # scores within this of the best count as tied
+    tie_tol: float = 0.01                    # scores within this of the best count as tied
     dedupe_deg: float = 10.0                 # coarse results closer than this (and 0.1 s) are one candidate
     min_points: int = 30                     # fewer valid segment points: ReconstructionFailed
     seed: int = 0
@@ -113,9 +129,9 @@ class IcpPoseConfig:
         elif self.n_hypotheses is not None and self.n_hypotheses != _GROUP_SIZE[self.hypotheses]:
             bad("n_hypotheses", self.n_hypotheses,
                 f"None or {_GROUP_SIZE[self.hypotheses]} for hypotheses={self.hypotheses!r} (a fixed set)")
-        for name, lo in (("top_k", 1), ("spins", 0), ("spin_candidates", 0), ("n_model_points", 20), ("n_coarse_model_points", 20),
-                         ("n_coarse_points", 10),
-                         ("n_fine_points", 10), ("min_points", 6)):
+        for name, lo in (("top_k", 1), ("spins", 0), ("spin_candidates", 0), ("n_model_points", 20),
+                         ("n_coarse_model_points", 20), ("n_coarse_points", 10), ("n_fine_points", 10),
+                         ("min_points", 6)):
             v = getattr(self, name)
             if not (is_int(v) and v >= lo):
                 bad(name, v, f"an int >= {lo}")
@@ -492,39 +508,44 @@ class IcpPoseStage:
     def _bidirectional(self, obs: np.ndarray, dense: np.ndarray, dense_tree: cKDTree, overhang: float,
                        model: _Model, R: np.ndarray, t: np.ndarray, radius: float,
                        iters: int) -> tuple[np.ndarray, np.ndarray]:
-        """ICP with correspondences both ways: each segment point to its nearest seen sample (point-to-plane
-        plus 0.1 x point-to-point) and each seen sample to its nearest segment point (point-to-point). The
-        second set pulls back a model that overhangs the segment, which the first cannot see on flat views
-        (sliding along a face costs point-to-plane nothing)."""
+        """ICP with correspondences both ways (exact kd-tree neighbours): each segment point of ``obs`` to its
+        nearest seen sample (point-to-plane + 0.1 x point-to-point), and each seen sample that overhangs the
+        segment (farther than ``overhang / cos incidence`` from every point of ``dense``) to its nearest
+        segment point (point-to-point). The second set pulls back a model that slid along a flat face, which
+        costs point-to-plane nothing."""
         vis = self._visibility(model, R[None], t[None])[0]
         M, Nm = model.points[vis], model.normals[vis]
         tree = cKDTree(M)
         dv = M + R.T @ t  # sample minus camera centre, canonical frame
         cos = -np.einsum("ij,ij->i", dv, Nm) / np.linalg.norm(dv, axis=1)
         thr = np.where(cos > _MIN_COS, overhang / np.maximum(cos, _MIN_COS), np.inf)  # as in _coarse
-        eye3 = np.eye(3)
+        o3d = self._o3d
         for _ in range(iters):
             Q = (obs - t) @ R                                   # segment, canonical frame
-            d, j = tree.query(Q, distance_upper_bound=radius)
-            f = np.isfinite(d)
-            qf, pf, nf = Q[f], M[j[f]], Nm[j[f]]
+            if _EXACT_FORWARD:
+                ans = model.scene.compute_closest_points(o3d.core.Tensor(Q.astype(np.float32)))
+                pf = ans["points"].numpy().astype(np.float64)
+                nf = model.face_normals[ans["primitive_ids"].numpy().astype(np.int64)]
+                cam = -R.T @ t
+                f = (np.einsum("ij,ij->i", Q - pf, Q - pf) < radius * radius) & (np.einsum("ij,ij->i", nf, pf - cam) < 0)
+                qf, pf, nf = Q[f], pf[f], nf[f]
+            else:
+                d, j = tree.query(Q, distance_upper_bound=radius)
+                f = np.isfinite(d)
+                qf, pf, nf = Q[f], M[j[f]], Nm[j[f]]
             d, k = dense_tree.query(M @ R.T + t, distance_upper_bound=radius)
             g = np.isfinite(d) & (d > thr)
             qb, pb = (dense[k[g]] - t) @ R, M[g]
+            if _DEAD_ZONE:  # pull only by the excess over the threshold
+                pb = qb + (pb - qb) * (1.0 - thr[g] / d[g])[:, None]
             if len(qf) + len(qb) < 6:
                 break
-            rpl = np.einsum("ij,ij->i", qf - pf, nf)
             J = np.hstack([np.cross(qf, nf), nf])
             A = J.T @ J
-            b = J.T @ rpl
-            for q, p, wt in ((qf, pf, _W_POINT), (qb, pb, 1.0)):  # point-to-point terms
-                r = q - p
-                S = _skew(q.sum(axis=0))
-                App = np.zeros((6, 6))
-                App[:3, :3] = np.einsum("ij,ij->", q, q) * eye3 - q.T @ q
-                App[:3, 3:], App[3:, :3], App[3:, 3:] = S, -S, len(q) * eye3
-                A += wt * App
-                b += wt * np.concatenate([np.cross(q, r).sum(axis=0), r.sum(axis=0)])
+            b = J.T @ np.einsum("ij,ij->i", qf - pf, nf)
+            for q, p, wt in ((qf, pf, _W_POINT_FINE), (qb, pb, 1.0)):  # point-to-point terms
+                Ap, bp = _point_normal_eq(q.T[None], (q - p).T[None], np.full((1, len(q)), wt))
+                A, b = A + Ap[0], b + bp[0]
             A += _DAMPING * max(len(qf) + len(qb), 1) * np.eye(6)
             x = -np.linalg.solve(A, b)
             R = R @ _exp_so3(x[None, :3])[0].T
@@ -571,7 +592,20 @@ class IcpPoseStage:
     def refine(self, recon: ObjectRecon, observed_points: np.ndarray, K: np.ndarray | None = None) -> ObjectRecon:
         """Re-estimate ``(R, t)`` of ``recon`` from the object's segment ``observed_points`` (M, 3) (camera
         frame, metres); mesh and scale are kept. ``K`` is accepted for the pipeline's interface and unused
-        (the visible surface comes from the normals, not from a projection)."""
+        (visibility comes from ray casting the mesh, not from a projection). Raises
+        :class:`ReconstructionFailed` for a segment with fewer than ``min_points`` valid points.
+
+        open3d's ICP runs single-threaded meanwhile (its threaded reductions change the last bits from run
+        to run; on these sizes one thread is no slower); the previous thread count is restored."""
+        util = self._o3d.utility
+        threads = util.get_max_threads()
+        util.set_max_threads(1)
+        try:
+            return self._refine(recon, observed_points)
+        finally:
+            util.set_max_threads(threads)
+
+    def _refine(self, recon: ObjectRecon, observed_points: np.ndarray) -> ObjectRecon:
         cfg = self.config
         obs_all = np.asarray(observed_points, dtype=np.float64).reshape(-1, 3)
         obs_all = obs_all[np.isfinite(obs_all).all(axis=1) & (obs_all[:, 2] > 0)]
@@ -592,20 +626,24 @@ class IcpPoseStage:
         coarse = fine if len(fine) <= cfg.n_coarse_points else \
             fine[np.sort(rng.choice(len(fine), cfg.n_coarse_points, replace=False))]
 
-        # hypotheses, translation from the seen samples' centroid
+        # hypotheses; translation from the seen samples' (pixel-density weighted) centroid
         R = np.matmul(R1[None], self._G)
         c_obs = obs_all.mean(axis=0)
         t = c_obs - R @ model.points.mean(axis=0)
         nc = cfg.n_coarse_model_points
         centroid, _ = self._image_centroid(model, R, t, nc)
         t = c_obs - np.einsum("hij,hj->hi", R, centroid)
+        t1 = np.asarray(recon.t, dtype=np.float64).reshape(-1)
+        if t1.shape == (3,) and np.isfinite(t1).all():  # and the stage-1 pose exactly as given
+            R, t = np.concatenate([R1[None], R]), np.concatenate([t1[None], t])
 
-        # coarse pass, successive halving: every round refines the hypotheses left, then the worse half goes
+        # coarse pass: screening rounds (successive halving), a last round, spins
         dense = obs_all if len(obs_all) <= _MAX_DENSE else \
             obs_all[np.sort(rng.choice(len(obs_all), _MAX_DENSE, replace=False))]
         dense_tree = cKDTree(dense)  # every segment point (capped): coverage and overhang need the density
-        # a seen sample farther than this from every segment point overhangs the segment
-        overhang = 2.0 * float(np.median(dense_tree.query(fine, k=2)[0][:, 1]))
+        # a seen sample farther than this from every segment point overhangs the segment: twice the
+        # segment's typical point spacing (floored, against duplicated points)
+        overhang = max(_OVERHANG * float(np.median(dense_tree.query(fine, k=2)[0][:, 1])), _MIN_OVERHANG * s)
         radius = cfg.max_corr[0] * s
         ogrid = _nearest_grid(dense, radius, cfg.coarse_cell * s)
         rounds = cfg.screen_iterations + (cfg.iterations[0],)
