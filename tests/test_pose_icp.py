@@ -9,9 +9,10 @@ Error conventions (stated bounds: rotation < 3 deg, translation < 5 mm):
 - "axial_z": the angle between the canonical z axes (a can, which is also symmetric top-bottom: up to sign);
 - a mug whose handle shows in under 5 % of its segment is axial_z in effect (only the handle fixes its turn
   about z, and the stage must then keep stage 1's turn): it is scored on the z axis and its body axis.
-Objects of which more than 10 % of the truly seen surface is hidden behind other objects are not scored
-(the stage sees their segment only and cannot tell the hidden part from absence); they must still give a
-valid layout.
+Objects of which more than 10 % of the truly seen surface is hidden behind anything else (objects, the
+robot) or cut off by the image border are not scored (the stage sees their segment only and cannot tell
+the hidden part from absence; the env's visibility filter drops truncated objects anyway); they must still
+give a valid layout.
 """
 from __future__ import annotations
 
@@ -158,7 +159,7 @@ def test_symmetric_shape_keeps_stage1_choice_among_equivalent_poses() -> None:
 
 
 def _hidden_fraction(truth, seg: np.ndarray, depth: np.ndarray, K: np.ndarray, i: int) -> float:
-    """Fraction of the object's truly seen surface that other objects hide in this view."""
+    """Fraction of the object's truly seen surface that other objects hide, or the image border cuts off."""
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = truth.scale_m * truth.R_cam_obj, truth.t_cam_obj
     mesh = truth.canonical_mesh.copy().apply_transform(T)
@@ -169,13 +170,17 @@ def _hidden_fraction(truth, seg: np.ndarray, depth: np.ndarray, K: np.ndarray, i
     rays = np.hstack([np.zeros_like(p), p / L[:, None]]).astype(np.float32)
     hit = _scene(mesh).cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
     p = p[facing & (hit >= L - 1e-4)]
+    if len(p) == 0:
+        return 1.0
     uv = np.round(project(p, K)).astype(int)
     h, w = seg.shape
     inside = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
-    p, uv = p[inside], uv[inside]
-    other = seg[uv[:, 1], uv[:, 0]]
-    hidden = (other != i + 1) & (other != 0) & (depth[uv[:, 1], uv[:, 0]] < p[:, 2] - 1e-3)
-    return float(hidden.mean()) if len(p) else 1.0
+    hidden = ~inside  # outside the image counts as hidden (a truncated object)
+    u, v = uv[inside, 0], uv[inside, 1]
+    other = seg[v, u]
+    d = depth[v, u]
+    hidden[inside] = (other != i + 1) & (d > 0) & (d < p[inside, 2] - 1e-3)  # something nearer covers it
+    return float(hidden.mean())
 
 
 def _mug_handle_fraction(truth, pts: np.ndarray) -> tuple[float, np.ndarray]:
@@ -227,8 +232,8 @@ def _errors(row) -> tuple[str, float, float | None]:
     if sym == "none" and tr.kind == "mug":
         frac, centre = _mug_handle_fraction(tr, row["pts"])
         if frac < 0.05:
-            axis_err = float(np.linalg.norm((out.t + tr.scale_m * R @ centre) - (tr.t_cam_obj + tr.scale_m * Rg @ centre)))
-            return "mug, handle hidden: z axis", _axis_deg(R[:, 2], Rg[:, 2]), axis_err
+            body = (out.t + tr.scale_m * R @ centre) - (tr.t_cam_obj + tr.scale_m * Rg @ centre)
+            return "mug, handle hidden: z axis", _axis_deg(R[:, 2], Rg[:, 2]), float(np.linalg.norm(body))
     if sym == "none":
         return "full rotation", _angle_deg(R, Rg), dt
     if sym == "z2":

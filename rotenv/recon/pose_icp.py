@@ -4,7 +4,8 @@ The paper's two-stage pipeline keeps SAM3D's canonical mesh and scale and replac
 FoundationPose. :class:`IcpPoseStage` plays FoundationPose's role with geometry instead of a learned
 scorer: it keeps the stage-1 canonical mesh ``C`` and scale ``s`` and re-estimates the camera-space pose
 ``(R, t)`` (``X = s R C + t``, OpenCV camera frame, metres) by registering the scaled mesh to the object's
-masked point-map segment. Deterministic for a config (seeded sampling; no randomness in the search).
+masked point-map segment. Deterministic for a config (seeded sampling, no randomness in the search, open3d's ICP
+run single-threaded so its reductions sum in one order).
 Distances in the config are fractions of ``s``.
 
 1. **Model** (cached per mesh object and scale): ``n_model_points`` area-weighted samples of ``s C`` with
@@ -15,8 +16,8 @@ Distances in the config are fractions of ``s``.
    normal faces the camera and the ray from the camera centre reaches it before any other part of the
    mesh (self-occlusion; occlusion by *other* objects is not modelled). Correspondences only go to seen
    samples.
-3. **Hypotheses.** ``R_h = R_1 G_k``: the stage-1 rotation ``R_1`` composed with canonical-frame rotations
-   ``G_k`` that start with the identity (so ``R_1`` itself is always tried): the 60 rotations of the
+3. **Hypotheses.** The stage-1 pose as given, and ``R_h = R_1 G_k``: the stage-1 rotation ``R_1`` composed
+   with canonical-frame rotations ``G_k`` that start with the identity: the 60 rotations of the
    icosahedral group (default; every rotation lies within 44 deg of one of them), the 24 of the cube group
    (within 62 deg), ``n_hypotheses`` seeded uniform draws, or ``R_1`` alone. Each starts with the translation
    that puts the seen samples' centroid, weighted by their expected pixel density (``cos(incidence) /
@@ -34,19 +35,25 @@ Distances in the config are fractions of ``s``.
    (``dedupe_deg`` apart or ``0.1 s``) become candidates; the coarse ranking is
    ``fitness + coverage - mean |point-to-plane residual| / tau`` at ``tau = coarse_score_radius``.
 5. **Fine passes** on each candidate, radius ``max_corr[j]`` and ``iterations[j]`` for ``j >= 1`` with
-   ``methods[j - 1]``: ``"bidirectional"`` (numpy: nearest seen sample per segment point, point-to-plane +
-   0.1 x point-to-point, plus the overhang pairs from the segment's kd-tree) or an open3d
-   ``registration_icp`` estimator (``"point_to_plane"`` with the mesh's exact normals, ``"point_to_point"``,
-   ``"symmetric"``, ``"generalized"``; segment normals estimated where needed), onto the seen samples,
-   visibility recomputed at the start of each pass. A pass that lowers the candidate's score is undone.
+   ``methods[j - 1]``: ``"bidirectional"`` (numpy; exact closest points on the mesh for the segment,
+   point-to-plane, plus the overhang pairs both ways, see :meth:`IcpPoseStage._bidirectional`) or an
+   open3d ``registration_icp`` estimator onto the seen samples (``"point_to_plane"`` with the mesh's exact
+   normals, ``"point_to_point"``, ``"symmetric"``, ``"generalized"``; segment normals estimated where
+   needed). Default: bidirectional at 0.08 s, then open3d point-to-plane at 0.03 s. Visibility is
+   recomputed at the start of each pass, and a pass that lowers the candidate's score is undone (open3d's
+   point-to-plane slides along flat faces: on such views it is the bidirectional pass that counts).
 6. **Score and choice** (:meth:`IcpPoseStage.score`), at ``tau = score_radius`` with exact point-to-mesh
-   distances: ``fitness`` = fraction of (``n_fine_points``) segment points within ``tau`` of the mesh at a
-   camera-facing triangle, ``rmse`` = RMS distance of those inliers, ``coverage`` = fraction of the seen
-   samples within ``tau`` of some segment point. ``scoring="fitness_coverage"`` (default) ranks by
-   ``fitness + coverage - rmse / tau``; ``"fitness_rmse"`` by ``fitness - rmse / tau`` (open3d's criterion).
-   Candidates within ``tie_tol`` of the best are geometrically indistinguishable (a symmetric object's
-   equivalent poses, a hidden mug handle); among them the one closest in rotation to ``R_1`` wins, so stage
-   1's choice stands where the geometry cannot decide.
+   distances: ``fitness`` = fraction of the (``n_fine_points``) segment points within ``tau`` of the mesh at
+   a camera-facing triangle, ``rmse`` = RMS distance of those inliers, ``coverage`` = fraction of the seen
+   samples within ``tau`` of some segment point, each weighted by the pixels it should get
+   (``cos / range^2``: a face seen edge-on gets few). ``scoring="fitness_coverage"`` (default) ranks by
+   ``fitness + coverage - rmse / tau``; ``"fitness_rmse"`` by ``fitness - rmse / tau`` (open3d's
+   criterion). Candidates within ``tie_tol`` of the best are taken as indistinguishable and the one closest
+   in rotation to ``R_1`` wins. Finally (``symmetric_choice``) the mesh's own symmetries, detected once per
+   mesh (cube-group rotations and turns about canonical z that map it onto itself: a box's half turns, a
+   can's flips and spin), are applied: of the rotations placing the mesh identically, the one closest to
+   ``R_1`` is returned, so stage 1's choice stands where the geometry cannot decide and a symmetric object
+   does not jump between equivalent poses from view to view.
 
 A segment with fewer than ``min_points`` valid points raises :class:`ReconstructionFailed`.
 """
@@ -70,16 +77,16 @@ SCORING_RULES = ("fitness_coverage", "fitness_rmse")
 ICP_METHODS = ("point_to_plane", "point_to_point", "symmetric", "generalized", "bidirectional")
 _GICP_EPS = 1e-3
 _W_POINT = 0.1      # weight of the point-to-point residuals in the coarse pass
-_W_POINT_FINE = 0.1  # the same in the bidirectional pass
-_EXACT_FORWARD = True
 _DAMPING = 1e-6     # Levenberg damping of the coarse pass, x (number of correspondences)
+_CONVERGED = 1e-4   # a bidirectional step below this (rad, and x s) ends the pass
 _MAX_GRID = 64      # voxels per axis at most (the cell grows beyond)
-_N_BACKWARD = 400   # coarse model samples (the first ones) that look for overhang in the coarse pass
-_OVERHANG = 0.7     # overhang distance, x the segment's median point spacing
-_DEAD_ZONE = True
+_N_BACKWARD = 200   # coarse model samples (the first ones) that look for overhang in the coarse pass
+_OVERHANG = 1.0     # overhang distance, x the segment's median point spacing (then / cos incidence)
 _MIN_OVERHANG = 0.005  # floor of the overhang distance, x s
 _MIN_COS = 0.25     # samples seen more obliquely than this do not look for overhang
 _MAX_DENSE = 4000   # segment points kept for the coverage / overhang look-ups
+_N_SYM = 150        # samples that test the mesh's symmetries
+_SYM_TOL = 3e-3     # mean distance (x s) under which a rotation maps the mesh onto itself
 _VIS_EPS = 2e-3     # a ray may stop this much (x s) short of a sample that still counts as seen
 
 
@@ -89,7 +96,7 @@ class IcpPoseConfig:
     extent in metres)."""
 
     hypotheses: str = "icosahedral"          # one of HYPOTHESIS_KINDS
-    n_hypotheses: int | None = None          # "uniform": how many (>= 1, the first is R_1); others: None or the set's size
+    n_hypotheses: int | None = None          # "uniform": how many (>= 1, the first is R_1); else None / the set's size
     top_k: int = 3                           # distinct candidates kept after the coarse pass
     screen_iterations: tuple[int, ...] = (4,)    # coarse iterations of each screening round (may be empty)
     screen_keep: float = 0.25                # fraction of the hypotheses kept after each screening round
@@ -100,13 +107,14 @@ class IcpPoseConfig:
     n_coarse_points: int = 100               # segment points of the coarse pass
     n_fine_points: int = 400                 # segment points of the fine passes and the score
     max_corr: tuple[float, ...] = (0.25, 0.08, 0.03)  # correspondence radius per pass (coarse first), x s
-    iterations: tuple[int, ...] = (8, 6, 10)          # ICP iterations per pass (coarse: its last round)
+    iterations: tuple[int, ...] = (8, 10, 10)         # ICP iterations per pass (coarse: its last round)
     methods: tuple[str, ...] = ("bidirectional", "point_to_plane")  # the fine passes' ICP_METHODS
     coarse_cell: float = 0.03                # voxel of the coarse pass's nearest-sample grid, x s
     coarse_score_radius: float = 0.06        # inlier radius of the coarse ranking, x s
     scoring: str = "fitness_coverage"        # one of SCORING_RULES
     score_radius: float = 0.03               # inlier radius of the final score, x s
     tie_tol: float = 0.01                    # scores within this of the best count as tied
+    symmetric_choice: bool = True            # among poses the mesh's own symmetries make equal, take R_1's nearest
     dedupe_deg: float = 10.0                 # coarse results closer than this (and 0.1 s) are one candidate
     min_points: int = 30                     # fewer valid segment points: ReconstructionFailed
     seed: int = 0
@@ -147,6 +155,8 @@ class IcpPoseConfig:
         object.__setattr__(self, "screen_iterations", tuple(int(x) for x in sc))
         if not (is_num(self.screen_keep) and 0 < self.screen_keep <= 1):
             bad("screen_keep", self.screen_keep, "a fraction in (0, 1]")
+        if not isinstance(self.symmetric_choice, (bool, np.bool_)):
+            bad("symmetric_choice", self.symmetric_choice, "a bool")
         if not is_int(self.seed):
             bad("seed", self.seed, "an int")
         try:
@@ -270,6 +280,7 @@ class _Model:
     scene: object              # open3d RaycastingScene of s * C (exact closest points)
     face_normals: np.ndarray   # (F, 3) unit normals of the scene's triangles
     grid: dict = field(default_factory=dict)  # cell size -> (lo, cell, dims, nearest sample per voxel)
+    symmetry: tuple | None = None  # (discrete symmetries (K, 3, 3) incl. identity, axial about z), lazily
 
 
 @dataclass
@@ -481,8 +492,8 @@ class IcpPoseStage:
         tau = cfg.coarse_score_radius * model.s
         inl = w * (d2 < tau * tau)
         mean_res = (inl * np.abs(rpl)).sum(axis=1) / np.maximum(inl.sum(axis=1), 1.0)
-        seen_sub = unocc_sub & (cos > 0.0)
-        cover = (seen_sub & (g2 < tau * tau)).sum(axis=1) / np.maximum(seen_sub.sum(axis=1), 1)
+        wc = unocc_sub * np.maximum(cos, 0.0)  # as in score(): weighted by the pixels a sample should get
+        cover = (wc * (g2 < tau * tau)).sum(axis=1) / np.maximum(wc.sum(axis=1), 1e-12)
         return R, t, inl.mean(axis=1) + cover - mean_res / tau
 
     def _fine(self, method: str, src_pcd, obs: np.ndarray, dense: np.ndarray, dense_tree: cKDTree,
@@ -508,48 +519,52 @@ class IcpPoseStage:
     def _bidirectional(self, obs: np.ndarray, dense: np.ndarray, dense_tree: cKDTree, overhang: float,
                        model: _Model, R: np.ndarray, t: np.ndarray, radius: float,
                        iters: int) -> tuple[np.ndarray, np.ndarray]:
-        """ICP with correspondences both ways (exact kd-tree neighbours): each segment point of ``obs`` to its
-        nearest seen sample (point-to-plane + 0.1 x point-to-point), and each seen sample that overhangs the
-        segment (farther than ``overhang / cos incidence`` from every point of ``dense``) to its nearest
-        segment point (point-to-point). The second set pulls back a model that slid along a flat face, which
-        costs point-to-plane nothing."""
+        """ICP with correspondences both ways, a damped Gauss-Newton step per iteration. Forward: each point
+        of ``obs`` to its exact closest point on the mesh (open3d ``compute_closest_points``; no sampling
+        bias) at a camera-facing triangle, point-to-plane. Backward: each seen sample that overhangs the
+        segment, i.e. lies farther than ``overhang / cos incidence`` from every point of ``dense``, to its
+        nearest segment point (kd-tree), point-to-point by the excess over that distance; likewise each
+        segment point farther than ``overhang`` from the mesh. The overhang pairs pull back a model that
+        slid along a flat face or past the segment's edge, which costs point-to-plane nothing."""
         vis = self._visibility(model, R[None], t[None])[0]
         M, Nm = model.points[vis], model.normals[vis]
-        tree = cKDTree(M)
         dv = M + R.T @ t  # sample minus camera centre, canonical frame
         cos = -np.einsum("ij,ij->i", dv, Nm) / np.linalg.norm(dv, axis=1)
         thr = np.where(cos > _MIN_COS, overhang / np.maximum(cos, _MIN_COS), np.inf)  # as in _coarse
         o3d = self._o3d
         for _ in range(iters):
             Q = (obs - t) @ R                                   # segment, canonical frame
-            if _EXACT_FORWARD:
-                ans = model.scene.compute_closest_points(o3d.core.Tensor(Q.astype(np.float32)))
-                pf = ans["points"].numpy().astype(np.float64)
-                nf = model.face_normals[ans["primitive_ids"].numpy().astype(np.int64)]
-                cam = -R.T @ t
-                f = (np.einsum("ij,ij->i", Q - pf, Q - pf) < radius * radius) & (np.einsum("ij,ij->i", nf, pf - cam) < 0)
-                qf, pf, nf = Q[f], pf[f], nf[f]
-            else:
-                d, j = tree.query(Q, distance_upper_bound=radius)
-                f = np.isfinite(d)
-                qf, pf, nf = Q[f], M[j[f]], Nm[j[f]]
+            # forward: exact closest points on the mesh (no sampling bias), at camera-facing triangles
+            ans = model.scene.compute_closest_points(o3d.core.Tensor(Q.astype(np.float32)))
+            pf = ans["points"].numpy().astype(np.float64)
+            nf = model.face_normals[ans["primitive_ids"].numpy().astype(np.int64)]
+            cam = -R.T @ t
+            f = (np.einsum("ij,ij->i", Q - pf, Q - pf) < radius * radius) & (np.einsum("ij,ij->i", nf, pf - cam) < 0)
+            qf, pf, nf = Q[f], pf[f], nf[f]
             d, k = dense_tree.query(M @ R.T + t, distance_upper_bound=radius)
             g = np.isfinite(d) & (d > thr)
             qb, pb = (dense[k[g]] - t) @ R, M[g]
-            if _DEAD_ZONE:  # pull only by the excess over the threshold
-                pb = qb + (pb - qb) * (1.0 - thr[g] / d[g])[:, None]
-            if len(qf) + len(qb) < 6:
+            pb = qb + (pb - qb) * (1.0 - thr[g] / d[g])[:, None]  # pull by the excess over the threshold
+            if len(qf) < 6:
                 break
             J = np.hstack([np.cross(qf, nf), nf])
             A = J.T @ J
             b = J.T @ np.einsum("ij,ij->i", qf - pf, nf)
-            for q, p, wt in ((qf, pf, _W_POINT_FINE), (qb, pb, 1.0)):  # point-to-point terms
-                Ap, bp = _point_normal_eq(q.T[None], (q - p).T[None], np.full((1, len(q)), wt))
-                A, b = A + Ap[0], b + bp[0]
+            # segment points off the model by more than the overhang distance pull too (by the excess)
+            df = np.linalg.norm(qf - pf, axis=1)
+            o = df > overhang
+            qo = qf[o]
+            po = qo + (pf[o] - qo) * (1.0 - overhang / df[o])[:, None]
+            for q, p in ((qb, pb), (qo, po)):  # point-to-point terms
+                if len(q):
+                    Ap, bp = _point_normal_eq(q.T[None], (q - p).T[None], np.ones((1, len(q))))
+                    A, b = A + Ap[0], b + bp[0]
             A += _DAMPING * max(len(qf) + len(qb), 1) * np.eye(6)
             x = -np.linalg.solve(A, b)
             R = R @ _exp_so3(x[None, :3])[0].T
             t = t - R @ x[3:]
+            if np.abs(x[:3]).max() < _CONVERGED and np.abs(x[3:]).max() < _CONVERGED * model.s:
+                break
         return _orthonormal(R), t
 
     def score(self, model: _Model, cand: _Candidate, obs: np.ndarray, dense_tree: cKDTree) -> _Candidate:
@@ -568,13 +583,53 @@ class IcpPoseStage:
         inl = (d < tau) & facing
         cand.fitness = float(inl.mean())
         cand.rmse = float(np.sqrt(np.mean(d[inl] ** 2))) if inl.any() else tau
-        vis, _ = self._visible(model, cand.R, cand.t)
-        d_mod, _ = dense_tree.query(vis, distance_upper_bound=tau)
-        cand.coverage = float(np.isfinite(d_mod).mean())
+        # coverage: seen samples near a segment point, each weighted by the pixels it should get (cos / r^2)
+        seen = self._visibility(model, cand.R[None], cand.t[None])[0]
+        M = model.points[seen]
+        dv = M - cam
+        r2 = np.einsum("ij,ij->i", dv, dv)
+        w = np.maximum(-np.einsum("ij,ij->i", dv, model.normals[seen]), 0.0) / (r2 * np.sqrt(r2))
+        d_mod, _ = dense_tree.query(M @ cand.R.T + cand.t, distance_upper_bound=tau)
+        cand.coverage = float((w * np.isfinite(d_mod)).sum() / max(w.sum(), 1e-300))
         cand.score = cand.fitness - cand.rmse / tau
         if cfg.scoring == "fitness_coverage":
             cand.score += cand.coverage
         return cand
+
+    def _symmetry(self, model: _Model) -> tuple[np.ndarray, bool]:
+        """The mesh's own rotational symmetries about the canonical origin: the rotations of the cube group
+        that map it onto itself (mean exact distance of moved samples to the mesh under ``_SYM_TOL s``; a
+        box has its half turns, a can its flips) and whether it is a solid of revolution about canonical z
+        (tested at two turns that no polygonal section shares). Computed once per model."""
+        if model.symmetry is None:
+            o3d = self._o3d
+            P = model.points[:_N_SYM]
+            def dist(S: np.ndarray) -> np.ndarray:  # (K, 3, 3) -> (K,) mean distance of S P to the mesh
+                q = np.matmul(S, P.T).transpose(0, 2, 1).reshape(-1, 3).astype(np.float32)
+                d = model.scene.compute_distance(o3d.core.Tensor(q)).numpy()
+                return d.reshape(len(S), -1).mean(axis=1)
+            G = hypothesis_rotations(IcpPoseConfig(hypotheses="cube"))
+            keep = dist(G) < _SYM_TOL * model.s
+            keep[0] = True
+            turns = Rotation.from_euler("z", [[37.0], [101.0]], degrees=True).as_matrix()
+            model.symmetry = (G[keep], bool((dist(turns) < _SYM_TOL * model.s).all()))
+        return model.symmetry
+
+    def _nearest_equivalent(self, model: _Model, R: np.ndarray, R1: np.ndarray) -> np.ndarray:
+        """Of the rotations ``R S`` (S a symmetry of the mesh, a turn about z for a solid of revolution) that
+        place the mesh identically, the one closest to ``R1``."""
+        Ss, axial = self._symmetry(model)
+        best, best_tr = R, -np.inf
+        for S in Ss:
+            Rs = R @ S
+            if axial:  # the turn about z maximising trace(R1^T Rs Rz(a))
+                M = R1.T @ Rs
+                a = math.atan2(M[0, 1] - M[1, 0], M[0, 0] + M[1, 1])
+                Rs = Rs @ Rotation.from_euler("z", a).as_matrix()
+            tr = float(np.trace(R1.T @ Rs))
+            if tr > best_tr + 1e-12:
+                best, best_tr = Rs, tr
+        return _orthonormal(best)
 
     def _distinct(self, R: np.ndarray, t: np.ndarray, score: np.ndarray, k: int, s: float) -> list[int]:
         """Indices of the ``k`` best-scoring poses, skipping any within ``dedupe_deg`` and ``0.1 s`` of one
@@ -617,7 +672,7 @@ class IcpPoseStage:
             raise ReconstructionFailed(f"pose stage icp: stage-1 scale {recon.s} is not positive")
         R1 = np.asarray(recon.R, dtype=np.float64)
         if R1.shape != (3, 3) or not np.isfinite(R1).all():
-            raise ReconstructionFailed(f"pose stage icp: stage-1 rotation is not a finite (3, 3) matrix")
+            raise ReconstructionFailed("pose stage icp: stage-1 rotation is not a finite (3, 3) matrix")
         R1 = _orthonormal(R1)
         model = self._model(recon.canonical_mesh, s)
         rng = np.random.default_rng(cfg.seed)
@@ -679,19 +734,21 @@ class IcpPoseStage:
             fine_pcd.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(12))
             fine_pcd.orient_normals_towards_camera_location(np.zeros(3))
             fine_pcd.covariances = o3d.utility.Matrix3dVector(_plane_covariances(np.asarray(fine_pcd.normals)))
-        for c in kept:
+        for n, c in enumerate(kept):
             self.score(model, c, fine, dense_tree)
             for j in range(1, len(cfg.max_corr)):
                 Rj, tj = self._fine(cfg.methods[j - 1], fine_pcd, fine, dense, dense_tree, overhang, model, c.R, c.t,
                                     cfg.max_corr[j] * s, cfg.iterations[j])
-                new = self.score(model, _Candidate(Rj, tj), fine, dense_tree)
+                new = self.score(model, _Candidate(Rj, tj, coarse_score=c.coarse_score), fine, dense_tree)
                 if new.score >= c.score:  # a pass that makes the fit worse (a degenerate flat view) is undone
-                    c.R, c.t, c.score, c.fitness, c.coverage, c.rmse = Rj, tj, new.score, new.fitness, new.coverage, new.rmse
+                    c = new
             c.prior_deg = _angle_deg(c.R, R1)
+            kept[n] = c
         self.last_candidates = kept
         best_score = max(c.score for c in kept)
         best = min((c for c in kept if c.score >= best_score - cfg.tie_tol), key=lambda c: c.prior_deg)
-        return ObjectRecon(recon.canonical_mesh, best.R, best.t, s)
+        R_out = self._nearest_equivalent(model, best.R, R1) if cfg.symmetric_choice else best.R
+        return ObjectRecon(recon.canonical_mesh, R_out, best.t, s)
 
 
 POSE_STAGES = {"icp": IcpPoseStage}
