@@ -270,7 +270,8 @@ def write_study_report(df: pd.DataFrame, out_dir: Path, title: str = "rotenv stu
             "Pipelines: " + ", ".join(sorted({pipeline_label(m, False) for m, _ in _groups(df)})) + ".", "",
             "## Table I: object-level MDE errors", "",
             "SC-nIoD: raw axis-pooled medians over rotated views (valid objects). Scene deltas: means per axis of "
-            "metric(rotated) - metric(reference). Ground-truth depth gives ~0 by construction.", "",
+            "metric(rotated) - metric(reference). With ground-truth depth the scene deltas are 0 and SC-nIoD shows its "
+            "floor (the Chamfer distance of two discrete samplings of one surface, ~0.002).", "",
             _md(t1, bold_min=tuple(c for c in t1.columns if c != "depth")), "",
             "## Table II: layout consistency and physical plausibility", "",
             "Rot = ICP-C (deg), Trans = normalised translation drift, Scale = fractional scale drift: medians over "

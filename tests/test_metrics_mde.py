@@ -181,3 +181,12 @@ def test_rot_can_recovers_the_rotation(theta_deg: float) -> None:
     R = so3_exp(_unit(rng.normal(size=3)) * np.radians(theta_deg))
     assert rot_can_deg(C, C @ R.T) == pytest.approx(theta_deg, abs=0.05)
     assert rot_can_deg(C @ R.T, C) == pytest.approx(theta_deg, abs=0.05)
+
+
+def test_sc_niod_of_identical_clouds_is_exactly_zero_with_subsampling():
+    """The reference view compared with itself: the subsampling must not make two identical clouds differ."""
+    from rotenv.metrics.mde import sc_niod
+
+    P = np.random.default_rng(3).normal(size=(5000, 3)) * [0.05, 0.03, 0.02]
+    value, A = sc_niod(P, P.copy(), max_points=3000, align_points=500)
+    assert value < 1e-9

@@ -186,11 +186,12 @@ def sc_niod(
     if not diag > 0:
         raise ValueError("P_ref has a zero bounding-box diagonal (all points coincide)")
     if max_points is not None:
-        ref_s, rot_s = subsample(ref, int(max_points), seed), subsample(rot, int(max_points), seed + 1)
+        # one seed for both: equal-size clouds get the same indices, so identical clouds stay identical
+        ref_s, rot_s = subsample(ref, int(max_points), seed), subsample(rot, int(max_points), seed)
     else:
         ref_s, rot_s = ref, rot
     if align_points is not None and align_points < max(len(ref_s), len(rot_s)):
-        A = sim3_align(subsample(rot_s, int(align_points), seed + 2), subsample(ref_s, int(align_points), seed + 3))
+        A = sim3_align(subsample(rot_s, int(align_points), seed + 2), subsample(ref_s, int(align_points), seed + 2))
     else:
         A = sim3_align(rot_s, ref_s)
     return chamfer_distance(A.apply(rot_s), ref_s) / diag, A
