@@ -91,3 +91,21 @@ def test_wheel_ships_robots_scenes_and_agents(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     lines = r.stdout.split()
     assert all(str(site) in ln for ln in lines), lines
+
+
+def test_replay_search_and_report_from_the_cli(tmp_path, capsys):
+    small = ["--width", "320", "--height", "240", "--num-objects", "4", "--quiet"]
+    assert main(["replay", "--out", str(tmp_path / "rp"), "--every-n", "48", "--reconstructor", "oracle",
+                 "--no-gar", *small]) == 0
+    df = pd.read_parquet(tmp_path / "rp" / "records.parquet")
+    assert {"frame", "time_s"} <= set(df.columns) and (tmp_path / "rp" / "drift.png").exists()
+    assert main(["search", "--out", str(tmp_path / "se"), "--budget", "8", "--landscape-grid", "0",
+                 "--reconstructor", "prior_bias", "--reconstructor-kwargs", '{"alpha": 0.5}', "--no-gar", *small]) == 0
+    import json
+    worst = json.loads((tmp_path / "se" / "worst.json").read_text())
+    assert {"roll_deg", "pitch_deg", "yaw_deg", "value", "metric", "random_best_value"} <= set(worst)
+    run = tmp_path / "sw"
+    assert main(["sweep", "--axes", "roll", "--step-deg", "15", "--episodes", "1", "--out", str(run), *small]) == 0
+    assert main(["report", str(run), str(tmp_path / "rp"), "--out", str(tmp_path / "rep")]) == 0
+    assert (tmp_path / "rep" / "report.md").exists() and (tmp_path / "rep" / "table2_layout.csv").exists()
+    assert "replay" in capsys.readouterr().out  # the replay folder is named as skipped, not crashed on
