@@ -64,6 +64,16 @@ def _env_kwargs(a: argparse.Namespace) -> dict:
     return kw
 
 
+def _print_outputs(header: str, paths: dict, text_file=None) -> None:
+    """What a command wrote: a header, one line per file, then the Markdown summary if there is one."""
+    print(f"\n{header}")
+    for k, p in paths.items():
+        print(f"  {k:20s} {p}")
+    if text_file is not None and Path(text_file).exists():
+        print()
+        print(Path(text_file).read_text())
+
+
 _SWEEP_DEFAULTS = {"axes": ("roll", "pitch", "yaw"), "step_deg": 5.0, "episodes": 2, "seed": 0}
 
 
@@ -92,11 +102,7 @@ def cmd_sweep(a: argparse.Namespace) -> int:
         extra = {"seeds": seeds} if seeds else {"episodes": a.episodes, "seed": a.seed}
         cfg = SweepConfig(axes=a.axes, step_deg=a.step_deg, env_kwargs=env_kw, scenes=scenes, **extra, **run_kw)
     paths = run_sweep(cfg, a.out, progress=not a.quiet, max_views=a.max_views)
-    print(f"\nrotenv sweep wrote {a.out}/:")
-    for k, p in paths.items():
-        print(f"  {k:16s} {p}")
-    print()
-    print(Path(paths["summary"]).read_text())
+    _print_outputs(f"rotenv sweep wrote {a.out}/:", paths, paths["summary"])
     return 0
 
 
@@ -119,11 +125,7 @@ def cmd_report(a: argparse.Namespace) -> int:
         raise FileNotFoundError(f"none of {a.dirs} holds sweep records")
     out = Path(a.out) if a.out else (Path(a.dirs[0]) if len(a.dirs) == 1 else Path("runs/report"))
     paths = write_study_report(pd.concat(frames, ignore_index=True), out)
-    print(f"rotenv report: pooled {len(a.dirs)} run(s) into {out}/")
-    for k, p in paths.items():
-        print(f"  {k:20s} {p}")
-    print()
-    print(Path(paths["report"]).read_text())
+    _print_outputs(f"rotenv report: pooled {len(frames)} run(s) into {out}/:", paths, paths["report"])
     return 0
 
 
@@ -134,11 +136,7 @@ def cmd_study(a: argparse.Namespace) -> int:
     cfg = StudyConfig(episodes=episodes, step_deg=step, seed=a.seed, width=a.width, height=a.height,
                       num_objects=a.num_objects)
     paths = run_study(cfg, a.out, progress=not a.quiet)
-    print(f"\nrotenv study wrote {a.out}/ (one folder per pipeline, pooled report):")
-    for k, p in paths.items():
-        print(f"  {k:20s} {p}")
-    print()
-    print(Path(paths["report"]).read_text())
+    _print_outputs(f"rotenv study wrote {a.out}/ (one folder per pipeline, pooled report):", paths, paths["report"])
     return 0
 
 
@@ -147,13 +145,7 @@ def cmd_replay(a: argparse.Namespace) -> int:
 
     res = run_replay(a.file, a.out, _env_kwargs(a), seed=a.seed, every_n=a.every_n, progress=not a.quiet,
                      episode=a.episode, max_frames=a.max_frames)
-    print(f"\nrotenv replay wrote {a.out}/:")
-    for k, p in res["paths"].items():
-        print(f"  {k:16s} {p}")
-    summary = Path(a.out) / "summary.md"
-    if summary.exists():
-        print()
-        print(summary.read_text())
+    _print_outputs(f"rotenv replay wrote {a.out}/:", res["paths"], Path(a.out) / "summary.md")
     return 0
 
 
