@@ -28,7 +28,7 @@ import rotenv
 from rotenv import assets
 from rotenv.camera import AXES, rot_from_action
 from rotenv.errors import InvalidConfigError
-from rotenv.report import layout_table
+from rotenv.report import layout_table, save_figure
 from rotenv.results import RecordWriter, rows_from_info, write_json
 from rotenv.trajectory import Trajectory, load_trajectory, subsample
 
@@ -239,11 +239,7 @@ def plot_drift(df: pd.DataFrame, out_dir: Path, title: str = "replay") -> Path:
     rec = ", ".join(sorted(set(df["reconstructor"].astype(str))))
     fig.suptitle(f"{title}: drift against the first frame after FK compensation ({rec}, "
                  f"{', '.join(sorted(set(df['depth'].astype(str))))} depth)", fontsize=10)
-    fig.tight_layout()
-    path = Path(out_dir) / "drift.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, Path(out_dir) / "drift.png", dpi=110)
 
 
 def _fmt(x, f=".4f") -> str:

@@ -11,7 +11,7 @@ def _json_dict(text: str) -> dict:
     try:
         v = json.loads(text)
     except json.JSONDecodeError as e:
-        raise argparse.ArgumentTypeError(f"not valid JSON: {text!r} ({e.msg}); expected e.g. '{{\"alpha\": 0.5}}'")
+        raise argparse.ArgumentTypeError(f"not valid JSON: {text!r} ({e.msg}); expected e.g. '{{\"alpha\": 0.5}}'") from e
     if not isinstance(v, dict):
         raise argparse.ArgumentTypeError(f"expected a JSON object like '{{\"alpha\": 0.5}}', got {text!r}")
     return v
@@ -156,14 +156,13 @@ def cmd_search(a: argparse.Namespace) -> int:
                        warm_start_fraction=a.warm_start_fraction, landscape_grid=a.landscape_grid,
                        min_valid=a.min_valid, grid_baseline=a.best_grid, env_kwargs=_env_kwargs(a))
     res = run_search(cfg, a.out, progress=not a.quiet)
-    worst = json.loads((Path(a.out) / "worst.json").read_text())
+    r, p, y = res.worst_deg
     print(f"\nrotenv search ({cfg.metric}, budget {cfg.budget}) wrote {a.out}/ worst.json, trace.parquet, landscape.png")
-    print(f"  worst rotation: roll {worst['roll_deg']:+.2f}, pitch {worst['pitch_deg']:+.2f}, yaw {worst['yaw_deg']:+.2f} deg"
-          f" -> {worst['value']:.3f}")
-    if worst.get("random_best_value") is not None:
-        print(f"  random search (same budget) best: {worst['random_best_value']:.3f}")
-    if worst.get("grid_best_value") is not None:
-        print(f"  grid (same budget) best: {worst['grid_best_value']:.3f}")
+    print(f"  worst rotation: roll {r:+.2f}, pitch {p:+.2f}, yaw {y:+.2f} deg -> {res.value:.3f}")
+    if res.random_best_value is not None:
+        print(f"  random search (same budget) best: {res.random_best_value:.3f}")
+    if res.grid_best_value is not None:
+        print(f"  grid (same budget) best: {res.grid_best_value:.3f}")
     return 0
 
 

@@ -202,8 +202,8 @@ class FrankaWristRotationEnv(gym.Env):
                           ref_pen_cache=self._ref_pen_cache, mde=self.mde_metrics)
         timings = {"render": rend_ms, **view.timings_ms, **m.pop("_timings_ms")}
         valid = m.pop("valid")
-        info: dict[str, Any] = {"object_names": self._names(), "valid": valid}
-        info.update(self._layout_info(view))
+        info: dict[str, Any] = self._layout_info(view)
+        info["valid"] = valid
         info.update({k: m[k] for k in OBJECT_METRICS + SCENE_METRICS
                      if self.mde_metrics or k not in MDE_OBJECT_METRICS})
         if self.mde_metrics:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
+import numpy as np
+
 
 class RotenvInputError(ValueError):
     """Bad input from the user (a ValueError subclass, so ``except ValueError`` catches it)."""
@@ -31,11 +33,9 @@ class InvalidConfigError(RotenvInputError):
     pass
 
 
-def as_finite_vector(x, n: int, what: str, expected: str) -> "np.ndarray":
+def as_finite_vector(x, n: int, what: str, expected: str) -> np.ndarray:
     """``x`` as a finite float64 (n,) array, else :class:`InvalidActionError` saying what was given and what
     was expected (``expected`` e.g. "(roll, pitch, yaw) in radians")."""
-    import numpy as np
-
     try:
         a = np.asarray(x, dtype=np.float64)
     except (TypeError, ValueError) as e:

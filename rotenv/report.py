@@ -295,6 +295,14 @@ def write_study_report(df: pd.DataFrame, out_dir: Path, title: str = "rotenv stu
 
 
 # ----------------------------------------------------------------------------------------------- figures
+def save_figure(fig, path: Path, dpi: int = 120) -> Path:
+    """Lay out, write and close a matplotlib figure; returns ``path``."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return Path(path)
+
+
 def _median_band(ax, d: pd.DataFrame, col: str, label: str, colour, style: str = "-o") -> None:
     if not _has(d, col):
         return
@@ -320,11 +328,7 @@ def plot_icp_c(df: pd.DataFrame, out_dir: Path) -> Path:
     axs[0][-1].legend(loc="upper center", fontsize=8)
     fig.suptitle(f"Layout rotation consistency vs camera rotation ({', '.join(sorted(set(df['reconstructor'])))},"
                  f" {', '.join(sorted(set(df['depth'])))} depth)", fontsize=10)
-    fig.tight_layout()
-    path = Path(out_dir) / "icp_c.png"
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, Path(out_dir) / "icp_c.png")
 
 
 def plot_mde_canonical(df: pd.DataFrame, out_dir: Path) -> Path | None:
@@ -351,11 +355,7 @@ def plot_mde_canonical(df: pd.DataFrame, out_dir: Path) -> Path | None:
     for r in (0, 1):
         if axs[r][-1].get_legend_handles_labels()[0]:
             axs[r][-1].legend(fontsize=7)
-    fig.tight_layout()
-    path = Path(out_dir) / "fig5_mde_canonical.png"
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, Path(out_dir) / "fig5_mde_canonical.png")
 
 
 def plot_icp_c_families(df: pd.DataFrame, out_dir: Path) -> Path:
@@ -380,8 +380,4 @@ def plot_icp_c_families(df: pd.DataFrame, out_dir: Path) -> Path:
             axs[r][j].set_xlabel(f"{axis} angle (deg)")
         if axs[r][-1].get_legend_handles_labels()[0]:
             axs[r][-1].legend(fontsize=6)
-    fig.tight_layout()
-    path = Path(out_dir) / "fig6_icp_c.png"
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, Path(out_dir) / "fig6_icp_c.png")

@@ -1,6 +1,8 @@
 """Tests of Gravity-Aware Refinement (rotenv.gar) against a naive dense autograd reference and invariants."""
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import trimesh
@@ -250,7 +252,7 @@ def test_invalid_config_raises(kwargs):
 
 def test_config_is_frozen():
     cfg = GARConfig()
-    with pytest.raises(Exception):
+    with pytest.raises(dataclasses.FrozenInstanceError):
         cfg.lambda_grav = 2.0  # type: ignore[misc]
 
 

@@ -329,7 +329,7 @@ def _generator():
 def test_generator_is_deterministic_and_starts_at_the_scene_pose(tmp_path, capsys):
     gen = _generator()
     a = gen.main(["--out", str(tmp_path / "a.csv"), "--duration-s", "1.5"])
-    b = gen.main(["--out", str(tmp_path / "b.csv"), "--duration-s", "1.5"])
+    gen.main(["--out", str(tmp_path / "b.csv"), "--duration-s", "1.5"])
     assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
     assert a["frames"] == 46 and "optical-centre drift" in capsys.readouterr().out
     traj = load_trajectory(tmp_path / "a.csv")

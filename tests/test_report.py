@@ -1,5 +1,4 @@
 """Study-style report on tiny sweeps: every table and plot, no NaN where data exists."""
-import numpy as np
 import pandas as pd
 import pytest
 

@@ -209,6 +209,7 @@ def test_kinematic_mode_has_no_servo_lag(env, drv):
     np.testing.assert_array_equal(r.q_achieved, r.q_target)
     for (R0, p0), (R1, p1) in zip(objs, _object_poses(env)):
         np.testing.assert_array_equal(p1, p0)
+        np.testing.assert_array_equal(R1, R0)
 
 
 def test_driver_refuses_a_rotated_camera_mount(env):

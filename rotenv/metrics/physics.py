@@ -359,7 +359,7 @@ def hull_penetration_depth_m(A: ConvexHull3, B: ConvexHull3) -> float:
     a_lo, a_hi, b_lo, b_hi = pa.min(axis=0), pa.max(axis=0), pb.min(axis=0), pb.max(axis=0)
     g_dop = a_hi - b_lo
     k0 = int(g_dop.argmin())
-    upper, axis = float(g_dop[k0]), _PRUNE_DIRS[k0]
+    upper = float(g_dop[k0])
     if upper <= 0.0:
         return 0.0
     # Once they overlap, the feature pair that realises d lies within d <= upper of each other, so only
@@ -372,12 +372,12 @@ def hull_penetration_depth_m(A: ConvexHull3, B: ConvexHull3) -> float:
         g = A.offsets[fa] - (B.vertices @ A.normals[fa].T).min(axis=0)
         k = int(g.argmin())
         if g[k] < upper:
-            upper, axis = float(g[k]), A.normals[fa[k]]
+            upper = float(g[k])
     if len(fb):
         g = B.offsets[fb] - (A.vertices @ B.normals[fb].T).min(axis=0)
         k = int(g.argmin())
         if g[k] < upper:
-            upper, axis = float(g[k]), -B.normals[fb[k]]
+            upper = float(g[k])
     if upper <= 0.0:
         return 0.0
     # No axis so far separates them, but an unseen one may. They overlap iff a vertex of one lies inside
