@@ -9,6 +9,8 @@ finished unit (a view of the episode) and returns nothing. The parent gets every
   a fresh interpreter (its own MuJoCo EGL context; ``MUJOCO_GL=egl`` unless the caller set another). A
   worker sends one progress tick per finished view through a queue; an episode's items reach ``on_item``
   when the whole episode is done (a kill loses the episodes in flight, never part of one).
+* Parallel workers cap their thread pools (llvmpipe, OpenMP, BLAS) at their share of the cores, see
+  ``worker_env``; without that, 2 workers on 2 cores ran slower than 1.
 * ``ray``: the same function as a Ray remote task (``num_cpus=1`` each); a local Ray instance with
   ``num_cpus=workers`` unless an ``address`` is given (or Ray is already initialised). Progress ticks per
   finished episode. Needs the optional extra: ``pip install 'rotenv[ray]'``.
@@ -28,8 +30,28 @@ from rotenv.errors import InvalidConfigError
 EXECUTORS = ("serial", "process", "ray")
 #: set in every worker before any work is done (``setdefault``: a caller's own choice wins)
 WORKER_ENV = {"MUJOCO_GL": "egl", "PYOPENGL_PLATFORM": "egl"}
+#: thread pools a worker would otherwise size to the whole machine: Mesa llvmpipe's rasteriser threads,
+#: OpenMP (torch, open3d) and the BLAS libraries. N workers each sized to all cores oversubscribe the
+#: machine N times; on 2 cores that made 2 workers slower than 1 (benchmarks/bench_sweep.py).
+THREAD_VARS = ("LP_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 _TICKS: Any = None  # the progress queue of a process-pool worker
+
+
+def available_cores() -> int:
+    """Cores this process may run on (its CPU affinity where the OS reports one)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def worker_env(workers: int) -> dict[str, str]:
+    """Environment for each of ``workers`` parallel workers: the GL platform, and every thread pool capped
+    at this machine's cores divided among the workers (at least 1). A variable the caller has set wins."""
+    threads = str(max(1, available_cores() // max(1, int(workers))))
+    wanted = {**WORKER_ENV, **{k: threads for k in THREAD_VARS}}
+    return {k: os.environ.get(k, v) for k, v in wanted.items()}
 
 
 def _set_worker_env() -> None:
@@ -106,7 +128,7 @@ def _run_process_pool(fn, tasks, on_item, workers, tick) -> None:
 
     ctx = mp.get_context("spawn")
     ticks = ctx.Queue()
-    env = {k: os.environ.get(k, v) for k, v in WORKER_ENV.items()}
+    env = worker_env(workers)
     ticked = [0] * len(tasks)
     finished = [False] * len(tasks)
 
@@ -162,7 +184,9 @@ def _run_ray(fn, tasks, on_item, workers, tick, address) -> None:
         if address:
             ray.init(address=address, logging_level=logging.WARNING)
         else:
-            ray.init(num_cpus=workers, include_dashboard=False, logging_level=logging.WARNING)
+            # Each task takes one CPU (num_cpus=1), so its thread pools get one core each.
+            ray.init(num_cpus=workers, include_dashboard=False, logging_level=logging.WARNING,
+                     runtime_env={"env_vars": worker_env(available_cores())})
         started = True
     try:
         remote = ray.remote(num_cpus=1, max_retries=0)(_collect_in_ray)
