@@ -43,6 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from rotenv.errors import InvalidConfigError
 from rotenv.metrics.pointcloud import bbox_diagonal, chamfer_distance, subsample
 
 __all__ = ["GARConfig", "GARResult", "gar_loss", "refine_rotation"]
@@ -117,11 +118,11 @@ class GARConfig:
             ok = not isinstance(v, bool) and isinstance(v, (int, float, np.floating, np.integer))
             if not ok or not np.isfinite(v) or v < 0 or (name == "irls_eps" and v == 0):
                 bound = "> 0" if name == "irls_eps" else ">= 0"
-                raise ValueError(f"GARConfig.{name} must be a finite number {bound}, got {v!r}")
+                raise InvalidConfigError(f"GARConfig.{name} must be a finite number {bound}, got {v!r}")
         for name, lo in (("n_points", 1), ("n_tree_points", 1), ("max_iters", 0), ("seed", 0)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
-                raise ValueError(f"GARConfig.{name} must be an int >= {lo}, got {v!r}")
+                raise InvalidConfigError(f"GARConfig.{name} must be an int >= {lo}, got {v!r}")
 
 
 @dataclass(frozen=True)

@@ -6,6 +6,7 @@ from gymnasium.utils.env_checker import check_env
 
 import rotenv
 from rotenv.env import FrankaWristRotationEnv
+from rotenv.errors import RotenvInputError
 from rotenv.recon import ObjectRecon, register_reconstructor, RECONSTRUCTORS
 
 from conftest import SMALL, axis_action, make_env
@@ -26,6 +27,46 @@ def test_check_env_on_registered_id():
     check_env(env.unwrapped)
     frame = env.unwrapped.render()
     assert frame.shape == (240, 320, 3) and frame.dtype == np.uint8
+    env.close()
+
+
+def _nan_aware_equivalence(a, b, exact: bool = False) -> bool:
+    """gymnasium's data_equivalence, except that NaN equals NaN (its np.allclose has no equal_nan)."""
+    if type(a) is not type(b):
+        return False
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(_nan_aware_equivalence(a[k], b[k], exact) for k in a)
+    if isinstance(a, (tuple, list)):
+        return len(a) == len(b) and all(_nan_aware_equivalence(x, y, exact) for x, y in zip(a, b))
+    if isinstance(a, np.ndarray):
+        if a.shape != b.shape or a.dtype != b.dtype:
+            return False
+        if a.dtype == object:
+            return all(_nan_aware_equivalence(x, y, exact) for x, y in zip(a, b))
+        if a.dtype.kind not in "fc":
+            return bool(np.all(a == b))
+        return bool(np.array_equal(a, b, equal_nan=True)) if exact else np.allclose(a, b, 1e-5, 1e-5, equal_nan=True)
+    if isinstance(a, float) and np.isnan(a):
+        return isinstance(b, float) and np.isnan(b)
+    return bool(a == b)
+
+
+def test_check_env_on_the_default_configuration(monkeypatch):
+    """The registered id with its defaults, full action box: check_env's random action leaves objects
+    invalid, so info holds NaN ('not computed', DESIGN section 3), and gymnasium's determinism check
+    compares infos with np.allclose without equal_nan. With that one comparison made NaN-aware the whole
+    checker passes; unpatched it fails on exactly that (asserted, so the patch stays necessary and minimal)."""
+    import gymnasium.utils.env_checker as checker
+
+    env = gym.make(rotenv.ENV_ID, **SMALL).unwrapped
+    env.action_space.seed(123)
+    env.reset(seed=123)
+    *_, info = env.step(env.action_space.sample())
+    assert np.isnan(info["icp_c_deg"]).any()  # the case this test is about
+    with pytest.raises(AssertionError, match="step info are not equivalent"):
+        check_env(env)
+    monkeypatch.setattr(checker, "data_equivalence", _nan_aware_equivalence)
+    check_env(env)
     env.close()
 
 
@@ -60,7 +101,8 @@ def test_seeded_determinism_same_seed_same_actions():
             np.testing.assert_array_equal(a[k], b[k], err_msg=k)
     for (r1, f1), (r2, f2) in zip(i1, i2):
         assert r1 == r2
-        for k in ("icp_c_deg", "gar_icp_c_deg", "rot_err_deg", "trans_drift", "layout_R", "gar_R", "valid"):
+        assert f1.keys() == f2.keys()
+        for k in f1:  # every info term, NaN where not computed counting as equal
             np.testing.assert_array_equal(f1[k], f2[k], err_msg=k)
 
 
@@ -142,9 +184,16 @@ def test_bad_actions_raise_clear_value_errors(action, fragment):
     ({"rotation_mode": "teleport"}, "camera"),
     ({"reward": "happiness"}, "icp_c_deg"),
     ({"reconstructor": "prior_bias", "reconstructor_kwargs": {"beta": 1}}, "alpha"),
+    ({"reconstructor": "prior_bias", "reconstructor_kwargs": {"alpha": 1.5}}, r"alpha must be in \[0, 1\], got 1.5"),
+    ({"depth": "sensor", "depth_kwargs": {"baseline_m": -1}}, "baseline_m must be > 0, got -1"),
+    ({"gar_kwargs": {"n_points": 0}}, "n_points must be an int >= 1, got 0"),
+    ({"gar_kwargs": {"lambda": 1}}, "lambda_grav"),
+    ({"render_profile": "cinematic"}, "fast"),
 ])
 def test_bad_config_names_what_exists(kwargs, fragment):
-    with pytest.raises(ValueError, match=fragment):
+    """Unknown names and out-of-range values in any config: a RotenvInputError (a ValueError) that
+    names what was given and what is allowed, raised when the env is made."""
+    with pytest.raises(RotenvInputError, match=fragment):
         gym.make(rotenv.ENV_ID, **SMALL, **kwargs)
 
 

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rotenv.errors import InvalidConfigError
+
 
 @dataclass(frozen=True)
 class SensorNoiseConfig:
@@ -29,10 +31,10 @@ class SensorNoiseConfig:
     def __post_init__(self) -> None:
         for k in ("baseline_m", "focal_px", "depth_unit_m", "max_z_m"):
             if not getattr(self, k) > 0:
-                raise ValueError(f"SensorNoiseConfig.{k} must be > 0, got {getattr(self, k)}")
+                raise InvalidConfigError(f"SensorNoiseConfig.{k} must be > 0, got {getattr(self, k)}")
         for k in ("edge_dropout_prob", "random_dropout_prob"):
             if not 0.0 <= getattr(self, k) <= 1.0:
-                raise ValueError(f"SensorNoiseConfig.{k} must be in [0, 1], got {getattr(self, k)}")
+                raise InvalidConfigError(f"SensorNoiseConfig.{k} must be in [0, 1], got {getattr(self, k)}")
 
     def sigma_z_m(self, z_m: np.ndarray) -> np.ndarray:
         return z_m**2 * self.subpixel_rms_px / (self.focal_px * self.baseline_m)

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
+from rotenv.errors import InvalidConfigError
 from rotenv.metrics.pointcloud import subsample
 from rotenv.recon.base import ObjectRecon, ReconInput, ReconstructionFailed
 
@@ -35,7 +36,7 @@ class Geometric:
     def __post_init__(self) -> None:
         u = np.asarray(self.up_prior_cam, dtype=np.float64)
         if u.shape != (3,) or not np.isfinite(u).all() or np.linalg.norm(u) < 1e-9:
-            raise ValueError(f"geometric up_prior_cam must be a non-zero 3-vector, got {self.up_prior_cam}")
+            raise InvalidConfigError(f"geometric up_prior_cam must be a non-zero 3-vector, got {self.up_prior_cam}")
 
     def reconstruct(self, inp: ReconInput, i: int) -> ObjectRecon:
         pts = inp.object_points(i)

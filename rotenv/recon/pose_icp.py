@@ -121,7 +121,7 @@ class IcpPoseConfig:
 
     def __post_init__(self) -> None:
         def bad(name: str, value, expected: str) -> None:
-            raise ValueError(f"IcpPoseConfig.{name} = {value!r}: expected {expected}")
+            raise InvalidConfigError(f"IcpPoseConfig.{name} = {value!r}: expected {expected}")
 
         def is_int(v) -> bool:
             return isinstance(v, (int, np.integer)) and not isinstance(v, bool)

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from rotenv.errors import InvalidConfigError
 from rotenv.recon.base import ObjectRecon, ReconInput
 
 
@@ -32,7 +33,7 @@ class PriorBias:
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.alpha) and 0.0 <= self.alpha <= 1.0):
-            raise ValueError(f"prior_bias alpha must be in [0, 1], got {self.alpha}")
+            raise InvalidConfigError(f"prior_bias alpha must be in [0, 1], got {self.alpha}")
 
     def reconstruct(self, inp: ReconInput, i: int) -> ObjectRecon:
         o = inp.truth[i]

@@ -17,6 +17,8 @@ import mujoco
 import numpy as np
 from mujoco import gl_context
 
+from rotenv.errors import InvalidConfigError
+
 PROFILES = ("fast", "quality")
 
 # The process that created the first GL context. Mesa's llvmpipe keeps worker threads that do not survive
@@ -35,9 +37,9 @@ class RenderConfig:
 
     def __post_init__(self) -> None:
         if self.profile not in PROFILES:
-            raise ValueError(f"render_profile {self.profile!r} is not one of {PROFILES}")
+            raise InvalidConfigError(f"render_profile {self.profile!r} is not one of {PROFILES}")
         if not (16 <= self.width <= 4096 and 16 <= self.height <= 4096):
-            raise ValueError(f"image size {self.width}x{self.height} outside 16..4096 pixels")
+            raise InvalidConfigError(f"image size {self.width}x{self.height} outside 16..4096 pixels")
 
 
 @dataclass(frozen=True)
