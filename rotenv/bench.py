@@ -5,6 +5,14 @@ Two raw-render baselines for the same views (RGB + depth + segmentation, the ima
 rotenv's own two-pass renderer (the stricter one: it is what the step itself pays). env step = rotate the
 camera, render, geometric reconstruction, GAR, all metrics, info. Targets (issue 2): step / raw render
 <= 2.0, GAR <= 20 ms per object.
+
+The step's cost grows with the number of objects that pass the visibility filter (only those are
+reconstructed, refined and compared), so the views are chosen on purpose and the count is printed:
+
+* ``sweep``: the demo's views, each axis over its action bounds in 5 deg steps (roll +-30, pitch and
+  yaw +-20); at the larger angles objects leave the shared field of view.
+* ``all-visible``: small random rotations (within +-5 deg on each axis), where every object stays
+  valid: the most work a step does.
 """
 from __future__ import annotations
 
@@ -15,6 +23,9 @@ import mujoco
 import numpy as np
 
 import rotenv
+from rotenv.camera import AXES
+
+VIEW_SETS = ("sweep", "all-visible")
 
 
 def _mujoco_renderer_frame(r: mujoco.Renderer, data, cam) -> None:
@@ -28,21 +39,20 @@ def _mujoco_renderer_frame(r: mujoco.Renderer, data, cam) -> None:
     r.disable_segmentation_rendering()
 
 
-def run_step_benchmark(steps: int = 20, num_objects: int = 5, width: int = 640, height: int = 480,
-                       seed: int = 0, verbose: bool = True) -> dict:
-    env = gym.make(rotenv.ENV_ID, num_objects=num_objects, width=width, height=height,
-                   reconstructor="geometric", gar=True, record_timings=True).unwrapped
-    env.reset(seed=seed)
-    rng = np.random.default_rng(seed)
-    actions = rng.uniform(env.action_space.low, env.action_space.high, size=(steps, 3))
+def bench_views(view_set: str, steps: int, max_rotation_deg, seed: int) -> np.ndarray:
+    """(steps, 3) actions in radians for one of VIEW_SETS (the sweep's views thinned evenly to ``steps``)."""
+    if view_set == "sweep":
+        views = [np.radians(np.eye(3)[k] * a) for k, lim in enumerate(max_rotation_deg)
+                 for a in np.arange(-lim, lim + 1e-9, 5.0) if a != 0]
+        pick = np.unique(np.linspace(0, len(views) - 1, min(steps, len(views))).round().astype(int))
+        return np.array([views[i] for i in pick])
+    if view_set == "all-visible":
+        return np.radians(np.random.default_rng(seed).uniform(-5.0, 5.0, size=(steps, 3)))
+    raise ValueError(f"unknown view set {view_set!r}; known: {', '.join(VIEW_SETS)}")
+
+
+def _measure(env, plain: mujoco.Renderer, actions: np.ndarray) -> dict:
     ours, data, cam = env._renderer, env.data, env.scene.camera_id
-    plain = mujoco.Renderer(env.model, height=height, width=width)
-    for f in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION, mujoco.mjtRndFlag.mjRND_SKYBOX):
-        plain.scene.flags[f] = False  # the fast profile's settings
-    for a in actions[:3]:  # warm-up
-        env.step(a)
-        ours.render(data, cam)
-        _mujoco_renderer_frame(plain, data, cam)
     rows = []
     for a in actions:
         t0 = time.perf_counter()
@@ -55,24 +65,48 @@ def run_step_benchmark(steps: int = 20, num_objects: int = 5, width: int = 640, 
         n_ok = max(1, sum(o.ok for o in env._last_overlay["cur"].objects))  # objects GAR ran on
         rows.append((1e3 * (t1 - t0), 1e3 * (t2 - t1), 1e3 * (t3 - t2), info["timings_ms"]["gar"] / n_ok,
                      info["timings_ms"]["penetration"], int(info["valid"].sum())))
-    plain.close()
-    env.close()
-    step, ours_ms, plain_ms, gar, pen, nv = (np.median(c) for c in zip(*rows))
-    res = {
-        "step_ms": float(step), "raw_render_mujoco_renderer_ms": float(plain_ms),
-        "raw_render_rotenv_ms": float(ours_ms), "step_over_render_mujoco_renderer": float(step / plain_ms),
-        "step_over_render_rotenv": float(step / ours_ms), "gar_ms_per_object": float(gar),
-        "penetration_ms_per_scene": float(pen), "steps": steps, "num_objects": num_objects,
-        "size": f"{width}x{height}", "profile": "fast", "median_valid_objects": float(nv),
-    }
+    step, ours_ms, plain_ms, gar, pen, nv = (float(np.median(c)) for c in zip(*rows))
+    return {"views": len(actions), "step_ms": step, "raw_render_mujoco_renderer_ms": plain_ms,
+            "raw_render_rotenv_ms": ours_ms, "step_over_render_mujoco_renderer": step / plain_ms,
+            "step_over_render_rotenv": step / ours_ms, "gar_ms_per_object": gar, "penetration_ms_per_scene": pen,
+            "median_valid_objects": nv}
+
+
+def run_step_benchmark(steps: int = 20, num_objects: int = 5, width: int = 640, height: int = 480,
+                       seed: int = 0, verbose: bool = True) -> dict:
+    """Median timings per view set (see the module docstring); returns ``{view_set: {metric: value}}``."""
+    env = gym.make(rotenv.ENV_ID, num_objects=num_objects, width=width, height=height,
+                   reconstructor="geometric", gar=True, record_timings=True).unwrapped
+    env.reset(seed=seed)
+    plain = mujoco.Renderer(env.model, height=height, width=width)
+    for f in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION, mujoco.mjtRndFlag.mjRND_SKYBOX):
+        plain.scene.flags[f] = False  # the fast profile's settings
+    try:
+        _measure(env, plain, bench_views("all-visible", 3, np.degrees(env.max_rotation_rad), seed + 1))  # warm-up
+        res = {vs: _measure(env, plain, bench_views(vs, steps, np.degrees(env.max_rotation_rad), seed)) for vs in VIEW_SETS}
+    finally:
+        plain.close()
+        env.close()
     if verbose:
-        print(f"rotenv bench: {steps} random views, {num_objects} objects, {width}x{height}, fast profile (medians)")
-        print(f"  raw render, mujoco.Renderer (3 passes)    {res['raw_render_mujoco_renderer_ms']:8.1f} ms")
-        print(f"  raw render, rotenv renderer (2 passes)    {res['raw_render_rotenv_ms']:8.1f} ms")
-        print(f"  env step (geometric + GAR + all metrics)  {res['step_ms']:8.1f} ms")
-        print(f"  step / raw render (mujoco.Renderer)       {res['step_over_render_mujoco_renderer']:8.2f}   (target <= 2.0)")
-        print(f"  step / raw render (rotenv renderer)       {res['step_over_render_rotenv']:8.2f}")
-        print(f"  GAR per object                            {res['gar_ms_per_object']:8.2f} ms (target <= 20)")
-        print(f"  penetration per scene                     {res['penetration_ms_per_scene']:8.2f} ms")
-        print(f"  valid objects per view (median)           {res['median_valid_objects']:8.1f}")
+        print(format_benchmark(res, num_objects=num_objects, size=f"{width}x{height}"))
     return res
+
+
+def format_benchmark(res: dict, num_objects: int, size: str) -> str:
+    """The benchmark as a plain-text table, one column per view set."""
+    sets = list(res)
+    lines = [f"rotenv bench: {num_objects} objects, {size}, fast profile, geometric + GAR + all metrics "
+             f"(medians over the views of each set)", f"  {'':44s}" + "".join(f"{s:>14s}" for s in sets)]
+    rows = [("views", "views", "{:14.0f}"),
+            ("valid objects per view", "median_valid_objects", "{:14.1f}"),
+            ("raw render, mujoco.Renderer (3 passes) ms", "raw_render_mujoco_renderer_ms", "{:14.1f}"),
+            ("raw render, rotenv renderer (2 passes) ms", "raw_render_rotenv_ms", "{:14.1f}"),
+            ("env step ms", "step_ms", "{:14.1f}"),
+            ("step / raw render (mujoco.Renderer)", "step_over_render_mujoco_renderer", "{:14.2f}"),
+            ("step / raw render (rotenv renderer)", "step_over_render_rotenv", "{:14.2f}"),
+            ("GAR per object ms", "gar_ms_per_object", "{:14.2f}"),
+            ("penetration per scene ms", "penetration_ms_per_scene", "{:14.2f}")]
+    for label, key, fmt in rows:
+        lines.append(f"  {label:44s}" + "".join(fmt.format(res[s][key]) for s in sets))
+    lines.append("  targets: step / raw render (mujoco.Renderer) <= 2.0; GAR per object <= 20 ms")
+    return "\n".join(lines)

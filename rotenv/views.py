@@ -15,6 +15,7 @@ import mujoco
 import numpy as np
 
 from rotenv.camera import R_MJ_CV
+from rotenv.errors import InvalidConfigError
 
 
 class CameraRotator:
@@ -54,7 +55,7 @@ class VisibilityConfig:
 
     def __post_init__(self) -> None:
         if self.min_pixels < 1 or self.border_px < 0:
-            raise ValueError(f"visibility needs min_pixels >= 1 and border_px >= 0, got {self}")
+            raise InvalidConfigError(f"visibility needs min_pixels >= 1 and border_px >= 0, got {self}")
 
 
 def mask_visibility(instance: np.ndarray, n_objects: int, config: VisibilityConfig,

@@ -5,6 +5,8 @@ neighbour Euclidean (not squared) distances, ``CD(A, B) = (mean_a min_b |a-b| + 
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
@@ -57,9 +59,18 @@ def sample_surface(mesh: trimesh.Trimesh, n: int, seed: int = 0) -> np.ndarray:
     return tri[face, 0] + r[:, :1] * e1[face] + r[:, 1:] * e2[face]
 
 
+@functools.lru_cache(maxsize=256)  # <= 256 index sets, a few MB
+def _subsample_indices(length: int, n: int, seed: int) -> np.ndarray:
+    """Sorted row indices of :func:`subsample` (read-only; a pure function of its arguments, so cached:
+    the step draws the same few (length, n, seed) sets many times, and a new Generator per draw cost more
+    than the indexing)."""
+    idx = np.sort(np.random.default_rng(seed).choice(length, n, replace=False))
+    idx.flags.writeable = False
+    return idx
+
+
 def subsample(points: np.ndarray, n: int, seed: int = 0) -> np.ndarray:
     """At most n rows of points, drawn without replacement with a fixed seed (order-stable)."""
     if len(points) <= n:
         return points
-    idx = np.random.default_rng(seed).choice(len(points), n, replace=False)
-    return points[np.sort(idx)]
+    return points[_subsample_indices(len(points), int(n), int(seed))]
