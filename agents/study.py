@@ -9,9 +9,11 @@ sensor model.
 from __future__ import annotations
 
 import itertools
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from rotenv.camera import AXES
 from rotenv.errors import InvalidConfigError
 from rotenv.report import write_study_report
 from rotenv.results import load_records
@@ -34,6 +36,11 @@ class StudyConfig:
     def __post_init__(self) -> None:
         if self.episodes < 1 or not self.step_deg > 0:
             raise InvalidConfigError(f"study needs episodes >= 1 and step_deg > 0, got {self.episodes}, {self.step_deg}")
+        bounds = dict(zip(AXES, self.env_kwargs.get("max_rotation_deg", (30.0, 20.0, 20.0))))
+        short = [f"{ax} (+-{b:g})" for ax, b in bounds.items() if self.step_deg > b]
+        if short:
+            warnings.warn(f"study step_deg {self.step_deg:g} is larger than the bound of {', '.join(short)}: "
+                          "those axes get the reference view only", stacklevel=2)
 
     def pipelines(self) -> list[tuple[str, dict]]:
         """(folder name, env kwargs) of each pipeline."""

@@ -39,6 +39,17 @@ class FrankaWristRotationEnv(gym.Env):
 
     Action (``control="camera"``): the absolute camera rotation (roll, pitch, yaw) in radians relative to
     the episode's reference view, within ``max_rotation_deg``. See :mod:`rotenv.camera` for conventions.
+    Action (``control="joints"``): the 7 arm joint positions in radians, within the Panda's limits.
+
+    ``rotation_mode="robot"`` moves the arm with position servos and physics for either control (IK on the
+    camera site for camera actions, the joints as servo targets for joint actions; ``robot_kwargs`` are
+    :class:`rotenv.robot_motion.RobotMotionConfig` fields); every step starts from the reference arm state
+    (the scene's arm pose or ``reset(options={"arm_qpos": q})``), the metrics compensate the *achieved*
+    camera pose, and ``info`` adds ``robot_ok``, ``robot_warning``, ``camera_rotation_error_deg`` (achieved vs
+    requested), ``ik_converged``, ``at_joint_limit``, ``arm_settle_time_s``. In the other modes joint
+    actions are applied kinematically. ``rotation_mode="homography"``: ``homography_kwargs`` (keys
+    :data:`rotenv.homography.HOMOGRAPHY_KWARGS`) choose the source and target intrinsics; the target (default
+    the paper's 56.9 deg, scaled to the image width) is the observation's ``intrinsics``.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -52,7 +63,7 @@ class FrankaWristRotationEnv(gym.Env):
                  render_profile: str = "fast", max_rotation_deg: tuple[float, float, float] = (30.0, 20.0, 20.0),
                  reward: str = "icp_c_deg", min_visible_pixels: int = 150, record_timings: bool = False,
                  mde_metrics: bool | None = None, homography_kwargs: dict | None = None,
-                 render_mode: str | None = None) -> None:
+                 robot_kwargs: dict | None = None, render_mode: str | None = None) -> None:
         if rotation_mode not in ROTATION_MODES:
             raise UnknownNameError("rotation_mode", rotation_mode, ROTATION_MODES)
         if control not in CONTROLS:
@@ -93,7 +104,26 @@ class FrankaWristRotationEnv(gym.Env):
             raise InvalidConfigError("rotation_mode='homography' synthesises rotations of one reference image; "
                                      f"it needs control='camera', got control={control!r}")
         self.homography_kwargs = dict(homography_kwargs or {})
+        self.robot_kwargs = dict(robot_kwargs or {})
         self._homography = None
+        #: the homography protocol's source / target intrinsics (``rotation_mode="homography"``, else None),
+        #: validated here, not at reset; the target is the observation's intrinsics in that mode
+        self.homography_config = None
+        if rotation_mode == "homography":
+            from rotenv.homography import config_from_kwargs
+
+            self.homography_config = config_from_kwargs(self.homography_kwargs, self.render_config.width,
+                                                        self.render_config.height)
+        elif self.homography_kwargs:
+            raise InvalidConfigError(f"homography_kwargs {self.homography_kwargs!r} only apply to "
+                                     f"rotation_mode='homography', got rotation_mode={rotation_mode!r}")
+        #: how the arm moves in ``rotation_mode="robot"`` (servo settling, IK tolerances), else None
+        self.robot_config = None
+        if rotation_mode == "robot":
+            self.robot_config = self._make_robot_config(self.robot_kwargs)
+        elif self.robot_kwargs:
+            raise InvalidConfigError(f"robot_kwargs {self.robot_kwargs!r} only apply to rotation_mode='robot', "
+                                     f"got rotation_mode={rotation_mode!r}")
         if control == "camera":
             self.action_space = gym.spaces.Box(-self.max_rotation_rad.astype(np.float32),
                                                self.max_rotation_rad.astype(np.float32), dtype=np.float32)
@@ -146,17 +176,24 @@ class FrankaWristRotationEnv(gym.Env):
         self._scene = sc = build_scene(self.scene_spec, self.np_random)
         self._renderer = SceneRenderer(sc.model, self.render_config, sc.geom_instance)
         self._rotator = CameraRotator(sc.model, sc.camera_id)
-        fovy = float(sc.model.cam_fovy[sc.camera_id])
-        self.intrinsics = Intrinsics.from_fovy(fovy, self.render_config.width, self.render_config.height)
+        if self.homography_config is not None:  # every view is a crop with the target's intrinsics
+            self.intrinsics = self.homography_config.target
+        else:
+            fovy = float(sc.model.cam_fovy[sc.camera_id])
+            self.intrinsics = Intrinsics.from_fovy(fovy, self.render_config.width, self.render_config.height)
         self._rotator.reset(sc.data)
+        arm_q = (options or {}).get("arm_qpos")
+        if arm_q is not None:  # the reference view from another arm pose (e.g. a trajectory's first frame)
+            arm_q = self._check_joints(arm_q, "options['arm_qpos']")
+            robot.set_arm_qpos(sc.model, sc.data, arm_q)
         self._driver = None
         if self.rotation_mode == "robot":  # the arm moves the camera: IK, position servos, physics
             from rotenv.robot_motion import ArmDriver
 
-            self._driver = ArmDriver(sc.model, sc.data, sc.arm_qpos)
-        arm_q = (options or {}).get("arm_qpos")
-        if arm_q is not None:  # the reference view from another arm pose (e.g. a trajectory's first frame)
-            robot.set_arm_qpos(sc.model, sc.data, self._check_joints(arm_q, "options['arm_qpos']"))
+            # Built at the reference arm pose, after it is applied: the driver puts the arm there and saves
+            # that state, which every step's driver.reset() returns to.
+            self._driver = ArmDriver(sc.model, sc.data, sc.arm_qpos if arm_q is None else arm_q,
+                                     self.robot_config)
         # Sensor noise is a function of (episode, view): a resumed or parallel sweep sees the same noise.
         self._noise_seed = int(self.np_random.integers(2**63 - 1))
         self._R_world_cam_ref, self._p_world_cam_ref = self._camera_pose()
@@ -185,11 +222,12 @@ class FrankaWristRotationEnv(gym.Env):
         t0 = time.perf_counter()
         a = self._check_action(action)
         motion = None
-        if self.control == "joints":
-            robot.set_arm_qpos(self._scene.model, self._scene.data, a)
-        elif self._driver is not None:
+        if self._driver is not None:  # robot mode: the servos move the arm, physics is stepped
             self._driver.reset()  # every step starts from the reference state: steps do not depend on order
-            motion = self._driver.move_to_camera_rotation(rot_from_action(a))
+            motion = (self._driver.move_to_joints(a) if self.control == "joints"
+                      else self._driver.move_to_camera_rotation(rot_from_action(a)))
+        elif self.control == "joints":  # kinematic: the arm is put at the joints, the camera follows by FK
+            robot.set_arm_qpos(self._scene.model, self._scene.data, a)
         else:
             self._rotator.set_rotation(self._scene.data, rot_from_action(a))
         R_wc, p_wc = self._camera_pose()
@@ -295,16 +333,25 @@ class FrankaWristRotationEnv(gym.Env):
         return np.random.default_rng([self._noise_seed, *bits.tolist()])
 
     def _make_homography(self, sc: Scene):
-        from rotenv.homography import HomographyConfig, HomographySource
+        from rotenv.homography import HomographySource
 
-        kw = self.homography_kwargs
-        unknown = set(kw) - {"source"}
+        return HomographySource(sc.model, sc.geom_instance, self.homography_config, profile=self.render_config.profile)
+
+    @staticmethod
+    def _make_robot_config(kw: dict):
+        import dataclasses
+
+        from rotenv.robot_motion import RobotMotionConfig
+
+        allowed = [f.name for f in dataclasses.fields(RobotMotionConfig)]
+        unknown = sorted(set(kw) - set(allowed))
         if unknown:
-            raise InvalidConfigError(f"homography_kwargs: unknown keys {sorted(unknown)}; allowed: ['source'] "
-                                     "(source intrinsics as {fx, fy, cx, cy, width, height})")
-        cfg = (HomographyConfig(source=Intrinsics(**kw["source"]), target=self.intrinsics) if "source" in kw
-               else HomographyConfig.default_for(self.intrinsics))
-        return HomographySource(sc.model, sc.geom_instance, cfg, profile=self.render_config.profile)
+            raise InvalidConfigError(f"robot_kwargs: unknown keys {unknown}; allowed keys (RobotMotionConfig): "
+                                     f"{allowed}")
+        try:
+            return RobotMotionConfig(**kw)
+        except TypeError as e:
+            raise InvalidConfigError(f"robot_kwargs {kw!r}: {e}; allowed keys: {allowed}") from e
 
     def _observe(self, R_cur_ref, t_cur_ref, action_rad):
         """Render, apply the visibility filter, reconstruct the objects that can count in the pair (those

@@ -17,15 +17,23 @@ depth by nearest neighbour; the target depth is *recomputed* as the z of the rot
 not the warped source z (which would be the depth along the wrong axis).
 
 Defaults scale the paper's ADT set-up (1408 px images: source f = 610.94 px, 98.1 deg; target f = 1300 px,
-56.9 deg) to the env: the target is the env's wrist camera; the source has focal ``f_t * 610.94 / 1300`` and a
-square image covering 98.1 deg, principal point at its centre, so MuJoCo can render it with the same
-camera and a temporarily widened ``cam_fovy`` (MuJoCo renders ``fovy`` cameras with square pixels and the
-principal point at the image centre).
+56.9 deg) to the env's image width ``W`` (:meth:`HomographyConfig.paper`): the target has focal
+``1300 * W / 1408`` px (56.9 deg horizontally; at 640x480 f = 590.91 px, 56.9 x 44.2 deg), square pixels and
+the principal point at the image centre; the source has focal ``f_t * 610.94 / 1300`` and a square image
+covering 98.1 deg, principal point at its centre (at 640x480: f = 277.70 px, 641 x 641 px). Both are of the
+form MuJoCo renders (a ``fovy`` camera has square pixels and the principal point at the image centre), so
+the source, and the true re-render of the target that :mod:`rotenv.protocol_check` compares against, are
+rendered with the wrist camera and a temporarily changed ``cam_fovy`` (:func:`render_at_fovy`). The target
+is *not* the wrist camera's own 54.8 x 42.5 deg: in ``homography`` mode the env's observation intrinsics are
+the target's. :func:`config_from_kwargs` reads the env's ``homography_kwargs`` (other target FOVs or
+explicit target / source intrinsics).
 """
 from __future__ import annotations
 
 import functools
 import math
+import numbers
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import cv2
@@ -42,6 +50,17 @@ PAPER_SOURCE_FOCAL_PX = 610.94
 PAPER_TARGET_FOCAL_PX = 1300.0
 PAPER_SOURCE_FOV_DEG = 98.1
 PAPER_TARGET_FOV_DEG = 56.9
+
+#: ``homography_kwargs`` the env understands (:func:`config_from_kwargs`), with what each one is
+HOMOGRAPHY_KWARGS: Mapping[str, str] = {
+    "target_hfov_deg": "horizontal FOV of the target crop in degrees, in (0, 180); square pixels, principal "
+                       "point at the image centre (default: the paper's f = 1300 px at 1408 px, 56.9 deg)",
+    "target": "explicit target intrinsics {fx, fy, cx, cy} in pixels (width, height are the env's image size)",
+    "source": "explicit source intrinsics {fx, fy, cx, cy, width, height} in pixels, MuJoCo-renderable (fx == "
+              "fy, cx == (width-1)/2, cy == (height-1)/2; default: the paper's 98.1 deg square source, focal "
+              "610.94/1300 of the target's)",
+}
+_INTRINSICS_KEYS = ("fx", "fy", "cx", "cy", "width", "height")
 
 #: Default safety margin (source pixels): a target pixel is valid only if its source sample lies at least
 #: this far inside the outermost source pixel centres (so bilinear sampling never blends in the black border).
@@ -105,18 +124,127 @@ class HomographyConfig:
         c = (size - 1) / 2.0
         return cls(source=Intrinsics(f_s, f_s, c, c, size, size), target=target)
 
+    @classmethod
+    def paper(cls, width: int, height: int) -> "HomographyConfig":
+        """The default of the env's ``homography`` mode: :func:`paper_target` and its
+        :meth:`default_for` source. At 640x480: target f = 590.91 px (56.9 x 44.2 deg), source f = 277.70 px,
+        641 x 641 px (98.1 deg)."""
+        return cls.default_for(paper_target(width, height))
+
+
+def paper_target(width: int, height: int) -> Intrinsics:
+    """The paper's target camera (f = 1300 px at 1408 px, 56.9 deg) scaled to a ``width`` x ``height`` image:
+    ``f = 1300 * width / 1408`` px, square pixels, principal point at the image centre."""
+    width, height = _image_size(width, height)
+    f = PAPER_TARGET_FOCAL_PX * width / PAPER_IMAGE_PX
+    return Intrinsics(f, f, (width - 1) / 2.0, (height - 1) / 2.0, width, height)
+
+
+def target_from_hfov(hfov_deg: float, width: int, height: int) -> Intrinsics:
+    """A target of horizontal field of view ``hfov_deg`` over ``width`` px: square pixels, principal point at
+    the image centre (so MuJoCo can render it)."""
+    width, height = _image_size(width, height)
+    if not (_is_real(hfov_deg) and 0.0 < float(hfov_deg) < 180.0):
+        raise InvalidConfigError(f"homography_kwargs['target_hfov_deg'] must be a number of degrees in (0, 180), "
+                                 f"got {hfov_deg!r}")
+    f = 0.5 * width / math.tan(math.radians(float(hfov_deg)) / 2.0)
+    return Intrinsics(f, f, (width - 1) / 2.0, (height - 1) / 2.0, width, height)
+
+
+def _is_real(x) -> bool:
+    return isinstance(x, numbers.Real) and not isinstance(x, bool) and math.isfinite(float(x))
+
+
+def _image_size(width, height) -> tuple[int, int]:
+    if not all(isinstance(v, numbers.Integral) and not isinstance(v, bool) and v > 0 for v in (width, height)):
+        raise InvalidConfigError(f"image size must be two positive ints, got width={width!r}, height={height!r}")
+    return int(width), int(height)
+
+
+def _intrinsics_from_mapping(d, name: str, width: int | None = None, height: int | None = None) -> Intrinsics:
+    """``Intrinsics`` from the dict ``d`` of ``homography_kwargs[name]``; with ``width``/``height`` given
+    they are the env's image size (``d`` may repeat them, but only with those values)."""
+    required = ("fx", "fy", "cx", "cy") if width is not None else _INTRINSICS_KEYS
+    allowed = _INTRINSICS_KEYS
+    what = f"homography_kwargs[{name!r}]"
+    if not isinstance(d, Mapping):
+        raise InvalidConfigError(f"{what} must be a dict with keys {list(required)} (pixels), got "
+                                 f"{type(d).__name__}: {d!r}")
+    unknown = sorted(set(d) - set(allowed))
+    missing = [k for k in required if k not in d]
+    if unknown or missing:
+        raise InvalidConfigError(f"{what}: unknown keys {unknown}, missing keys {missing}; allowed keys: "
+                                 f"{list(required)}" + (f" (width, height must be the env's {width}x{height})"
+                                                        if width is not None else ""))
+    vals = dict(d)
+    if width is not None:
+        for k, v in (("width", width), ("height", height)):
+            if k in vals and vals[k] != v:
+                raise InvalidConfigError(f"{what}[{k!r}] = {vals[k]!r}, but the target crop is the env's image "
+                                         f"size {width}x{height}; change the env's width/height instead")
+        vals.update(width=width, height=height)
+    bad = [k for k in ("fx", "fy", "cx", "cy") if not _is_real(vals[k])]
+    bad += [k for k in ("width", "height") if not (isinstance(vals[k], numbers.Integral)
+                                                   and not isinstance(vals[k], bool) and vals[k] > 0)]
+    if bad:
+        raise InvalidConfigError(f"{what}: {', '.join(f'{k}={vals[k]!r}' for k in bad)} invalid; fx, fy, cx, cy "
+                                 "must be finite numbers (pixels), width, height positive ints")
+    try:
+        return Intrinsics(**{k: (int(vals[k]) if k in ("width", "height") else float(vals[k]))
+                             for k in _INTRINSICS_KEYS})
+    except (TypeError, ValueError) as e:
+        raise InvalidConfigError(f"{what} = {dict(d)!r} is not valid intrinsics ({e}); allowed keys: "
+                                 f"{list(required)}") from e
+
+
+def config_from_kwargs(kwargs: Mapping | None, width: int, height: int) -> HomographyConfig:
+    """The env's ``homography_kwargs`` (keys :data:`HOMOGRAPHY_KWARGS`) as a validated
+    :class:`HomographyConfig` whose target crop is ``width`` x ``height``; ``{}`` gives
+    :meth:`HomographyConfig.paper`. Raises :class:`~rotenv.errors.InvalidConfigError` naming the key."""
+    kw = {} if kwargs is None else kwargs
+    if not isinstance(kw, Mapping):
+        raise InvalidConfigError(f"homography_kwargs must be a dict, got {type(kw).__name__}: {kw!r}")
+    unknown = sorted(set(kw) - set(HOMOGRAPHY_KWARGS))
+    if unknown:
+        allowed = "; ".join(f"{k!r}: {v}" for k, v in HOMOGRAPHY_KWARGS.items())
+        raise InvalidConfigError(f"homography_kwargs: unknown keys {unknown}; allowed keys: {allowed}")
+    if "target" in kw and "target_hfov_deg" in kw:
+        raise InvalidConfigError("homography_kwargs: give either 'target' or 'target_hfov_deg', not both (got "
+                                 f"target={kw['target']!r}, target_hfov_deg={kw['target_hfov_deg']!r})")
+    width, height = _image_size(width, height)
+    if "target" in kw:
+        target = _intrinsics_from_mapping(kw["target"], "target", width, height)
+    elif "target_hfov_deg" in kw:
+        target = target_from_hfov(kw["target_hfov_deg"], width, height)
+    else:
+        target = paper_target(width, height)
+    if "source" in kw:
+        source = _intrinsics_from_mapping(kw["source"], "source")
+        _check_mujoco_renderable(source)
+        return HomographyConfig(source=source, target=target)
+    return HomographyConfig.default_for(target)
+
 
 def source_camera_fovy_deg(cfg: HomographyConfig) -> float:
     """The ``cam_fovy`` (degrees) that makes a MuJoCo camera render ``cfg.source`` at its resolution."""
     return _fov_deg(cfg.source.height, cfg.source.fy)
 
 
-def _check_mujoco_renderable(K: Intrinsics) -> None:
+def _check_mujoco_renderable(K: Intrinsics, what: str = "source") -> None:
     tol = 1e-6 * max(K.fx, 1.0)
     if abs(K.fx - K.fy) > tol or abs(K.cx - (K.width - 1) / 2) > 1e-6 or abs(K.cy - (K.height - 1) / 2) > 1e-6:
         raise InvalidConfigError(
             f"MuJoCo renders a fovy camera with square pixels and the principal point at the image centre; the "
-            f"source intrinsics {K} are not of that form (need fx == fy, cx == (W-1)/2, cy == (H-1)/2)")
+            f"{what} intrinsics {K} are not of that form (need fx == fy, cx == (W-1)/2, cy == (H-1)/2)")
+
+
+def is_mujoco_renderable(K: Intrinsics) -> bool:
+    """True when a MuJoCo ``fovy`` camera can render ``K`` (square pixels, principal point at the centre)."""
+    try:
+        _check_mujoco_renderable(K)
+    except InvalidConfigError:
+        return False
+    return True
 
 
 def make_source_renderer(model: mujoco.MjModel, geom_instance: np.ndarray, cfg: HomographyConfig,
@@ -128,25 +256,36 @@ def make_source_renderer(model: mujoco.MjModel, geom_instance: np.ndarray, cfg: 
                          geom_instance)
 
 
+def render_at_fovy(model: mujoco.MjModel, data: mujoco.MjData, camera_id: int, renderer: SceneRenderer,
+                   K: Intrinsics, what: str = "requested") -> Frame:
+    """Render camera ``camera_id`` as it is posed now with intrinsics ``K`` (square pixels, principal point at
+    the image centre, ``renderer``'s size) by setting ``model.cam_fovy[camera_id]`` to ``K``'s vertical FOV
+    for the duration of the render; the original value is restored even if rendering fails."""
+    _check_mujoco_renderable(K, what)
+    rc = renderer.config
+    if (rc.width, rc.height) != (K.width, K.height):
+        raise InvalidConfigError(f"renderer is {rc.width}x{rc.height}, the intrinsics need {K.width}x{K.height}")
+    if model.cam_sensorsize[camera_id].any():
+        raise InvalidConfigError(f"camera {camera_id} is defined by sensorsize/focal, not fovy; it cannot be "
+                                 "re-rendered at other intrinsics by changing cam_fovy")
+    saved = float(model.cam_fovy[camera_id])
+    model.cam_fovy[camera_id] = _fov_deg(K.height, K.fy)
+    try:
+        return renderer.render(data, camera_id)
+    finally:
+        model.cam_fovy[camera_id] = saved
+
+
 def render_source(model: mujoco.MjModel, data: mujoco.MjData, camera_id: int, renderer_src: SceneRenderer,
                   cfg: HomographyConfig) -> Frame:
     """Render the wide source view with camera ``camera_id`` as it is posed now (put it at the reference
     pose first), by setting ``model.cam_fovy[camera_id]`` to the source's vertical FOV for the duration of
     the render; the original value is restored even if rendering fails."""
-    _check_mujoco_renderable(cfg.source)
     rc = renderer_src.config
     if (rc.width, rc.height) != (cfg.source.width, cfg.source.height):
         raise InvalidConfigError(f"source renderer is {rc.width}x{rc.height}, the source intrinsics need "
                                  f"{cfg.source.width}x{cfg.source.height}; use make_source_renderer")
-    if model.cam_sensorsize[camera_id].any():
-        raise InvalidConfigError(f"camera {camera_id} is defined by sensorsize/focal, not fovy; render_source "
-                                 "can only widen a fovy camera")
-    saved = float(model.cam_fovy[camera_id])
-    model.cam_fovy[camera_id] = source_camera_fovy_deg(cfg)
-    try:
-        return renderer_src.render(data, camera_id)
-    finally:
-        model.cam_fovy[camera_id] = saved
+    return render_at_fovy(model, data, camera_id, renderer_src, cfg.source, "source")
 
 
 def _K(K) -> np.ndarray:

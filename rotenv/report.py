@@ -246,9 +246,18 @@ def write_summary(df: pd.DataFrame, out_dir: Path, title: str = "rotenv sweep") 
 
 
 def _coverage(df: pd.DataFrame, rot: pd.DataFrame) -> str:
-    return (f"{df['episode'].nunique()} episode(s), axes {', '.join(_axes(df))}, angles "
-            f"{df['angle_deg'].min():g}..{df['angle_deg'].max():g} deg; {100 * rot['valid'].mean():.1f} % of "
-            f"(object, rotated view) pairs pass the visibility filter.")
+    spans, empty = [], []
+    for ax in _axes(df):
+        a = df.loc[df["axis"] == ax, "angle_deg"]
+        spans.append(f"{ax} {a.min():g}..{a.max():g}")
+        if not (a != 0).any():
+            empty.append(ax)
+    text = (f"{df['episode'].nunique()} episode(s), angles (deg) {', '.join(spans)}; "
+            f"{100 * rot['valid'].mean():.1f} % of (object, rotated view) pairs pass the visibility filter.")
+    if empty:
+        text += (f" **{', '.join(empty)}: the reference view only** (the angle step is larger than the axis's "
+                 "bound), so its columns are empty.")
+    return text
 
 
 def write_study_report(df: pd.DataFrame, out_dir: Path, title: str = "rotenv study report") -> dict:
@@ -271,7 +280,7 @@ def write_study_report(df: pd.DataFrame, out_dir: Path, title: str = "rotenv stu
             "## Table I: object-level MDE errors", "",
             "SC-nIoD: raw axis-pooled medians over rotated views (valid objects). Scene deltas: means per axis of "
             "metric(rotated) - metric(reference). With ground-truth depth the scene deltas are 0 and SC-nIoD shows its "
-            "floor (the Chamfer distance of two discrete samplings of one surface, ~0.002).", "",
+            "floor (the Chamfer distance of two discrete samplings of one surface; it grows as the image shrinks: measured ~0.003 at 640x480, ~0.005 at 320x240, ~0.012 at 160x120).", "",
             _md(t1, bold_min=tuple(c for c in t1.columns if c != "depth")), "",
             "## Table II: layout consistency and physical plausibility", "",
             "Rot = ICP-C (deg), Trans = normalised translation drift, Scale = fractional scale drift: medians over "

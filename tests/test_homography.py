@@ -3,8 +3,9 @@
 The env-based agreement tests run at the env's 640x480 default, not the 320x240 of the other tests: the
 paper's source has 0.47x the target's focal length, and at 320x240 the nearest-neighbour quantisation of
 that source alone gives 1.0-1.5 mm median depth error at pitch +10/+20 deg (0.5-0.77 mm at 640x480), so
-the 1 mm bound of :mod:`rotenv.protocol_check` is stated for 640x480. One env reset and 7 renders at
-640x480 cost a few seconds.
+the 1 mm bound of :mod:`rotenv.protocol_check` is stated for 640x480 (other sizes warn). One env reset and
+7 renders at 640x480 cost a few seconds. The env runs in ``homography`` mode, so the check uses the env's
+own (default: the paper's 56.9 deg) target and re-renders the true views with those intrinsics.
 """
 from __future__ import annotations
 
@@ -17,9 +18,11 @@ import pytest
 from conftest import axis_action, make_env
 from rotenv.camera import Intrinsics, R_rot_ref_from_action, rot_from_action
 from rotenv.homography import (HomographyConfig, HomographySource, homography_matrix, make_source_renderer,
-                               render_source, source_camera_fovy_deg, source_coords, target_rays, warp_view)
+                               paper_target, render_at_fovy, render_source, source_camera_fovy_deg, source_coords,
+                               target_rays, warp_view)
 from rotenv.protocol_check import (COLUMNS, DEPTH_LINEAR_MEDIAN_MAX_M, DEPTH_MEDIAN_MAX_M, RGB_PSNR_MIN_DB,
-                                   SEG_AGREEMENT_MIN, check_env_views, format_protocol_report)
+                                   SEG_AGREEMENT_MIN, SEG_OBJECT_AGREEMENT_MIN, check_env_views, check_protocol,
+                                   format_protocol_report)
 from rotenv.sim.render import Frame
 
 K240 = Intrinsics.from_fovy(42.5, 320, 240)
@@ -30,7 +33,7 @@ ANGLES = {"roll": (-30.0, 30.0), "pitch": (-20.0, 20.0), "yaw": (-20.0, 20.0)}
 
 @pytest.fixture(scope="module")
 def env640():
-    env = make_env(width=640, height=480, reconstructor="oracle", gar=False)
+    env = make_env(rotation_mode="homography", width=640, height=480, reconstructor="oracle", gar=False)
     env.reset(seed=0)
     yield env
     env.close()
@@ -50,6 +53,9 @@ def test_homography_agrees_with_rerender(rows, axis, sign):
     # the wide source covers every rotated crop; pitch +20 looks past the floor (depth 0) in its top rows
     assert r["valid_fraction"] == 1.0 and r["n_pixels"] > 0.7 * 640 * 480
     assert r["seg_agreement"] >= SEG_AGREEMENT_MIN, r
+    # over the object pixels alone (the background no longer pads the agreement)
+    assert r["n_object_pixels"] > 0.05 * 640 * 480 and r["seg_agreement_objects"] >= SEG_OBJECT_AGREEMENT_MIN, r
+    assert r["seg_agreement_objects"] < r["seg_agreement"]
     assert r["depth_err_median_m"] < DEPTH_MEDIAN_MAX_M, r
     assert r["rgb_psnr_db"] >= RGB_PSNR_MIN_DB, r
     # exact geometry once the nearest-neighbour quantisation is taken out
@@ -79,6 +85,36 @@ def test_rows_and_report(rows):
     assert "Verdict: FAIL" in format_protocol_report(bad)
 
 
+def test_protocol_check_uses_the_envs_target_and_re_renders_with_it(env640):
+    cfg = env640.homography_config
+    assert cfg.target == paper_target(640, 480) == env640.intrinsics  # the paper's 56.9 deg, not the wrist camera
+    cam = env640.scene.camera_id
+    fovy0 = float(env640.model.cam_fovy[cam])
+    assert fovy0 == pytest.approx(42.5) and cfg.target.fovy_deg == pytest.approx(44.2, abs=0.05)
+    # the true view at the target's intrinsics: its own (not the wrist camera's) field of view
+    true = render_at_fovy(env640.model, env640.data, cam, env640._renderer, cfg.target, "target")
+    wrist = env640._renderer.render(env640.data, cam)
+    assert float(env640.model.cam_fovy[cam]) == fovy0  # restored
+    assert np.mean(true.instance != wrist.instance) > 0.01
+    # the target's reference crop is that true view
+    hs = HomographySource(env640.model, env640.scene.geom_instance, cfg)
+    try:
+        hom, valid = warp_view(hs.render_reference(env640.data, cam), cfg.source, cfg.target, np.eye(3), (640, 480))
+    finally:
+        hs.close()
+    assert valid.all() and np.mean(hom.instance == true.instance) >= SEG_AGREEMENT_MIN
+    with pytest.raises(ValueError, match="principal point"):  # a target MuJoCo cannot render is refused
+        render_at_fovy(env640.model, env640.data, cam, env640._renderer, Intrinsics(600, 600, 300, 239.5, 640, 480))
+
+
+def test_protocol_check_warns_off_its_stated_image_size():
+    with pytest.warns(UserWarning, match="640x480"):
+        df = check_protocol(env_kwargs={"width": 320, "height": 240}, seeds=(0,), angles_deg={"roll": (15.0,)})
+    assert len(df) == 1 and df.attrs["notes"]
+    assert "**Note:**" in format_protocol_report(df) and "320x240" in format_protocol_report(df)
+    assert df.attrs["thresholds"]["seg_agreement_objects_min"] == SEG_OBJECT_AGREEMENT_MIN
+
+
 def test_render_source_restores_fovy_and_camera_pose(env640):
     env = env640
     cam = env.scene.camera_id
@@ -99,6 +135,16 @@ def test_render_source_restores_fovy_and_camera_pose(env640):
 
 
 # --- configuration ----------------------------------------------------------------------------------------
+
+def test_env_default_is_the_papers_target_scaled_to_the_image():
+    cfg = HomographyConfig.paper(640, 480)
+    t, s = cfg.target, cfg.source
+    assert t.fx == t.fy == pytest.approx(1300 * 640 / 1408) == pytest.approx(590.91, abs=0.01)
+    assert (t.cx, t.cy, t.width, t.height) == (319.5, 239.5, 640, 480)
+    assert cfg.target_fov_deg[0] == pytest.approx(56.9, abs=0.05)  # the paper's 56.9 deg horizontally
+    assert s.fx == pytest.approx(610.94 * 640 / 1408) and (s.width, s.height) == (641, 641)
+    assert cfg.source_fov_deg[0] == pytest.approx(98.1, abs=0.1)
+
 
 def test_default_config_scales_the_paper():
     t = Intrinsics.from_fovy(42.5, 640, 480)

@@ -1,6 +1,12 @@
 """rotation_mode="homography" in the env: the paper's constant-FOV crops feed the same pipeline."""
+import math
+
 import numpy as np
 import pytest
+
+from rotenv.camera import Intrinsics
+from rotenv.errors import InvalidConfigError
+from rotenv.homography import HOMOGRAPHY_KWARGS, paper_target
 
 from conftest import axis_action, make_env
 
@@ -32,6 +38,56 @@ def test_homography_mode_reference_is_the_crop_and_bad_config_is_refused():
     env.close()
     with pytest.raises(ValueError, match="control='camera'"):
         make_env(rotation_mode="homography", control="joints")
-    env = make_env(rotation_mode="homography", homography_kwargs={"fov": 90}, num_objects=4)
-    with pytest.raises(ValueError, match="source"):
-        env.reset(seed=0)
+
+
+def _obs_K(**homography_kwargs) -> np.ndarray:
+    env = make_env(rotation_mode="homography", num_objects=3, reconstructor="oracle", gar=False,
+                   homography_kwargs=homography_kwargs)
+    obs, _ = env.reset(seed=0)
+    assert env.homography_config.target == env.intrinsics
+    np.testing.assert_array_equal(obs["intrinsics"], env.intrinsics.K.astype(np.float32))
+    assert obs["rgb"].shape == (240, 320, 3)
+    env.close()
+    return obs["intrinsics"]
+
+
+def test_target_intrinsics_are_configurable_and_are_the_observations():
+    # default: the paper's target (f = 1300 px at 1408 px, 56.9 deg) at the env's 320x240
+    np.testing.assert_allclose(_obs_K(), paper_target(320, 240).K, rtol=1e-6)
+    assert 2 * math.degrees(math.atan(160 / _obs_K()[0, 0])) == pytest.approx(56.9, abs=0.05)
+    f60 = 160 / math.tan(math.radians(30))
+    np.testing.assert_allclose(_obs_K(target_hfov_deg=60.0), [[f60, 0, 159.5], [0, f60, 119.5], [0, 0, 1]], rtol=1e-6)
+    # explicit intrinsics, not even MuJoCo-renderable (the warp handles any pinhole target)
+    K = _obs_K(target={"fx": 300.0, "fy": 310.0, "cx": 150.0, "cy": 125.0})
+    np.testing.assert_allclose(K, [[300, 0, 150], [0, 310, 125], [0, 0, 1]])
+    # and the source
+    env = make_env(rotation_mode="homography", homography_kwargs={
+        "target_hfov_deg": 50.0, "source": {"fx": 150.0, "fy": 150.0, "cx": 199.5, "cy": 199.5, "width": 400,
+                                            "height": 400}})
+    assert env.homography_config.source == Intrinsics(150.0, 150.0, 199.5, 199.5, 400, 400)
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"fov": 90}, r"unknown keys \['fov'\]; allowed keys: 'target_hfov_deg'.*'target'.*'source'"),
+    ({"target_hfov_deg": 60, "target": {"fx": 1, "fy": 1, "cx": 0, "cy": 0}}, "either 'target' or"),
+    ({"target_hfov_deg": 200}, r"target_hfov_deg.*\(0, 180\).*200"),
+    ({"target_hfov_deg": "wide"}, "target_hfov_deg"),
+    ({"target": {"fx": 300.0, "fy": 300.0, "cx": 159.5}}, r"missing keys \['cy'\]; allowed keys: \['fx', 'fy', 'cx', 'cy'\]"),
+    ({"target": {"f": 300.0, "fx": 300.0, "fy": 300.0, "cx": 159.5, "cy": 119.5}}, r"unknown keys \['f'\]"),
+    ({"target": {"fx": 300.0, "fy": 300.0, "cx": 159.5, "cy": 119.5, "width": 640}}, "env's image size 320x240"),
+    ({"target": {"fx": "300", "fy": 300.0, "cx": 159.5, "cy": 119.5}}, "fx='300'"),
+    ({"target": {"fx": -3.0, "fy": 300.0, "cx": 159.5, "cy": 119.5}}, "not valid intrinsics"),
+    ({"target": [300.0, 300.0, 159.5, 119.5]}, "must be a dict"),
+    ({"source": {"fx": 150.0, "fy": 150.0, "cx": 199.5, "cy": 199.5}}, r"missing keys \['width', 'height'\]"),
+    ({"source": {"fx": 150.0, "fy": 150.0, "cx": 100.0, "cy": 199.5, "width": 400, "height": 400}}, "principal point"),
+    ({"target_hfov_deg": 120.0}, "must exceed the target's"),  # the default 98.1 deg source is too narrow
+])
+def test_bad_homography_kwargs_are_refused_when_the_env_is_built(kw, match):
+    with pytest.raises(InvalidConfigError, match=match):
+        make_env(rotation_mode="homography", homography_kwargs=kw)
+
+
+def test_homography_kwargs_need_homography_mode():
+    assert set(HOMOGRAPHY_KWARGS) == {"target_hfov_deg", "target", "source"}
+    with pytest.raises(InvalidConfigError, match="rotation_mode='homography'"):
+        make_env(rotation_mode="camera", homography_kwargs={"target_hfov_deg": 60.0})

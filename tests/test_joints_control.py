@@ -49,3 +49,32 @@ def test_check_env_joints_control():
         np.minimum(env.action_space.high, robot.REACH_QPOS + 0.01).astype(np.float32))
     check_env(env, skip_render_check=True)
     env.close()
+
+
+def test_robot_mode_drives_joint_actions_with_the_servos_and_reports_them():
+    # rotation_mode="robot", control="joints": the joints are servo targets, physics runs, the metrics
+    # compensate the achieved (FK) camera pose and info carries the same robot_* keys as camera control.
+    env = make_env(rotation_mode="robot", control="joints", reconstructor="oracle", gar=False, num_objects=5)
+    env.reset(seed=0)
+    q0 = env.scene.arm_qpos.copy()
+    for dq in ([0, 0, 0, 0, 0, 0, 0.25], [0.05, -0.03, 0, 0.04, 0, -0.05, 0]):
+        _, _, _, _, info = env.step(q0 + np.array(dq))
+        assert info["robot_ok"], info["robot_warning"]
+        assert info["ik_converged"] and not info["at_joint_limit"]
+        assert info["arm_settle_time_s"] > 0  # servos and physics, not a kinematic jump
+        assert 0 < info["camera_rotation_error_deg"] < 0.05  # finite servo gains: near, not at, the request
+        assert np.linalg.norm(info["camera_translation_m"]) > 1e-3  # the camera really moved
+        v = info["valid"]
+        assert v.sum() >= 2
+        assert np.all(info["icp_c_deg"][v] < 1e-3) and np.all(info["trans_drift"][v] < 1e-4)
+    # every step starts from the reference state: the same action gives the same result in any order
+    _, _, _, _, after_other = env.step(q0 + np.array([0, 0, 0, 0, 0, 0, 0.25]))  # follows the second move
+    _, _, _, _, after_same = env.step(q0 + np.array([0, 0, 0, 0, 0, 0, 0.25]))
+    np.testing.assert_array_equal(after_other["camera_rotation_rad"], after_same["camera_rotation_rad"])
+    # a joint on its limit is reported, not raised
+    q = q0.copy()
+    q[3] = robot.JOINT_LIMITS_RAD[3, 0]
+    _, r, _, _, info = env.step(q)
+    assert info["at_joint_limit"] and not info["robot_ok"] and "joint 4" in info["robot_warning"]
+    assert np.isfinite(r)
+    env.close()

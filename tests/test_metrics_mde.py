@@ -190,3 +190,110 @@ def test_sc_niod_of_identical_clouds_is_exactly_zero_with_subsampling():
     P = np.random.default_rng(3).normal(size=(5000, 3)) * [0.05, 0.03, 0.02]
     value, A = sc_niod(P, P.copy(), max_points=3000, align_points=500)
     assert value < 1e-9
+
+
+# ------------------------------------------------------------------------------------------------------------
+# In the env: the ground-truth-depth floor of the MDE-side metrics, and the sensor model above it.
+#
+# With depth="gt" the point map *is* the rendered ground truth, so the scene metrics (AbsRel, normal-angle
+# error, and their rotated-minus-reference deltas) are 0 up to float rounding. SC-nIoD is not 0: the reference
+# and the rotated view sample the same surfaces at different points (each view's own pixel grid, one point
+# per pixel), and the Chamfer distance of two discrete samplings of one surface is a fraction of the sample
+# spacing (~ z / f per pixel), here ~0.5% of the object's diagonal. The Sim(3) alignment runs on a
+# 2000-point subsample (SC_NIOD_ALIGN_POINTS), which adds a little where segments are larger. The floor is
+# therefore a discretisation effect: it roughly doubles when the resolution is halved (checked below).
+# Measured (oracle, 4 objects, the six views below, seeds 0-2, 320x240): SC-nIoD median 0.0043-0.0053, max
+# 0.0071, min 0.0026; 160x120: median 0.011; 640x480: median 0.0032 (where the 2000-point alignment
+# subsample starts to matter, so it only falls 1.6x). The sensor model (z^2 noise, quantisation, edge
+# dropout) raised SC-nIoD on every paired object, by 1.18x at least and 1.34-1.47x in the median.
+
+_MDE_VIEWS = (("roll", -30.0), ("roll", 15.0), ("pitch", 20.0), ("pitch", -10.0), ("yaw", -20.0), ("yaw", 10.0))
+_MDE_SEEDS = (0, 1)
+_N_OBJ = 4
+#: absolute bounds with a stated margin over the measured floor (max 0.0071, median <= 0.0053 at 320x240)
+GT_SC_NIOD_MAX = 0.012
+GT_SC_NIOD_MEDIAN_MAX = 0.008
+
+
+def _mde_sweep(depth: str, seed: int, width: int = 320, height: int = 240, **kw) -> dict:
+    from conftest import axis_action, make_env
+
+    env = make_env(reconstructor="oracle", gar=False, depth=depth, num_objects=_N_OBJ, width=width,
+                   height=height, **kw)
+    try:
+        env.reset(seed=seed)
+        rows = [env.step(axis_action(axis, ang))[4] for axis, ang in _MDE_VIEWS]
+    finally:
+        env.close()
+    sc = np.array([np.where(r["valid"], r["sc_niod"], np.nan)[:_N_OBJ] for r in rows])
+    scene = {k: np.array([r[k] for r in rows]) for k in
+             ("abs_rel", "abs_rel_ref", "abs_rel_delta", "normal_err_deg", "normal_err_ref_deg",
+              "normal_err_delta_deg")}
+    return {"sc_niod": sc, "valid": np.array([r["valid"][:_N_OBJ] for r in rows]), **scene}
+
+
+@pytest.fixture(scope="module")
+def mde_runs():
+    # "gt" needs mde_metrics=True (off by default for ground truth); "sensor" relies on its default (on)
+    return {(depth, seed): _mde_sweep(depth, seed, **({"mde_metrics": True} if depth == "gt" else {}))
+            for depth in ("gt", "sensor") for seed in _MDE_SEEDS}
+
+
+def test_gt_depth_mde_metrics_sit_at_their_floor(mde_runs) -> None:
+    sc = np.concatenate([mde_runs[("gt", s)]["sc_niod"].ravel() for s in _MDE_SEEDS])
+    valid = np.concatenate([mde_runs[("gt", s)]["valid"].ravel() for s in _MDE_SEEDS])
+    assert valid.sum() >= 20  # enough (object, view) pairs for the bound to mean something
+    v = sc[valid]
+    assert np.isfinite(v).all() and np.isnan(sc[~valid]).all()
+    # not exactly 0: the rotated view really samples the surface anew (a reused reference cloud would give 0)
+    assert v.min() > 1e-4
+    assert v.max() < GT_SC_NIOD_MAX, v.max()
+    assert np.median(v) < GT_SC_NIOD_MEDIAN_MAX, np.median(v)
+    for s in _MDE_SEEDS:
+        r = mde_runs[("gt", s)]
+        for k in ("abs_rel", "abs_rel_ref", "abs_rel_delta"):
+            assert np.all(r[k] == 0.0), (k, r[k])  # the point map is the ground truth, bit for bit
+        for k in ("normal_err_deg", "normal_err_ref_deg", "normal_err_delta_deg"):
+            assert np.all(np.abs(r[k]) < 1e-5), (k, r[k])  # arccos of a rounded unit dot product
+
+
+def test_gt_sc_niod_floor_is_discretisation(mde_runs) -> None:
+    """Half the resolution, twice the pixel spacing on the surface: the floor about doubles (measured 2.1x)."""
+    coarse = _mde_sweep("gt", _MDE_SEEDS[0], width=160, height=120, mde_metrics=True)["sc_niod"]
+    fine = mde_runs[("gt", _MDE_SEEDS[0])]["sc_niod"]
+    m = np.isfinite(coarse) & np.isfinite(fine)
+    assert m.sum() >= 8
+    ratio = coarse[m] / fine[m]
+    assert np.median(ratio) > 1.5, ratio
+    assert np.median(coarse[m]) > GT_SC_NIOD_MEDIAN_MAX  # the 320x240 bound would not hold at 160x120
+
+
+def test_sensor_depth_lifts_the_mde_metrics_clearly_above_the_floor(mde_runs) -> None:
+    ratios = []
+    for s in _MDE_SEEDS:
+        g, n = mde_runs[("gt", s)], mde_runs[("sensor", s)]
+        # same seed, same scene: the sensor model does not change which objects are pair-valid
+        np.testing.assert_array_equal(g["valid"], n["valid"])
+        m = g["valid"]
+        ratios.append(n["sc_niod"][m] / g["sc_niod"][m])
+        assert np.all(n["abs_rel"] > 1e-3) and np.all(n["abs_rel_ref"] > 1e-3)  # measured >= 1.86e-3
+        assert np.all(n["normal_err_deg"] > 10.0)  # measured >= 27 deg (quantised depth, noisy normals)
+        # the rotated views' errors differ from the reference view's (deltas are exactly 0 with gt)
+        assert np.abs(n["abs_rel_delta"]).max() > 1e-4 and np.abs(n["normal_err_delta_deg"]).max() > 1.0
+    r = np.concatenate(ratios)
+    assert np.all(r > 1.0), r  # every paired object: measured min 1.18
+    assert np.median(r) > 1.2, r  # measured 1.34-1.47
+
+
+def test_mde_metrics_default_off_for_gt_depth() -> None:
+    from conftest import axis_action, make_env
+
+    env = make_env(reconstructor="oracle", gar=False, num_objects=_N_OBJ, width=160, height=120)
+    try:
+        assert env.mde_metrics is False
+        env.reset(seed=0)
+        info = env.step(axis_action("yaw", 10.0))[4]
+    finally:
+        env.close()
+    assert "sc_niod" not in info and "abs_rel" not in info
+    assert "icp_c_deg" in info

@@ -3,7 +3,21 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from rotenv.camera import rot_from_action
+from rotenv.errors import InvalidConfigError
+from rotenv.metrics import layout as lm
+from rotenv.sim import robot
+
 from conftest import axis_action, make_env
+
+#: Oracle drift after compensating the achieved pose. Not 0 with physics: the objects are simulated while
+#: the arm moves and creep by up to ~1e-4 deg / a few um (measured 6e-5 to 9.3e-5 deg icp_c_deg on seed 0,
+#: whatever the settling); kinematic moves (step_physics=False) give exactly 0.
+ORACLE_FLOOR_DEG = 1e-3
+
+
+def _geodesic_deg(R1, R2) -> float:
+    return float(np.degrees(Rotation.from_matrix(R1.T @ R2).magnitude()))
 
 
 @pytest.mark.parametrize("recon, kw", [("oracle", {}), ("prior_bias", {"alpha": 0.5})])
@@ -20,11 +34,56 @@ def test_robot_mode_compensates_the_achieved_pose(recon, kw):
         v = info["valid"]
         n += v.sum()
         if recon == "oracle":
-            assert np.all(info["icp_c_deg"][v] < 0.2) and np.all(info["trans_drift"][v] < 0.002)
+            assert np.all(info["icp_c_deg"][v] < ORACLE_FLOOR_DEG) and np.all(info["trans_drift"][v] < 1e-4)
         else:
             theta = np.degrees(np.linalg.norm(Rotation.from_euler("ZXY", info["camera_rotation_rad"]).as_rotvec()))
             np.testing.assert_allclose(info["rot_err_deg"][v], 0.5 * theta, atol=0.05)
     assert n >= 6
+    env.close()
+
+
+def test_metrics_compensate_the_achieved_not_the_requested_pose():
+    # A 0.1 s settling budget stops the servos well short of the target: requested and achieved camera
+    # poses differ by 1-3 deg and 3-9 mm (seed 0), three orders of magnitude above the oracle's floor.
+    env = make_env(rotation_mode="robot", reconstructor="oracle", gar=False, num_objects=5,
+                   robot_kwargs={"max_settle_time_s": 0.1})
+    _, info0 = env.reset(seed=0)
+    n = 0
+    for axis, angle in (("roll", 20), ("pitch", -20), ("yaw", 20)):
+        a = axis_action(axis, angle)
+        _, _, _, _, info = env.step(a)
+        assert not info["robot_ok"] and "did not settle" in info["robot_warning"]
+        gap_deg = _geodesic_deg(rot_from_action(a), rot_from_action(info["camera_rotation_rad"]))
+        assert gap_deg > 0.5 and info["camera_rotation_error_deg"] == pytest.approx(gap_deg, abs=1e-6)
+        assert np.linalg.norm(info["camera_translation_m"]) > 2e-3
+        v = info["valid"]
+        n += v.sum()
+        # compensating the achieved pose (what the env does): ~0
+        assert np.all(info["icp_c_deg"][v] < ORACLE_FLOOR_DEG), info["icp_c_deg"][v]
+        assert np.all(info["rot_err_deg"][v] < ORACLE_FLOOR_DEG)
+        # compensating the requested pose instead would report the servo gap as drift
+        R_req = rot_from_action(a).T  # R_cur_ref of the requested pose
+        for i in np.flatnonzero(v):
+            err = lm.rot_err_deg(info0["layout_R"][i], info["layout_R"][i], R_req)
+            assert err == pytest.approx(gap_deg, abs=ORACLE_FLOOR_DEG)
+    assert n >= 5
+    env.close()
+
+
+def test_reference_arm_pose_from_reset_options_is_the_drivers_reference():
+    env = make_env(rotation_mode="robot", reconstructor="oracle", gar=False, num_objects=5)
+    q0 = robot.REACH_QPOS + np.array([0.0, 0.0, 0.0, 0.0, 0.0, -0.05, 0.15])
+    env.reset(seed=0, options={"arm_qpos": q0})
+    np.testing.assert_array_equal(env._driver.q_ref, q0)
+    _, _, _, _, info = env.step(np.zeros(3))  # stays where reset put it
+    assert info["robot_ok"], info["robot_warning"]
+    np.testing.assert_allclose(info["camera_rotation_rad"], 0.0, atol=1e-6)
+    np.testing.assert_allclose(info["camera_translation_m"], 0.0, atol=1e-6)
+    assert np.all(info["icp_c_deg"][info["valid"]] < ORACLE_FLOOR_DEG)
+    _, _, _, _, info = env.step(axis_action("roll", 20))  # a roll about that pose's optical centre
+    assert info["robot_ok"], info["robot_warning"]
+    np.testing.assert_allclose(np.degrees(info["camera_rotation_rad"]), [20.0, 0.0, 0.0], atol=0.1)
+    assert np.linalg.norm(info["camera_translation_m"]) < 1e-3
     env.close()
 
 
@@ -35,3 +94,12 @@ def test_robot_mode_reports_unreachable_targets_without_crashing():
     assert not info["robot_ok"] and info["robot_warning"]
     assert np.isfinite(r)
     env.close()
+
+
+def test_robot_kwargs_are_validated_when_the_env_is_built():
+    with pytest.raises(InvalidConfigError, match=r"unknown keys \['settle_s'\].*max_settle_time_s"):
+        make_env(rotation_mode="robot", robot_kwargs={"settle_s": 1.0})
+    with pytest.raises(InvalidConfigError, match="max_settle_time_s"):
+        make_env(rotation_mode="robot", robot_kwargs={"max_settle_time_s": -1.0})
+    with pytest.raises(InvalidConfigError, match="rotation_mode='robot'"):
+        make_env(rotation_mode="camera", robot_kwargs={"max_settle_time_s": 1.0})

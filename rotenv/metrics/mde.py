@@ -173,8 +173,8 @@ def sc_niod(
     Clouds with more than ``max_points`` points are subsampled (deterministically, ``seed``) for the Chamfer
     distance, and to ``align_points`` (default: the same) for the alignment, which costs far more per point;
     ``L_diag`` uses the full reference cloud. ``None`` keeps everything. The Chamfer distance of two discrete
-    samplings of one surface is not 0: fewer points raise that floor (ground-truth depth reads ~0.002 at
-    20000 points), so keep ``max_points`` high and subsample the alignment instead.
+    samplings of one surface is not 0: fewer points raise that floor (ground-truth depth in the env reads
+    ~0.003 at 640x480 and ~0.005 at 320x240), so keep ``max_points`` high and subsample the alignment instead.
 
     Returns ``(value, A)``. ``A`` maps the rotated view's cloud onto the reference one; the MDE-side error of
     the rotated view relative to the reference (the direction of

@@ -1,0 +1,216 @@
+"""In-process tests of ``rotenv study``, ``rotenv check protocol`` and ``rotenv bench`` (``rotenv.cli.main``).
+
+Expected values are written out here (pipeline names, the protocol's angle grid) or recomputed from the
+written files, not taken from the code under test. No wall-clock time is asserted."""
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+import re
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from rotenv.cli import main
+from rotenv.results import load_records
+
+# ------------------------------------------------------------------------------------------------- study
+STUDY_ARGS = ["--episodes", "1", "--step-deg", "30", "--width", "160", "--height", "120", "--num-objects", "4"]
+#: the study's pipelines (agents/study.py docstring): reconstructor x stage x depth, each with and without GAR
+STUDY_FOLDERS = [f"{d}-{r}{s}" for d in ("gt", "sensor") for r in ("geometric", "prior_bias") for s in ("", "-icp")]
+STUDY_LABELS = {f"{D}dep-{r}{s}{g}" for D in ("GT", "SENSOR") for r in ("geometric", "prior_bias[alpha=0.5]")
+                for s in ("", "-ICP") for g in ("", "-GAR")}
+LAYOUT_COLS = ["rot_icp_c_deg", "rot_err_deg", "trans_drift", "scale_drift", "pen_rate_delta"]
+
+
+def _stage(df: pd.DataFrame) -> pd.Series:
+    """'' for one-stage rows (pose_stage missing: NaN / None), else the stage name."""
+    return df["pose_stage"].fillna("").astype(str).replace({"None": "", "none": "", "nan": ""})
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    out = tmp_path_factory.mktemp("study")
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc = main(["study", *STUDY_ARGS, "--out", str(out), "--quiet"])
+    records = pd.concat([load_records(out / f) for f in STUDY_FOLDERS], ignore_index=True)
+    return rc, out, buf.getvalue(), records
+
+
+def test_study_exits_0_and_writes_every_file(study) -> None:
+    rc, out, text, _ = study
+    assert rc == 0
+    for name in ("table1_mde.csv", "table2_layout.csv", "table3_propagation.csv", "pde_triple.csv", "report.md",
+                 "fig5_mde_canonical.png", "fig6_icp_c.png"):
+        p = out / name
+        assert p.exists() and p.stat().st_size > 0, name
+        assert str(p) in text, name  # the command lists what it wrote
+    for folder in STUDY_FOLDERS:  # one sweep folder per pipeline, each with its own records and summary
+        for name in ("records.parquet", "summary.md", "config.json"):
+            assert (out / folder / name).exists(), (folder, name)
+    # the printed summary is the report itself
+    assert (out / "report.md").read_text().strip() in text
+
+
+def test_study_records_cover_every_pipeline(study) -> None:
+    _, _, _, df = study
+    assert set(df["depth"]) == {"gt", "sensor"}
+    assert set(df["reconstructor"]) == {"geometric", "prior_bias"}
+    rot = df[df["angle_deg"] != 0]
+    assert len(rot) and rot["valid"].any()
+    # every (depth, reconstructor, stage) has rotated valid pairs; GAR and MDE metrics ran everywhere
+    groups = rot.assign(stage=_stage(rot)).groupby(["depth", "reconstructor", "stage"])
+    assert groups.ngroups == 8
+    for key, g in groups:
+        v = g[g["valid"]]
+        assert len(v) > 0, key
+        assert v[["icp_c_deg", "gar_icp_c_deg", "sc_niod"]].notna().all().all(), key
+
+
+def test_study_layout_table_lists_every_pipeline_without_nan(study) -> None:
+    _, out, _, df = study
+    t2 = pd.read_csv(out / "table2_layout.csv")
+    assert set(t2["pipeline"]) == STUDY_LABELS and len(t2) == len(STUDY_LABELS)
+    assert set(t2.loc[t2["pipeline"].str.contains("-ICP"), "stage"]) == {"two-stage"}
+    assert set(t2.loc[~t2["pipeline"].str.contains("-ICP"), "stage"]) == {"one-stage"}
+    assert t2[LAYOUT_COLS].notna().all().all()
+    assert (t2["valid_pairs"] > 0).all() and (t2["valid_pairs"] <= t2["all_pairs"]).all()
+    # valid_pairs recomputed from the records: the rotated (object, view) pairs of that pipeline, all axes
+    rot = df[df["angle_deg"] != 0]
+    n_valid = rot.assign(stage=_stage(rot)).groupby(["depth", "reconstructor", "stage"])["valid"].sum()
+    assert len(n_valid) == 8
+    assert sorted(t2["valid_pairs"].unique()) == sorted(set(int(x) for x in n_valid))
+    text = (out / "report.md").read_text()
+    for label in STUDY_LABELS:
+        assert label in text, label
+
+
+def test_study_mde_table_has_data_exactly_where_records_do(study) -> None:
+    _, out, _, df = study
+    t1 = pd.read_csv(out / "table1_mde.csv").set_index("depth")
+    assert set(t1.index) == {"GTdep", "SENSORdep"}
+    rot = df[(df["angle_deg"] != 0) & df["valid"]]
+    for axis, a in (("roll", "r"), ("pitch", "p"), ("yaw", "y")):
+        has = bool((rot["axis"] == axis).any())  # 30 deg steps: pitch and yaw (+-20) have no rotated view
+        for col in (f"sc_niod_{a}", f"abs_rel_delta_{a}", f"normal_err_delta_deg_{a}"):
+            assert t1[col].notna().all() == has and t1[col].isna().all() == (not has), (col, t1[col].tolist())
+    assert (rot["axis"] == "roll").any()
+    # ground-truth depth sits at its floor, the sensor model above it (at 160x120 the floor is ~0.01)
+    assert abs(t1.loc["GTdep", "abs_rel_delta_r"]) < 1e-12
+    assert abs(t1.loc["GTdep", "normal_err_delta_deg_r"]) < 1e-5
+    assert 0 < t1.loc["GTdep", "sc_niod_r"] < t1.loc["SENSORdep", "sc_niod_r"]
+    assert t1.loc["SENSORdep", "sc_niod_r"] == pytest.approx(
+        rot.loc[(rot["depth"] == "sensor") & (rot["axis"] == "roll"), "sc_niod"].median())
+
+
+def test_study_pde_and_propagation_tables(study) -> None:
+    _, out, _, _ = study
+    pde = pd.read_csv(out / "pde_triple.csv")
+    assert len(pde) and pde[["mean_err_deg", "instability_deg", "inconsistency_deg"]].notna().all().all()
+    assert set(pde["pipeline"]) <= STUDY_LABELS and set(pde["axis"]) == {"roll"}
+    assert (pde[["mean_err_deg", "instability_deg", "inconsistency_deg"]] >= 0).all().all()
+    t3 = pd.read_csv(out / "table3_propagation.csv")
+    assert len(t3) and set(t3["pipeline"]) <= STUDY_LABELS
+    assert t3["pearson_r"].dropna().between(-1 - 1e-9, 1 + 1e-9).all()
+
+
+# ------------------------------------------------------------------------------------------------- check
+#: the protocol's angle grid per axis (rotenv.protocol_check.DEFAULT_ANGLES_DEG)
+PROTOCOL_ANGLES = {"roll": (-30, -15, 15, 30), "pitch": (-20, -10, 10, 20), "yaw": (-20, -10, 10, 20)}
+PROTOCOL_COLS = ("seed", "axis", "angle_deg", "n_pixels", "valid_fraction", "seg_agreement", "rgb_psnr_db",
+                 "depth_err_median_m", "depth_err_p95_m", "depth_err_median_linear_m", "pass_seg", "pass_psnr",
+                 "pass_depth", "pass_geometry", "passed")
+
+
+def _sections(text: str) -> dict[str, list[str]]:
+    """Markdown '## axis' section -> its table body rows (lines starting with '| <signed number> |')."""
+    out: dict[str, list[str]] = {}
+    cur = None
+    for line in text.splitlines():
+        if line.startswith("## "):
+            cur = line[3:].strip()
+            out[cur] = []
+        elif cur is not None and re.match(r"^\|\s*[+-]\d", line):
+            out[cur].append(line)
+    return out
+
+
+def test_check_protocol_default_resolution(tmp_path, capsys) -> None:
+    """640x480 (the resolution the protocol's 1 mm bound is stated for), one seed: 12 views, ~2 s here."""
+    from rotenv import protocol_check as pc
+
+    rc = main(["check", "protocol", "--seeds", "0", "--out", str(tmp_path)])
+    text = capsys.readouterr().out
+    assert rc == 0
+    assert "Verdict: PASS" in text
+    sec = _sections(text)
+    for axis, angles in PROTOCOL_ANGLES.items():
+        assert axis in sec, axis
+        rows = sec[axis]
+        assert [r.split("|")[1].strip() for r in rows] == [f"{a:+g}" for a in angles], rows
+        assert all(r.split("|")[2].strip() == "0" for r in rows)  # seed column
+        assert all(r.rstrip().endswith("yes |") for r in rows)
+    df = pd.read_csv(tmp_path / "protocol_check.csv")
+    assert set(PROTOCOL_COLS) <= set(df.columns), set(PROTOCOL_COLS) - set(df.columns)
+    assert len(df) == 12 and (df["seed"] == 0).all()
+    assert {(a, float(x)) for a, xs in PROTOCOL_ANGLES.items() for x in xs} == set(zip(df["axis"], df["angle_deg"]))
+    # the verdict columns follow from the numbers and the module thresholds
+    assert df["seg_agreement"].between(0, 1).all() and df["valid_fraction"].between(0, 1).all()
+    assert (df["n_pixels"] > 0).all()
+    np.testing.assert_array_equal(df["pass_seg"], df["seg_agreement"] >= pc.SEG_AGREEMENT_MIN)
+    np.testing.assert_array_equal(df["pass_psnr"], df["rgb_psnr_db"] >= pc.RGB_PSNR_MIN_DB)
+    np.testing.assert_array_equal(df["pass_depth"], df["depth_err_median_m"] < pc.DEPTH_MEDIAN_MAX_M)
+    np.testing.assert_array_equal(df["pass_geometry"], df["depth_err_median_linear_m"] < pc.DEPTH_LINEAR_MEDIAN_MAX_M)
+    pass_cols = [c for c in df.columns if c.startswith("pass_")]
+    np.testing.assert_array_equal(df["passed"], df[pass_cols].all(axis=1))
+    assert df["passed"].all()
+    assert (df["depth_err_median_m"] <= df["depth_err_p95_m"]).all()
+    assert (tmp_path / "protocol_check.md").read_text().strip() in text
+
+
+def test_check_protocol_exit_code_1_when_a_view_fails(tmp_path, capsys, monkeypatch) -> None:
+    """An unreachable PSNR threshold: every view fails, the verdict says so and the exit code is 1."""
+    from rotenv import protocol_check as pc
+
+    monkeypatch.setattr(pc, "RGB_PSNR_MIN_DB", 1e3)
+    rc = main(["check", "protocol", "--seeds", "0", "--out", str(tmp_path)])
+    text = capsys.readouterr().out
+    assert rc == 1
+    assert "Verdict: FAIL" in text and "12 of 12" in text
+    df = pd.read_csv(tmp_path / "protocol_check.csv")
+    assert not df["passed"].any() and not df["pass_psnr"].any()
+
+
+# ------------------------------------------------------------------------------------------------- bench
+def _values(line: str, label: str) -> list[float]:
+    """The numbers a bench line gives for ``label`` (one per column), or [] when the line only mentions it
+    (e.g. a 'targets: ... <= 2.0' line). Format-tolerant: optional '(qualifier)' and 'ms' after the label,
+    an optional trailing '(annotation)'."""
+    rest = line.split(label, 1)[1]
+    rest = re.sub(r"^\s*\([^)]*\)", "", rest)
+    rest = rest.split("(")[0]
+    vals = []
+    for tok in rest.split():
+        if tok == "ms":
+            continue
+        try:
+            vals.append(float(tok))
+        except ValueError:
+            return []
+    return vals
+
+
+def test_bench_prints_finite_ratio_and_gar_lines(capsys) -> None:
+    rc = main(["bench", "--steps", "2", "--width", "160", "--height", "120"])
+    lines = capsys.readouterr().out.splitlines()
+    assert rc == 0
+    for label, lo in (("step / raw render", 0.0), ("GAR per object", -1e-12)):
+        data = [(ln, _values(ln, label)) for ln in lines if label in ln]
+        data = [(ln, v) for ln, v in data if v]
+        assert data, (label, lines)
+        for ln, vals in data:
+            # ratios of two positive durations are > 0; GAR ms per object >= 0
+            assert all(math.isfinite(v) and v > lo for v in vals), ln
