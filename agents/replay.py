@@ -11,8 +11,10 @@ same columns as a sweep (``axis = "replay"``, ``view = "frame=<k>"``, ``angle_de
 ``roll_deg/pitch_deg/yaw_deg`` = the achieved camera rotation in rotenv's (roll, pitch, yaw) convention)
 plus ``frame`` (index in the file), ``time_s`` (since the first frame), ``cam_translation_mm`` (optical
 centre displacement from the reference view) and ``trajectory`` (the file's name); ``drift.png`` (drift over
-time); ``summary.md``; ``config.json``. A rerun into the same folder with the same configuration skips the
-frames already recorded.
+time); ``summary.md``; ``config.json``; ``records.journal`` (the frames whose rows are complete in
+``records.csv``). A rerun into the same folder with the same configuration cuts ``records.csv`` back to
+the last journalled frame (dropping a row a kill left half written) and replays only the frames not
+journalled.
 """
 from __future__ import annotations
 
@@ -26,6 +28,7 @@ from tqdm.auto import tqdm
 
 import rotenv
 from rotenv import assets
+from rotenv.agents.sweep import Journal
 from rotenv.camera import AXES, rot_from_action
 from rotenv.errors import InvalidConfigError
 from rotenv.report import layout_table, save_figure
@@ -78,6 +81,39 @@ def _check_env_kwargs(env_kwargs: dict) -> dict:
     return kw
 
 
+def _frame_key(frame) -> tuple[str]:
+    """A frame's key in ``records.journal`` (its index in the file, as text: how the CSV holds it)."""
+    return (str(int(frame)),)
+
+
+def _select_frames(full: Trajectory, every_n: int, max_frames: int | None) -> Trajectory:
+    if max_frames is not None:
+        return subsample(full, max_frames=max_frames)
+    return subsample(full, every_n=every_n) if every_n != 1 else full
+
+
+def _check_same_replay(out: Path, cfg: dict) -> None:
+    """A folder that holds a replay (``config.json``) may only be resumed with the same configuration."""
+    cfg_path = out / "config.json"
+    if cfg_path.exists():
+        old = json.loads(cfg_path.read_text())
+        if old != cfg:
+            raise InvalidConfigError(f"{out} holds a replay with a different configuration ({cfg_path}); use "
+                                     f"another --out or delete it. Existing: {old}; requested: {cfg}")
+
+
+def _open_output(out: Path, cfg: dict) -> tuple[RecordWriter, Journal, set]:
+    """Create ``out`` (with ``config.json``), cut ``records.csv`` back to its last journalled frame (a kill
+    mid-append leaves a torn row, which is dropped and that frame replayed) and return the writer, the
+    journal and the frame keys already done."""
+    out.mkdir(parents=True, exist_ok=True)
+    if not (out / "config.json").exists():
+        write_json(out / "config.json", cfg)
+    journal = Journal(out, out / "records.csv", key_columns=KEY_COLUMNS, key_fn=_frame_key)
+    done = journal.recover()
+    return RecordWriter(out), journal, done
+
+
 def run_replay(path: str | Path | None = None, out_dir: str | Path | None = None, env_kwargs: dict | None = None,
                seed: int = 0, every_n: int = 1, progress: bool = True, *, episode: int | None = None,
                max_frames: int | None = None) -> dict:
@@ -86,74 +122,69 @@ def run_replay(path: str | Path | None = None, out_dir: str | Path | None = None
     Args:
         path: CSV / NPZ / LeRobot Parquet trajectory (see :mod:`rotenv.trajectory` for the schemas).
         out_dir: folder for records, ``drift.png`` and ``summary.md``; ``None`` writes nothing (records are
-            still returned).
+            still returned). A rerun into it with the same configuration resumes: ``records.journal``
+            lists the frames whose rows are complete in ``records.csv`` (as a sweep's journal does).
         env_kwargs: rotenv env kwargs (scene, reconstructor, depth, gar, width, ...); ``control`` is
             always ``"joints"``.
         seed: the episode's seed (scene layout and sensor noise).
         every_n / max_frames: replay every n-th frame / at most this many evenly spread frames.
         episode: LeRobot Parquet only, the ``episode_index`` to replay.
 
-    Returns ``{"paths": {...}, "summary": {...}, "records": DataFrame}``.
+    Returns ``{"paths": {...}, "summary": {...}, "records": DataFrame}``. Nothing is written before the
+    trajectory, the env settings and an existing folder's configuration have been checked.
     """
     env_kwargs = _check_env_kwargs(env_kwargs or {})
     file = sample_trajectory_path() if path is None else Path(path)
     full = load_trajectory(file, episode=episode)
-    traj: Trajectory = subsample(full, max_frames=max_frames) if max_frames is not None else (
-        subsample(full, every_n=every_n) if every_n != 1 else full)
-
-    writer = None
-    done: set = set()
-    paths: dict = {}
-    if out_dir is not None:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        cfg = json.loads(json.dumps({"trajectory": str(file.resolve()), "source": full.source, "episode": episode,
-                                     "env_kwargs": env_kwargs, "seed": seed, "every_n": every_n,
-                                     "max_frames": max_frames}, default=str))
-        cfg_path = out / "config.json"
-        if cfg_path.exists():
-            old = json.loads(cfg_path.read_text())
-            if old != cfg:
-                raise InvalidConfigError(f"{out} holds a replay with a different configuration ({cfg_path}); use "
-                                         f"another --out or delete it. Existing: {old}; requested: {cfg}")
-        else:
-            write_json(cfg_path, cfg)
-        paths["config"] = cfg_path
-        writer = RecordWriter(out)
-        done = {k[0] for k in writer.done_keys(KEY_COLUMNS)}
-    rows_mem: list[dict] = []
-
-    todo = [k for k in range(len(traj)) if str(int(traj.frame_index[k])) not in done]
+    traj = _select_frames(full, every_n, max_frames)
+    out = Path(out_dir) if out_dir is not None else None
+    cfg = json.loads(json.dumps({"trajectory": str(file.resolve()), "source": full.source, "episode": episode,
+                                 "env_kwargs": env_kwargs, "seed": seed, "every_n": every_n,
+                                 "max_frames": max_frames}, default=str))
+    if out is not None:
+        _check_same_replay(out, cfg)
     env = gym.make(rotenv.ENV_ID, control="joints", record_timings=True, max_episode_steps=max(len(traj), 1),
-                   **env_kwargs).unwrapped
-    bar = tqdm(total=len(traj), initial=len(traj) - len(todo), desc="replay", unit="frame",
-               disable=not progress, dynamic_ncols=True)
+                   **env_kwargs).unwrapped  # a bad env setting raises here, before anything is written
+    writer, journal, done, rows_mem = None, None, set(), []
     try:
-        if todo:
-            env.reset(seed=seed, options={"arm_qpos": traj.q[0]})
-        for k in todo:
-            _, _, _, _, info = env.step(traj.q[k])
-            rows = rows_from_info(info, _context(env_kwargs, seed, file.name, traj.frame_index[k],
-                                                 traj.time_s[k], info))
-            if writer is not None:
-                writer.append(rows)
-            else:
-                rows_mem.extend(rows)
-            bar.set_postfix(t=f"{traj.time_s[k]:.2f}s")
-            bar.update(1)
+        if out is not None:
+            writer, journal, done = _open_output(out, cfg)
+        todo = [k for k in range(len(traj)) if _frame_key(traj.frame_index[k]) not in done]
+        bar = tqdm(total=len(traj), initial=len(traj) - len(todo), desc="replay", unit="frame",
+                   disable=not progress, dynamic_ncols=True)
+        try:
+            if todo:
+                env.reset(seed=seed, options={"arm_qpos": traj.q[0]})
+            for k in todo:
+                _, _, _, _, info = env.step(traj.q[k])
+                rows = rows_from_info(info, _context(env_kwargs, seed, file.name, traj.frame_index[k],
+                                                     traj.time_s[k], info))
+                if writer is not None:
+                    writer.append(rows)
+                    journal.commit(_frame_key(traj.frame_index[k]))
+                else:
+                    rows_mem.extend(rows)
+                bar.set_postfix(t=f"{traj.time_s[k]:.2f}s")
+                bar.update(1)
+        finally:
+            bar.close()
     finally:
-        bar.close()
         env.close()
+    return _results(df=writer.close() if writer is not None else pd.DataFrame(rows_mem), traj=traj, full=full,
+                   out=out, writer=writer, journal=journal, file=file, env_kwargs=env_kwargs)
 
-    if writer is not None:
-        df = writer.close()
-        paths.update(records_csv=writer.csv_path, records_parquet=writer.parquet_path)
-    else:
-        df = pd.DataFrame(rows_mem)
+
+def _results(df: pd.DataFrame, traj: Trajectory, full: Trajectory, out: Path | None, writer, journal, file: Path,
+            env_kwargs: dict) -> dict:
+    """Summary, plot and Markdown summary of a replay's records; the result dict of :func:`run_replay`."""
     summary = summarise(df, traj, full)
-    if out_dir is not None and len(df):
-        paths["drift_plot"] = plot_drift(df, Path(out_dir), title=f"replay of {file.name}")
-        paths["summary"] = write_replay_summary(df, summary, Path(out_dir), env_kwargs)
+    paths: dict = {}
+    if out is not None:
+        paths.update(config=out / "config.json", records_csv=writer.csv_path, records_parquet=writer.parquet_path,
+                     journal=journal.path)
+        if len(df):
+            paths["drift_plot"] = plot_drift(df, out, title=f"replay of {file.name}")
+            paths["summary"] = write_replay_summary(df, summary, out, env_kwargs)
     return {"paths": paths, "summary": summary, "records": df}
 
 

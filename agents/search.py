@@ -14,7 +14,8 @@ Method (``run_search``), for an evaluation budget ``B``:
    faces and corners of the box (where a failure that grows with the angle peaks) are reached exactly;
    ``cma.BoundTransform`` (``cma_boundary="transform"``) reaches them only asymptotically. When a run
    stops (cma's own criteria, ``cma_patience`` generations without improving its best, or
-   ``cma_stall_generations`` generations that propose only rotations already evaluated) CMA-ES restarts
+   ``cma_stall_generations`` generations that propose only rotations already evaluated, or a flat start:
+   no spread of values in the generations told so far, which ``cma.BoundPenalty`` refuses) CMA-ES restarts
    from the next-best warm-start point that lies at least ``sigma0`` from the earlier starts and run bests
    (the failure landscapes are rugged: objects leave the view, GAR switches hypotheses).
 3. **Baselines on the same env and scene, same budget**: uniform random search (seeded) and, with
@@ -24,6 +25,14 @@ Method (``run_search``), for an evaluation budget ``B``:
    worst yaw, roll-yaw at the worst pitch, pitch-yaw at the worst roll), each a ``landscape_grid`` x
    ``landscape_grid`` grid spanning the bounds: ``3 * landscape_grid**2`` extra evaluations (0 turns the
    slices off), recorded in the trace as method ``"landscape"``.
+
+Why the corners: a failure that grows with the rotation angle peaks on corners of the box (for
+``prior_bias``, on 4 of the 8: 43.4 deg of total rotation; the other 4, 38.3 deg, are local maxima), and a
+regular grid with its endpoints holds them all. CMA-ES is a local method: without the corners
+(``warm_start_corners=False``) it converges in the corner basin it starts from, and within the budget often
+stops on an edge next to a corner. Measured on ``prior_bias`` (alpha 0.5, 160x120, optimiser seeds 0-7 x
+scenes 0-2): the search without corners matched the same-budget grid in 17 of 24 pairs at budget 60 and 22
+of 24 at 120, and random search in 23 and 24 of 24; with the corners, in all of them.
 
 Every env evaluation is recorded once (an exact repeat of an evaluated rotation is served from a cache and
 costs no budget). The search's worst is the maximum over the warm start and CMA-ES only; the baselines and
@@ -331,6 +340,21 @@ def _next_start(rec: _Recorder, used: list[np.ndarray], centre, half, min_dist: 
     return (np.radians([best["roll_deg"], best["pitch_deg"], best["yaw_deg"]]) - centre) / half
 
 
+def _tell(es, U: list, fit: list[float]) -> bool:
+    """``es.tell(U, fit)``; False when cma refuses a flat start (``cma.BoundPenalty`` raises ValueError when no
+    generation told so far had any spread of fitness values, e.g. every view invalid, worth ``invalid_value``):
+    the run then ends and CMA-ES restarts from the next warm-start point."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # cma's median of its empty history, on a flat start
+            es.tell(U, fit)
+    except ValueError as e:
+        if "no feasible solution sampled" not in str(e):
+            raise
+        return False
+    return True
+
+
 def _cma_refine(rec: _Recorder, cfg: SearchConfig, lo: np.ndarray, hi: np.ndarray, n_evals: int) -> dict:
     """CMA-ES (maximising) in normalised coordinates u = (a - centre) / half_range in [-1, 1]^3, restarted
     from the next-best distinct warm-start point when a run stops, stalls or stops improving."""
@@ -376,7 +400,9 @@ def _cma_refine(rec: _Recorder, cfg: SearchConfig, lo: np.ndarray, hi: np.ndarra
             generations += 1
             if len(fit) < len(U):
                 break  # budget spent mid-generation
-            es.tell(U, fit)
+            if not _tell(es, U, fit):
+                reason = "flat"
+                break
             stall = 0 if new_count else stall + 1
             since_best = 0 if improved else since_best + 1
             if stall >= cfg.cma_stall_generations:

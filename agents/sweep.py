@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 from tqdm.auto import tqdm
 
-from rotenv.agents.executors import EXECUTORS, run_tasks
+from rotenv.agents.executors import EXECUTORS, import_ray, run_tasks
 from rotenv.camera import AXES
 from rotenv.errors import InvalidConfigError
 from rotenv.results import RecordWriter, load_records, rows_from_info, write_json
@@ -360,6 +360,12 @@ class SweepConfig:
         data = dict(data)
         if overrides:
             ov = dict(overrides)
+            # explicit seeds and a count + first seed are two spellings of one setting: an override of
+            # either replaces the file's, whichever spelling the file used
+            if "seeds" in ov:
+                data.pop("episodes", None), data.pop("seed", None)
+            elif "episodes" in ov or "seed" in ov:
+                data.pop("seeds", None)
             if "env" in ov:
                 data["env"] = {**dict(data.get("env") or {}), **dict(ov.pop("env"))}
             data.update(ov)
@@ -459,13 +465,19 @@ def run_episode(task: EpisodeTask, emit: Callable, envs: dict | None = None) -> 
 
 
 # -- the journal of finished views (resume)
-class _Journal:
-    """``records.journal``: one JSON line per finished view, ``{"key": [...], "csv_bytes": N}``, written after
-    the view's rows are in ``records.csv``; the last line's ``csv_bytes`` is the size of the CSV's good part."""
+class Journal:
+    """``records.journal``: one JSON line per finished step (a sweep's view, a replay's frame),
+    ``{"key": [...], "csv_bytes": N}``, written after the step's rows are in ``records.csv``; the last line's
+    ``csv_bytes`` is the size of the CSV's good part. ``key_columns`` are the CSV columns that make a step's
+    key (a sweep's :data:`KEY_COLUMNS`; a replay's ``("frame",)``), ``key_fn`` turns their values (text) into
+    the key :meth:`commit` is given."""
 
-    def __init__(self, out: Path, csv_path: Path) -> None:
+    def __init__(self, out: Path, csv_path: Path, key_columns: tuple[str, ...] = KEY_COLUMNS,
+                 key_fn: Callable[..., tuple] | None = None) -> None:
         self.path = out / "records.journal"
         self.csv_path = csv_path
+        self.key_columns = tuple(key_columns)
+        self.key_fn = key_fn or (_key if self.key_columns == KEY_COLUMNS else (lambda *v: tuple(str(x) for x in v)))
 
     def recover(self) -> set[tuple]:
         """Cut the CSV (and the journal) back to their last complete entries; the keys already done."""
@@ -511,11 +523,11 @@ class _Journal:
             self.path.touch()
             return set()
         header, body = rows[0], rows[1:]
-        missing = [c for c in KEY_COLUMNS if c not in header]
+        missing = [c for c in self.key_columns if c not in header]
         if missing:
             raise InvalidConfigError(f"{self.csv_path} has no column(s) {missing} (written by an older rotenv "
-                                     f"sweep?); use another output folder")
-        idx = [header.index(c) for c in KEY_COLUMNS]
+                                     f"version?); use another output folder")
+        idx = [header.index(c) for c in self.key_columns]
         while body and len(body[-1]) != len(header):
             body.pop()
         if body:
@@ -528,7 +540,7 @@ class _Journal:
             w.writerow(header)
             w.writerows(body)
         os.replace(tmp, self.csv_path)
-        done = {_key(*(r[i] for i in idx)) for r in body}
+        done = {self.key_fn(*(r[i] for i in idx)) for r in body}
         size = self.csv_path.stat().st_size
         with self.path.open("w") as f:
             for k in sorted(done):
@@ -536,9 +548,13 @@ class _Journal:
         return done
 
     def commit(self, key: tuple) -> None:
+        """Record ``key`` as done; call it after the step's rows are appended to (and flushed into) the CSV."""
         with self.path.open("a") as f:
             f.write(json.dumps({"key": list(key), "csv_bytes": self.csv_path.stat().st_size}) + "\n")
             f.flush()
+
+
+_Journal = Journal  # the name it had before the replay shared it
 
 
 def _sorted_records(df, plan_keys: dict):
@@ -578,27 +594,24 @@ def _write_reports(df, out: Path, cfg: SweepConfig) -> tuple[Path, Path | None]:
     return summary, plot
 
 
-def run_sweep(cfg: SweepConfig, out_dir: str | Path, progress: bool = True, *, max_views: int | None = None) -> dict:
-    """Run (or resume) the sweep into ``out_dir``; returns the paths written.
+def _check_same_sweep(cfg: SweepConfig, out: Path, cfg_path: Path) -> None:
+    """A folder that holds a sweep (``config.json``) may only be resumed with the same configuration."""
+    if not cfg_path.exists():
+        return
+    old_dict = json.loads(cfg_path.read_text())
+    try:
+        old = SweepConfig.from_dict(old_dict, source=str(cfg_path)).identity()
+    except (InvalidConfigError, TypeError):
+        old = old_dict
+    if old != cfg.identity():
+        raise InvalidConfigError(f"{out} holds a sweep with a different configuration ({cfg_path}); "
+                                 f"use another --out or delete it. Existing: {old}; requested: {cfg.identity()}")
 
-    ``max_views``: run at most this many of the views still to do (in plan order), then write the results
-    so far; a later call resumes. The run uses ``cfg.workers`` / ``cfg.executor`` / ``cfg.ray_address``.
-    """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    cfg_path = out / "config.json"
-    if cfg_path.exists():
-        old_dict = json.loads(cfg_path.read_text())
-        try:
-            old = SweepConfig.from_dict(old_dict, source=str(cfg_path)).identity()
-        except (InvalidConfigError, TypeError):
-            old = old_dict
-        if old != cfg.identity():
-            raise InvalidConfigError(f"{out} holds a sweep with a different configuration ({cfg_path}); "
-                                     f"use another --out or delete it. Existing: {old}; requested: {cfg.identity()}")
-    # Check the env settings and scenes here, in this process, for one clear error (not one per worker).
+
+def _checked_envs(cfg: SweepConfig, executor: str) -> dict:
+    """Build each scene's env here, in this process, so a bad env setting or scene is one clear error (not
+    one per worker). Serial runs keep the envs (keyed as :func:`run_episode` looks them up); others close them."""
     envs: dict = {}
-    executor = cfg.resolved_executor
     try:
         for sc in cfg.scene_list:
             env = _make_env(cfg, sc)
@@ -606,10 +619,33 @@ def run_sweep(cfg: SweepConfig, out_dir: str | Path, progress: bool = True, *, m
                 envs[(sc, json.dumps(cfg.env_kwargs, sort_keys=True, default=str), cfg.max_rotation_deg)] = env
             else:
                 env.close()
+    except BaseException:
+        for env in envs.values():
+            env.close()
+        raise
+    return envs
+
+
+def run_sweep(cfg: SweepConfig, out_dir: str | Path, progress: bool = True, *, max_views: int | None = None) -> dict:
+    """Run (or resume) the sweep into ``out_dir``; returns the paths written.
+
+    ``max_views``: run at most this many of the views still to do (in plan order), then write the results
+    so far; a later call resumes. The run uses ``cfg.workers`` / ``cfg.executor`` / ``cfg.ray_address``.
+    """
+    out = Path(out_dir)
+    cfg_path = out / "config.json"
+    _check_same_sweep(cfg, out, cfg_path)
+    executor = cfg.resolved_executor
+    # every check before anything is written: a bad setting leaves no folder behind
+    if executor == "ray":
+        import_ray()  # Ray installed?
+    envs = _checked_envs(cfg, executor)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
         if not cfg_path.exists():
             write_json(cfg_path, cfg.to_dict())
         writer_csv = out / "records.csv"
-        journal = _Journal(out, writer_csv)
+        journal = Journal(out, writer_csv)
         done = journal.recover()
         writer = RecordWriter(out)
         plan = cfg.plan()
@@ -667,6 +703,6 @@ def records_equal(a, b) -> bool:
     return True
 
 
-__all__ = ["SweepConfig", "View", "EpisodeTask", "run_sweep", "run_episode", "view_label", "records_equal",
-           "KEY_COLUMNS", "TIMING_COLUMNS"]
+__all__ = ["SweepConfig", "View", "EpisodeTask", "Journal", "run_sweep", "run_episode", "view_label",
+           "records_equal", "KEY_COLUMNS", "TIMING_COLUMNS"]
 

@@ -27,29 +27,39 @@ def _axes(text: str) -> tuple[str, ...]:
     return axes
 
 
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Every subcommand's help: an option's help ends with ``(default: X)``, appended here from the option's
+    default, unless the help says its default in words already (``(default: ...)`` written in it, which only
+    options whose default is ``None`` do, saying what leaving them out means), the default is ``None``, or
+    the option is an on/off switch (``store_true``). Help strings never repeat a default the formatter adds."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if ("(default" in text or action.default is None
+                or isinstance(action, (argparse._StoreTrueAction, argparse._StoreFalseAction))):
+            return text
+        return super()._get_help_string(action)
+
+
 def _add_pipeline_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("pipeline")
-    g.add_argument("--scene", default="tabletop", help="scene name in scenes/ or a path (default: tabletop)")
-    g.add_argument("--num-objects", type=int, default=None, help="fixed object count (default: scene's 4..6)")
-    g.add_argument("--reconstructor", default="geometric", help="oracle | prior_bias | geometric (default)")
+    g.add_argument("--scene", default="tabletop", help="scene name in scenes/ or a path")
+    g.add_argument("--num-objects", type=int, default=None, help="fixed object count (default: the scene's 4..6)")
+    g.add_argument("--reconstructor", default="geometric", help="oracle | prior_bias | geometric")
     g.add_argument("--reconstructor-kwargs", type=_json_dict, default={}, metavar="JSON",
                    help="options for the reconstructor, e.g. '{\"alpha\": 0.5}'")
     g.add_argument("--pose-stage", default=None, help="two-stage pipeline: icp (default: none, one-stage)")
-    g.add_argument("--pose-stage-kwargs", type=_json_dict, default={}, metavar="JSON")
-    g.add_argument("--depth", default="gt", help="point-map source: gt (default) | sensor")
-    g.add_argument("--depth-kwargs", type=_json_dict, default={}, metavar="JSON")
+    g.add_argument("--pose-stage-kwargs", type=_json_dict, default={}, metavar="JSON",
+                   help="options for the pose stage")
+    g.add_argument("--depth", default="gt", help="point-map source: gt | sensor")
+    g.add_argument("--depth-kwargs", type=_json_dict, default={}, metavar="JSON",
+                   help="options for the depth source")
     g.add_argument("--gar", action=argparse.BooleanOptionalAction, default=True,
-                   help="run Gravity-Aware Refinement (default: on)")
-    g.add_argument("--gar-kwargs", type=_json_dict, default={}, metavar="JSON")
-    g.add_argument("--width", type=int, default=640)
-    g.add_argument("--height", type=int, default=480)
-    g.add_argument("--render-profile", default="fast", choices=["fast", "quality"])
-
-
-def _pipeline_defaults() -> argparse.Namespace:
-    p = argparse.ArgumentParser()
-    _add_pipeline_args(p)
-    return p.parse_args([])
+                   help="run Gravity-Aware Refinement")
+    g.add_argument("--gar-kwargs", type=_json_dict, default={}, metavar="JSON", help="options for GAR")
+    g.add_argument("--width", type=int, default=640, help="image width (px)")
+    g.add_argument("--height", type=int, default=480, help="image height (px)")
+    g.add_argument("--render-profile", default="fast", choices=["fast", "quality"], help="MuJoCo render settings")
 
 
 def _env_kwargs(a: argparse.Namespace) -> dict:
@@ -74,29 +84,37 @@ def _print_outputs(header: str, paths: dict, text_file=None) -> None:
         print(Path(text_file).read_text())
 
 
-_SWEEP_DEFAULTS = {"axes": ("roll", "pitch", "yaw"), "step_deg": 5.0, "episodes": 2, "seed": 0}
+#: rotenv.agents.search.WARM_STARTS, spelled here so that building the parser imports no agent
+_WARM_STARTS = ("sobol", "grid")
+#: sweep flags that map onto top-level keys of a sweep config file, and pipeline flags onto its [env] table
+_SWEEP_KEYS = ("axes", "step_deg", "episodes", "seed", "workers", "executor", "ray_address")
+_ENV_FLAGS = {"num_objects": "num_objects", "reconstructor": "reconstructor",
+              "reconstructor_kwargs": "reconstructor_kwargs", "pose_stage": "pose_stage",
+              "pose_stage_kwargs": "pose_stage_kwargs", "depth": "depth", "depth_kwargs": "depth_kwargs",
+              "gar": "gar", "gar_kwargs": "gar_kwargs", "width": "width", "height": "height",
+              "render_profile": "render_profile"}
 
 
 def cmd_sweep(a: argparse.Namespace) -> int:
     from rotenv.agents.sweep import SweepConfig, run_sweep
 
-    run_kw = {"workers": a.workers, "executor": a.executor or "auto"}
-    if a.ray_address:
-        run_kw["ray_address"] = a.ray_address
+    given = getattr(a, "given", set())
     seeds = [int(x) for x in a.seeds.split(",")] if a.seeds else None
     if a.config:
-        # the file is the base; a flag overrides it only when given (differs from its default)
-        over: dict = {k: getattr(a, k) for k, d in _SWEEP_DEFAULTS.items() if getattr(a, k) != d}
-        env_given = {k: v for k, v in _env_kwargs(a).items() if v != _env_kwargs(_pipeline_defaults()).get(k)}
-        if "scene" in env_given:
-            over["scenes"] = env_given.pop("scene").split(",")
+        # the file is the base; a flag overrides it only when it was typed on the command line
+        over: dict = {k: getattr(a, k) for k in _SWEEP_KEYS if k in given}
+        env_given = {key: getattr(a, dest) for dest, key in _ENV_FLAGS.items() if dest in given}
         if env_given:
             over["env"] = env_given
+        if "scene" in given:
+            over["scenes"] = a.scene.split(",")
         if seeds:
             over["seeds"] = seeds
-        over.update({k: v for k, v in run_kw.items() if k != "executor" or a.executor})
         cfg = SweepConfig.from_file(a.config, overrides=over)
     else:
+        run_kw = {"workers": a.workers, "executor": a.executor or "auto"}
+        if a.ray_address:
+            run_kw["ray_address"] = a.ray_address
         env_kw = _env_kwargs(a)
         scenes = env_kw.pop("scene").split(",")
         extra = {"seeds": seeds} if seeds else {"episodes": a.episodes, "seed": a.seed}
@@ -153,6 +171,7 @@ def cmd_search(a: argparse.Namespace) -> int:
     from rotenv.agents.search import SearchConfig, run_search
 
     cfg = SearchConfig(budget=a.budget, metric=a.metric, seed=a.seed, episode_seed=a.episode_seed,
+                       warm_start=a.warm_start, warm_start_corners=a.warm_start_corners,
                        warm_start_fraction=a.warm_start_fraction, landscape_grid=a.landscape_grid,
                        min_valid=a.min_valid, grid_baseline=a.best_grid, env_kwargs=_env_kwargs(a))
     res = run_search(cfg, a.out, progress=not a.quiet)
@@ -196,96 +215,127 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser("sweep", help="roll/pitch/yaw sweeps; writes records, summary.md and icp_c.png",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    s.add_argument("--axes", type=_axes, default=("roll", "pitch", "yaw"), help="comma-separated axes")
+                       formatter_class=_HelpFormatter)
+    s.add_argument("--axes", type=_axes, default=("roll", "pitch", "yaw"), help="comma-separated axes (default: roll,pitch,yaw)")
     s.add_argument("--step-deg", type=float, default=5.0, help="angle step; each axis spans its action bounds "
                    "(roll +-30, pitch +-20, yaw +-20 deg)")
     s.add_argument("--episodes", type=int, default=2, help="scenes (episodes), seeds seed..seed+episodes-1")
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--seed", type=int, default=0, help="first scene seed")
     s.add_argument("--out", default="runs/sweep", help="output folder (a rerun resumes it)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.add_argument("--config", default=None, metavar="FILE", help="sweep config (TOML/YAML/JSON; see "
-                   "docs/sweep_config_example.toml): grids, combined rotations, scenes, seeds; flags override it")
+                   "docs/sweep_config_example.toml): grids, combined rotations, scenes, seeds; flags typed on the "
+                   "command line override it")
     s.add_argument("--seeds", default=None, help="explicit comma-separated scene seeds (instead of --episodes/--seed)")
     s.add_argument("--workers", type=int, default=1, help="parallel episode processes (each its own EGL context)")
     s.add_argument("--executor", default=None, choices=["serial", "process", "ray"],
-                   help="default: serial for 1 worker, process otherwise; ray needs pip install 'rotenv[ray]'")
+                   help="how episodes run (default: serial for 1 worker, process otherwise); ray needs "
+                   "pip install 'rotenv[ray]'")
     s.add_argument("--ray-address", default=None, help="Ray cluster address (default: a local Ray instance)")
-    s.add_argument("--max-views", type=int, default=None, help="stop after this many views (rerun to resume)")
+    s.add_argument("--max-views", type=int, default=None, help="stop after this many views, rerun to resume "
+                   "(default: no limit)")
     _add_pipeline_args(s)
     s.set_defaults(func=cmd_sweep)
 
-    r = sub.add_parser("report", help="study-style tables (I-III, PDE triple) and figures from sweep folders")
+    r = sub.add_parser("report", help="study-style tables (I-III, PDE triple) and figures from sweep folders",
+                       formatter_class=_HelpFormatter)
     r.add_argument("dirs", nargs="+", help="sweep output folders (one pipeline each; they are pooled)")
     r.add_argument("--out", default=None, help="report folder (default: the folder itself for one run, "
                    "runs/report for several)")
     r.set_defaults(func=cmd_report)
 
     rp = sub.add_parser("replay", help="replay a recorded Franka trajectory (CSV/NPZ/LeRobot parquet) with the "
-                        "real arm; per-frame records and drift.png", formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                        "real arm; per-frame records and drift.png", formatter_class=_HelpFormatter)
     rp.add_argument("file", nargs="?", default=None, help="trajectory file (default: the shipped wrist-rotation sweep, "
                     "robots/panda/trajectories/wrist_rotation_sweep.csv; schema in its README.md)")
-    rp.add_argument("--out", default="runs/replay")
+    rp.add_argument("--out", default="runs/replay", help="output folder: records.csv/.parquet (per frame and "
+                    "object), drift.png, summary.md, config.json; a rerun with the same settings resumes it")
     rp.add_argument("--seed", type=int, default=0, help="scene seed")
-    rp.add_argument("--every-n", type=int, default=1, help="replay every n-th frame")
-    rp.add_argument("--max-frames", type=int, default=None)
-    rp.add_argument("--episode", type=int, default=None, help="LeRobot parquet: episode_index to replay")
-    rp.add_argument("--quiet", action="store_true")
+    rp.add_argument("--every-n", type=int, default=1, help="replay every n-th frame, the first included")
+    rp.add_argument("--max-frames", type=int, default=None, help="replay at most this many frames, evenly spread "
+                    "over the trajectory, first and last included; replaces --every-n (default: no limit)")
+    rp.add_argument("--episode", type=int, default=None, help="LeRobot parquet: episode_index to replay "
+                    "(default: the file's first)")
+    rp.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_pipeline_args(rp)
     rp.set_defaults(func=cmd_replay)
 
     se = sub.add_parser("search", help="adversarial worst-angle search (Sobol warm start + CMA-ES, random-search "
                         "baseline); worst.json, trace.parquet, landscape.png",
-                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                        formatter_class=_HelpFormatter)
     se.add_argument("--budget", type=int, default=60, help="env evaluations for the search (and for each baseline)")
     se.add_argument("--metric", default="reward", help="reward, or an info term (e.g. gar_icp_c_deg, pen_rate_delta)")
     se.add_argument("--seed", type=int, default=0, help="optimiser seed")
     se.add_argument("--episode-seed", type=int, default=0, help="scene seed")
-    se.add_argument("--warm-start-fraction", type=float, default=0.35)
+    se.add_argument("--warm-start", default="sobol", choices=list(_WARM_STARTS),
+                    help="warm-start point set: scrambled Sobol, or a regular grid (endpoints included)")
+    se.add_argument("--warm-start-corners", action=argparse.BooleanOptionalAction, default=True,
+                    help="open a Sobol warm start with the 8 corners of the action box (the largest rotations)")
+    se.add_argument("--warm-start-fraction", type=float, default=0.35, help="share of --budget spent on the "
+                    "warm start; CMA-ES refines with the rest")
     se.add_argument("--landscape-grid", type=int, default=7, help="grid per slice of landscape.png (0: no plot)")
     se.add_argument("--min-valid", type=int, default=1, help="views with fewer valid objects score 0")
     se.add_argument("--best-grid", action="store_true", help="also run a same-budget regular grid")
-    se.add_argument("--out", default="runs/search")
-    se.add_argument("--quiet", action="store_true")
+    se.add_argument("--out", default="runs/search", help="output folder: worst.json, trace.parquet/.csv, "
+                    "landscape.png")
+    se.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_pipeline_args(se)
     se.set_defaults(func=cmd_search)
 
     st = sub.add_parser("study", help="run the study's pipelines (one/two-stage, GAR, gt/sensor depth) and "
-                        "write the study-style report", formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                        "write the study-style report", formatter_class=_HelpFormatter)
     st.add_argument("--episodes", type=int, default=1, help="scenes per pipeline")
-    st.add_argument("--step-deg", type=float, default=10.0)
+    st.add_argument("--step-deg", type=float, default=10.0, help="angle step of each axis sweep (deg)")
     st.add_argument("--full", action="store_true", help="scale up: >= 5 scenes and 5 deg steps")
-    st.add_argument("--seed", type=int, default=0)
-    st.add_argument("--width", type=int, default=640)
-    st.add_argument("--height", type=int, default=480)
-    st.add_argument("--num-objects", type=int, default=None)
-    st.add_argument("--out", default="runs/study")
-    st.add_argument("--quiet", action="store_true")
+    st.add_argument("--seed", type=int, default=0, help="first scene seed")
+    st.add_argument("--width", type=int, default=640, help="image width (px)")
+    st.add_argument("--height", type=int, default=480, help="image height (px)")
+    st.add_argument("--num-objects", type=int, default=None, help="fixed object count (default: the scene's 4..6)")
+    st.add_argument("--out", default="runs/study", help="output folder (one subfolder per pipeline, pooled report)")
+    st.add_argument("--quiet", action="store_true", help="no progress bar")
     st.set_defaults(func=cmd_study)
 
-    c = sub.add_parser("check", help="physical checks: 'protocol' = homography views vs true re-renders")
-    c.add_argument("what", choices=["protocol"])
+    c = sub.add_parser("check", help="physical checks: 'protocol' = homography views vs true re-renders",
+                       formatter_class=_HelpFormatter)
+    c.add_argument("what", choices=["protocol"], help="protocol: homography views vs true re-renders")
     c.add_argument("--seeds", default="0,1", help="comma-separated scene seeds")
-    c.add_argument("--width", type=int, default=640)
-    c.add_argument("--height", type=int, default=480)
-    c.add_argument("--out", default=None, help="also write protocol_check.csv / .md here")
+    c.add_argument("--width", type=int, default=640, help="image width (px)")
+    c.add_argument("--height", type=int, default=480, help="image height (px)")
+    c.add_argument("--out", default=None, help="also write protocol_check.csv / .md here (default: print only)")
     c.set_defaults(func=cmd_check)
 
     b = sub.add_parser("bench", help="step time vs raw render time, GAR ms/object, penetration ms/scene",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    b.add_argument("--steps", type=int, default=20)
-    b.add_argument("--num-objects", type=int, default=5)
-    b.add_argument("--width", type=int, default=640)
-    b.add_argument("--height", type=int, default=480)
-    b.add_argument("--seed", type=int, default=0)
+                       formatter_class=_HelpFormatter)
+    b.add_argument("--steps", type=int, default=20, help="env steps timed")
+    b.add_argument("--num-objects", type=int, default=5, help="fixed object count")
+    b.add_argument("--width", type=int, default=640, help="image width (px)")
+    b.add_argument("--height", type=int, default=480, help="image height (px)")
+    b.add_argument("--seed", type=int, default=0, help="scene seed")
     b.set_defaults(func=cmd_bench)
     return p
+
+
+def _given_dests(argv: list[str] | None) -> set[str]:
+    """The options typed on the command line (not left at their defaults): a twin parser whose every
+    default is SUPPRESS returns only those. argv is valid here, the real parser has accepted it."""
+    twin = build_parser()
+    stack = [twin]
+    while stack:
+        parser = stack.pop()
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                stack.extend(action.choices.values())
+            elif not isinstance(action, argparse._HelpAction):
+                action.default = argparse.SUPPRESS
+        parser._defaults.clear()
+    return set(vars(twin.parse_args(argv))) - {"command"}
 
 
 def main(argv: list[str] | None = None) -> int:
     from rotenv.errors import RotenvInputError
 
     args = build_parser().parse_args(argv)
+    args.given = _given_dests(argv)
     try:
         return int(args.func(args) or 0)
     except (RotenvInputError, FileNotFoundError) as e:  # bad user input: one clear line, no traceback

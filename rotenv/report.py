@@ -288,7 +288,7 @@ def write_study_report(df: pd.DataFrame, out_dir: Path, title: str = "rotenv stu
             _md(t2, bold_min=("rot_icp_c_deg", "rot_err_deg", "trans_drift", "scale_drift", "pen_rate_delta")), "",
             "## Table III: direction-resolved error propagation", "",
             "Pearson r and Spearman rho between matched MDE-side and layout-side channels over the same valid pairs; "
-            "* p<0.05, ** p<0.01, *** p<0.001.", "", _prop_md(t3), "",
+            "* p<0.05, ** p<0.01, *** p<0.001 (the p-values themselves are in table3_propagation.csv).", "", _prop_md(t3), "",
             "## PDE-style triple (upright-axis error against ground truth, deg)", "",
             "Per axis: mean error over the sweep, instability (std over the sweep), inconsistency with the base view "
             "(mean |e(theta) - e(0)|); averaged over (episode, object) series.", "",

@@ -20,7 +20,8 @@ CSV (``.csv``, ``.txt``) — one header row, one row per frame; ``#`` comment li
 NPZ (``.npz``) — arrays ``time_s`` (seconds) or ``t`` (seconds), and ``q`` or ``joint_positions``, shape
 (T, 7), or (T, 9) with the two finger joints last (franka_ros ``joint_states`` order; they are dropped).
 
-Parquet (``.parquet``, ``.pq``), LeRobot-style — columns ``timestamp`` (seconds within the episode) and
+Parquet (``.parquet``, ``.pq``), LeRobot-style — columns ``timestamp`` (seconds within the episode; a
+date-time or duration column, e.g. Arrow ``timestamp[us]``, is read as such, its time since the first frame) and
 ``observation.state`` (a list per row whose first 7 entries are the arm joints; the rest, e.g. the gripper,
 is ignored); an optional ``episode_index`` column selects one episode with ``episode=`` (default: the first
 in the file).
@@ -333,6 +334,34 @@ def _load_npz(path: Path, time_unit: str | None) -> Trajectory:
 
 # -- LeRobot Parquet -------------------------------------------------------------------------------------
 
+def _parquet_times(path: Path, arrow_type, values: np.ndarray, rows: np.ndarray,
+                   time_unit: str | None) -> tuple[np.ndarray, np.ndarray | None, str]:
+    """The time column's values as ``(t, t_rel_exact, unit)`` for :func:`_finish`. Numbers are in
+    ``time_unit`` (default seconds). A date-time (Arrow ``timestamp``, numpy ``datetime64``) or a duration
+    (``duration`` / ``timedelta64``) column is converted to integer nanoseconds (``unit "ns"``) with exact
+    differences from the first frame, so ``time_s`` is seconds since the first frame whatever its resolution;
+    ``time_unit`` does not apply to it. ``rows[k]`` is value k's row in the file (for the messages)."""
+    col = f"column {PARQUET_TIME_COLUMN!r}"
+    if values.dtype.kind in "mM":  # datetime64 / timedelta64
+        if time_unit is not None:
+            raise TrajectoryError(f"{path}: {col} is {arrow_type} (a date-time or duration, its unit is its own); "
+                                  f"time_unit={time_unit!r} applies to numeric time columns only")
+        nat = np.flatnonzero(np.isnat(values))
+        if len(nat):
+            raise TrajectoryError(f"{path}: row {rows[nat[0]]}: {col} is null (NaT); expected a time stamp")
+        ns = values.astype("datetime64[ns]" if values.dtype.kind == "M" else "timedelta64[ns]").astype(np.int64)
+        exact = (ns - ns[0]).astype(np.float64) if len(ns) else None
+        return ns.astype(np.float64), exact, "ns"
+    bad = TrajectoryError(f"{path}: {col} has type {arrow_type}; expected seconds since any origin (a number), "
+                          f"a timestamp or a duration")
+    if values.dtype.kind == "b":
+        raise bad
+    try:
+        return np.asarray(values, dtype=np.float64), None, time_unit or "s"
+    except (TypeError, ValueError):
+        raise bad from None
+
+
 def _load_parquet(path: Path, time_unit: str | None, episode: int | None) -> Trajectory:
     import pyarrow.parquet as pq
 
@@ -367,7 +396,8 @@ def _load_parquet(path: Path, time_unit: str | None, episode: int | None) -> Tra
     elif episode is not None:
         raise TrajectoryError(f"{path}: episode={episode!r} asked for, but the file has no "
                               f"{PARQUET_EPISODE_COLUMN!r} column (columns: {', '.join(names)})")
-    t = np.asarray(t_all[rows], dtype=np.float64) if len(rows) else np.empty(0)
+    t, t_exact, unit = _parquet_times(path, table.schema.field(PARQUET_TIME_COLUMN).type, t_all[rows], rows,
+                                      time_unit)
     q = np.empty((len(rows), N_JOINTS))
     for k, r in enumerate(rows):
         s = states[r]
@@ -382,9 +412,9 @@ def _load_parquet(path: Path, time_unit: str | None, episode: int | None) -> Tra
             raise TrajectoryError(f"{path}: row {r}: {PARQUET_STATE_COLUMN!r} has {len(s)} entries; expected at "
                                   f"least 7 (the arm joints panda_joint1..7 first)")
         q[k] = s[:N_JOINTS]
-    unit = time_unit or "s"
     return _finish(path, "lerobot parquet", t, q, lambda k: f"row {rows[k]}", f"column {PARQUET_TIME_COLUMN!r}",
-                   [f"column '{PARQUET_STATE_COLUMN}[{j}]'" for j in range(N_JOINTS)], TIME_UNITS[unit], extra)
+                   [f"column '{PARQUET_STATE_COLUMN}[{j}]'" for j in range(N_JOINTS)], TIME_UNITS[unit], extra,
+                   t_exact)
 
 
 # -- public API ----------------------------------------------------------------------------------------

@@ -109,3 +109,81 @@ def test_replay_search_and_report_from_the_cli(tmp_path, capsys):
     assert main(["report", str(run), str(tmp_path / "rp"), "--out", str(tmp_path / "rep")]) == 0
     assert (tmp_path / "rep" / "report.md").exists() and (tmp_path / "rep" / "table2_layout.csv").exists()
     assert "replay" in capsys.readouterr().out  # the replay folder is named as skipped, not crashed on
+
+
+def test_sweep_config_file_with_flags_typed_over_it(tmp_path):
+    """The config file is the base; only flags typed on the command line override it, even when they are
+    typed at their default value (--gar, --workers 1, --episodes 1 below), and the rest of the file stays."""
+    import json
+
+    cfg = tmp_path / "sweep.toml"
+    cfg.write_text('seeds = [3, 4]\naxes = ["roll"]\nstep_deg = 15.0\nworkers = 2\n'
+                   '[env]\ngar = false\nwidth = 320\nheight = 240\nreconstructor = "oracle"\nnum_objects = 4\n')
+    out = tmp_path / "out"
+    assert main(["sweep", "--config", str(cfg), "--gar", "--width", "160", "--height", "120", "--step-deg", "30",
+                 "--workers", "1", "--episodes", "1", "--out", str(out), "--quiet", "--max-views", "1"]) == 0
+    written = json.loads((out / "config.json").read_text())
+    assert written["env"] == {"gar": True, "width": 160, "height": 120, "reconstructor": "oracle", "num_objects": 4}
+    assert (written["axes"], written["step_deg"], written["workers"]) == (["roll"], 30.0, 1)
+    assert (written["episodes"], written["seed"]) == (1, 0) and "seeds" not in written
+
+    out2 = tmp_path / "out2"  # nothing typed: the file as it is
+    assert main(["sweep", "--config", str(cfg), "--out", str(out2), "--quiet", "--max-views", "1"]) == 0
+    written = json.loads((out2 / "config.json").read_text())
+    assert written["env"] == {"gar": False, "width": 320, "height": 240, "reconstructor": "oracle", "num_objects": 4}
+    assert (written["seeds"], written["step_deg"], written["workers"]) == ([3, 4], 15.0, 2)
+
+
+def test_search_warm_start_flags_reach_the_config(tmp_path):
+    """--warm-start and --no-warm-start-corners are SearchConfig's warm_start / warm_start_corners."""
+    import json
+
+    from rotenv import cli
+    from rotenv.agents.search import WARM_STARTS
+
+    assert cli._WARM_STARTS == WARM_STARTS
+    small = ["--width", "160", "--height", "120", "--num-objects", "4", "--quiet", "--budget", "10",
+             "--landscape-grid", "0", "--reconstructor", "prior_bias", "--no-gar"]
+    for flags, want in ((["--warm-start", "grid"], ("grid", True)), (["--no-warm-start-corners"], ("sobol", False)),
+                        ([], ("sobol", True))):
+        out = tmp_path / "-".join(flags or ["default"])
+        assert main(["search", "--out", str(out), *small, *flags]) == 0
+        cfg = json.loads((out / "worst.json").read_text())["config"]
+        assert (cfg["warm_start"], cfg["warm_start_corners"]) == want, flags
+    trace = pd.read_parquet(tmp_path / "--warm-start-grid" / "trace.parquet")
+    assert set(trace.loc[trace["method"] == "warm_start", "source"]) == {"grid"}
+    with pytest.raises(SystemExit):
+        main(["search", "--warm-start", "lhs"])
+
+
+@pytest.mark.parametrize("command", ["sweep", "replay", "search", "study", "check", "bench", "report"])
+def test_every_option_has_help_and_states_its_default_once(command, capsys):
+    import re
+
+    with pytest.raises(SystemExit):
+        main([command, "--help"])
+    out = capsys.readouterr().out
+    body = out.split("\n\n", 1)[1]  # after the usage block
+    entries: list[list[str]] = []
+    cur = None
+    for line in body.splitlines():
+        if re.match(r"  \S", line):  # an argument's first line
+            cur = [line.strip()]
+            entries.append(cur)
+        elif line.startswith("   ") and cur is not None:  # its help, continued
+            cur.append(line.strip())
+        else:  # a section title or a blank line
+            cur = None
+    names = []
+    for entry in entries:
+        name = entry[0].split()[0].rstrip(",")
+        if name == "-h":
+            continue
+        names.append(name)
+        text = " ".join(entry)
+        assert len(entry) > 1 or re.search(r"\S {2,}\S", entry[0]), f"{command} {name} has no help text"
+        assert text.count("(default") <= 1, f"{command} {name}: {text}"
+    assert len(names) >= 2, out
+    if command == "replay":
+        flat = " ".join(out.split())
+        assert "--out OUT output folder" in flat and "--max-frames MAX_FRAMES replay at most" in flat

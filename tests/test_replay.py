@@ -340,3 +340,130 @@ def test_generator_is_deterministic_and_starts_at_the_scene_pose(tmp_path, capsy
     # and the shipped sample is what the generator makes by default
     shipped = load_trajectory(REPO / "robots" / "panda" / "trajectories" / "wrist_rotation_sweep.csv")
     np.testing.assert_allclose(shipped.q[0], traj.q[0], atol=2e-6)
+
+
+# -- every frame, resume after a kill, nothing written on a bad setting -----------------------------------
+
+TINY_ENV = dict(width=160, height=120, num_objects=4, reconstructor="oracle", gar=False)
+
+
+def test_replay_of_every_frame_of_the_sample(tmp_path, sample_path):
+    """All 289 frames of the shipped sample, no sub-sampling: one record set (4 objects) per frame."""
+    from rotenv.agents.replay import run_replay
+
+    n_rows = len(load_trajectory(sample_path))
+    res = run_replay(out_dir=tmp_path / "all", env_kwargs=TINY_ENV, progress=False)
+    assert res["summary"]["frames_replayed"] == res["summary"]["frames_in_file"] == n_rows
+    df = pd.read_parquet(tmp_path / "all" / "records.parquet")
+    assert df["frame"].tolist() == np.repeat(np.arange(n_rows), 4).tolist()  # in order, 4 objects each
+    assert not df.duplicated(["frame", "object"]).any()
+    assert (tmp_path / "all" / "records.journal").read_bytes().count(b"\n") == n_rows
+
+
+def _replay_frames(out: Path, max_frames: int = 6) -> pd.DataFrame:
+    from rotenv.agents.replay import run_replay
+
+    return run_replay(out_dir=out, env_kwargs=TINY_ENV, max_frames=max_frames, progress=False)["records"]
+
+
+def _same_records(a: pd.DataFrame, b: pd.DataFrame) -> None:
+    from rotenv.agents.sweep import records_equal
+
+    assert records_equal(a, b)
+    assert not a.duplicated(["frame", "object"]).any()
+
+
+@pytest.fixture(scope="module")
+def replay_ref(tmp_path_factory):
+    out = tmp_path_factory.mktemp("replay_ref")
+    return out, _replay_frames(out)
+
+
+def _copy_run(src: Path, dst: Path) -> Path:
+    import shutil
+
+    shutil.copytree(src, dst)
+    for name in ("records.parquet", "drift.png", "summary.md"):
+        (dst / name).unlink()
+    return dst
+
+
+def test_replay_resume_after_torn_last_line_equals_uninterrupted(replay_ref, tmp_path):
+    import json
+
+    ref_out, ref = replay_ref
+    out = _copy_run(ref_out, tmp_path / "killed")
+    # a kill while frame 4 was being appended: 3 frames journalled, half of frame 4's rows in the CSV and
+    # half of its journal entry
+    lines = (out / "records.journal").read_bytes().splitlines(keepends=True)
+    good = json.loads(lines[2])["csv_bytes"]
+    (out / "records.journal").write_bytes(b"".join(lines[:3]) + lines[3][:17])
+    raw = (out / "records.csv").read_bytes()
+    (out / "records.csv").write_bytes(raw[: good + 150])
+    df = _replay_frames(out)
+    _same_records(df, ref)
+    assert len(pd.read_csv(out / "records.csv")) == len(ref)
+    # rerunning a finished replay adds nothing
+    _same_records(_replay_frames(out), ref)
+
+
+def test_replay_resume_without_journal_drops_torn_csv_line(replay_ref, tmp_path):
+    ref_out, ref = replay_ref
+    out = _copy_run(ref_out, tmp_path / "nojournal")
+    (out / "records.journal").unlink()
+    raw = (out / "records.csv").read_bytes()
+    (out / "records.csv").write_bytes(raw[: len(raw) - 37])  # the last row cut short
+    _same_records(_replay_frames(out), ref)
+
+
+def test_replay_bad_env_setting_writes_nothing(tmp_path):
+    from rotenv.agents.replay import run_replay
+
+    with pytest.raises(RotenvInputError, match="nope"):
+        run_replay(out_dir=tmp_path / "x", env_kwargs={**TINY_ENV, "reconstructor": "nope"}, max_frames=2,
+                   progress=False)
+    assert not (tmp_path / "x").exists()
+
+
+# -- Parquet time columns that are date-times or durations ------------------------------------------------
+
+def _parquet_with_times(path: Path, times) -> Path:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    q = _q_rows(len(times))
+    pq.write_table(pa.table({"timestamp": times, "observation.state": [list(r) for r in q]}), path)
+    return path
+
+
+def test_parquet_datetime_and_duration_timestamps_are_seconds_since_the_first_frame(tmp_path):
+    import pyarrow as pa
+
+    start = np.datetime64("2024-05-01T12:00:00", "us")
+    stamps = start + (np.arange(5) * 33_333).astype("timedelta64[us]")
+    for name, arr in (("us", pa.array(stamps, type=pa.timestamp("us"))),
+                      ("tz", pa.array(stamps, type=pa.timestamp("us", tz="Europe/Berlin"))),
+                      ("ns", pa.array(stamps.astype("datetime64[ns]"), type=pa.timestamp("ns")))):
+        t = load_trajectory(_parquet_with_times(tmp_path / f"{name}.parquet", arr))
+        np.testing.assert_allclose(t.time_s, np.arange(5) * 0.033333, atol=1e-12, err_msg=name)
+        assert t.start_time_s == pytest.approx(float(start.astype("datetime64[s]").astype(np.int64)))
+    dur = pa.array((np.arange(5) * 33).astype("timedelta64[ms]"), type=pa.duration("ms"))
+    t = load_trajectory(_parquet_with_times(tmp_path / "dur.parquet", dur))
+    np.testing.assert_allclose(t.time_s, np.arange(5) * 0.033, atol=1e-12)
+
+
+def test_parquet_bad_time_column_types_name_the_column(tmp_path):
+    import pyarrow as pa
+
+    p = _parquet_with_times(tmp_path / "nat.parquet", pa.array([0, 1000, None, 3000], type=pa.timestamp("us")))
+    with pytest.raises(TrajectoryError, match=r"nat\.parquet: row 2: column 'timestamp' is null \(NaT\)"):
+        load_trajectory(p)
+    back = pa.array([0, 2000, 1000, 3000], type=pa.timestamp("ms"))
+    with pytest.raises(TrajectoryError, match=r"row 2: column 'timestamp' \(since the first frame\) = .* goes back"):
+        load_trajectory(_parquet_with_times(tmp_path / "back.parquet", back))
+    p = _parquet_with_times(tmp_path / "ok.parquet", pa.array([0, 1000, 2000], type=pa.timestamp("ms")))
+    with pytest.raises(TrajectoryError, match=r"column 'timestamp' is timestamp\[ms\].*time_unit='ms'"):
+        load_trajectory(p, time_unit="ms")
+    p = _parquet_with_times(tmp_path / "text.parquet", pa.array(["a", "b", "c"]))
+    with pytest.raises(TrajectoryError, match=r"column 'timestamp' has type string; expected seconds"):
+        load_trajectory(p)

@@ -1,5 +1,11 @@
 """Adversarial worst-angle search (rotenv.agents.search) on ``prior_bias``, whose failure grows with the
-rotation angle: the search must do at least as well as a same-budget regular grid and random search."""
+rotation angle: the search must do at least as well as a same-budget regular grid and random search.
+
+On ``prior_bias`` the reward is ``alpha`` times the rotation angle of ``Rz(roll) Rx(pitch) Ry(yaw)``, which
+over the action box peaks on 4 of its 8 corners (43.4 deg; the other 4 are local maxima, 38.3 deg). A
+regular grid holds every corner, and so does the default warm start: the search's result there comes from
+its corner prior. ``test_search_without_corners_...`` takes the corners away, so the result must come from
+the Sobol points and CMA-ES refinement."""
 import json
 
 import gymnasium as gym
@@ -11,7 +17,7 @@ import rotenv
 from rotenv.agents.search import (METRICS, SearchConfig, evaluate, grid_points, grid_shape, metric_value,
                                   run_search)
 
-ENV_KW = dict(reconstructor="prior_bias", reconstructor_kwargs={"alpha": 0.5}, gar=False, width=320, height=240,
+ENV_KW = dict(reconstructor="prior_bias", reconstructor_kwargs={"alpha": 0.5}, gar=False, width=160, height=120,
               num_objects=4)
 BUDGET = 24
 LANDSCAPE = 3
@@ -26,18 +32,51 @@ def searched(tmp_path_factory):
     return run_search(CFG, out_dir=out, progress=False), out
 
 
-def test_search_at_least_as_bad_as_grid_and_random(searched):
-    res, _ = searched
+def _assert_beats_baselines(res, budget: int) -> None:
     assert res.grid_best_value is not None and res.random_best_value is not None
     assert res.value > 0
     # equal values can differ in the last bits between mirror-image corners: a 1e-9 deg slack
     assert res.value >= res.grid_best_value - 1e-9
     assert res.value >= res.random_best_value
-    # same budget: the search spent exactly BUDGET env evaluations, each baseline too
+    # same budget: the search spent exactly `budget` env evaluations, each baseline too
     t = res.trace
-    assert t["method"].isin(SEARCH_ROWS).sum() == BUDGET
-    assert (t["method"] == "random").sum() == BUDGET
-    assert (t["method"] == "grid").sum() == int(np.prod(grid_shape(BUDGET, -np.ones(3), np.ones(3)))) <= BUDGET
+    assert t["method"].isin(SEARCH_ROWS).sum() == budget
+    assert (t["method"] == "random").sum() == budget
+    assert (t["method"] == "grid").sum() == int(np.prod(grid_shape(budget, -np.ones(3), np.ones(3)))) <= budget
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_search_at_least_as_bad_as_grid_and_random(searched, seed):
+    """The shipped method (corners, Sobol, CMA-ES) on three optimiser seeds."""
+    res = searched[0] if seed == 0 else run_search(SearchConfig(**{**CFG.__dict__, "seed": seed,
+                                                                   "landscape_grid": 0}), progress=False)
+    _assert_beats_baselines(res, BUDGET)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_search_without_corners_at_least_as_bad_as_grid_and_random(seed):
+    """No corner prior: the Sobol warm start and CMA-ES must find a worst case as bad as the grid's (which
+    holds every corner) and random search's, and CMA-ES must improve on its warm start. Budget 60 (the CLI
+    default): with 24 CMA-ES has about 2 generations. The seeds are the first three, not picked: other
+    (seed, scene) pairs do miss the grid's corner (see the note in the module doc of rotenv.agents.search)."""
+    cfg = SearchConfig(budget=60, seed=seed, episode_seed=0, env_kwargs=ENV_KW, grid_baseline=True,
+                       landscape_grid=0, warm_start_corners=False)
+    res = run_search(cfg, progress=False)
+    t = res.trace
+    assert "corner" not in set(t["source"])
+    _assert_beats_baselines(res, 60)
+    warm, cma = (t.loc[t["method"] == m, "value"].max() for m in ("warm_start", "cma"))
+    assert cma > warm + 1.0  # degrees of ICP-C: the refinement, not the warm start, found the worst
+    assert res.summary["found_by"] == "cma"
+
+
+def test_flat_start_does_not_crash_cma():
+    """Every view invalid (min_valid above the object count): all values equal, which cma's BoundPenalty
+    refuses to start from; the search restarts instead, spends its budget and reports invalid_value."""
+    cfg = SearchConfig(budget=16, seed=0, env_kwargs=ENV_KW, landscape_grid=0, min_valid=5, random_baseline=False)
+    res = run_search(cfg, progress=False)
+    assert res.value == 0.0 and res.trace["method"].isin(SEARCH_ROWS).sum() == 16
+    assert all(r["stop"] in ("flat", "budget") for r in res.summary["cma"]["runs"])
 
 
 def test_outputs_written_with_documented_fields(searched):

@@ -16,7 +16,7 @@ import pytest
 
 import rotenv
 from rotenv.agents.sweep import KEY_COLUMNS, TIMING_COLUMNS, SweepConfig, run_sweep, view_label
-from rotenv.errors import InvalidConfigError
+from rotenv.errors import InvalidConfigError, RotenvInputError
 
 REPO = Path(__file__).resolve().parent.parent
 SMALL_ENV = dict(width=320, height=240, num_objects=4, reconstructor="prior_bias",
@@ -163,6 +163,17 @@ def test_config_change_is_refused_but_workers_may_change(tmp_path):
     assert len(_records(out)) == 4 * 3
 
 
+@pytest.mark.parametrize("bad, needle", [({"env_kwargs": {**SMALL_ENV, "reconstructor": "nope"}}, "nope"),
+                                         ({"scenes": ("no_such_scene",)}, "no_such_scene")])
+def test_bad_setting_leaves_no_output_folder(tmp_path, bad, needle):
+    """Env settings and scenes are checked before --out is created: a failed start leaves nothing behind."""
+    cfg = SweepConfig(axes=("roll",), step_deg=30.0, episodes=1, **{"env_kwargs": SMALL_ENV, **bad})
+    out = tmp_path / "deep" / "out"
+    with pytest.raises(RotenvInputError, match=needle):
+        run_sweep(cfg, out, progress=False)
+    assert not (tmp_path / "deep").exists()
+
+
 # ------------------------------------------------------------------------------------------------ resume
 def test_resume_after_stop_and_torn_last_line_equals_uninterrupted(serial_run, tmp_path):
     ref_out, ref = serial_run
@@ -254,6 +265,7 @@ def test_ray_missing_is_a_clear_error(tmp_path, monkeypatch):
     cfg = SweepConfig(axes=("roll",), step_deg=30.0, episodes=1, env_kwargs=SMALL_ENV, executor="ray")
     with pytest.raises(InvalidConfigError, match=r"pip install 'rotenv\[ray\]'"):
         run_sweep(cfg, tmp_path / "r", progress=False)
+    assert not (tmp_path / "r").exists()  # checked before the output folder is made
 
 
 def test_several_scenes_get_their_own_keys(tmp_path):
