@@ -24,7 +24,8 @@ deliberately:
 
 Solver (no autograd), in :func:`refine_rotation`:
 
-1. Subsample with a fixed seed: up to ``n_tree_points`` of ``s C`` and of ``Y - t`` go into two KD-trees,
+1. Subsample with a fixed seed: up to ``n_tree_points`` of ``s C`` and of ``Y - t`` go into two KD-trees
+   (open3d's nearest-neighbour search),
    built once (a rotation preserves distances, so data->model neighbours are found by rotating ``Y - t``
    into the canonical axes instead of rebuilding a tree on the moving model); ``n_points`` of each are the
    query points whose nearest-neighbour distances are averaged.
@@ -41,7 +42,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
+import open3d as o3d
 
 from rotenv.errors import InvalidConfigError
 from rotenv.metrics.pointcloud import bbox_diagonal, chamfer_distance, subsample
@@ -59,9 +60,23 @@ _GROW, _SHRINK, _ALPHA_MAX = 2.0, 0.25, 16.0
 _RHO_GROW, _RHO_SHRINK = 0.9, 0.3
 #: Largest rotation (radians) of one step; guards directions the data barely constrains (symmetric shapes).
 _MAX_STEP_RAD = 0.5
-#: KD-tree settings: for ~2000-point clouds, leaves of 32 and sliding-midpoint splits (unbalanced, not
-#: compacted) build in half the time of scipy's defaults and query as fast.
-_TREE_KW = dict(leafsize=32, balanced_tree=False, compact_nodes=False)
+
+
+class _NearestNeighbours:
+    """Exact 1-nearest-neighbour queries into a fixed (n, 3) float64 cloud, by open3d's KD-tree search
+    (``open3d.core.nns``, nanoflann). On GAR's sizes (~500 queries into 500-1500 points) it answers in
+    about half the time of scipy's ``cKDTree`` with the same neighbours and distances; building costs
+    ~0.1 ms more, paid once per object against ~10 queries."""
+
+    def __init__(self, points: np.ndarray) -> None:
+        self._nns = o3d.core.nns.NearestNeighborSearch(o3d.core.Tensor(np.ascontiguousarray(points, np.float64)))
+        if not self._nns.knn_index():
+            raise RuntimeError("open3d could not build its KD-tree index")
+
+    def query(self, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(distances (m,), indices (m,) int32) of each query row's nearest point."""
+        idx, d2 = self._nns.knn_search(o3d.core.Tensor(np.ascontiguousarray(queries, np.float64)), 1)
+        return np.sqrt(d2.numpy().ravel()), idx.numpy().ravel()
 
 
 @dataclass(frozen=True)
@@ -231,7 +246,11 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row-wise cross product of (K, 3) arrays (np.cross has a large fixed overhead)."""
     a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
     b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=1)
+    out = np.empty_like(a)
+    np.subtract(a1 * b2, a2 * b1, out=out[:, 0])
+    np.subtract(a2 * b0, a0 * b2, out=out[:, 1])
+    np.subtract(a0 * b1, a1 * b0, out=out[:, 2])
+    return out
 
 
 class _Problem:
@@ -247,8 +266,8 @@ class _Problem:
     def __init__(self, t, s, C, Y, g, diag: float, cfg: GARConfig) -> None:
         self.Pc_tree = s * subsample(C, cfg.n_tree_points, seed=cfg.seed)
         self.Q_tree = subsample(Y, cfg.n_tree_points, seed=cfg.seed + 1) - t
-        self.tree_P = cKDTree(self.Pc_tree, **_TREE_KW)
-        self.tree_Q = cKDTree(self.Q_tree, **_TREE_KW)
+        self.tree_P = _NearestNeighbours(self.Pc_tree)
+        self.tree_Q = _NearestNeighbours(self.Q_tree)
         self.Pc = subsample(self.Pc_tree, cfg.n_points, seed=cfg.seed + 2)
         self.Q = subsample(self.Q_tree, cfg.n_points, seed=cfg.seed + 3)
         self.g, self.lam, self.diag = g, float(cfg.lambda_grav), diag
@@ -289,7 +308,7 @@ class _Problem:
         if self.lam > 0:
             u = R[:, 2]
             Jg = np.outer(u, self.g) - float(u @ self.g) * np.eye(3)
-            grad = grad + (2.0 * self.lam) * (Jg.T @ np.cross(u, self.g))
+            grad = grad + (2.0 * self.lam) * (Jg.T @ _cross(u[None], self.g[None])[0])
             H = H + (2.0 * self.lam) * (Jg.T @ Jg)
         # a tiny ridge keeps H invertible for degenerate clouds (all points on one line through t)
         return grad, H + (1e-9 * max(float(np.trace(H)), 1e-300)) * np.eye(3)

@@ -138,9 +138,13 @@ class SceneRenderer:
             np.copyto(flags, saved)
         # GL images are bottom-up
         rgb = np.ascontiguousarray(self._rgb[::-1])
-        seg = self._seg_rgb[::-1].astype(np.int32)
-        segid = seg[..., 0] + (seg[..., 1] << 8) + (seg[..., 2] << 16)  # 0 = background, else geom segid + 1
-        lut = np.zeros(self._scene.ngeom + 1, dtype=np.int32)
+        seg = self._seg_rgb[::-1]
+        if self._scene.ngeom < 255:  # every id + 1 fits the red byte (green and blue stay 0)
+            segid = seg[..., 0]
+        else:
+            seg = seg.astype(np.int32)
+            segid = seg[..., 0] + (seg[..., 1] << 8) + (seg[..., 2] << 16)  # 0 = background, else segid + 1
+        lut = np.zeros(max(self._scene.ngeom + 1, 256), dtype=np.int32)
         geoms = self._scene.geoms
         for k in range(self._scene.ngeom):
             g = geoms[k]
