@@ -64,7 +64,7 @@ def test_prior_bias_icp_c_agrees_for_asymmetric_objects(bias_rows):
     asym = [x for x in bias_rows if x["sym"] == "none"]
     assert len(asym) > 10
     err = np.array([x["icp_c_deg"] - 0.5 * abs(x["angle"]) for x in asym])
-    assert np.median(np.abs(err)) < 0.5
+    assert np.abs(err).max() < 0.05, err  # every asymmetric object, not just the median (measured ~1e-12)
     # symmetric objects hide the part of the rotation about their axis: ICP-C can only be lower
     sym = [x for x in bias_rows if x["sym"] != "none"]
     assert all(x["icp_c_deg"] <= 0.5 * abs(x["angle"]) + 0.5 for x in sym)
