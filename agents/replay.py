@@ -76,8 +76,11 @@ def _check_env_kwargs(env_kwargs: dict) -> dict:
         raise InvalidConfigError(f"replay drives the arm's joints; env_kwargs control={control!r} is not allowed "
                                  f"(it is always 'joints')")
     if kw.get("rotation_mode", "camera") != "camera":
-        raise InvalidConfigError(f"replay sets the joints kinematically; rotation_mode={kw['rotation_mode']!r} "
-                                 f"does not apply")
+        # A log holds the joint positions the arm reached (its servo lag is in them already), so they are
+        # set as they are; robot mode would servo towards each one from the reference pose: a second lag.
+        raise InvalidConfigError(f"replay sets the recorded (achieved) joint positions directly; "
+                                 f"rotation_mode={kw['rotation_mode']!r} would servo towards them and add a second "
+                                 f"lag, so only rotation_mode='camera' (the default) is allowed")
     return kw
 
 
