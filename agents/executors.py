@@ -20,6 +20,7 @@ Nothing here imports MuJoCo: a spawned worker sets its GL variables before the w
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import queue as queue_mod
 from collections.abc import Callable, Sequence
@@ -57,12 +58,45 @@ def worker_env(workers: int) -> dict[str, str]:
 def _set_worker_env() -> None:
     for k, v in WORKER_ENV.items():
         os.environ.setdefault(k, v)
+    _cap_open3d_threads()
+
+
+def _cap_open3d_threads() -> None:
+    """open3d's parallel loops (TBB: its KD-tree search, used by GAR) ignore the variables above; give them
+    the same cap through open3d's own setting, if a cap is set and open3d is installed."""
+    n = os.environ.get("OMP_NUM_THREADS")
+    if not (n and n.isdigit() and int(n) >= 1):
+        return
+    try:
+        import open3d
+    except (ImportError, OSError):  # not installed, or its system library missing: nothing to cap
+        return
+    open3d.utility.set_max_threads(int(n))
+
+
+@contextlib.contextmanager
+def _environ(env: dict[str, str]):
+    """``os.environ`` updated with ``env`` inside the block, restored after. A spawned worker inherits the
+    parent's environment when it starts, before it imports anything: the only way to reach libraries it
+    loads early (numpy's OpenBLAS reads its thread count when numpy is imported, while the pool's
+    initializer is being unpickled)."""
+    saved = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def _init_process_worker(ticks, env: dict) -> None:
     global _TICKS
     for k, v in env.items():
         os.environ.setdefault(k, v)
+    _cap_open3d_threads()
     _TICKS = ticks
 
 
@@ -146,7 +180,8 @@ def _run_process_pool(fn, tasks, on_item, workers, tick) -> None:
                                initargs=(ticks, env))
     ok = False
     try:
-        futures = {pool.submit(_collect_in_process, fn, i, t): i for i, t in enumerate(tasks)}
+        with _environ(env):  # the workers start on the first submit and inherit this environment
+            futures = {pool.submit(_collect_in_process, fn, i, t): i for i, t in enumerate(tasks)}
         pending = set(futures)
         while pending:
             done, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)

@@ -13,6 +13,7 @@ import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from rotenv.agents.sweep import SweepConfig, run_sweep
 from rotenv.camera import AXES
 from rotenv.errors import InvalidConfigError
 from rotenv.report import write_study_report
@@ -36,7 +37,8 @@ class StudyConfig:
     def __post_init__(self) -> None:
         if self.episodes < 1 or not self.step_deg > 0:
             raise InvalidConfigError(f"study needs episodes >= 1 and step_deg > 0, got {self.episodes}, {self.step_deg}")
-        bounds = dict(zip(AXES, self.env_kwargs.get("max_rotation_deg", (30.0, 20.0, 20.0))))
+        # the study's sweeps keep SweepConfig's default bounds
+        bounds = dict(zip(AXES, SweepConfig.__dataclass_fields__["max_rotation_deg"].default))
         short = [f"{ax} (+-{b:g})" for ax, b in bounds.items() if self.step_deg > b]
         if short:
             warnings.warn(f"study step_deg {self.step_deg:g} is larger than the bound of {', '.join(short)}: "
@@ -60,8 +62,6 @@ class StudyConfig:
 def run_study(cfg: StudyConfig, out_dir: str | Path, progress: bool = True) -> dict:
     """Run (or resume) every pipeline's sweep under ``out_dir/<pipeline>/`` and write the pooled report."""
     import pandas as pd
-
-    from rotenv.agents.sweep import SweepConfig, run_sweep
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

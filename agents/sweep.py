@@ -477,7 +477,7 @@ class Journal:
         self.path = out / "records.journal"
         self.csv_path = csv_path
         self.key_columns = tuple(key_columns)
-        self.key_fn = key_fn or (_key if self.key_columns == KEY_COLUMNS else (lambda *v: tuple(str(x) for x in v)))
+        self.key_fn = key_fn or _key
 
     def recover(self) -> set[tuple]:
         """Cut the CSV (and the journal) back to their last complete entries; the keys already done."""
@@ -552,9 +552,6 @@ class Journal:
         with self.path.open("a") as f:
             f.write(json.dumps({"key": list(key), "csv_bytes": self.csv_path.stat().st_size}) + "\n")
             f.flush()
-
-
-_Journal = Journal  # the name it had before the replay shared it
 
 
 def _sorted_records(df, plan_keys: dict):

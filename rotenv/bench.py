@@ -23,7 +23,6 @@ import mujoco
 import numpy as np
 
 import rotenv
-from rotenv.camera import AXES
 
 VIEW_SETS = ("sweep", "all-visible")
 

@@ -86,24 +86,19 @@ def _print_outputs(header: str, paths: dict, text_file=None) -> None:
 
 #: rotenv.agents.search.WARM_STARTS, spelled here so that building the parser imports no agent
 _WARM_STARTS = ("sobol", "grid")
-#: sweep flags that map onto top-level keys of a sweep config file, and pipeline flags onto its [env] table
+#: sweep flags that map onto top-level keys of a sweep config file (pipeline flags go to its [env] table)
 _SWEEP_KEYS = ("axes", "step_deg", "episodes", "seed", "workers", "executor", "ray_address")
-_ENV_FLAGS = {"num_objects": "num_objects", "reconstructor": "reconstructor",
-              "reconstructor_kwargs": "reconstructor_kwargs", "pose_stage": "pose_stage",
-              "pose_stage_kwargs": "pose_stage_kwargs", "depth": "depth", "depth_kwargs": "depth_kwargs",
-              "gar": "gar", "gar_kwargs": "gar_kwargs", "width": "width", "height": "height",
-              "render_profile": "render_profile"}
 
 
 def cmd_sweep(a: argparse.Namespace) -> int:
     from rotenv.agents.sweep import SweepConfig, run_sweep
 
-    given = getattr(a, "given", set())
+    given = _given_dests(a.argv) if a.config else set()
     seeds = [int(x) for x in a.seeds.split(",")] if a.seeds else None
     if a.config:
         # the file is the base; a flag overrides it only when it was typed on the command line
         over: dict = {k: getattr(a, k) for k in _SWEEP_KEYS if k in given}
-        env_given = {key: getattr(a, dest) for dest, key in _ENV_FLAGS.items() if dest in given}
+        env_given = {k: v for k, v in _env_kwargs(a).items() if k in given and k != "scene"}
         if env_given:
             over["env"] = env_given
         if "scene" in given:
@@ -335,7 +330,7 @@ def main(argv: list[str] | None = None) -> int:
     from rotenv.errors import RotenvInputError
 
     args = build_parser().parse_args(argv)
-    args.given = _given_dests(argv)
+    args.argv = sys.argv[1:] if argv is None else list(argv)
     try:
         return int(args.func(args) or 0)
     except (RotenvInputError, FileNotFoundError) as e:  # bad user input: one clear line, no traceback

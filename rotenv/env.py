@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 
 from rotenv.camera import AXES, R_MJ_CV, Intrinsics, action_from_rot, rot_from_action
-from rotenv.errors import InvalidActionError, InvalidConfigError, UnknownNameError, as_finite_vector
+from rotenv.errors import InvalidActionError, InvalidConfigError, UnknownNameError, as_finite_vector, config_from_kwargs
 from rotenv.evaluation import (GAR_METRICS, MDE_OBJECT_METRICS, OBJECT_METRICS, PER_OBJECT_METRICS, SCENE_METRICS,
                                compare_views, scene_depth_errors)
 from rotenv.overlay import draw_layouts
@@ -339,19 +339,9 @@ class FrankaWristRotationEnv(gym.Env):
 
     @staticmethod
     def _make_robot_config(kw: dict):
-        import dataclasses
-
         from rotenv.robot_motion import RobotMotionConfig
 
-        allowed = [f.name for f in dataclasses.fields(RobotMotionConfig)]
-        unknown = sorted(set(kw) - set(allowed))
-        if unknown:
-            raise InvalidConfigError(f"robot_kwargs: unknown keys {unknown}; allowed keys (RobotMotionConfig): "
-                                     f"{allowed}")
-        try:
-            return RobotMotionConfig(**kw)
-        except TypeError as e:
-            raise InvalidConfigError(f"robot_kwargs {kw!r}: {e}; allowed keys: {allowed}") from e
+        return config_from_kwargs(RobotMotionConfig, kw, "robot_kwargs")
 
     def _observe(self, R_cur_ref, t_cur_ref, action_rad):
         """Render, apply the visibility filter, reconstruct the objects that can count in the pair (those

@@ -2,9 +2,13 @@
 what exists."""
 from __future__ import annotations
 
-from collections.abc import Iterable
+import dataclasses
+from collections.abc import Iterable, Mapping
+from typing import TypeVar
 
 import numpy as np
+
+_C = TypeVar("_C")
 
 
 class RotenvInputError(ValueError):
@@ -45,3 +49,19 @@ def as_finite_vector(x, n: int, what: str, expected: str) -> np.ndarray:
     if not np.isfinite(a).all():
         raise InvalidActionError(f"{what} {a.tolist()} contains NaN or inf; expected finite values: {expected}")
     return a
+
+
+def config_from_kwargs(cls: type[_C], kwargs: Mapping, what: str, exclude: Iterable[str] = ()) -> _C:
+    """``cls(**kwargs)`` for a config dataclass, else :class:`InvalidConfigError` naming ``what`` (e.g.
+    "gar_kwargs"), what was given and the allowed keys: unknown keys, wrong types and values that the
+    dataclass rejects all end up here. ``exclude``: fields that are not settings (e.g. ``name``)."""
+    allowed = sorted(f.name for f in dataclasses.fields(cls) if f.name not in set(exclude))
+    unknown = sorted(set(kwargs) - set(allowed))
+    if unknown:
+        raise InvalidConfigError(f"{what}: unknown keys {unknown}; allowed keys ({cls.__name__}): {allowed}")
+    try:
+        return cls(**kwargs)
+    except InvalidConfigError as e:
+        raise InvalidConfigError(f"{what}: {e}") from None
+    except (TypeError, ValueError) as e:
+        raise InvalidConfigError(f"{what} {dict(kwargs)!r}: {e}; allowed keys ({cls.__name__}): {allowed}") from e

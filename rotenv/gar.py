@@ -42,7 +42,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import open3d as o3d
 
 from rotenv.errors import InvalidConfigError
 from rotenv.metrics.pointcloud import bbox_diagonal, chamfer_distance, subsample
@@ -64,18 +63,25 @@ _MAX_STEP_RAD = 0.5
 
 class _NearestNeighbours:
     """Exact 1-nearest-neighbour queries into a fixed (n, 3) float64 cloud, by open3d's KD-tree search
-    (``open3d.core.nns``, nanoflann). On GAR's sizes (~500 queries into 500-1500 points) it answers in
-    about half the time of scipy's ``cKDTree`` with the same neighbours and distances; building costs
-    ~0.1 ms more, paid once per object against ~10 queries."""
+    (``open3d.core.nns``, nanoflann). On GAR's sizes (~500 queries into 500-1500 points) it gives the same
+    neighbours as scipy's ``cKDTree`` (distances to rounding) in ~0.8x its time on one thread and ~0.5x
+    on two (open3d's thread pool, capped by ``open3d.utility.set_max_threads``); building costs ~0.1 ms
+    more, paid once per object against ~10 queries."""
 
     def __init__(self, points: np.ndarray) -> None:
+        try:
+            import open3d as o3d
+        except (ImportError, OSError) as e:  # pragma: no cover - depends on the system
+            raise ImportError("GAR needs open3d (pip install open3d; on Debian it also needs the system "
+                              f"library libusb-1.0-0: apt-get install libusb-1.0-0): {e}") from e
+        self._o3d = o3d
         self._nns = o3d.core.nns.NearestNeighborSearch(o3d.core.Tensor(np.ascontiguousarray(points, np.float64)))
         if not self._nns.knn_index():
             raise RuntimeError("open3d could not build its KD-tree index")
 
     def query(self, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(distances (m,), indices (m,) int32) of each query row's nearest point."""
-        idx, d2 = self._nns.knn_search(o3d.core.Tensor(np.ascontiguousarray(queries, np.float64)), 1)
+        idx, d2 = self._nns.knn_search(self._o3d.core.Tensor(np.ascontiguousarray(queries, np.float64)), 1)
         return np.sqrt(d2.numpy().ravel()), idx.numpy().ravel()
 
 

@@ -238,15 +238,6 @@ def _check_mujoco_renderable(K: Intrinsics, what: str = "source") -> None:
             f"{what} intrinsics {K} are not of that form (need fx == fy, cx == (W-1)/2, cy == (H-1)/2)")
 
 
-def is_mujoco_renderable(K: Intrinsics) -> bool:
-    """True when a MuJoCo ``fovy`` camera can render ``K`` (square pixels, principal point at the centre)."""
-    try:
-        _check_mujoco_renderable(K)
-    except InvalidConfigError:
-        return False
-    return True
-
-
 def make_source_renderer(model: mujoco.MjModel, geom_instance: np.ndarray, cfg: HomographyConfig,
                          profile: str = "fast") -> SceneRenderer:
     """A second :class:`SceneRenderer` at the source resolution (raises the model's offscreen buffer size).

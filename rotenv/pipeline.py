@@ -17,7 +17,7 @@ from rotenv.gar import GARConfig, refine_rotation
 from rotenv.metrics.physics import ConvexHull3, convex_hull3
 from rotenv.metrics.pointcloud import sample_surface, subsample
 from rotenv.recon import ObjectRecon, ObjectTruth, ReconInput, make_reconstructor
-from rotenv.errors import InvalidConfigError
+from rotenv.errors import InvalidConfigError, config_from_kwargs
 
 
 @dataclass(frozen=True)
@@ -82,11 +82,7 @@ class Pipeline:
         self.config = config
         self.depth_source = make_depth_source(config.depth, **config.depth_kwargs)
         self.reconstructor = make_reconstructor(config.reconstructor, **config.reconstructor_kwargs)
-        try:
-            self.gar_config = GARConfig(**config.gar_kwargs)
-        except TypeError as e:
-            raise InvalidConfigError(f"gar_kwargs {config.gar_kwargs}: {e}; allowed: "
-                                     f"{sorted(GARConfig.__dataclass_fields__)}") from e
+        self.gar_config = config_from_kwargs(GARConfig, config.gar_kwargs, "gar_kwargs")
         self._canonical_cache: dict[int, tuple] = {}
         self.pose_stage = None
         if config.pose_stage is not None:

@@ -1,14 +1,14 @@
 """Records: one row per (episode, step, object), written incrementally so a killed run loses nothing.
 
 ``RecordWriter`` appends rows to ``records.csv`` after every step (flushed) and writes
-``records.parquet`` from it on ``close``. ``done_keys`` reads back what a previous run finished, so a
-sweep can resume without duplicating rows.
+``records.parquet`` from it on ``close``. What a previous run finished is read back from the sweep's
+journal (``rotenv.agents.sweep.Journal``), so a rerun resumes without duplicating rows.
 """
 from __future__ import annotations
 
 import csv
 import json
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
@@ -54,13 +54,6 @@ class RecordWriter:
         if self.csv_path.exists() and self.csv_path.stat().st_size > 0:
             with self.csv_path.open(newline="") as f:
                 self._columns = next(csv.reader(f))
-
-    def done_keys(self, key_columns: Sequence[str]) -> set[tuple]:
-        """Keys of the steps already recorded (a step is written whole, all its rows at once)."""
-        if self._columns is None:
-            return set()
-        df = pd.read_csv(self.csv_path, usecols=list(key_columns), keep_default_na=False)
-        return {tuple(str(v) for v in r) for r in df.itertuples(index=False)}
 
     def append(self, rows: Iterable[dict]) -> None:
         rows = list(rows)

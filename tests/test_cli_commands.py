@@ -120,9 +120,10 @@ def test_study_pde_and_propagation_tables(study) -> None:
 # ------------------------------------------------------------------------------------------------- check
 #: the protocol's angle grid per axis (rotenv.protocol_check.DEFAULT_ANGLES_DEG)
 PROTOCOL_ANGLES = {"roll": (-30, -15, 15, 30), "pitch": (-20, -10, 10, 20), "yaw": (-20, -10, 10, 20)}
-PROTOCOL_COLS = ("seed", "axis", "angle_deg", "n_pixels", "valid_fraction", "seg_agreement", "rgb_psnr_db",
-                 "depth_err_median_m", "depth_err_p95_m", "depth_err_median_linear_m", "pass_seg", "pass_psnr",
-                 "pass_depth", "pass_geometry", "passed")
+PROTOCOL_COLS = ("seed", "axis", "angle_deg", "n_pixels", "valid_fraction", "seg_agreement",
+                 "seg_agreement_objects", "n_object_pixels", "rgb_psnr_db", "depth_err_median_m", "depth_err_p95_m",
+                 "depth_err_median_linear_m", "pass_seg", "pass_seg_objects", "pass_psnr", "pass_depth",
+                 "pass_geometry", "passed")
 
 
 def _sections(text: str) -> dict[str, list[str]]:
@@ -161,6 +162,9 @@ def test_check_protocol_default_resolution(tmp_path, capsys) -> None:
     assert df["seg_agreement"].between(0, 1).all() and df["valid_fraction"].between(0, 1).all()
     assert (df["n_pixels"] > 0).all()
     np.testing.assert_array_equal(df["pass_seg"], df["seg_agreement"] >= pc.SEG_AGREEMENT_MIN)
+    np.testing.assert_array_equal(df["pass_seg_objects"], df["seg_agreement_objects"] >= pc.SEG_OBJECT_AGREEMENT_MIN)
+    assert (df["n_object_pixels"] > 0).all() and df["seg_agreement_objects"].between(0, 1).all()
+    assert (df["seg_agreement_objects"] <= df["seg_agreement"]).all()  # background pixels only inflate it
     np.testing.assert_array_equal(df["pass_psnr"], df["rgb_psnr_db"] >= pc.RGB_PSNR_MIN_DB)
     np.testing.assert_array_equal(df["pass_depth"], df["depth_err_median_m"] < pc.DEPTH_MEDIAN_MAX_M)
     np.testing.assert_array_equal(df["pass_geometry"], df["depth_err_median_linear_m"] < pc.DEPTH_LINEAR_MEDIAN_MAX_M)

@@ -55,7 +55,8 @@ def test_check_env_on_the_default_configuration(monkeypatch):
     """The registered id with its defaults, full action box: check_env's random action leaves objects
     invalid, so info holds NaN ('not computed', DESIGN section 3), and gymnasium's determinism check
     compares infos with np.allclose without equal_nan. With that one comparison made NaN-aware the whole
-    checker passes; unpatched it fails on exactly that (asserted, so the patch stays necessary and minimal)."""
+    checker passes; unpatched, the only failure allowed is that one (should gymnasium compare NaN-aware one
+    day, the unpatched run simply passes too)."""
     import gymnasium.utils.env_checker as checker
 
     env = gym.make(rotenv.ENV_ID, **SMALL).unwrapped
@@ -63,8 +64,10 @@ def test_check_env_on_the_default_configuration(monkeypatch):
     env.reset(seed=123)
     *_, info = env.step(env.action_space.sample())
     assert np.isnan(info["icp_c_deg"]).any()  # the case this test is about
-    with pytest.raises(AssertionError, match="step info are not equivalent"):
+    try:
         check_env(env)
+    except AssertionError as e:
+        assert "step info are not equivalent" in str(e), e
     monkeypatch.setattr(checker, "data_equivalence", _nan_aware_equivalence)
     check_env(env)
     env.close()

@@ -306,3 +306,30 @@ def test_value_errors(name, value, text):
     kw[name] = value
     with pytest.raises(ValueError, match=text):
         refine_rotation(**kw)
+
+
+@pytest.mark.parametrize("n_data, n_query", [(500, 512), (1500, 500), (37, 5)])
+def test_nearest_neighbours_match_brute_force(n_data, n_query):
+    """GAR's open3d nearest-neighbour search against a brute-force distance matrix and scipy's cKDTree
+    (clustered, planar-ish clouds like object segments), on one thread and on all."""
+    import open3d
+    from scipy.spatial import cKDTree
+
+    from rotenv.gar import _NearestNeighbours
+
+    rng = np.random.default_rng(n_data)
+    data = rng.normal(size=(n_data, 3)) * [0.05, 0.03, 0.004] + [0.1, -0.2, 0.6]
+    queries = rng.normal(size=(n_query, 3)) * 0.05 + [0.1, -0.2, 0.6]
+    full = np.linalg.norm(queries[:, None, :] - data[None, :, :], axis=2)
+    threads = open3d.utility.get_max_threads()
+    try:
+        for n in (1, threads):
+            open3d.utility.set_max_threads(n)
+            d, i = _NearestNeighbours(data).query(queries)
+            np.testing.assert_array_equal(i, full.argmin(axis=1))
+            np.testing.assert_allclose(d, full.min(axis=1), rtol=1e-12, atol=1e-15)
+            d_ck, i_ck = cKDTree(data).query(queries)
+            np.testing.assert_array_equal(i, i_ck)
+            np.testing.assert_allclose(d, d_ck, rtol=1e-12, atol=1e-15)
+    finally:
+        open3d.utility.set_max_threads(threads)

@@ -59,3 +59,31 @@ def test_forked_child_gets_a_clear_error_instead_of_a_hang():
     assert not alive, "the forked child hung"
     assert "spawn" in q.get(timeout=5)
     env.close()
+
+
+def test_segmentation_ids_beyond_one_byte_match_mujoco_renderer():
+    """A scene with more than 255 geoms: ids are decoded from all three colour bytes (the one-byte fast
+    path does not apply), and every geom keeps its own instance id, as mujoco.Renderer sees it."""
+    from rotenv.sim.render import RenderConfig, SceneRenderer
+
+    n = 20  # a 20 x 20 grid of tiles: 400 geoms
+    tiles = "".join(f'<geom type="box" size="0.024 0.024 0.01" pos="{0.05 * (i - n / 2):.3f} {0.05 * (j - n / 2):.3f} 0"/>'
+                    for i in range(n) for j in range(n))
+    model = mujoco.MjModel.from_xml_string(
+        f'<mujoco><visual><global offwidth="320" offheight="240"/></visual><worldbody>{tiles}'
+        '<camera name="top" pos="0 0 1.2" xyaxes="1 0 0 0 1 0" fovy="60"/></worldbody></mujoco>')
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    geom_instance = np.arange(1, model.ngeom + 1, dtype=np.int32)  # instance = geom id + 1
+    ours = SceneRenderer(model, RenderConfig(width=320, height=240), geom_instance)
+    frame = ours.render(data, 0)
+    ours.close()
+    r = mujoco.Renderer(model, height=240, width=320)
+    r.enable_segmentation_rendering()
+    r.update_scene(data, camera=0)
+    seg = r.render()
+    r.close()
+    assert model.ngeom > 255
+    expected = np.where(seg[..., 0] >= 0, seg[..., 0] + 1, 0)
+    np.testing.assert_array_equal(frame.instance, expected)
+    assert len(np.unique(frame.instance)) > 300  # ids above 255 are really there

@@ -308,3 +308,33 @@ def test_make_vec_async_resets_steps_and_stacks_infos():
         np.testing.assert_allclose(infos["rot_err_deg"][0][v], 5.0, atol=0.5)
     finally:
         envs.close()
+
+
+def _report_worker_threads(task, emit) -> None:
+    """Run in a pool worker: the environment the process started with (/proc/self/environ, before any
+    import) and open3d's thread cap."""
+    import open3d
+
+    start_env = dict(kv.split("=", 1) for kv in Path("/proc/self/environ").read_text().split("\0") if "=" in kv)
+    emit({k: start_env.get(k) for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "LP_NUM_THREADS")}
+         | {"open3d_max_threads": open3d.utility.get_max_threads(), "pid": os.getpid()})
+
+
+@pytest.mark.skipif(not Path("/proc/self/environ").exists(), reason="needs Linux /proc")
+def test_pool_workers_start_with_their_share_of_the_cores(monkeypatch):
+    """2 workers: each starts with every thread pool capped at cores // 2 (so numpy's BLAS, which reads its
+    cap when numpy is imported, gets it too), open3d's own cap included; the parent's environment is left
+    as it was."""
+    from rotenv.agents import executors
+
+    for k in executors.THREAD_VARS:
+        monkeypatch.delenv(k, raising=False)
+    monkeypatch.setattr(executors, "available_cores", lambda: 4)
+    got = []
+    executors.run_tasks(_report_worker_threads, [0, 1], lambda task, item: got.append(item),
+                        executor="process", workers=2)
+    assert len(got) == 2 and got[0]["pid"] != os.getpid()
+    for item in got:
+        assert (item["OPENBLAS_NUM_THREADS"], item["OMP_NUM_THREADS"], item["LP_NUM_THREADS"]) == ("2", "2", "2")
+        assert item["open3d_max_threads"] == 2
+    assert not any(k in os.environ for k in executors.THREAD_VARS)

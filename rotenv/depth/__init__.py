@@ -11,7 +11,7 @@ from collections.abc import Callable
 import numpy as np
 
 from rotenv.depth.sensor import SensorNoiseConfig, d435_sensor_depth
-from rotenv.errors import InvalidConfigError, UnknownNameError
+from rotenv.errors import InvalidConfigError, UnknownNameError, config_from_kwargs
 
 DepthSource = Callable[[np.ndarray, np.ndarray, np.random.Generator], np.ndarray]
 
@@ -23,11 +23,7 @@ def _gt(**kwargs) -> DepthSource:
 
 
 def _sensor(**kwargs) -> DepthSource:
-    try:
-        cfg = SensorNoiseConfig(**kwargs)
-    except TypeError as e:
-        raise InvalidConfigError(f"depth 'sensor': {e}; allowed depth_kwargs: "
-                                 f"{sorted(SensorNoiseConfig.__dataclass_fields__)}") from e
+    cfg = config_from_kwargs(SensorNoiseConfig, kwargs, "depth 'sensor' depth_kwargs")
     return lambda depth_m, K, rng: d435_sensor_depth(depth_m, rng, cfg)
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 
-from rotenv.errors import InvalidConfigError, UnknownNameError
+from rotenv.errors import InvalidConfigError, UnknownNameError, config_from_kwargs
 from rotenv.recon.base import ObjectRecon, ObjectTruth, ReconInput, Reconstructor, ReconstructionFailed
 from rotenv.recon.geometric import Geometric
 from rotenv.recon.reference import Oracle, PriorBias
@@ -26,12 +26,8 @@ def make_reconstructor(name: str, **kwargs) -> Reconstructor:
         raise UnknownNameError("reconstructor", name, RECONSTRUCTORS)
     factory = RECONSTRUCTORS[name]
     if dataclasses.is_dataclass(factory):
-        allowed = {f.name for f in dataclasses.fields(factory) if f.name != "name"}
-        unknown = set(kwargs) - allowed
-        if unknown:
-            raise InvalidConfigError(f"reconstructor {name!r} got unknown reconstructor_kwargs {sorted(unknown)}; "
-                                     f"allowed: {sorted(allowed)}")
-    try:
+        return config_from_kwargs(factory, kwargs, f"reconstructor {name!r} reconstructor_kwargs", exclude=("name",))
+    try:  # a plain factory function: its own checks
         return factory(**kwargs)
     except (TypeError, ValueError) as e:
         raise InvalidConfigError(f"reconstructor {name!r} with {kwargs}: {e}") from e

@@ -60,7 +60,7 @@ A segment with fewer than ``min_points`` valid points raises :class:`Reconstruct
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
 import numpy as np
 import trimesh
@@ -68,7 +68,7 @@ from scipy import ndimage
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from rotenv.errors import InvalidConfigError, UnknownNameError
+from rotenv.errors import InvalidConfigError, UnknownNameError, config_from_kwargs
 from rotenv.recon.base import ObjectRecon, ReconstructionFailed
 
 HYPOTHESIS_KINDS = ("icosahedral", "cube", "uniform", "stage1")
@@ -307,14 +307,7 @@ class IcpPoseStage:
         if config is not None and kwargs:
             raise InvalidConfigError("pose stage 'icp': give an IcpPoseConfig or keyword settings, not both")
         if config is None:
-            allowed = sorted(f.name for f in fields(IcpPoseConfig))
-            unknown = sorted(set(kwargs) - set(allowed))
-            if unknown:
-                raise InvalidConfigError(f"pose stage 'icp' got unknown settings {unknown}; allowed: {allowed}")
-            try:
-                config = IcpPoseConfig(**kwargs)
-            except (TypeError, ValueError) as e:
-                raise InvalidConfigError(f"pose stage 'icp' with {kwargs}: {e}") from e
+            config = config_from_kwargs(IcpPoseConfig, kwargs, "pose stage 'icp' pose_stage_kwargs")
         elif not isinstance(config, IcpPoseConfig):
             raise InvalidConfigError(f"pose stage 'icp': config must be an IcpPoseConfig, got {type(config).__name__}")
         self.config = config
