@@ -64,7 +64,8 @@ class ReconInput:
         pts = self.point_map_cam.reshape(-1, 3)
         idx = np.flatnonzero((inst > 0) & (pts[:, 2] > 0))
         ids = inst[idx]
-        order = np.argsort(ids, kind="stable")
+        # a stable sort of small ids: as uint16 numpy radix-sorts them (same order, a fraction of the time)
+        order = np.argsort(ids.astype(np.uint16) if ids.max(initial=0) < 65536 else ids, kind="stable")
         idx, ids = idx[order], ids[order]
         bounds = np.flatnonzero(np.diff(ids)) + 1
         return {int(g[0]): pts[j].astype(np.float64) for g, j in
