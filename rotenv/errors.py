@@ -65,3 +65,14 @@ def config_from_kwargs(cls: type[_C], kwargs: Mapping, what: str, exclude: Itera
         raise InvalidConfigError(f"{what}: {e}") from None
     except (TypeError, ValueError) as e:
         raise InvalidConfigError(f"{what} {dict(kwargs)!r}: {e}; allowed keys ({cls.__name__}): {allowed}") from e
+
+
+def import_open3d(needed_by: str):
+    """open3d, imported where it is used (so the rest of rotenv works without it), else an ImportError
+    saying who needs it and how to install it (open3d's wheel also needs the system library libusb)."""
+    try:
+        import open3d
+    except (ImportError, OSError) as e:  # OSError: libusb-1.0.so.0 missing
+        raise ImportError(f"{needed_by} needs open3d: pip install open3d; on Debian it also needs the system "
+                          f"library libusb-1.0-0 (apt-get install libusb-1.0-0). ({e})") from e
+    return open3d

@@ -43,7 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rotenv.errors import InvalidConfigError
+from rotenv.errors import InvalidConfigError, import_open3d
 from rotenv.metrics.pointcloud import bbox_diagonal, chamfer_distance, subsample
 
 __all__ = ["GARConfig", "GARResult", "gar_loss", "refine_rotation"]
@@ -69,12 +69,7 @@ class _NearestNeighbours:
     more, paid once per object against ~10 queries."""
 
     def __init__(self, points: np.ndarray) -> None:
-        try:
-            import open3d as o3d
-        except (ImportError, OSError) as e:  # pragma: no cover - depends on the system
-            raise ImportError("GAR needs open3d (pip install open3d; on Debian it also needs the system "
-                              f"library libusb-1.0-0: apt-get install libusb-1.0-0): {e}") from e
-        self._o3d = o3d
+        self._o3d = o3d = import_open3d("GAR (its nearest-neighbour search)")
         self._nns = o3d.core.nns.NearestNeighborSearch(o3d.core.Tensor(np.ascontiguousarray(points, np.float64)))
         if not self._nns.knn_index():
             raise RuntimeError("open3d could not build its KD-tree index")

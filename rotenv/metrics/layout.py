@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from rotenv.errors import import_open3d
 from rotenv.metrics.pointcloud import as_cloud, bbox_diagonal
 from rotenv.metrics.rotation import geodesic_angle_deg
 
@@ -41,12 +42,7 @@ def icp_rotation(
     tgt = as_cloud(target, "target")
     if not (np.isfinite(max_corr_m) and max_corr_m > 0):
         raise ValueError(f"max_corr_m must be a positive distance in metres, got {max_corr_m}")
-    try:
-        import open3d as o3d
-    except ImportError as exc:  # pragma: no cover - depends on the system
-        raise ImportError(
-            "icp_rotation needs open3d (pip install open3d; on Debian it also needs libusb-1.0-0)"
-        ) from exc
+    o3d = import_open3d("icp_rotation")
     reg = o3d.pipelines.registration
     pcd_src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src))
     pcd_tgt = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(tgt))

@@ -19,6 +19,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from rotenv.errors import import_open3d
 from rotenv.metrics.pointcloud import as_cloud, bbox_diagonal, chamfer_distance, subsample
 from rotenv.metrics.rotation import project_to_so3
 
@@ -122,12 +123,7 @@ def sim3_align(
     for name, frac in (("max_corr_frac", max_corr_frac), ("refine_corr_frac", refine_corr_frac)):
         if frac is not None and not (np.isfinite(frac) and frac > 0):
             raise ValueError(f"{name} must be a positive fraction, got {frac}")
-    try:
-        import open3d as o3d
-    except ImportError as exc:  # pragma: no cover - depends on the system
-        raise ImportError(
-            "sim3_align needs open3d (pip install open3d; on Debian it also needs libusb-1.0-0)"
-        ) from exc
+    o3d = import_open3d("sim3_align")
 
     R0 = np.eye(3) if init_R is None else project_to_so3(np.asarray(init_R, dtype=np.float64))
     mu_s, mu_t = src.mean(axis=0), tgt.mean(axis=0)

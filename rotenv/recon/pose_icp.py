@@ -68,7 +68,7 @@ from scipy import ndimage
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from rotenv.errors import InvalidConfigError, UnknownNameError, config_from_kwargs
+from rotenv.errors import InvalidConfigError, UnknownNameError, config_from_kwargs, import_open3d
 from rotenv.recon.base import ObjectRecon, ReconstructionFailed
 
 HYPOTHESIS_KINDS = ("icosahedral", "cube", "uniform", "stage1")
@@ -313,9 +313,7 @@ class IcpPoseStage:
         self.config = config
         self._G = hypothesis_rotations(config)
         self._models: dict[tuple[int, float], _Model] = {}
-        import open3d as o3d  # here, not at module import: the rest of rotenv works without open3d
-
-        self._o3d = o3d
+        self._o3d = o3d = import_open3d("pose stage 'icp'")  # here: the rest of rotenv works without open3d
         reg = o3d.pipelines.registration
         self._estimation = {"point_to_plane": reg.TransformationEstimationPointToPlane(),
                             "point_to_point": reg.TransformationEstimationPointToPoint(),
