@@ -28,11 +28,10 @@ from tqdm.auto import tqdm
 
 import rotenv
 from rotenv import assets
-from rotenv.agents.sweep import Journal
 from rotenv.camera import AXES, rot_from_action
 from rotenv.errors import InvalidConfigError
 from rotenv.report import layout_table, save_figure
-from rotenv.results import RecordWriter, rows_from_info, write_json
+from rotenv.results import Journal, RecordWriter, rows_from_info, write_json
 from rotenv.trajectory import Trajectory, load_trajectory, subsample
 
 SAMPLE_RELPATH = ("panda", "trajectories", "wrist_rotation_sweep.csv")

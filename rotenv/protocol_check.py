@@ -147,11 +147,14 @@ def check_env_views(env, angles_deg: Mapping[str, Sequence[float]] = DEFAULT_ANG
                                  f"env renders {w}x{h}; the true re-render needs the target's size")
     sc = env.scene
     model, data, cam = env.model, env.data, sc.camera_id
-    hs = HomographySource(model, sc.geom_instance, cfg, profile=env.render_config.profile)
+    # an env in homography mode rendered this source at reset already: reuse it rather than render it again
+    own = getattr(env, "_homography", None)
+    reuse = own is not None and own.cfg == cfg and getattr(own, "frame", None) is not None
+    hs = own if reuse else HomographySource(model, sc.geom_instance, cfg, profile=env.render_config.profile)
     rows = []
     try:
         env._rotator.reset(data)
-        src = hs.render_reference(data, cam)
+        src = hs.frame if reuse else hs.render_reference(data, cam)
         pts = backproject(src.depth_m, cfg.source.K)
         for axis, angles in angles_deg.items():
             for ang in angles:
@@ -164,7 +167,8 @@ def check_env_views(env, angles_deg: Mapping[str, Sequence[float]] = DEFAULT_ANG
                 rows.append(row)
     finally:
         env._rotator.reset(data)
-        hs.close()
+        if not reuse:
+            hs.close()
     return rows
 
 

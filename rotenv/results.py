@@ -1,19 +1,21 @@
 """Records: one row per (episode, step, object), written incrementally so a killed run loses nothing.
 
 ``RecordWriter`` appends rows to ``records.csv`` after every step (flushed) and writes
-``records.parquet`` from it on ``close``. What a previous run finished is read back from the sweep's
-journal (``rotenv.agents.sweep.Journal``), so a rerun resumes without duplicating rows.
+``records.parquet`` from it on ``close``. ``Journal`` (``records.journal``) records which steps are complete
+in the CSV, so a rerun of a sweep or a replay resumes without duplicating or tearing rows.
 """
 from __future__ import annotations
 
 import csv
 import json
-from collections.abc import Iterable
+import os
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from rotenv.errors import InvalidConfigError
 from rotenv.evaluation import MDE_SCENE_METRICS, OBJECT_METRICS, SCENE_METRICS
 
 METRIC_COLUMNS = OBJECT_METRICS + SCENE_METRICS + MDE_SCENE_METRICS
@@ -97,3 +99,92 @@ def load_records(path: Path) -> pd.DataFrame:
 
 def write_json(path: Path, obj) -> None:
     Path(path).write_text(json.dumps(obj, indent=2, sort_keys=True, default=str) + "\n")
+
+
+class Journal:
+    """``records.journal``: one JSON line per finished step (a sweep's view, a replay's frame),
+    ``{"key": [...], "csv_bytes": N}``, written after the step's rows are in ``records.csv``; the last line's
+    ``csv_bytes`` is the size of the CSV's good part. ``key_columns`` are the CSV columns that make a step's
+    key (a sweep's ``(scene, episode, axis, view)``; a replay's ``("frame",)``), ``key_fn`` turns their values
+    (text) into the key :meth:`commit` is given."""
+
+    def __init__(self, out: Path, csv_path: Path, key_columns: Sequence[str],
+                 key_fn: Callable[..., tuple]) -> None:
+        self.path = out / "records.journal"
+        self.csv_path = csv_path
+        self.key_columns = tuple(key_columns)
+        self.key_fn = key_fn
+
+    def recover(self) -> set[tuple]:
+        """Cut the CSV (and the journal) back to their last complete entries; the keys already done."""
+        csv_size = self.csv_path.stat().st_size if self.csv_path.exists() else 0
+        keys, good_bytes, csv_ok = [], 0, 0
+        if self.path.exists():
+            raw = self.path.read_bytes()
+            pos = 0
+            while True:
+                nl = raw.find(b"\n", pos)
+                if nl < 0:
+                    break
+                try:
+                    e = json.loads(raw[pos:nl])
+                    key, n = tuple(str(x) for x in e["key"]), int(e["csv_bytes"])
+                except (ValueError, KeyError, TypeError):
+                    break
+                if n > csv_size or n < csv_ok:
+                    break
+                keys.append(key)
+                csv_ok, pos = n, nl + 1
+            good_bytes = pos
+            with self.path.open("r+b") as f:
+                f.truncate(good_bytes)
+            if csv_size > csv_ok:
+                with self.csv_path.open("r+b") as f:
+                    f.truncate(csv_ok)
+            return set(keys)
+        if csv_size == 0:
+            self.path.touch()
+            return set()
+        # A records.csv without a journal (copied, or from a run that lost it): keep the complete records
+        # but drop the last view's, which a kill may have left part-written (it is simply run again).
+        rows: list[list[str]] = []
+        with self.csv_path.open(newline="") as f:
+            try:
+                for r in csv.reader(f):
+                    rows.append(r)
+            except csv.Error:  # a torn quoted field at the end
+                pass
+        if not rows or not rows[0]:
+            self.csv_path.write_bytes(b"")
+            self.path.touch()
+            return set()
+        header, body = rows[0], rows[1:]
+        missing = [c for c in self.key_columns if c not in header]
+        if missing:
+            raise InvalidConfigError(f"{self.csv_path} has no column(s) {missing} (written by an older rotenv "
+                                     f"version?); use another output folder")
+        idx = [header.index(c) for c in self.key_columns]
+        while body and len(body[-1]) != len(header):
+            body.pop()
+        if body:
+            last = [body[-1][i] for i in idx]
+            while body and [body[-1][i] for i in idx] == last:
+                body.pop()
+        tmp = self.csv_path.with_suffix(".csv.tmp")
+        with tmp.open("w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(header)
+            w.writerows(body)
+        os.replace(tmp, self.csv_path)
+        done = {self.key_fn(*(r[i] for i in idx)) for r in body}
+        size = self.csv_path.stat().st_size
+        with self.path.open("w") as f:
+            for k in sorted(done):
+                f.write(json.dumps({"key": list(k), "csv_bytes": size}) + "\n")
+        return done
+
+    def commit(self, key: tuple) -> None:
+        """Record ``key`` as done; call it after the step's rows are appended to (and flushed into) the CSV."""
+        with self.path.open("a") as f:
+            f.write(json.dumps({"key": list(key), "csv_bytes": self.csv_path.stat().st_size}) + "\n")
+            f.flush()
