@@ -51,7 +51,7 @@ def bench_views(view_set: str, steps: int, max_rotation_deg, seed: int) -> np.nd
 
 
 def _measure(env, plain: mujoco.Renderer, actions: np.ndarray) -> dict:
-    ours, data, cam = env._renderer, env.data, env.scene.camera_id
+    ours, data, cam = env.protocol.renderer, env.data, env.scene.camera_id
     rows = []
     for a in actions:
         t0 = time.perf_counter()

@@ -1,4 +1,4 @@
-"""``rotenv/FrankaWristRotation-v0``: the Gymnasium env (DESIGN section 3). It composes scene, renderer,
+"""``rotenv/FrankaWristRotation-v0``: the Gymnasium env (contract in ``docs/env.md``). It composes scene,
 rotation protocol, pipeline and metrics; it computes nothing itself.
 
 Object slots: info arrays have ``N = max number of objects`` of the scene (``num_objects`` upper bound) so
@@ -14,20 +14,22 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from rotenv.camera import AXES, R_MJ_CV, Intrinsics, action_from_rot, rot_from_action
-from rotenv.errors import InvalidActionError, InvalidConfigError, UnknownNameError, as_finite_vector, config_from_kwargs
+from rotenv.camera import AXES, action_from_rot
+from rotenv.errors import InvalidActionError, InvalidConfigError, UnknownNameError, as_finite_vector
 from rotenv.evaluation import (GAR_METRICS, MDE_OBJECT_METRICS, OBJECT_METRICS, PER_OBJECT_METRICS, SCENE_METRICS,
                                compare_views, scene_depth_errors)
+from rotenv.observation import ObjectTruth, Observation, Privileged
 from rotenv.overlay import draw_layouts
 from rotenv.pipeline import Pipeline, PipelineConfig, ViewResult
-from rotenv.recon import ObjectTruth
+from rotenv.registry import ROTATION_PROTOCOLS
+from rotenv.rotation import CONTROLS, CameraMotion, RotationProtocol
 from rotenv.sim import robot
-from rotenv.sim.render import RenderConfig, SceneRenderer
+from rotenv.sim.render import RenderConfig
 from rotenv.sim.scene import Scene, build_scene, load_scene_spec
-from rotenv.views import CameraRotator, VisibilityConfig, mask_visibility
+from rotenv.views import VisibilityConfig, mask_visibility
 
+#: the built-in rotation protocols (``rotation_mode``); packages may register more (rotenv.registry)
 ROTATION_MODES = ("camera", "homography", "robot")
-CONTROLS = ("camera", "joints")
 GRAVITY_SOURCES = ("gt",)
 #: reward names: the mean over valid objects of one per-object info term (0 when no object is valid)
 REWARDS = PER_OBJECT_METRICS + GAR_METRICS
@@ -64,8 +66,7 @@ class FrankaWristRotationEnv(gym.Env):
                  reward: str = "icp_c_deg", min_visible_pixels: int = 150, record_timings: bool = False,
                  mde_metrics: bool | None = None, homography_kwargs: dict | None = None,
                  robot_kwargs: dict | None = None, render_mode: str | None = None) -> None:
-        if rotation_mode not in ROTATION_MODES:
-            raise UnknownNameError("rotation_mode", rotation_mode, ROTATION_MODES)
+        ROTATION_PROTOCOLS.entry(rotation_mode)  # an unknown rotation_mode lists the known ones
         if control not in CONTROLS:
             raise UnknownNameError("control", control, CONTROLS)
         if gravity not in GRAVITY_SOURCES:
@@ -100,30 +101,23 @@ class FrankaWristRotationEnv(gym.Env):
 
         self.control = control
         self.rotation_mode = rotation_mode
-        if rotation_mode == "homography" and control != "camera":
-            raise InvalidConfigError("rotation_mode='homography' synthesises rotations of one reference image; "
-                                     f"it needs control='camera', got control={control!r}")
         self.homography_kwargs = dict(homography_kwargs or {})
         self.robot_kwargs = dict(robot_kwargs or {})
-        self._homography = None
-        #: the homography protocol's source / target intrinsics (``rotation_mode="homography"``, else None),
-        #: validated here, not at reset; the target is the observation's intrinsics in that mode
-        self.homography_config = None
-        if rotation_mode == "homography":
-            from rotenv.homography import config_from_kwargs
-
-            self.homography_config = config_from_kwargs(self.homography_kwargs, self.render_config.width,
-                                                        self.render_config.height)
-        elif self.homography_kwargs:
-            raise InvalidConfigError(f"homography_kwargs {self.homography_kwargs!r} only apply to "
-                                     f"rotation_mode='homography', got rotation_mode={rotation_mode!r}")
+        for key, mode, given in (("homography_kwargs", "homography", self.homography_kwargs),
+                                 ("robot_kwargs", "robot", self.robot_kwargs)):
+            if given and rotation_mode != mode:
+                raise InvalidConfigError(f"{key} {given!r} only apply to rotation_mode={mode!r}, got "
+                                         f"rotation_mode={rotation_mode!r}")
+        #: the rotation protocol (camera re-render, homography crop, robot motion, or a plugin), built and
+        #: validated here; every reset hands it the new scene
+        self.protocol: RotationProtocol = ROTATION_PROTOCOLS.make(
+            rotation_mode, context={"render": self.render_config, "control": control},
+            **{"homography": self.homography_kwargs, "robot": self.robot_kwargs}.get(rotation_mode, {}))
+        #: the homography protocol's source / target intrinsics (``rotation_mode="homography"``, else None);
+        #: the target is the observation's intrinsics in that mode
+        self.homography_config = getattr(self.protocol, "homography_config", None)
         #: how the arm moves in ``rotation_mode="robot"`` (servo settling, IK tolerances), else None
-        self.robot_config = None
-        if rotation_mode == "robot":
-            self.robot_config = self._make_robot_config(self.robot_kwargs)
-        elif self.robot_kwargs:
-            raise InvalidConfigError(f"robot_kwargs {self.robot_kwargs!r} only apply to rotation_mode='robot', "
-                                     f"got rotation_mode={rotation_mode!r}")
+        self.robot_config = getattr(self.protocol, "robot_config", None)
         if control == "camera":
             self.action_space = gym.spaces.Box(-self.max_rotation_rad.astype(np.float32),
                                                self.max_rotation_rad.astype(np.float32), dtype=np.float32)
@@ -140,7 +134,6 @@ class FrankaWristRotationEnv(gym.Env):
             "gravity": gym.spaces.Box(-1.0, 1.0, (3,), np.float32),
         })
         self._scene: Scene | None = None
-        self._renderer: SceneRenderer | None = None
         self._last_rgb: np.ndarray | None = None
         self._last_overlay: dict | None = None
 
@@ -160,6 +153,13 @@ class FrankaWristRotationEnv(gym.Env):
         self._require_reset()
         return self._scene
 
+    @property
+    def last_truth(self) -> tuple[ObjectTruth, ...]:
+        """The simulator's truth per object in the camera frame of the last observed view (the reference
+        view after ``reset``): what the evaluation compares with; no model is given it."""
+        self._require_reset()
+        return self._last_truth
+
     def _require_reset(self) -> None:
         if self._scene is None:
             raise RuntimeError("call reset() before using the env")
@@ -168,43 +168,20 @@ class FrankaWristRotationEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         t0 = time.perf_counter()
-        if self._renderer is not None:
-            self._renderer.close()
-        if self._homography is not None:
-            self._homography.close()
-            self._homography = None
         self._scene = sc = build_scene(self.scene_spec, self.np_random)
-        self._renderer = SceneRenderer(sc.model, self.render_config, sc.geom_instance)
-        self._rotator = CameraRotator(sc.model, sc.camera_id)
-        if self.homography_config is not None:  # every view is a crop with the target's intrinsics
-            self.intrinsics = self.homography_config.target
-        else:
-            fovy = float(sc.model.cam_fovy[sc.camera_id])
-            self.intrinsics = Intrinsics.from_fovy(fovy, self.render_config.width, self.render_config.height)
-        self._rotator.reset(sc.data)
         arm_q = (options or {}).get("arm_qpos")
         if arm_q is not None:  # the reference view from another arm pose (e.g. a trajectory's first frame)
             arm_q = self._check_joints(arm_q, "options['arm_qpos']")
-            robot.set_arm_qpos(sc.model, sc.data, arm_q)
-        self._driver = None
-        if self.rotation_mode == "robot":  # the arm moves the camera: IK, position servos, physics
-            from rotenv.robot_motion import ArmDriver
-
-            # Built at the reference arm pose, after it is applied: the driver puts the arm there and saves
-            # that state, which every step's driver.reset() returns to.
-            self._driver = ArmDriver(sc.model, sc.data, sc.arm_qpos if arm_q is None else arm_q,
-                                     self.robot_config)
+        ref = self.protocol.reset(sc, arm_q)
+        self.intrinsics = self.protocol.intrinsics
         # Sensor noise is a function of (episode, view): a resumed or parallel sweep sees the same noise.
         self._noise_seed = int(self.np_random.integers(2**63 - 1))
-        self._R_world_cam_ref, self._p_world_cam_ref = self._camera_pose()
+        self._R_world_cam_ref, self._p_world_cam_ref = ref.R_world_cam, ref.p_world_cam
         t1 = time.perf_counter()
-        if self.rotation_mode == "homography":  # one wide-FOV source render; every view is a crop of it
-            self._homography = self._make_homography(sc)
-            self._homography.render_reference(sc.data, sc.camera_id)
         self._ref_visible = np.ones(len(sc.objects), dtype=bool)
-        obs, view, self._ref_visible, self._ref_reasons, rend_ms = self._observe(np.eye(3), np.zeros(3), np.zeros(3))
+        obs, view, frame, self._ref_visible, self._ref_reasons, rend_ms = self._observe(ref, np.zeros(3))
         self._ref_view: ViewResult = view
-        self._ref_scene_err = (scene_depth_errors(view.depth_m, view.depth_gt_m, self.intrinsics.K)
+        self._ref_scene_err = (scene_depth_errors(view.depth_m, frame.depth_m, self.intrinsics.K)
                                if self.mde_metrics else (np.nan, np.nan))
         self._ref_pen_cache: dict = {}
         self._last_overlay = None
@@ -218,26 +195,19 @@ class FrankaWristRotationEnv(gym.Env):
         return obs, info
 
     def step(self, action):
+        """One fixed sequence whatever the rotation protocol: check the action, let the protocol move to
+        the view, observe, reconstruct, compare with the reference view."""
         self._require_reset()
         t0 = time.perf_counter()
         a = self._check_action(action)
-        motion = None
-        if self._driver is not None:  # robot mode: the servos move the arm, physics is stepped
-            self._driver.reset()  # every step starts from the reference state: steps do not depend on order
-            motion = (self._driver.move_to_joints(a) if self.control == "joints"
-                      else self._driver.move_to_camera_rotation(rot_from_action(a)))
-        elif self.control == "joints":  # kinematic: the arm is put at the joints, the camera follows by FK
-            robot.set_arm_qpos(self._scene.model, self._scene.data, a)
-        else:
-            self._rotator.set_rotation(self._scene.data, rot_from_action(a))
-        R_wc, p_wc = self._camera_pose()
-        R_cur_ref = R_wc.T @ self._R_world_cam_ref
-        t_cur_ref = R_wc.T @ (self._p_world_cam_ref - p_wc)
-        obs, view, vis_cur, reasons_cur, rend_ms = self._observe(R_cur_ref, t_cur_ref, a)
+        motion = self.protocol.apply(a)
+        R_wc, p_wc = motion.R_world_cam, motion.p_world_cam
+        R_cur_ref, t_cur_ref = motion.R_cur_ref, motion.t_cur_ref
+        obs, view, frame, vis_cur, reasons_cur, rend_ms = self._observe(motion, a)
         pair_vis = self._ref_visible & vis_cur
         reasons = [r0 or (f"rotated view: {r1}" if r1 else "") for r0, r1 in zip(self._ref_reasons, reasons_cur)]
         m = compare_views(self._ref_view, view, pair_vis, R_cur_ref, t_cur_ref, self.n_slots,
-                          ref_pen_cache=self._ref_pen_cache, mde=self.mde_metrics)
+                          truth_cur=self._last_truth, ref_pen_cache=self._ref_pen_cache, mde=self.mde_metrics)
         timings = {"render": rend_ms, **view.timings_ms, **m.pop("_timings_ms")}
         valid = m.pop("valid")
         info: dict[str, Any] = self._layout_info(view)
@@ -246,7 +216,7 @@ class FrankaWristRotationEnv(gym.Env):
                      if self.mde_metrics or k not in MDE_OBJECT_METRICS})
         if self.mde_metrics:
             tm = time.perf_counter()
-            err = scene_depth_errors(view.depth_m, view.depth_gt_m, self.intrinsics.K)
+            err = scene_depth_errors(view.depth_m, frame.depth_m, self.intrinsics.K)
             ref = self._ref_scene_err
             info.update(abs_rel=err[0], abs_rel_ref=ref[0], abs_rel_delta=err[0] - ref[0], normal_err_deg=err[1],
                         normal_err_ref_deg=ref[1], normal_err_delta_deg=err[1] - ref[1])
@@ -254,11 +224,7 @@ class FrankaWristRotationEnv(gym.Env):
         info["camera_rotation_rad"] = action_from_rot(self._R_world_cam_ref.T @ R_wc).astype(np.float64)
         info["camera_translation_m"] = self._R_world_cam_ref.T @ (p_wc - self._p_world_cam_ref)
         info["errors"] = self._errors(view, reasons, pair_vis)
-        if motion is not None:  # robot mode: what the arm achieved (metrics compensate the achieved pose)
-            info.update(robot_ok=bool(motion.ok), robot_warning=motion.warning,
-                        camera_rotation_error_deg=float(motion.rotation_error_deg),
-                        ik_converged=bool(motion.ik_converged), at_joint_limit=bool(motion.at_joint_limit),
-                        arm_settle_time_s=float(motion.settle_time_s))
+        info.update(motion.info)  # the protocol's own keys (robot mode: what the arm achieved)
         timings["step_total"] = 1e3 * (time.perf_counter() - t0)
         self.last_timings_ms = timings
         if self.record_timings:
@@ -286,12 +252,9 @@ class FrankaWristRotationEnv(gym.Env):
                             o["valid"])
 
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-        if self._homography is not None:
-            self._homography.close()
-            self._homography = None
+        """Release the renderers and every pipeline component that has a ``close()`` (models, processes)."""
+        self.protocol.close()
+        self.pipeline.close()
 
     # -- helpers
     def _check_joints(self, q, what: str = "action") -> np.ndarray:
@@ -315,11 +278,8 @@ class FrankaWristRotationEnv(gym.Env):
                 f"deg for {AXES}; widen max_rotation_deg to allow it")
         return a
 
-    def _camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
-        d, c = self._scene.data, self._scene.camera_id
-        return d.cam_xmat[c].reshape(3, 3) @ R_MJ_CV, d.cam_xpos[c].copy()
-
     def _truth(self, R_wc: np.ndarray, p_wc: np.ndarray) -> tuple[ObjectTruth, ...]:
+        """Every object's ground truth in the camera frame of pose (R_wc, p_wc)."""
         sc = self._scene
         out = []
         for i, a in enumerate(sc.objects):
@@ -332,38 +292,29 @@ class FrankaWristRotationEnv(gym.Env):
         bits = np.frombuffer((np.asarray(action_rad, dtype=np.float64) + 0.0).tobytes(), dtype=np.uint32)  # -0 -> +0
         return np.random.default_rng([self._noise_seed, *bits.tolist()])
 
-    def _make_homography(self, sc: Scene):
-        from rotenv.homography import HomographySource
-
-        return HomographySource(sc.model, sc.geom_instance, self.homography_config, profile=self.render_config.profile)
-
-    @staticmethod
-    def _make_robot_config(kw: dict):
-        from rotenv.robot_motion import RobotMotionConfig
-
-        return config_from_kwargs(RobotMotionConfig, kw, "robot_kwargs")
-
-    def _observe(self, R_cur_ref, t_cur_ref, action_rad):
-        """Render, apply the visibility filter, reconstruct the objects that can count in the pair (those
-        fully visible here and in the reference view; the others are invalid anyway and are skipped)."""
+    def _observe(self, motion: CameraMotion, action_rad: np.ndarray):
+        """Observe the view, apply the visibility filter, reconstruct the objects that can count in the pair
+        (those fully visible here and in the reference view; the others are invalid anyway and are skipped).
+        The models get the :class:`Observation`; the truth of the view goes to the components that declare
+        it (as :class:`Privileged`) and, kept in ``self._last_truth``, to the evaluation."""
         t0 = time.perf_counter()
-        if self._homography is not None:  # the paper's constant-FOV crop of the wide reference image
-            frame, valid_px = self._homography.view(R_cur_ref)
-        else:
-            frame = self._renderer.render(self._scene.data, self._scene.camera_id)
-            valid_px = None
+        frame, valid_px = self.protocol.observe()
         rend_ms = 1e3 * (time.perf_counter() - t0)
-        visible, reasons = mask_visibility(frame.instance, len(self._scene.objects), self.visibility, valid_px)
-        R_wc, p_wc = self._camera_pose()
-        g = R_wc.T @ G_WORLD
-        view = self.pipeline.run(frame.rgb, frame.depth_m, frame.instance, self.intrinsics.K, g,
-                                 self._truth(R_wc, p_wc), R_cur_ref, t_cur_ref, self._view_rng(action_rad),
+        n = len(self._scene.objects)
+        visible, reasons = mask_visibility(frame.instance, n, self.visibility, valid_px)
+        g = motion.R_world_cam.T @ G_WORLD
+        self._last_truth = self._truth(motion.R_world_cam, motion.p_world_cam)
+        observation = Observation(rgb=frame.rgb, instance=frame.instance, K=self.intrinsics.K, n_objects=n,
+                                  depth_m=frame.depth_m)
+        privileged = Privileged(truth=self._last_truth, R_cur_ref=motion.R_cur_ref, t_cur_ref=motion.t_cur_ref,
+                                gravity_cam=g, depth_gt_m=frame.depth_m)
+        view = self.pipeline.run(observation, privileged, g, self._view_rng(action_rad),
                                  only=visible & self._ref_visible)
         self._last_rgb = frame.rgb
         obs = {"rgb": frame.rgb, "depth": view.depth_m.astype(np.float32, copy=False),
                "segmentation": frame.instance, "intrinsics": self.intrinsics.K.astype(np.float32),
                "gravity": g.astype(np.float32)}
-        return obs, view, visible, reasons, rend_ms
+        return obs, view, frame, visible, reasons, rend_ms
 
     def _names(self) -> np.ndarray:
         names = np.array([""] * self.n_slots, dtype=object)

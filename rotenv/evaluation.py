@@ -1,6 +1,6 @@
 """Compare a view's reconstruction with the reference view's, after undoing the known camera motion.
 
-Per object (DESIGN section 5), with ``x_cur = R_a x_ref + t_a`` the known camera motion:
+Per object (definitions in ``docs/metrics.md``), with ``x_cur = R_a x_ref + t_a`` the known camera motion:
 ``icp_c_deg``, ``rot_err_deg``, ``trans_drift``, ``scale_drift`` for the layout and the same four for the
 GAR-refined layout (``gar_*``; GAR keeps t and s, so its translation/scale drifts equal the layout's).
 Scene level: ``pen_rate`` of the current reconstruction, ``pen_rate_ref`` of the reference one, over the
@@ -12,6 +12,7 @@ import time
 
 import numpy as np
 
+from rotenv import so3
 from rotenv.camera import backproject
 from rotenv.metrics import layout as lm
 from rotenv.metrics.canonical import rot_can_deg
@@ -19,6 +20,7 @@ from rotenv.metrics.mde import abs_rel, normal_angle_error_deg, sc_niod
 from rotenv.metrics.propagation import CHANNELS, layout_relative, mde_relative, relative_channels
 from rotenv.metrics.physics import DEFAULT_PEN_THRESHOLD, pen_rate
 from rotenv.metrics.pointcloud import bbox_diagonal, subsample
+from rotenv.observation import ObjectTruth
 from rotenv.pipeline import ViewResult
 
 PER_OBJECT_METRICS = ("icp_c_deg", "rot_err_deg", "trans_drift", "scale_drift")
@@ -67,8 +69,7 @@ def _mde_pair(out: dict, i: int, a, b, R_cur_ref, t_cur_ref, L_layout: float) ->
 
 def tilt_error_deg(R_pred: np.ndarray, R_true: np.ndarray) -> float:
     """Angle (deg) between the predicted and the true upright axis, both ``R @ e_z`` in one camera frame."""
-    c = float(np.clip(R_pred[:, 2] @ R_true[:, 2], -1.0, 1.0))
-    return float(np.degrees(np.arccos(c)))
+    return so3.vector_angle_deg(R_pred[:, 2], R_true[:, 2])
 
 
 def scene_depth_errors(depth_m: np.ndarray, depth_gt_m: np.ndarray, K: np.ndarray) -> tuple[float, float]:
@@ -78,11 +79,14 @@ def scene_depth_errors(depth_m: np.ndarray, depth_gt_m: np.ndarray, K: np.ndarra
 
 
 def compare_views(ref: ViewResult, cur: ViewResult, pair_visible: np.ndarray, R_cur_ref: np.ndarray,
-                  t_cur_ref: np.ndarray, n_slots: int, pen_threshold: float = DEFAULT_PEN_THRESHOLD,
-                  ref_pen_cache: dict | None = None, mde: bool = False) -> dict:
+                  t_cur_ref: np.ndarray, n_slots: int, truth_cur: tuple[ObjectTruth, ...] = (),
+                  pen_threshold: float = DEFAULT_PEN_THRESHOLD, ref_pen_cache: dict | None = None,
+                  mde: bool = False) -> dict:
     """Metrics over ``n_slots`` object slots (arrays padded with NaN / False beyond the scene's objects).
 
     ``pair_visible`` (N,) bool: the visibility filter's verdict for each of the scene's N objects.
+    ``truth_cur``: the simulator's truth per object in the current view (from the env, never through the
+    pipeline), for the accuracy metrics (``tilt_err_deg``); empty when there is none (real recordings).
     ``ref_pen_cache``: a dict kept for one episode; the reference view's PenRate over a given object subset
     is computed once."""
     cache = {} if ref_pen_cache is None else ref_pen_cache
@@ -107,10 +111,10 @@ def compare_views(ref: ViewResult, cur: ViewResult, pair_visible: np.ndarray, R_
                                  rot_can_deg(_icp_sub(a.canonical_points), _icp_sub(b.canonical_points)))
         if mde and len(a.observed_points) >= 10 and len(b.observed_points) >= 10:
             _mde_pair(out, i, a, b, R_cur_ref, t_cur_ref, L)
-        if cur.truth:
-            out["tilt_err_deg"][i] = tilt_error_deg(b.recon.R, cur.truth[i].R_cam_obj)
+        if truth_cur:
+            out["tilt_err_deg"][i] = tilt_error_deg(b.recon.R, truth_cur[i].R_cam_obj)
             if b.gar_R is not None:
-                out["gar_tilt_err_deg"][i] = tilt_error_deg(b.gar_R, cur.truth[i].R_cam_obj)
+                out["gar_tilt_err_deg"][i] = tilt_error_deg(b.gar_R, truth_cur[i].R_cam_obj)
         if a.gar_R is not None and b.gar_R is not None:
             G0 = a.camera_points(a.gar_R)
             Ga0 = lm.to_reference_frame(b.camera_points(b.gar_R), R_cur_ref, t_cur_ref)

@@ -43,6 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rotenv import so3
 from rotenv.errors import InvalidConfigError, import_open3d
 from rotenv.metrics.pointcloud import bbox_diagonal, chamfer_distance, subsample
 
@@ -234,15 +235,6 @@ def gar_loss(
     return float(chamfer_distance(X, Y) / diag + lambda_grav * _gravity_term(R, g))
 
 
-def _exp_so3(w: np.ndarray) -> np.ndarray:
-    """Rotation matrix of the axis-angle vector w (3,) (radians), by Rodrigues' formula."""
-    theta = float(np.linalg.norm(w))
-    K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-    if theta < 1e-8:
-        return np.eye(3) + K + 0.5 * K @ K
-    return np.eye(3) + (np.sin(theta) / theta) * K + ((1.0 - np.cos(theta)) / theta**2) * (K @ K)
-
-
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row-wise cross product of (K, 3) arrays (np.cross has a large fixed overhead)."""
     a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
@@ -333,7 +325,7 @@ def _minimise(prob: _Problem, R: np.ndarray, cfg: GARConfig) -> tuple[np.ndarray
         angle = float(np.linalg.norm(w))
         if angle > _MAX_STEP_RAD:
             w, angle = w * (_MAX_STEP_RAD / angle), _MAX_STEP_RAD
-        R_new = _exp_so3(w) @ R
+        R_new = so3.exp(w) @ R
         loss_new, state_new = prob.evaluate(R_new)
         if loss_new < loss:
             improvement = loss - loss_new

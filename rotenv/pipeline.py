@@ -1,34 +1,38 @@
-"""One view -> per-object reconstruction (-> optional GAR): the reconstruction pipeline.
+"""One view -> per-object reconstruction -> optional pose stage -> optional GAR: the reconstruction pipeline.
 
-Data flow (DESIGN section 1): rendered frame -> depth source -> point map -> reconstructor per object
--> (pose stage, later) -> GAR. A failing reconstructor (exception, NaN, empty output) marks only that
-object as failed, with its reason; nothing else is lost.
+Data flow: :class:`~rotenv.observation.Observation` -> point-map source -> :class:`~rotenv.observation.PointMap`
+-> reconstructor (per object, or one ``reconstruct_view`` call per view) -> pose stage -> GAR. Components see
+the observation only; those that declare ``uses_privileged = True`` also get the view's
+:class:`~rotenv.observation.Privileged` truth as ``privileged=``. A failing component (exception, NaN, empty
+output) marks only that object as failed, with its reason; nothing else is lost.
 """
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from rotenv.camera import backproject
-from rotenv.depth import make_depth_source
+from rotenv.errors import InvalidConfigError, config_from_kwargs
 from rotenv.gar import GARConfig, refine_rotation
 from rotenv.metrics.physics import ConvexHull3, convex_hull3
 from rotenv.metrics.pointcloud import sample_surface, subsample
-from rotenv.recon import ObjectRecon, ObjectTruth, ReconInput, make_reconstructor
-from rotenv.errors import InvalidConfigError, config_from_kwargs
+from rotenv.observation import Observation, PointMap, Privileged, uses_privileged
+from rotenv.recon.base import ObjectRecon
+from rotenv.registry import DEPTH_SOURCES, POSE_STAGES, RECONSTRUCTORS
 
 
 @dataclass(frozen=True)
 class PipelineConfig:
-    """What runs on each view. ``*_kwargs`` are JSON-like dicts passed to the named component."""
+    """What runs on each view. Names are registry names (:mod:`rotenv.registry`); ``*_kwargs`` are
+    JSON-like dicts of the named component's options."""
 
     reconstructor: str = "geometric"
     reconstructor_kwargs: dict = field(default_factory=dict)
     depth: str = "gt"
     depth_kwargs: dict = field(default_factory=dict)
-    pose_stage: str | None = None   # None (one-stage) | "icp" (two-stage: register the stage-1 mesh)
+    pose_stage: str | None = None   # None (one-stage) | "icp" (two-stage: register the stage-1 mesh) | a plugin
     pose_stage_kwargs: dict = field(default_factory=dict)
     gar: bool = True
     gar_kwargs: dict = field(default_factory=dict)
@@ -70,25 +74,34 @@ class ObjectResult:
 
 @dataclass
 class ViewResult:
-    depth_m: np.ndarray
+    """The pipeline's output for one view: the point map, and one :class:`ObjectResult` per object index."""
+
+    point_map: PointMap
     objects: list[ObjectResult]
     timings_ms: dict
-    truth: tuple = ()  # ObjectTruth per object in this view's camera frame (for accuracy metrics)
-    depth_gt_m: np.ndarray | None = None  # the rendered depth the depth source started from
+
+    @property
+    def depth_m(self) -> np.ndarray:
+        """(H, W) float32 planar depth of the point map (metres when metric), 0 where invalid."""
+        return self.point_map.depth_m
+
+
+def _call(component, method: str, *args, privileged: Privileged | None):
+    """``component.method(*args)``, with ``privileged=`` only for components that declare they read it."""
+    fn = getattr(component, method)
+    return fn(*args, privileged=privileged) if uses_privileged(component) else fn(*args)
 
 
 class Pipeline:
     def __init__(self, config: PipelineConfig) -> None:
         self.config = config
-        self.depth_source = make_depth_source(config.depth, **config.depth_kwargs)
-        self.reconstructor = make_reconstructor(config.reconstructor, **config.reconstructor_kwargs)
+        self.depth_source = DEPTH_SOURCES.make(config.depth, **config.depth_kwargs)
+        self.reconstructor = RECONSTRUCTORS.make(config.reconstructor, **config.reconstructor_kwargs)
         self.gar_config = config_from_kwargs(GARConfig, config.gar_kwargs, "gar_kwargs")
         self._canonical_cache: dict[int, tuple] = {}
         self.pose_stage = None
         if config.pose_stage is not None:
-            from rotenv.recon.pose_icp import make_pose_stage
-
-            self.pose_stage = make_pose_stage(config.pose_stage, **config.pose_stage_kwargs)
+            self.pose_stage = POSE_STAGES.make(config.pose_stage, **config.pose_stage_kwargs)
 
     def _canonical(self, recon: ObjectRecon, seed: int) -> tuple[np.ndarray, ConvexHull3]:
         """Surface samples (n, 3) and convex hull of a canonical mesh, computed once per mesh object (the
@@ -105,36 +118,62 @@ class Pipeline:
         self._canonical_cache[id(mesh)] = (mesh, pts, hull)
         return pts, hull
 
-    def run(self, rgb: np.ndarray, depth_gt_m: np.ndarray, instance: np.ndarray, K: np.ndarray,
-            gravity_cam: np.ndarray, truth: tuple[ObjectTruth, ...], R_cur_ref: np.ndarray,
-            t_cur_ref: np.ndarray, rng: np.random.Generator, only: np.ndarray | None = None) -> ViewResult:
-        """Reconstruct (and refine) every object, or those with ``only[i]`` True (the rest are skipped)."""
+    def _stage1(self, obs: Observation, indices: Sequence[int], priv: Privileged) -> dict[int, object]:
+        """Reconstructor output per index: an :class:`ObjectRecon`, or the exception that stopped it."""
+        rec = self.reconstructor
+        if hasattr(rec, "reconstruct_view"):  # one call per view (GPU models batch the objects)
+            try:
+                out = dict(_call(rec, "reconstruct_view", obs, list(indices), privileged=priv) or {})
+            except Exception as e:  # the whole view failed: every object carries the reason
+                return {i: e for i in indices}
+            return {i: out.get(i, ValueError("reconstruct_view returned nothing for this object")) for i in indices}
+        res: dict[int, object] = {}
+        for i in indices:
+            try:
+                res[i] = _call(rec, "reconstruct", obs, i, privileged=priv)
+            except Exception as e:  # a model's failure marks the object invalid; the view goes on
+                res[i] = e
+        return res
+
+    def run(self, observation: Observation, privileged: Privileged, gravity_cam: np.ndarray,
+            rng: np.random.Generator, only: np.ndarray | None = None) -> ViewResult:
+        """Reconstruct (and refine) every object of ``observation``, or those with ``only[i]`` True (the rest
+        are skipped). ``observation`` carries the camera's depth channel; ``gravity_cam`` (3,) is the gravity
+        cue GAR uses (camera frame); ``rng`` the view's generator for the point-map source."""
         t0 = time.perf_counter()
-        depth = self.depth_source(depth_gt_m, K, rng)
-        point_map = backproject(depth, K)
+        point_map = _call(self.depth_source, "__call__", observation, rng, privileged=privileged)
+        if not isinstance(point_map, PointMap):
+            raise TypeError(f"depth source {self.config.depth!r} returned {type(point_map).__name__}, expected a "
+                            "rotenv.observation.PointMap")
+        obs = observation.with_point_map(point_map)
         t1 = time.perf_counter()
-        inp = ReconInput(rgb=rgb, depth_m=depth, point_map_cam=point_map, instance=instance, K=K,
-                         gravity_cam=gravity_cam, truth=truth, R_cur_ref=R_cur_ref, t_cur_ref=t_cur_ref)
+        n = observation.n_objects
+        todo = [i for i in range(n) if only is None or only[i]]
+        stage1 = self._stage1(obs, todo, privileged)
         results: list[ObjectResult] = []
         t_gar = t_pose = 0.0
-        for i in range(len(truth)):
-            if only is not None and not only[i]:
+        for i in range(n):
+            if i not in stage1:
                 results.append(ObjectResult(None, error="skipped (not visible in this pair)"))
                 continue
             try:
-                recon = self.reconstructor.reconstruct(inp, i)
+                recon = stage1[i]
+                if isinstance(recon, BaseException):
+                    raise recon
                 if recon is None:
                     raise ValueError("reconstructor returned None")
                 recon = recon.check()
                 if self.pose_stage is not None:  # two-stage: keep mesh and scale, re-estimate R, t
                     tp = time.perf_counter()
-                    recon = self.pose_stage.refine(recon, inp.object_points(i), inp.K).check()
-                    t_pose += time.perf_counter() - tp
+                    try:
+                        recon = _call(self.pose_stage, "refine", obs, i, recon, privileged=privileged).check()
+                    finally:
+                        t_pose += time.perf_counter() - tp
             except Exception as e:  # a model's failure marks the object invalid; the episode goes on
                 results.append(ObjectResult(None, error=f"{type(e).__name__}: {e}"))
                 continue
             pts, hull = self._canonical(recon, seed=i)
-            seg = inp.object_points(i)
+            seg = obs.object_points(i)
             res = ObjectResult(recon, canonical_points=pts, canonical_hull=hull, segment_points=seg,
                                observed_points=subsample(seg, self.config.n_observed_points, seed=i))
             if self.config.gar:
@@ -147,5 +186,13 @@ class Pipeline:
                 t_gar += time.perf_counter() - tg
             results.append(res)
         t2 = time.perf_counter()
-        return ViewResult(depth, results, truth=truth, depth_gt_m=depth_gt_m, timings_ms={"depth": 1e3 * (t1 - t0), "reconstruct": 1e3 * (t2 - t1 - t_gar - t_pose),
-                                          "pose_stage": 1e3 * t_pose, "gar": 1e3 * t_gar})
+        return ViewResult(point_map, results, timings_ms={
+            "depth": 1e3 * (t1 - t0), "reconstruct": 1e3 * (t2 - t1 - t_gar - t_pose),
+            "pose_stage": 1e3 * t_pose, "gar": 1e3 * t_gar})
+
+    def close(self) -> None:
+        """Close every component that has a ``close()`` (models, worker processes, GPU memory)."""
+        for c in (self.depth_source, self.reconstructor, self.pose_stage):
+            close = getattr(c, "close", None)
+            if callable(close):
+                close()

@@ -148,25 +148,29 @@ def check_env_views(env, angles_deg: Mapping[str, Sequence[float]] = DEFAULT_ANG
     sc = env.scene
     model, data, cam = env.model, env.data, sc.camera_id
     # an env in homography mode rendered this source at reset already: reuse it rather than render it again
-    own = getattr(env, "_homography", None)
+    proto = env.protocol
+    own = getattr(proto, "source", None)
     reuse = own is not None and own.cfg == cfg and getattr(own, "frame", None) is not None
     hs = own if reuse else HomographySource(model, sc.geom_instance, cfg, profile=env.render_config.profile)
+    # the true re-render: the wrist renderer, or in homography mode one at the target's size
+    renderer = proto.target_renderer() if hasattr(proto, "target_renderer") else proto.renderer
+    rotator = proto.rotator
     rows = []
     try:
-        env._rotator.reset(data)
+        rotator.reset(data)
         src = hs.frame if reuse else hs.render_reference(data, cam)
         pts = backproject(src.depth_m, cfg.source.K)
         for axis, angles in angles_deg.items():
             for ang in angles:
                 a = np.zeros(3)
                 a[AXES.index(axis)] = math.radians(float(ang))
-                env._rotator.set_rotation(data, rot_from_action(a))
-                true = render_at_fovy(model, data, cam, env._renderer, cfg.target, "target")
+                rotator.set_rotation(data, rot_from_action(a))
+                true = render_at_fovy(model, data, cam, renderer, cfg.target, "target")
                 row = {"seed": seed, "axis": axis, "angle_deg": float(ang)}
                 row.update(compare_homography_view(src, cfg, true, R_rot_ref_from_action(a), pts))
                 rows.append(row)
     finally:
-        env._rotator.reset(data)
+        rotator.reset(data)
         if not reuse:
             hs.close()
     return rows

@@ -36,8 +36,8 @@ from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
-from scipy.spatial.transform import Rotation
 
+from rotenv import so3
 from rotenv.errors import InvalidActionError, InvalidConfigError, as_finite_vector
 from rotenv.sim import robot as rb
 
@@ -92,12 +92,6 @@ def _frozen(a) -> np.ndarray:
     a = np.array(a, dtype=np.float64)
     a.setflags(write=False)
     return a
-
-
-def _geodesic_deg(R1: np.ndarray, R2: np.ndarray) -> float:
-    """Geodesic angle (deg) between two rotations; via the rotation vector rather than DESIGN's
-    ``arccos((trace - 1) / 2)``, which is the same angle but loses precision below ~1e-6 deg."""
-    return float(np.degrees(Rotation.from_matrix(R1.T @ R2).magnitude()))
 
 
 @dataclass(frozen=True)
@@ -324,7 +318,7 @@ class ArmDriver:
             at_joint_limit=bool(limited), limited_joints=limited, settled=bool(settled),
             settle_time_s=steps * float(m.opt.timestep), physics_steps=steps,
             residual_translation_m=_frozen(self.R_world_cam_ref.T @ (p_ach - self.p_world_cam_ref)),
-            rotation_error_deg=_geodesic_deg(R_req, R_ach), object_drift_m=drift,
+            rotation_error_deg=so3.relative_angle_deg(R_req, R_ach), object_drift_m=drift,
             warning="; ".join(warnings), **ik_fields)
 
     def _at_rest(self, q_target: np.ndarray) -> bool:

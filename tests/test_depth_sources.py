@@ -1,16 +1,49 @@
 """Depth sources: ground truth passes through; the D435-like model has the stated statistics."""
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from rotenv.depth import make_depth_source
+from rotenv.observation import Observation, PointMap
 from rotenv.depth.sensor import SensorNoiseConfig, d435_sensor_depth
 
 
-def test_gt_is_identity_copy():
+def _obs(depth: np.ndarray, K: np.ndarray) -> Observation:
+    h, w = depth.shape
+    return Observation(rgb=np.zeros((h, w, 3), np.uint8), instance=np.zeros((h, w), np.int32), K=K, n_objects=0,
+                       depth_m=depth)
+
+
+K_TEST = np.array([[50.0, 0.0, 5.5], [0.0, 52.0, 4.5], [0.0, 0.0, 1.0]])
+
+
+def test_gt_source_back_projects_the_camera_depth_with_its_intrinsics():
     d = np.random.default_rng(0).uniform(0.3, 1, (10, 12)).astype(np.float32)
-    out = make_depth_source("gt")(d, np.eye(3), np.random.default_rng(0))
-    np.testing.assert_array_equal(out, d)
-    assert not np.shares_memory(out, d)
+    d[2, 3] = 0.0  # no reading
+    pm = make_depth_source("gt")(_obs(d, K_TEST), np.random.default_rng(0))
+    assert isinstance(pm, PointMap) and pm.is_metric
+    np.testing.assert_array_equal(pm.K_used, K_TEST)
+    np.testing.assert_array_equal(pm.depth_m, d)
+    assert not np.shares_memory(pm.points_cam, d)
+    assert pm.valid.sum() == d.size - 1 and not pm.valid[2, 3]
+    v, u = 7, 9  # an independent pinhole back-projection of one pixel
+    expected = d[v, u] * np.array([(u - 5.5) / 50.0, (v - 4.5) / 52.0, 1.0])
+    np.testing.assert_allclose(pm.points_cam[v, u], expected, rtol=1e-6)
+
+
+def test_sensor_source_is_the_noise_model_on_the_camera_depth():
+    d = np.random.default_rng(1).uniform(0.3, 1, (30, 40)).astype(np.float32)
+    pm = make_depth_source("sensor")(_obs(d, K_TEST), np.random.default_rng(5))
+    np.testing.assert_array_equal(pm.depth_m, d435_sensor_depth(d, np.random.default_rng(5), SensorNoiseConfig()))
+    np.testing.assert_array_equal(pm.valid, pm.depth_m > 0)
+
+
+def test_depth_sources_need_a_depth_channel():
+    obs = replace(_obs(np.ones((4, 4), np.float32), K_TEST), depth_m=None)
+    for name in ("gt", "sensor"):
+        with pytest.raises(ValueError, match="depth channel"):
+            make_depth_source(name)(obs, np.random.default_rng(0))
 
 
 def test_sensor_noise_std_follows_z_squared_model():

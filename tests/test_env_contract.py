@@ -204,10 +204,11 @@ class _Flaky:
     """Raises for object 0, returns NaN for object 1, empty mesh for object 2; oracle otherwise."""
 
     name = "flaky"
+    uses_privileged = True
 
-    def reconstruct(self, inp, i):
+    def reconstruct(self, observation, i, privileged):
         import trimesh
-        o = inp.truth[i]
+        o = privileged.truth[i]
         if i == 0:
             raise RuntimeError("model crashed")
         if i == 1:
@@ -232,4 +233,4 @@ def test_failing_reconstructor_marks_objects_invalid_and_goes_on():
             assert np.isfinite(r)
         env.close()
     finally:
-        RECONSTRUCTORS.pop("flaky", None)
+        RECONSTRUCTORS.unregister("flaky")

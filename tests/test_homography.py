@@ -92,8 +92,8 @@ def test_protocol_check_uses_the_envs_target_and_re_renders_with_it(env640):
     fovy0 = float(env640.model.cam_fovy[cam])
     assert fovy0 == pytest.approx(42.5) and cfg.target.fovy_deg == pytest.approx(44.2, abs=0.05)
     # the true view at the target's intrinsics: its own (not the wrist camera's) field of view
-    true = render_at_fovy(env640.model, env640.data, cam, env640._renderer, cfg.target, "target")
-    wrist = env640._renderer.render(env640.data, cam)
+    true = render_at_fovy(env640.model, env640.data, cam, env640.protocol.target_renderer(), cfg.target, "target")
+    wrist = env640.protocol.target_renderer().render(env640.data, cam)
     assert float(env640.model.cam_fovy[cam]) == fovy0  # restored
     assert np.mean(true.instance != wrist.instance) > 0.01
     # the target's reference crop is that true view
@@ -104,7 +104,7 @@ def test_protocol_check_uses_the_envs_target_and_re_renders_with_it(env640):
         hs.close()
     assert valid.all() and np.mean(hom.instance == true.instance) >= SEG_AGREEMENT_MIN
     with pytest.raises(ValueError, match="principal point"):  # a target MuJoCo cannot render is refused
-        render_at_fovy(env640.model, env640.data, cam, env640._renderer, Intrinsics(600, 600, 300, 239.5, 640, 480))
+        render_at_fovy(env640.model, env640.data, cam, env640.protocol.target_renderer(), Intrinsics(600, 600, 300, 239.5, 640, 480))
 
 
 def test_protocol_check_warns_off_its_stated_image_size():
@@ -128,10 +128,10 @@ def test_render_source_restores_fovy_and_camera_pose(env640):
     assert float(env.model.cam_fovy[cam]) == fovy0
     assert src.rgb.shape == (cfg.source.height, cfg.source.width, 3)
     # the check put the camera back: the env renders its reference view again
-    np.testing.assert_array_equal(env.model.cam_quat[cam], env._rotator.quat_ref)
+    np.testing.assert_array_equal(env.model.cam_quat[cam], env.protocol.rotator.quat_ref)
     # a renderer at the wrong size is refused
     with pytest.raises(ValueError, match="source renderer"):
-        render_source(env.model, env.data, cam, env._renderer, cfg)
+        render_source(env.model, env.data, cam, env.protocol.target_renderer(), cfg)
 
 
 # --- configuration ----------------------------------------------------------------------------------------

@@ -14,7 +14,7 @@ from rotenv.metrics.layout import (
     trans_drift,
 )
 from rotenv.metrics.pointcloud import chamfer_distance
-from rotenv.metrics.rotation import so3_exp, so3_log
+from rotenv import so3
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -63,7 +63,7 @@ def test_trans_drift_hand_computed() -> None:
 
 def test_to_reference_frame_inverts_the_camera_motion() -> None:
     rng = np.random.default_rng(2)
-    R = so3_exp(rng.normal(size=3))
+    R = so3.exp(rng.normal(size=3))
     t = rng.normal(size=3)
     x_ref = rng.normal(size=(20, 3))
     x_rot = np.array([R @ x + t for x in x_ref])  # column-vector convention, point by point
@@ -74,7 +74,7 @@ def test_to_reference_frame_inverts_the_camera_motion() -> None:
 @pytest.mark.parametrize("theta_deg", [-25.0, 5.0, 20.0])
 def test_rot_err_is_theta_when_stuck_and_zero_when_following(theta_deg: float) -> None:
     rng = np.random.default_rng(3)
-    R_ref_pred = so3_exp(rng.normal(size=3))
+    R_ref_pred = so3.exp(rng.normal(size=3))
     for axis in range(3):  # roll, pitch, yaw
         action = np.zeros(3)
         action[axis] = np.radians(theta_deg)
@@ -85,7 +85,7 @@ def test_rot_err_is_theta_when_stuck_and_zero_when_following(theta_deg: float) -
         assert rot_err_deg(R_ref_pred, R_a @ R_ref_pred, R_a) == pytest.approx(0.0, abs=1e-6)
         # Following a fraction (1 - alpha) of the rotation (the prior_bias model) -> alpha |theta|.
         alpha = 0.3
-        R_part = so3_exp((1 - alpha) * so3_log(R_a)) @ R_ref_pred
+        R_part = so3.exp((1 - alpha) * so3.log(R_a)) @ R_ref_pred
         assert rot_err_deg(R_ref_pred, R_part, R_a) == pytest.approx(alpha * abs(theta_deg), abs=1e-6)
 
 
@@ -118,7 +118,7 @@ def test_icp_c_recovers_the_object_rotation(theta_deg: float) -> None:
     c = X_ref.mean(axis=0)
     R_a = R_rot_ref_from_action(np.radians([10.0, 5.0, -5.0]))
     for axis in ([0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.3, -0.8, 0.5]):
-        E = so3_exp(np.radians(theta_deg) * _unit(axis))  # reconstruction error, about the object's centre
+        E = so3.exp(np.radians(theta_deg) * _unit(axis))  # reconstruction error, about the object's centre
         X_rot = ((X_ref - c) @ E.T + c + np.array([0.02, 0.0, -0.03])) @ R_a.T
         assert icp_c_deg(X_ref, to_reference_frame(X_rot, R_a)) == pytest.approx(theta_deg, abs=0.5)
 

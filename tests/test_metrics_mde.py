@@ -15,7 +15,7 @@ from rotenv.metrics.mde import (
     sim3_align,
 )
 from rotenv.metrics.pointcloud import sample_surface
-from rotenv.metrics.rotation import geodesic_angle_deg, so3_exp
+from rotenv import so3
 
 
 def _unit(v) -> np.ndarray:
@@ -33,7 +33,7 @@ def _asymmetric_cloud(n: int = 1500, seed: int = 0) -> np.ndarray:
 
 def _random_sim3(rng: np.random.Generator, max_deg: float = 20.0) -> Sim3:
     w = _unit(rng.normal(size=3)) * np.radians(rng.uniform(0.3, 1.0) * max_deg)
-    return Sim3(so3_exp(w), rng.normal(scale=0.05, size=3), float(rng.uniform(0.8, 1.25)))
+    return Sim3(so3.exp(w), rng.normal(scale=0.05, size=3), float(rng.uniform(0.8, 1.25)))
 
 
 OBJ_CENTRE = np.array([0.1, -0.05, 1.2])  # the object sits 1.2 m in front of the camera
@@ -59,7 +59,7 @@ def test_sim3_align_recovers_known_similarity() -> None:
         Q = T.apply(P)
         A = sim3_align(Q, P)  # A(Q) ~ P, so A = T^-1
         inv = T.inverse()
-        assert geodesic_angle_deg(A.R.T @ inv.R) < 1e-3
+        assert so3.angle_deg(A.R.T @ inv.R) < 1e-3
         assert A.s == pytest.approx(inv.s, rel=1e-5)
         np.testing.assert_allclose(A.t, inv.t, atol=1e-5)
         np.testing.assert_allclose(A.apply(Q), P, atol=1e-5)
@@ -178,7 +178,7 @@ def test_rot_can_zero_for_identical_clouds() -> None:
 def test_rot_can_recovers_the_rotation(theta_deg: float) -> None:
     C = _canonical_cloud()
     rng = np.random.default_rng(int(theta_deg))
-    R = so3_exp(_unit(rng.normal(size=3)) * np.radians(theta_deg))
+    R = so3.exp(_unit(rng.normal(size=3)) * np.radians(theta_deg))
     assert rot_can_deg(C, C @ R.T) == pytest.approx(theta_deg, abs=0.05)
     assert rot_can_deg(C @ R.T, C) == pytest.approx(theta_deg, abs=0.05)
 

@@ -20,13 +20,13 @@ from rotenv.metrics.propagation import (
     relative_channels,
     significance_stars,
 )
-from rotenv.metrics.rotation import so3_exp
+from rotenv import so3
 
 
 def _rot(axis: int, deg: float) -> np.ndarray:
     w = np.zeros(3)
     w[axis] = np.radians(deg)
-    return so3_exp(w)
+    return so3.exp(w)
 
 
 def test_channel_names() -> None:
@@ -51,7 +51,7 @@ def test_relative_channels_hand_made() -> None:
     assert relative_channels(_rot(1, -7.0), np.zeros(3), 1.0, 1.0)["r_yaw"] == pytest.approx(-7.0)
     # a combined rotation: yaw is the y component of log R
     w = np.radians([3.0, -4.0, 12.0])
-    ch = relative_channels(so3_exp(w), np.zeros(3), 1.0, 1.0)
+    ch = relative_channels(so3.exp(w), np.zeros(3), 1.0, 1.0)
     assert ch["r_yaw"] == pytest.approx(-4.0)
     assert ch["dr_norm"] == pytest.approx(np.degrees(np.linalg.norm(w)))
 
@@ -75,7 +75,7 @@ def test_relative_channels_about_a_centre() -> None:
 def test_layout_relative_maps_reference_onto_rotated_points() -> None:
     rng = np.random.default_rng(0)
     C = rng.uniform(-0.5, 0.5, size=(50, 3))
-    R0, t0, s0 = so3_exp(rng.normal(size=3)), np.array([0.1, 0.2, 1.5]), 0.3
+    R0, t0, s0 = so3.exp(rng.normal(size=3)), np.array([0.1, 0.2, 1.5]), 0.3
     T = Sim3(_rot(2, 8.0) @ _rot(1, -5.0), np.array([0.02, -0.01, 0.05]), 1.1)
     # rotated-view layout (already in the reference frame) = T composed with the reference layout
     R1, s1 = T.R @ R0, T.s * s0
@@ -97,7 +97,7 @@ def test_layout_relative_maps_reference_onto_rotated_points() -> None:
 def test_layout_channels_agree_with_layout_metrics() -> None:
     """With centre = t_ref, dt_norm is trans_drift, dr_norm is rot_err_deg, s - 1 is s_rot / s_ref - 1."""
     rng = np.random.default_rng(1)
-    R_ref_pred, t_ref, s_ref = so3_exp(rng.normal(size=3)), np.array([0.1, -0.1, 1.4]), 0.25
+    R_ref_pred, t_ref, s_ref = so3.exp(rng.normal(size=3)), np.array([0.1, -0.1, 1.4]), 0.25
     R_cam = R_rot_ref_from_action(np.radians([0.0, 15.0, 0.0]))  # a pitch sweep, ref -> rotated
     # an imperfect rotated-view prediction in the rotated camera frame
     R_rot_pred = R_cam @ _rot(0, 4.0) @ R_ref_pred

@@ -26,13 +26,9 @@ from conftest import make_env
 from rotenv.camera import backproject, project
 from rotenv.errors import InvalidConfigError, UnknownNameError
 from rotenv.recon.base import ObjectRecon, ReconstructionFailed
-from rotenv.recon.pose_icp import (
-    POSE_STAGES,
-    IcpPoseConfig,
-    IcpPoseStage,
-    hypothesis_rotations,
-    make_pose_stage,
-)
+from rotenv.recon import make_pose_stage
+from rotenv.recon.pose_icp import IcpPoseConfig, IcpPoseStage, hypothesis_rotations
+from rotenv.registry import POSE_STAGES
 
 ROT_BOUND_DEG = 3.0
 TRANS_BOUND_M = 0.005
@@ -122,7 +118,7 @@ def test_synthetic_asymmetric_mesh_recovers_pose_from_wrong_stage1() -> None:
         assert len(pts) > 500
         R0, t0 = _wrong_stage1(R, t, rng)
         assert _angle_deg(R0, R) > 39.0
-        out = stage.refine(ObjectRecon(mesh, R0, t0, s), pts)
+        out = stage.register(ObjectRecon(mesh, R0, t0, s), pts)
         assert out.canonical_mesh is mesh and out.s == s  # stage-1 mesh and scale are kept
         out.check()
         assert _angle_deg(out.R, R) < ROT_BOUND_DEG
@@ -133,8 +129,8 @@ def test_refine_is_deterministic_and_keeps_a_correct_pose() -> None:
     mesh = _asymmetric_mesh()
     R, t = _look(np.random.default_rng(3)), np.array([0.02, -0.01, 0.55])
     pts = _synthetic_view(mesh, 0.1, R, t)
-    a = IcpPoseStage().refine(ObjectRecon(mesh, R, t, 0.1), pts)
-    b = IcpPoseStage().refine(ObjectRecon(mesh, R, t, 0.1), pts)
+    a = IcpPoseStage().register(ObjectRecon(mesh, R, t, 0.1), pts)
+    b = IcpPoseStage().register(ObjectRecon(mesh, R, t, 0.1), pts)
     np.testing.assert_array_equal(a.R, b.R)
     np.testing.assert_array_equal(a.t, b.t)
     assert _angle_deg(a.R, R) < 1.0 and np.linalg.norm(a.t - t) < 0.002
@@ -149,7 +145,7 @@ def test_symmetric_shape_keeps_stage1_choice_among_equivalent_poses() -> None:
     Rz = D2[3]
     for truth in (R, R @ Rz):  # stage 1 near the truth, or near its half turn about z
         R0 = Rotation.from_rotvec(np.radians(20.0) * np.array([0.6, 0.0, 0.8])).as_matrix() @ truth
-        out = IcpPoseStage().refine(ObjectRecon(mesh, R0, t, 0.1), pts)
+        out = IcpPoseStage().register(ObjectRecon(mesh, R0, t, 0.1), pts)
         assert min(_angle_deg(out.R, R @ G) for G in D2) < ROT_BOUND_DEG
         assert _angle_deg(out.R, truth) < ROT_BOUND_DEG
         assert np.linalg.norm(out.t - t) < TRANS_BOUND_M
@@ -204,7 +200,7 @@ def scene_results():
     try:
         for seed in (0, 1, 2):
             obs, _ = env.reset(seed=seed)
-            truths = env._truth(*env._camera_pose())
+            truths = env.last_truth
             K = obs["intrinsics"].astype(np.float64)
             depth = obs["depth"].astype(np.float64)
             pm = backproject(depth, K)
@@ -214,7 +210,7 @@ def scene_results():
                 if len(pts) > 1500:  # the pipeline's n_observed_points
                     pts = pts[np.sort(np.random.default_rng(i).choice(len(pts), 1500, replace=False))]
                 R0, t0 = _wrong_stage1(tr.R_cam_obj, tr.t_cam_obj, rng)
-                out = stage.refine(ObjectRecon(tr.canonical_mesh, R0, t0, tr.scale_m), pts, K)
+                out = stage.register(ObjectRecon(tr.canonical_mesh, R0, t0, tr.scale_m), pts)
                 rows.append(dict(seed=seed, i=i, truth=tr, asset=env.scene.objects[i], out=out, pts=pts,
                                  hidden=_hidden_fraction(tr, obs["segmentation"], depth, K, i),
                                  stage1_deg=_angle_deg(R0, tr.R_cam_obj)))
@@ -277,17 +273,17 @@ def test_too_few_points_raise_reconstruction_failed() -> None:
     recon = ObjectRecon(mesh, np.eye(3), np.array([0.0, 0.0, 0.5]), 0.1)
     stage = IcpPoseStage()
     with pytest.raises(ReconstructionFailed, match="29 valid points"):
-        stage.refine(recon, np.random.default_rng(0).normal(size=(29, 3)) * 0.01 + [0, 0, 0.5])
+        stage.register(recon, np.random.default_rng(0).normal(size=(29, 3)) * 0.01 + [0, 0, 0.5])
     pts = np.zeros((100, 3))  # zero depth: no valid point
     pts[:5] = [0.0, 0.0, 0.5]
     with pytest.raises(ReconstructionFailed, match="5 valid points"):
-        stage.refine(recon, pts)
+        stage.register(recon, pts)
     with pytest.raises(ReconstructionFailed):
-        stage.refine(recon, np.empty((0, 3)))
+        stage.register(recon, np.empty((0, 3)))
 
 
 def test_registry_unknown_name_and_bad_kwargs() -> None:
-    assert POSE_STAGES == {"icp": IcpPoseStage}
+    assert POSE_STAGES.names() == ["icp"] and POSE_STAGES.load("icp") is IcpPoseStage
     assert make_pose_stage("icp").name == "icp"
     assert make_pose_stage("icp", top_k=2).config.top_k == 2
     with pytest.raises(UnknownNameError, match="icp") as e:

@@ -10,7 +10,7 @@ def test_two_pass_render_matches_mujoco_renderer():
     env.reset(seed=0)
     env.step(np.radians([10.0, 5.0, -5.0]))
     model, data, cam = env.model, env.data, env.scene.camera_id
-    frame = env._renderer.render(data, cam)
+    frame = env.protocol.renderer.render(data, cam)
     r = mujoco.Renderer(model, height=240, width=320)
     r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
     r.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False

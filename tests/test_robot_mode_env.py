@@ -74,7 +74,7 @@ def test_reference_arm_pose_from_reset_options_is_the_drivers_reference():
     env = make_env(rotation_mode="robot", reconstructor="oracle", gar=False, num_objects=5)
     q0 = robot.REACH_QPOS + np.array([0.0, 0.0, 0.0, 0.0, 0.0, -0.05, 0.15])
     env.reset(seed=0, options={"arm_qpos": q0})
-    np.testing.assert_array_equal(env._driver.q_ref, q0)
+    np.testing.assert_array_equal(env.protocol.driver.q_ref, q0)
     _, _, _, _, info = env.step(np.zeros(3))  # stays where reset put it
     assert info["robot_ok"], info["robot_warning"]
     np.testing.assert_allclose(info["camera_rotation_rad"], 0.0, atol=1e-6)

@@ -1,36 +1,70 @@
-"""Point-map sources (a registry): a depth source turns the rendered planar depth into the depth the
-pipeline sees; the point map is its back-projection with the colour intrinsics (depth aligned to colour).
+"""Point-map sources: ``source(observation, rng) -> PointMap``.
 
-Each source is ``fn(depth_m (H,W) float32, K (3,3), rng: np.random.Generator) -> depth_m (H,W) float32``
-with 0 marking invalid pixels. Names: ``gt``, ``sensor``.
+A point-map source sees the view's :class:`~rotenv.observation.Observation` (RGB, masks, intrinsics and the
+camera's depth channel) and a per-view ``numpy.random.Generator`` (seeded per episode and view, so noise is
+reproducible), and returns a :class:`~rotenv.observation.PointMap`: camera-frame points per pixel, a valid mask,
+the intrinsics it back-projected with and whether it is metric. The registry
+(:data:`rotenv.registry.DEPTH_SOURCES`) maps names to sources:
+
+* ``gt`` -- the camera's depth as is (in simulation the rendered planar depth: a perfect sensor);
+* ``sensor`` -- a D435-like noise model on that depth (:mod:`rotenv.depth.sensor`).
+
+A monocular depth model implements the same call from ``observation.rgb`` (and ``observation.K`` or its own
+intrinsics). A source that must read the truth (e.g. a relative-depth alignment against true depth) declares
+``uses_privileged = True`` and is called with ``privileged=``.
 """
 from __future__ import annotations
 
-from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
 from rotenv.depth.sensor import SensorNoiseConfig, d435_sensor_depth
-from rotenv.errors import InvalidConfigError, UnknownNameError, config_from_kwargs
-
-DepthSource = Callable[[np.ndarray, np.ndarray, np.random.Generator], np.ndarray]
+from rotenv.observation import Observation, PointMap
 
 
-def _gt(**kwargs) -> DepthSource:
-    if kwargs:
-        raise InvalidConfigError(f"depth 'gt' takes no depth_kwargs, got {sorted(kwargs)}")
-    return lambda depth_m, K, rng: depth_m.copy()
+class PointMapSource(Protocol):
+    def __call__(self, observation: Observation, rng: np.random.Generator) -> PointMap:
+        """The point map of one view (camera frame of that view)."""
+        ...
 
 
-def _sensor(**kwargs) -> DepthSource:
-    cfg = config_from_kwargs(SensorNoiseConfig, kwargs, "depth 'sensor' depth_kwargs")
-    return lambda depth_m, K, rng: d435_sensor_depth(depth_m, rng, cfg)
+def _camera_depth(observation: Observation, who: str) -> np.ndarray:
+    if observation.depth_m is None:
+        raise ValueError(f"depth source {who!r} reads the camera's depth channel, but this observation has none "
+                         "(an RGB-only source? use a monocular depth source instead)")
+    return observation.depth_m
 
 
-DEPTH_SOURCES: dict[str, Callable[..., DepthSource]] = {"gt": _gt, "sensor": _sensor}
+@dataclass(frozen=True)
+class GroundTruthDepth:
+    """The camera's depth as is: a perfect RGB-D sensor (in simulation, the rendered planar depth)."""
+
+    name: str = "gt"
+
+    def __call__(self, observation: Observation, rng: np.random.Generator) -> PointMap:
+        return PointMap.from_depth(_camera_depth(observation, self.name), observation.K)
 
 
-def make_depth_source(name: str, **kwargs) -> DepthSource:
-    if name not in DEPTH_SOURCES:
-        raise UnknownNameError("depth source", name, DEPTH_SOURCES)
-    return DEPTH_SOURCES[name](**kwargs)
+class SensorDepth:
+    """D435-like depth: depth-dependent noise, edge dropout, 1 mm quantisation, range limits (seeded)."""
+
+    name = "sensor"
+
+    def __init__(self, config: SensorNoiseConfig | None = None) -> None:
+        self.config = SensorNoiseConfig() if config is None else config
+
+    def __call__(self, observation: Observation, rng: np.random.Generator) -> PointMap:
+        depth = d435_sensor_depth(_camera_depth(observation, self.name), rng, self.config)
+        return PointMap.from_depth(depth, observation.K)
+
+
+def make_depth_source(name: str, **kwargs) -> PointMapSource:
+    """The point-map source called ``name`` (:data:`rotenv.registry.DEPTH_SOURCES`) with its options."""
+    from rotenv.registry import DEPTH_SOURCES
+
+    return DEPTH_SOURCES.make(name, **kwargs)
+
+
+__all__ = ["GroundTruthDepth", "PointMapSource", "SensorDepth", "SensorNoiseConfig", "make_depth_source"]

@@ -10,7 +10,7 @@ import numpy as np
 
 from rotenv.metrics.layout import ICP_C_MAX_ITER, icp_rotation
 from rotenv.metrics.pointcloud import as_cloud, bbox_diagonal
-from rotenv.metrics.rotation import geodesic_angle_deg
+from rotenv import so3
 
 #: Correspondence radius of Rot_can as a fraction of the reference canonical cloud's bounding-box diagonal,
 #: the same value and argument as ICP-C (:data:`rotenv.metrics.layout.ICP_C_MAX_CORR_FRAC`): a rotation by
@@ -40,4 +40,4 @@ def rot_can_deg(
     diag = bbox_diagonal(a)
     if not diag > 0:
         raise ValueError("C_ref has a zero bounding-box diagonal (all points coincide)")
-    return geodesic_angle_deg(icp_rotation(b, a, max_corr_frac * diag, max_iter=max_iter))
+    return so3.angle_deg(icp_rotation(b, a, max_corr_frac * diag, max_iter=max_iter))

@@ -15,7 +15,7 @@ import numpy as np
 
 from rotenv.errors import import_open3d
 from rotenv.metrics.pointcloud import as_cloud, bbox_diagonal
-from rotenv.metrics.rotation import geodesic_angle_deg
+from rotenv import so3
 
 #: ICP-C correspondence radius as a fraction of the reference cloud's bounding-box diagonal. After centring,
 #: a rotation by theta moves a point at radius r by 2 r sin(theta / 2) <= 0.26 * diag for theta = 30 deg
@@ -79,7 +79,7 @@ def icp_c_deg(
     if not diag > 0:
         raise ValueError("X_ref has a zero bounding-box diagonal (all points coincide)")
     R = icp_rotation(b - b.mean(axis=0), a - a.mean(axis=0), max_corr_frac * diag, max_iter=max_iter)
-    return geodesic_angle_deg(R)
+    return so3.angle_deg(R)
 
 
 def to_reference_frame(
@@ -108,7 +108,7 @@ def rot_err_deg(R_ref_pred: np.ndarray, R_rot_pred: np.ndarray, R_rot_ref: np.nd
     R0 = np.asarray(R_ref_pred, dtype=np.float64)
     Ra = np.asarray(R_rot_pred, dtype=np.float64)
     Rc = np.asarray(R_rot_ref, dtype=np.float64)
-    return geodesic_angle_deg(R0.T @ (Rc.T @ Ra))
+    return so3.angle_deg(R0.T @ (Rc.T @ Ra))
 
 
 def trans_drift(

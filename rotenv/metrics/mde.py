@@ -21,7 +21,7 @@ import numpy as np
 
 from rotenv.errors import import_open3d
 from rotenv.metrics.pointcloud import as_cloud, bbox_diagonal, chamfer_distance, subsample
-from rotenv.metrics.rotation import project_to_so3
+from rotenv import so3
 
 #: Correspondence radius of the first Sim(3)-ICP stage, as a fraction of the target cloud's bounding-box
 #: diagonal. After the centred init, a residual rotation by theta moves a point at radius r <= diag / 2 by
@@ -79,7 +79,7 @@ class Sim3(NamedTuple):
         s = float(np.cbrt(np.linalg.det(A)))
         if not s > 0:
             raise ValueError(f"not a similarity with positive scale: det = {np.linalg.det(A)}")
-        return cls(project_to_so3(A / s), M[:3, 3].copy(), s)
+        return cls(so3.project(A / s), M[:3, 3].copy(), s)
 
 
 def _rms_radius(p: np.ndarray) -> float:
@@ -125,7 +125,7 @@ def sim3_align(
             raise ValueError(f"{name} must be a positive fraction, got {frac}")
     o3d = import_open3d("sim3_align")
 
-    R0 = np.eye(3) if init_R is None else project_to_so3(np.asarray(init_R, dtype=np.float64))
+    R0 = np.eye(3) if init_R is None else so3.project(np.asarray(init_R, dtype=np.float64))
     mu_s, mu_t = src.mean(axis=0), tgt.mean(axis=0)
     r_src = _rms_radius(src)
     s0 = _rms_radius(tgt) / r_src if (init_scale and r_src > 0) else 1.0

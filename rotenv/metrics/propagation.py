@@ -21,7 +21,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from rotenv.metrics.rotation import project_to_so3, so3_log
+from rotenv import so3
 
 #: Error channels of Eq. 8, in the paper's order.
 CHANNELS = ("t_y", "t_z", "r_yaw", "dr_norm", "dt_norm", "s_minus_1")
@@ -53,14 +53,14 @@ def relative_channels(
         raise ValueError(f"L_diag must be a positive length in metres, got {L_diag}")
     if not (np.isfinite(s) and s > 0):
         raise ValueError(f"s must be a positive finite scale, got {s}")
-    Rm = project_to_so3(np.asarray(R, dtype=np.float64))
+    Rm = so3.project(np.asarray(R, dtype=np.float64))
     tv = np.asarray(t, dtype=np.float64).reshape(3)
     if center is None:
         d = tv
     else:
         c = np.asarray(center, dtype=np.float64).reshape(3)
         d = float(s) * Rm @ c + tv - c
-    w = np.degrees(so3_log(Rm))
+    w = np.degrees(so3.log(Rm))
     return {
         "t_y": float(d[1] / L_diag),
         "t_z": float(d[2] / L_diag),

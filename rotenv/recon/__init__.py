@@ -1,37 +1,33 @@
-"""Reconstructors behind a registry: ``make_reconstructor(name, **kwargs)``; unknown names list the known."""
+"""Reconstructors and pose stages behind the plugin registry (:mod:`rotenv.registry`).
+
+``make_reconstructor(name, **options)`` builds a registered reconstructor; unknown names list the known
+ones. Add your own with :func:`register_reconstructor` (in-process) or an entry point in the group
+``rotenv.reconstructors`` of your package (see ``docs/models.md``).
+"""
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable
 
-from rotenv.errors import InvalidConfigError, UnknownNameError, config_from_kwargs
-from rotenv.recon.base import ObjectRecon, ObjectTruth, ReconInput, Reconstructor, ReconstructionFailed
-from rotenv.recon.geometric import Geometric
-from rotenv.recon.reference import Oracle, PriorBias
-
-RECONSTRUCTORS: dict[str, Callable[..., Reconstructor]] = {
-    "oracle": Oracle,
-    "prior_bias": PriorBias,
-    "geometric": Geometric,
-}
+from rotenv.observation import ObjectTruth, Observation, PointMap, Privileged
+from rotenv.recon.base import (BatchedReconstructor, ObjectRecon, PoseStage, ReconstructionFailed,
+                               Reconstructor)
+from rotenv.registry import POSE_STAGES, RECONSTRUCTORS
 
 
-def register_reconstructor(name: str, factory: Callable[..., Reconstructor]) -> None:
-    """Add a reconstructor factory (e.g. an adapter for your own model) under ``name``."""
-    RECONSTRUCTORS[name] = factory
+def register_reconstructor(name: str, factory: Callable[..., Reconstructor] | str, **meta) -> None:
+    """Add a reconstructor factory (a class, a function, or ``"module:attr"``) under ``name``; ``meta`` as
+    :meth:`rotenv.registry.Registry.register` (``summary``, ``requires``, ``install``, ``options``)."""
+    RECONSTRUCTORS.register(name, factory, source=meta.pop("source", "user"), **meta)
 
 
 def make_reconstructor(name: str, **kwargs) -> Reconstructor:
-    if name not in RECONSTRUCTORS:
-        raise UnknownNameError("reconstructor", name, RECONSTRUCTORS)
-    factory = RECONSTRUCTORS[name]
-    if dataclasses.is_dataclass(factory):
-        return config_from_kwargs(factory, kwargs, f"reconstructor {name!r} reconstructor_kwargs", exclude=("name",))
-    try:  # a plain factory function: its own checks
-        return factory(**kwargs)
-    except (TypeError, ValueError) as e:
-        raise InvalidConfigError(f"reconstructor {name!r} with {kwargs}: {e}") from e
+    return RECONSTRUCTORS.make(name, **kwargs)
 
 
-__all__ = ["ObjectRecon", "ObjectTruth", "ReconInput", "Reconstructor", "ReconstructionFailed",
-           "RECONSTRUCTORS", "make_reconstructor", "register_reconstructor"]
+def make_pose_stage(name: str, **kwargs) -> PoseStage:
+    return POSE_STAGES.make(name, **kwargs)
+
+
+__all__ = ["BatchedReconstructor", "ObjectRecon", "ObjectTruth", "Observation", "PointMap", "PoseStage",
+           "Privileged", "ReconstructionFailed", "Reconstructor", "RECONSTRUCTORS", "POSE_STAGES",
+           "make_pose_stage", "make_reconstructor", "register_reconstructor"]

@@ -1,75 +1,24 @@
-"""Reconstructor protocol and the data it exchanges (DESIGN section 6).
+"""Reconstructor and pose-stage protocols and the result they exchange.
 
-A reconstructor sees one view (RGB, instance masks, point map, intrinsics) and returns, per object, a
-canonical mesh (canonical frame: bbox-centred, +Z upright, inside [-0.5, 0.5]^3) and a camera-space
-layout ``(R, t, s)`` with ``X = s * R @ C + t`` (OpenCV camera frame, metres).
+A reconstructor sees one view as an :class:`~rotenv.observation.Observation` (RGB, instance masks, point map,
+intrinsics) and returns, per object, a canonical mesh (canonical frame: bbox-centred, +Z upright, inside
+[-0.5, 0.5]^3) and a camera-space layout ``(R, t, s)`` with ``X = s * R @ C + t`` (OpenCV camera frame,
+metres). See ``docs/models.md`` for how to plug in a model of your own.
 """
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from functools import cached_property
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 import trimesh
 
+from rotenv.observation import Observation, ObjectTruth
+
 
 class ReconstructionFailed(RuntimeError):
     """A reconstructor could not produce a usable result for one object (the object becomes invalid)."""
-
-
-@dataclass(frozen=True)
-class ObjectTruth:
-    """Simulator ground truth for one object, in the *current* camera frame."""
-
-    name: str
-    kind: str
-    symmetry: str
-    canonical_mesh: trimesh.Trimesh
-    scale_m: float
-    R_cam_obj: np.ndarray  # (3, 3)
-    t_cam_obj: np.ndarray  # (3,) metres, canonical origin (bbox centre) in the camera frame
-
-
-@dataclass(frozen=True)
-class ReconInput:
-    """One view as a reconstructor sees it. ``instance`` ids are 1..N; ``point_map_cam`` (H, W, 3) metres
-    with z = 0 where the depth source gave nothing. ``truth``, ``R_cur_ref`` and ``t_cur_ref`` (the known
-    camera motion, reference -> current: ``x_cur = R x_ref + t``) are there for the ground-truth-based
-    reconstructors (``oracle``, ``prior_bias``); a real model must not read them."""
-
-    rgb: np.ndarray
-    depth_m: np.ndarray
-    point_map_cam: np.ndarray
-    instance: np.ndarray
-    K: np.ndarray
-    gravity_cam: np.ndarray
-    truth: tuple[ObjectTruth, ...]
-    R_cur_ref: np.ndarray
-    t_cur_ref: np.ndarray
-
-    def mask(self, i: int) -> np.ndarray:
-        """(H, W) bool mask of object index i (instance id i + 1)."""
-        return self.instance == i + 1
-
-    def object_points(self, i: int) -> np.ndarray:
-        """(M, 3) point-map points inside object i's mask with valid depth (camera frame, metres), in
-        row-major pixel order."""
-        return self._points_by_object.get(i + 1, np.empty((0, 3)))
-
-    @cached_property
-    def _points_by_object(self) -> dict[int, np.ndarray]:
-        # one pass over the image for all objects (a mask per object costs a full-image compare each)
-        inst = self.instance.ravel()
-        pts = self.point_map_cam.reshape(-1, 3)
-        idx = np.flatnonzero((inst > 0) & (pts[:, 2] > 0))
-        ids = inst[idx]
-        # a stable sort of small ids: as uint16 numpy radix-sorts them (same order, a fraction of the time)
-        order = np.argsort(ids.astype(np.uint16) if ids.max(initial=0) < 65536 else ids, kind="stable")
-        idx, ids = idx[order], ids[order]
-        bounds = np.flatnonzero(np.diff(ids)) + 1
-        return {int(g[0]): pts[j].astype(np.float64) for g, j in
-                zip(np.split(ids, bounds), np.split(idx, bounds)) if len(g)}
 
 
 @dataclass(frozen=True)
@@ -106,8 +55,43 @@ class ObjectRecon:
 
 
 class Reconstructor(Protocol):
+    """Per object: ``reconstruct(observation, i) -> ObjectRecon`` for object index ``i`` (instance id
+    ``i + 1``), raising :class:`ReconstructionFailed` (or any exception: the pipeline marks only that object
+    invalid) when it cannot.
+
+    Optional, found by the pipeline when present:
+
+    * ``reconstruct_view(observation, indices) -> Mapping[int, ObjectRecon | Exception]``: all requested
+      objects of a view in one call (GPU models batch them); an index missing from the result, or mapped to
+      an exception, marks that object invalid. Used instead of ``reconstruct`` when defined.
+    * ``close()``: release models, processes, GPU memory; the env's ``close()`` calls it.
+    * ``uses_privileged = True``: the component reads the simulator's truth; it is then called with the
+      keyword ``privileged=`` (:class:`~rotenv.observation.Privileged`). Components without it get none.
+    """
+
     name: str
 
-    def reconstruct(self, inp: ReconInput, i: int) -> ObjectRecon:
-        """Reconstruct object index i of the view; raise :class:`ReconstructionFailed` if it cannot."""
+    def reconstruct(self, observation: Observation, i: int) -> ObjectRecon:
         ...
+
+
+@runtime_checkable
+class BatchedReconstructor(Protocol):
+    def reconstruct_view(self, observation: Observation,
+                         indices: Sequence[int]) -> Mapping[int, "ObjectRecon | Exception"]:
+        ...
+
+
+class PoseStage(Protocol):
+    """Second stage: ``refine(observation, i, stage1) -> ObjectRecon`` re-estimates the camera-space pose of
+    object ``i`` from the view (RGB, depth, mask, point map), keeping ``stage1``'s canonical mesh and scale.
+    ``close()`` and ``uses_privileged`` as for :class:`Reconstructor`."""
+
+    name: str
+
+    def refine(self, observation: Observation, i: int, stage1: ObjectRecon) -> ObjectRecon:
+        ...
+
+
+__all__ = ["BatchedReconstructor", "ObjectRecon", "ObjectTruth", "PoseStage", "ReconstructionFailed",
+           "Reconstructor"]

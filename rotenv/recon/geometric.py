@@ -19,7 +19,8 @@ import trimesh
 
 from rotenv.errors import InvalidConfigError
 from rotenv.metrics.pointcloud import subsample
-from rotenv.recon.base import ObjectRecon, ReconInput, ReconstructionFailed
+from rotenv.observation import Observation
+from rotenv.recon.base import ObjectRecon, ReconstructionFailed
 
 #: World up seen by the wrist camera looking 60 deg below the horizon with the image top away from the
 #: robot: (0, -cos 60, -sin 60) in OpenCV axes.
@@ -38,8 +39,8 @@ class Geometric:
         if u.shape != (3,) or not np.isfinite(u).all() or np.linalg.norm(u) < 1e-9:
             raise InvalidConfigError(f"geometric up_prior_cam must be a non-zero 3-vector, got {self.up_prior_cam}")
 
-    def reconstruct(self, inp: ReconInput, i: int) -> ObjectRecon:
-        pts = inp.object_points(i)
+    def reconstruct(self, observation: Observation, i: int) -> ObjectRecon:
+        pts = observation.object_points(i)
         if len(pts) < self.min_points:
             raise ReconstructionFailed(f"{len(pts)} valid points in the mask (< {self.min_points})")
         pts = subsample(pts, self.max_points, seed=i)

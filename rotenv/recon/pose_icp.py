@@ -1,4 +1,4 @@
-"""Pose stage ``icp``: the second stage of the two-stage pipeline (DESIGN section 6).
+"""Pose stage ``icp``: the second stage of the two-stage pipeline.
 
 The paper's two-stage pipeline keeps SAM3D's canonical mesh and scale and replaces its layout branch with
 FoundationPose. :class:`IcpPoseStage` plays FoundationPose's role with geometry instead of a learned
@@ -68,7 +68,9 @@ from scipy import ndimage
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from rotenv.errors import InvalidConfigError, UnknownNameError, config_from_kwargs, import_open3d
+from rotenv import so3
+from rotenv.errors import InvalidConfigError, config_from_kwargs, import_open3d
+from rotenv.observation import Observation
 from rotenv.recon.base import ObjectRecon, ReconstructionFailed
 
 HYPOTHESIS_KINDS = ("icosahedral", "cube", "uniform", "stage1")
@@ -199,34 +201,6 @@ def hypothesis_rotations(config: IcpPoseConfig) -> np.ndarray:
     return np.concatenate([np.eye(3)[None], np.delete(G, ident, axis=0)])
 
 
-def _angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
-    c = (np.trace(Ra.T @ Rb) - 1.0) / 2.0
-    return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
-
-
-def _orthonormal(R: np.ndarray) -> np.ndarray:
-    u, _, vt = np.linalg.svd(R)
-    return u @ np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))]) @ vt
-
-
-def _skew(v: np.ndarray) -> np.ndarray:
-    out = np.zeros(v.shape + (3,))
-    out[..., 0, 1], out[..., 0, 2], out[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
-    out[..., 1, 0], out[..., 2, 0], out[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
-    return out
-
-
-def _exp_so3(w: np.ndarray) -> np.ndarray:
-    """Rodrigues, batched: (H, 3) rotation vectors -> (H, 3, 3)."""
-    th = np.linalg.norm(w, axis=-1)[:, None, None]
-    K = _skew(w)
-    small = th < 1e-9
-    ths = np.where(small, 1.0, th)
-    a = np.where(small, 1.0, np.sin(ths) / ths)
-    b = np.where(small, 0.5, (1.0 - np.cos(ths)) / ths**2)
-    return np.eye(3) + a * K + b * (K @ K)
-
-
 def _nearest_grid(points: np.ndarray, margin: float, cell: float) -> tuple:
     """Voxel grid over the box of ``points`` (n, 3) plus ``margin`` (metres): per voxel the index of a point
     in the nearest occupied voxel (Euclidean distance transform), so a nearest-point look-up is one array
@@ -258,7 +232,7 @@ def _point_normal_eq(QT: np.ndarray, rT: np.ndarray, w: np.ndarray) -> tuple[np.
     H = len(QT)
     A = np.zeros((H, 6, 6))
     A[:, :3, :3] = np.trace(QQ, axis1=1, axis2=2)[:, None, None] * np.eye(3) - QQ
-    S = _skew(QwT.sum(axis=2))
+    S = so3.skew(QwT.sum(axis=2))
     A[:, :3, 3:], A[:, 3:, :3], A[:, 3:, 3:] = S, -S, w.sum(axis=1)[:, None, None] * np.eye(3)
     b = np.empty((H, 6))
     b[:, 0], b[:, 1], b[:, 2] = QR[:, 1, 2] - QR[:, 2, 1], QR[:, 2, 0] - QR[:, 0, 2], QR[:, 0, 1] - QR[:, 1, 0]
@@ -478,7 +452,7 @@ class IcpPoseStage:
             A3, b3 = _point_normal_eq(qbT, qbT - Ps.T[None], wb)
             A = A + A2 + A3 + (_DAMPING * np.maximum(w.sum(axis=1), 1.0))[:, None, None] * np.eye(6)
             x = -np.linalg.solve(A, (b + b2 + b3)[..., None])[..., 0]
-            R = np.matmul(R, _exp_so3(x[:, :3]).transpose(0, 2, 1))   # q' = A q + v  =>  R' = R A^T
+            R = np.matmul(R, so3.exp(x[:, :3]).transpose(0, 2, 1))   # q' = A q + v  =>  R' = R A^T
             t = t - np.matmul(R, x[:, 3:, None])[..., 0]               #                 t' = t - R' v
         tau = cfg.coarse_score_radius * model.s
         inl = w * (d2 < tau * tau)
@@ -505,7 +479,7 @@ class IcpPoseStage:
             res = reg.registration_icp(src_pcd, tgt, radius, np.eye(4), self._estimation[method], crit)
         T = np.asarray(res.transformation)  # T @ segment ~ model, so the model moves by T^-1
         A, b = T[:3, :3], T[:3, 3]
-        return _orthonormal(A.T @ R), A.T @ (t - b)
+        return so3.project(A.T @ R), A.T @ (t - b)
 
     def _bidirectional(self, obs: np.ndarray, dense: np.ndarray, dense_tree: cKDTree, overhang: float,
                        model: _Model, R: np.ndarray, t: np.ndarray, radius: float,
@@ -552,11 +526,11 @@ class IcpPoseStage:
                     A, b = A + Ap[0], b + bp[0]
             A += _DAMPING * max(len(qf) + len(qb), 1) * np.eye(6)
             x = -np.linalg.solve(A, b)
-            R = R @ _exp_so3(x[None, :3])[0].T
+            R = R @ so3.exp(x[None, :3])[0].T
             t = t - R @ x[3:]
             if np.abs(x[:3]).max() < _CONVERGED and np.abs(x[3:]).max() < _CONVERGED * model.s:
                 break
-        return _orthonormal(R), t
+        return so3.project(R), t
 
     def score(self, model: _Model, cand: _Candidate, obs: np.ndarray, dense_tree: cKDTree) -> _Candidate:
         """Fill in ``cand``'s fitness, coverage, rmse and score (module docstring, step 6): fitness and rmse
@@ -620,14 +594,14 @@ class IcpPoseStage:
             tr = float(np.trace(R1.T @ Rs))
             if tr > best_tr + 1e-12:
                 best, best_tr = Rs, tr
-        return _orthonormal(best)
+        return so3.project(best)
 
     def _distinct(self, R: np.ndarray, t: np.ndarray, score: np.ndarray, k: int, s: float) -> list[int]:
         """Indices of the ``k`` best-scoring poses, skipping any within ``dedupe_deg`` and ``0.1 s`` of one
         already taken."""
         out: list[int] = []
         for h in np.argsort(-score, kind="stable"):
-            if all(_angle_deg(R[h], R[i]) > self.config.dedupe_deg or np.linalg.norm(t[h] - t[i]) > 0.1 * s
+            if all(so3.relative_angle_deg(R[h], R[i]) > self.config.dedupe_deg or np.linalg.norm(t[h] - t[i]) > 0.1 * s
                    for i in out):
                 out.append(int(h))
                 if len(out) == k:
@@ -635,11 +609,16 @@ class IcpPoseStage:
         return out
 
     # ------------------------------------------------------------------ API
-    def refine(self, recon: ObjectRecon, observed_points: np.ndarray, K: np.ndarray | None = None) -> ObjectRecon:
+    def refine(self, observation: Observation, i: int, stage1: ObjectRecon) -> ObjectRecon:
+        """The pose-stage interface: register ``stage1``'s mesh to object ``i``'s masked point-map segment in
+        ``observation`` (:meth:`register`). Only the point map is used (visibility comes from ray casting the
+        mesh, not from the image)."""
+        return self.register(stage1, observation.object_points(i))
+
+    def register(self, recon: ObjectRecon, observed_points: np.ndarray) -> ObjectRecon:
         """Re-estimate ``(R, t)`` of ``recon`` from the object's segment ``observed_points`` (M, 3) (camera
-        frame, metres); mesh and scale are kept. ``K`` is accepted for the pipeline's interface and unused
-        (visibility comes from ray casting the mesh, not from a projection). Raises
-        :class:`ReconstructionFailed` for a segment with fewer than ``min_points`` valid points.
+        frame, metres); mesh and scale are kept. Raises :class:`ReconstructionFailed` for a segment with
+        fewer than ``min_points`` valid points.
 
         open3d's ICP runs single-threaded meanwhile (its threaded reductions change the last bits from run
         to run; on these sizes one thread is no slower); the previous thread count is restored."""
@@ -664,7 +643,7 @@ class IcpPoseStage:
         R1 = np.asarray(recon.R, dtype=np.float64)
         if R1.shape != (3, 3) or not np.isfinite(R1).all():
             raise ReconstructionFailed("pose stage icp: stage-1 rotation is not a finite (3, 3) matrix")
-        R1 = _orthonormal(R1)
+        R1 = so3.project(R1)
         model = self._model(recon.canonical_mesh, s)
         rng = np.random.default_rng(cfg.seed)
         fine = obs_all if len(obs_all) <= cfg.n_fine_points else \
@@ -715,7 +694,7 @@ class IcpPoseStage:
             Rs, ts, sc = self._coarse(model, coarse, dense, ogrid, max(overhang, cfg.coarse_cell * s), Rs, ts,
                                       unocc, radius, cfg.iterations[0])
             R, t, coarse_score = np.concatenate([R, Rs]), np.concatenate([t, ts]), np.concatenate([coarse_score, sc])
-        kept = [_Candidate(_orthonormal(R[h]), t[h].copy(), coarse_score=float(coarse_score[h]))
+        kept = [_Candidate(so3.project(R[h]), t[h].copy(), coarse_score=float(coarse_score[h]))
                 for h in self._distinct(R, t, coarse_score, cfg.top_k, s)]
 
         # fine passes on the survivors
@@ -733,7 +712,7 @@ class IcpPoseStage:
                 new = self.score(model, _Candidate(Rj, tj, coarse_score=c.coarse_score), fine, dense_tree)
                 if new.score >= c.score:  # a pass that makes the fit worse (a degenerate flat view) is undone
                     c = new
-            c.prior_deg = _angle_deg(c.R, R1)
+            c.prior_deg = so3.relative_angle_deg(c.R, R1)
             kept[n] = c
         self.last_candidates = kept
         best_score = max(c.score for c in kept)
@@ -742,16 +721,5 @@ class IcpPoseStage:
         return ObjectRecon(recon.canonical_mesh, R_out, best.t, s)
 
 
-POSE_STAGES = {"icp": IcpPoseStage}
-
-
-def make_pose_stage(name: str, **kwargs) -> IcpPoseStage:
-    """The pose stage called ``name`` with its settings (``InvalidConfigError`` for bad ones); an unknown
-    name raises ``UnknownNameError`` listing the known ones."""
-    if name not in POSE_STAGES:
-        raise UnknownNameError("pose stage", name, POSE_STAGES)
-    return POSE_STAGES[name](**kwargs)
-
-
-__all__ = ["HYPOTHESIS_KINDS", "ICP_METHODS", "IcpPoseConfig", "IcpPoseStage", "POSE_STAGES", "SCORING_RULES",
-           "hypothesis_rotations", "make_pose_stage"]
+__all__ = ["HYPOTHESIS_KINDS", "ICP_METHODS", "IcpPoseConfig", "IcpPoseStage", "SCORING_RULES",
+           "hypothesis_rotations"]

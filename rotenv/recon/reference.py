@@ -1,13 +1,19 @@
-"""Ground-truth-based reconstructors that test the harness: ``oracle`` and ``prior_bias``."""
+"""Ground-truth-based reconstructors that test the harness: ``oracle`` and ``prior_bias``.
+
+Both declare ``uses_privileged = True``: they read the simulator's truth (and ``prior_bias`` the known camera
+motion) from :class:`~rotenv.observation.Privileged`, which no real model is given.
+"""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
+from rotenv import so3
 from rotenv.errors import InvalidConfigError
-from rotenv.recon.base import ObjectRecon, ReconInput
+from rotenv.observation import Observation, Privileged
+from rotenv.recon.base import ObjectRecon
 
 
 @dataclass(frozen=True)
@@ -15,9 +21,10 @@ class Oracle:
     """Ground-truth canonical mesh and pose from the simulator: zero drift by construction."""
 
     name: str = "oracle"
+    uses_privileged: ClassVar[bool] = True
 
-    def reconstruct(self, inp: ReconInput, i: int) -> ObjectRecon:
-        o = inp.truth[i]
+    def reconstruct(self, observation: Observation, i: int, privileged: Privileged) -> ObjectRecon:
+        o = privileged.truth[i]
         return ObjectRecon(o.canonical_mesh, o.R_cam_obj.copy(), o.t_cam_obj.copy(), float(o.scale_m))
 
 
@@ -30,12 +37,13 @@ class PriorBias:
 
     alpha: float = 0.5
     name: str = "prior_bias"
+    uses_privileged: ClassVar[bool] = True
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.alpha) and 0.0 <= self.alpha <= 1.0):
             raise InvalidConfigError(f"prior_bias alpha must be in [0, 1], got {self.alpha}")
 
-    def reconstruct(self, inp: ReconInput, i: int) -> ObjectRecon:
-        o = inp.truth[i]
-        bias = Rotation.from_rotvec(-self.alpha * Rotation.from_matrix(inp.R_cur_ref).as_rotvec()).as_matrix()
+    def reconstruct(self, observation: Observation, i: int, privileged: Privileged) -> ObjectRecon:
+        o = privileged.truth[i]
+        bias = so3.exp(-self.alpha * so3.log(privileged.R_cur_ref))
         return ObjectRecon(o.canonical_mesh, bias @ o.R_cam_obj, o.t_cam_obj.copy(), float(o.scale_m))

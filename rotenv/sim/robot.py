@@ -19,6 +19,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from rotenv import so3
 from rotenv.camera import R_MJ_CV
 
 #: Arm joint names in chain order (franka_description naming).
@@ -186,18 +187,6 @@ class IKResult:
     at_limit: bool
 
 
-def _rotation_error_world(R_target: np.ndarray, R_current: np.ndarray) -> np.ndarray:
-    """Rotation vector (3,) rad in world coordinates taking ``R_current`` onto ``R_target``."""
-    q_err = np.empty(4)
-    mujoco.mju_mat2Quat(q_err, np.ascontiguousarray(R_target @ R_current.T).reshape(9))
-    if q_err[0] < 0.0:  # shortest way round
-        q_err = -q_err
-    s = np.linalg.norm(q_err[1:])
-    if s < 1e-12:
-        return 2.0 * q_err[1:]
-    return (2.0 * np.arctan2(s, q_err[0]) / s) * q_err[1:]
-
-
 def _scratch_copy(model: mujoco.MjModel, data: mujoco.MjData) -> mujoco.MjData:
     scratch = mujoco.MjData(model)
     scratch.qpos[:] = data.qpos
@@ -258,7 +247,7 @@ def solve_camera_ik(
         mujoco.mj_kinematics(model, scratch)
         R_cur = scratch.site_xmat[idx.site_id].reshape(3, 3)
         return np.concatenate([p_target - scratch.site_xpos[idx.site_id],
-                               _rotation_error_world(R_target_mj, R_cur)])
+                               so3.rotation_vector_between(R_target_mj, R_cur)])
 
     mid, half = JOINT_LIMITS_RAD.mean(axis=1), 0.5 * np.diff(JOINT_LIMITS_RAD, axis=1)[:, 0]
     err = error_at(q)
