@@ -1,0 +1,296 @@
+"""The interfaces real models plug into: Observation vs Privileged, point-map sources, batched and closable
+reconstructors, pose stages on the observation, rotation protocols as one family."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from conftest import axis_action, make_env
+from rotenv.observation import Observation, PointMap, Privileged
+from rotenv.recon import ObjectRecon
+from rotenv.recon.geometric import Geometric
+from rotenv.recon.pose_icp import IcpPoseStage
+from rotenv.registry import DEPTH_SOURCES, POSE_STAGES, RECONSTRUCTORS, ROTATION_PROTOCOLS
+from rotenv.rotation import CameraReRender
+
+OBSERVATION_FIELDS = {"rgb", "instance", "K", "n_objects", "depth_m", "point_map"}
+
+
+@pytest.fixture
+def registered():
+    """Register test components under throw-away names; unregister them afterwards."""
+    added = []
+
+    def add(registry, name, factory, **meta):
+        registry.register(name, factory, source="tests", **meta)
+        added.append((registry, name))
+        return name
+
+    yield add
+    for registry, name in added:
+        registry.unregister(name)
+
+
+class _Spy:
+    """A real model's view of the world: it records what it was given and reconstructs like geometric."""
+
+    name = "spy"
+
+    def __init__(self) -> None:
+        self.seen: list[tuple] = []
+        self._geo = Geometric()
+
+    def reconstruct(self, observation, i, privileged=None):
+        self.seen.append((observation, privileged))
+        return self._geo.reconstruct(observation, i)
+
+
+class _Sneaky:
+    """Reads the truth without declaring it: must find nothing to read."""
+
+    name = "sneaky"
+
+    def reconstruct(self, observation, i, privileged=None):
+        return ObjectRecon(privileged.truth[i].canonical_mesh, np.eye(3), np.zeros(3), 1.0)
+
+
+class _DeclaredOracle:
+    uses_privileged = True
+    name = "declared"
+
+    def __init__(self) -> None:
+        self.seen: list[Privileged] = []
+
+    def reconstruct(self, observation, i, privileged):
+        self.seen.append(privileged)
+        o = privileged.truth[i]
+        return ObjectRecon(o.canonical_mesh, o.R_cam_obj, o.t_cam_obj, o.scale_m)
+
+
+def test_an_undeclared_model_sees_the_observation_only(registered):
+    spy = _Spy()
+    env = make_env(reconstructor=registered(RECONSTRUCTORS, "spy_test", lambda: spy), num_objects=4)
+    try:
+        obs, _ = env.reset(seed=2)
+        env.step(axis_action("roll", 10))
+    finally:
+        env.close()
+    assert spy.seen
+    for observation, privileged in spy.seen:
+        assert privileged is None
+        assert {f.name for f in dataclasses.fields(observation)} == OBSERVATION_FIELDS
+        for name in ("truth", "R_cur_ref", "t_cur_ref", "gravity_cam", "depth_gt_m", "env", "scene"):
+            assert not hasattr(observation, name)
+        assert isinstance(observation.point_map, PointMap) and observation.point_map.is_metric
+        # what reconstructors see as depth is the point map's, not the renderer's
+        np.testing.assert_array_equal(observation.depth_m, observation.point_map.depth_m)
+    # the last view the spy saw is the one the env returned
+    last = spy.seen[-1][0]
+    np.testing.assert_array_equal(last.rgb, env._last_rgb)
+
+
+def test_reading_the_truth_without_declaring_it_gets_nothing(registered):
+    env = make_env(reconstructor=registered(RECONSTRUCTORS, "sneaky_test", _Sneaky), num_objects=4)
+    try:
+        _, info = env.reset(seed=2)
+    finally:
+        env.close()
+    assert not info["valid"].any()
+    assert all("'NoneType' object has no attribute 'truth'" in e for e in info["errors"][:4])
+
+
+def test_a_declared_component_gets_the_views_truth_and_motion(registered):
+    comp = _DeclaredOracle()
+    env = make_env(reconstructor=registered(RECONSTRUCTORS, "declared_test", lambda: comp), num_objects=4)
+    try:
+        env.reset(seed=2)
+        _, _, _, _, info = env.step(axis_action("pitch", -10))
+        truth = env.last_truth
+    finally:
+        env.close()
+    p = comp.seen[-1]
+    assert p.truth is truth
+    a = axis_action("pitch", -10)
+    from rotenv.camera import R_rot_ref_from_action
+    np.testing.assert_allclose(p.R_cur_ref, R_rot_ref_from_action(a), atol=1e-9)
+    np.testing.assert_allclose(p.t_cur_ref, 0.0, atol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(p.gravity_cam), 1.0)
+    assert np.nanmax(info["icp_c_deg"]) < 1e-3  # it is an oracle
+
+
+class _Batched:
+    """oracle behind ``reconstruct_view``: one call per view; object 1 left out, object 2 an exception."""
+
+    uses_privileged = True
+    name = "batched"
+
+    def __init__(self) -> None:
+        self.calls: list[list[int]] = []
+        self.closed = 0
+
+    def reconstruct_view(self, observation, indices, privileged):
+        self.calls.append(list(indices))
+        out = {}
+        for i in indices:
+            o = privileged.truth[i]
+            out[i] = ObjectRecon(o.canonical_mesh, o.R_cam_obj, o.t_cam_obj, o.scale_m)
+        out.pop(1, None)
+        if 2 in out:
+            out[2] = RuntimeError("GPU out of memory")
+        return out
+
+    def reconstruct(self, observation, i, privileged):  # must not be used when reconstruct_view exists
+        raise AssertionError("per-object path used")
+
+    def close(self) -> None:
+        self.closed += 1
+
+
+def test_batched_reconstructor_is_called_once_per_view_and_closed(registered):
+    comp = _Batched()
+    env = make_env(reconstructor=registered(RECONSTRUCTORS, "batched_test", lambda: comp), num_objects=5)
+    ref = make_env(reconstructor="oracle", num_objects=5)
+    try:
+        _, info0 = env.reset(seed=4)
+        ref.reset(seed=4)
+        _, _, _, _, info = env.step(axis_action("yaw", 8))
+        _, _, _, _, info_ref = ref.step(axis_action("yaw", 8))
+    finally:
+        env.close()
+        ref.close()
+    assert len(comp.calls) == 2  # reset's reference view and one step
+    visible = [i for i in range(5) if "not visible" not in info0["errors"][i]]
+    assert comp.calls[0] == visible
+    assert "returned nothing" in info["errors"][1] and "GPU out of memory" in info["errors"][2]
+    assert not info["valid"][1] and not info["valid"][2]
+    rest = [i for i in range(5) if i not in (1, 2) and info_ref["valid"][i]]
+    assert rest and info["valid"][rest].all()
+    np.testing.assert_allclose(info["icp_c_deg"][rest], info_ref["icp_c_deg"][rest], atol=1e-9)
+    np.testing.assert_allclose(info["gar_R"][rest], info_ref["gar_R"][rest], atol=1e-9)
+    assert comp.closed == 1
+
+
+class _Closable:
+    def __init__(self, inner) -> None:
+        self.inner, self.closed = inner, 0
+
+    def close(self) -> None:
+        self.closed += 1
+
+
+class _ClosableDepth(_Closable):
+    """A monocular-style source: its own intrinsics (focal 10 % longer), relative (not metric) points."""
+
+    def __call__(self, observation, rng):
+        K = observation.K.copy()
+        K[0, 0] *= 1.1
+        K[1, 1] *= 1.1
+        pm = PointMap.from_depth(observation.depth_m, K, is_metric=False)
+        self.last = pm
+        return pm
+
+
+class _ClosablePose(_Closable):
+    def __init__(self) -> None:
+        super().__init__(IcpPoseStage())
+        self.calls = []
+
+    def refine(self, observation, i, stage1):
+        self.calls.append((observation, i, stage1))
+        return self.inner.refine(observation, i, stage1)
+
+
+def test_depth_source_and_pose_stage_get_the_observation_and_are_closed(registered):
+    depth, pose = _ClosableDepth(None), _ClosablePose()
+    env = make_env(depth=registered(DEPTH_SOURCES, "mono_test", lambda: depth),
+                   pose_stage=registered(POSE_STAGES, "pose_test", lambda: pose), num_objects=4, gar=False)
+    try:
+        obs, info = env.reset(seed=1)
+    finally:
+        env.close()
+    assert depth.closed == 1 and pose.closed == 1
+    # the point map is the source's own: its intrinsics, its validity
+    np.testing.assert_array_equal(obs["depth"], depth.last.depth_m)
+    assert pose.calls
+    for observation, i, stage1 in pose.calls:
+        assert observation.point_map is depth.last
+        assert isinstance(stage1, ObjectRecon)
+        np.testing.assert_array_equal(observation.object_points(i), depth.last.points_cam[
+            (observation.instance == i + 1) & depth.last.valid])
+        if info["valid"][i]:  # the icp stage's observation interface: registration on the object's segment
+            again = IcpPoseStage().register(stage1, observation.object_points(i))
+            np.testing.assert_allclose(info["layout_R"][i], again.R, atol=1e-9)
+            np.testing.assert_allclose(info["layout_t"][i], again.t, atol=1e-12)
+
+
+class _CountingProtocol(CameraReRender):
+    """The camera protocol, counting the protocol calls the env makes."""
+
+    name = "counting"
+
+    def __init__(self, render, control="camera"):
+        super().__init__(render, control)
+        self.calls: list[str] = []
+
+    def reset(self, scene, arm_qpos=None):
+        self.calls.append("reset")
+        return super().reset(scene, arm_qpos)
+
+    def apply(self, action):
+        self.calls.append("apply")
+        return super().apply(action)
+
+    def observe(self):
+        self.calls.append("observe")
+        return super().observe()
+
+
+def test_a_registered_rotation_protocol_drives_the_env_through_three_calls(registered):
+    name = registered(ROTATION_PROTOCOLS, "counting_test", _CountingProtocol)
+    env = make_env(rotation_mode=name, reconstructor="prior_bias", num_objects=4)
+    base = make_env(reconstructor="prior_bias", num_objects=4)
+    try:
+        env.reset(seed=5)
+        base.reset(seed=5)
+        out = [env.step(axis_action("roll", d))[4] for d in (10, -20)]
+        ref = [base.step(axis_action("roll", d))[4] for d in (10, -20)]
+        calls = env.protocol.calls
+    finally:
+        env.close()
+        base.close()
+    assert calls == ["reset", "observe", "apply", "observe", "apply", "observe"]
+    for a, b in zip(out, ref):
+        np.testing.assert_array_equal(a["icp_c_deg"], b["icp_c_deg"])
+
+
+@pytest.mark.parametrize("mode", ["camera", "homography", "robot"])
+def test_built_in_protocols_start_at_the_identity_and_report_the_rotation(mode):
+    env = make_env(rotation_mode=mode, reconstructor="oracle", gar=False, num_objects=4)
+    try:
+        env.reset(seed=0)
+        a = axis_action("yaw", 12)
+        m = env.protocol.apply(a)
+        frame, valid = env.protocol.observe()
+    finally:
+        env.close()
+    from rotenv import so3
+    from rotenv.camera import R_rot_ref_from_action
+
+    assert so3.relative_angle_deg(m.R_cur_ref, R_rot_ref_from_action(a)) < (0.05 if mode == "robot" else 1e-9)
+    assert frame.rgb.shape == (240, 320, 3) and frame.instance.shape == (240, 320)
+    assert (valid is None) == (mode != "homography")
+    assert set(m.info) == ({"robot_ok", "robot_warning", "camera_rotation_error_deg", "ik_converged",
+                            "at_joint_limit", "arm_settle_time_s"} if mode == "robot" else set())
+
+
+def test_observation_needs_its_point_map_for_object_points():
+    obs = Observation(rgb=np.zeros((4, 4, 3), np.uint8), instance=np.ones((4, 4), np.int32), K=np.eye(3),
+                      n_objects=1, depth_m=np.ones((4, 4), np.float32))
+    with pytest.raises(ValueError, match="no point map"):
+        obs.object_points(0)
+    pm = PointMap.from_depth(obs.depth_m, np.eye(3))
+    assert obs.with_point_map(pm).object_points(0).shape == (16, 3)
+    with pytest.raises(ValueError, match="bool valid mask"):
+        PointMap(np.zeros((4, 4, 3), np.float32), np.ones((4, 4)), np.eye(3))
