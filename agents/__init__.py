@@ -1,5 +1,6 @@
-"""The users of the env: scripted sweeps (and, later, adversarial search and trajectory replay).
+"""The users of the env: scripted sweeps (``sweep``), adversarial worst-angle search (``search``), replay of
+recorded Franka trajectories (``replay``) and the study's pipeline comparison (``study``).
 
 Installed as ``rotenv.agents``; they use only rotenv's public API (``gymnasium.make`` on the registered id,
-``rotenv.results``, ``rotenv.report``).
+``rotenv.results``, ``rotenv.report``), as any user's code would.
 """

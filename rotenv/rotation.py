@@ -135,27 +135,27 @@ class CameraReRender:
 
     def __init__(self, render: RenderConfig, control: str = "camera") -> None:
         self.render = render
-        self._mover = _CameraMover(control)
+        self.mover = _CameraMover(control)
         self.renderer: SceneRenderer | None = None
         self.intrinsics: Intrinsics | None = None
 
     @property
     def rotator(self) -> CameraRotator:
-        return self._mover.rotator
+        return self.mover.rotator
 
     def reset(self, scene: Scene, arm_qpos: np.ndarray | None = None) -> CameraMotion:
         self.close()
         self.renderer = SceneRenderer(scene.model, self.render, scene.geom_instance)
-        self._mover.reset(scene, arm_qpos)
+        self.mover.reset(scene, arm_qpos)
         self.intrinsics = _wrist_intrinsics(scene, self.render)
-        return self._mover.reference_motion()
+        return self.mover.reference_motion()
 
     def apply(self, action: np.ndarray) -> CameraMotion:
-        self._mover.move(action)
-        return self._mover.motion()
+        self.mover.move(action)
+        return self.mover.motion()
 
     def observe(self) -> tuple[Frame, None]:
-        sc = self._mover.scene
+        sc = self.mover.scene
         return self.renderer.render(sc.data, sc.camera_id), None
 
     def close(self) -> None:
@@ -181,29 +181,29 @@ class HomographyCrop:
         #: validated source / target intrinsics; the target is the observation's
         self.homography_config = config_from_kwargs(homography_kwargs, render.width, render.height)
         self.intrinsics = self.homography_config.target
-        self._mover = _CameraMover(control)
+        self.mover = _CameraMover(control)
         self.source = None
         self._target_renderer: SceneRenderer | None = None
         self._R_cur_ref = np.eye(3)
 
     @property
     def rotator(self) -> CameraRotator:
-        return self._mover.rotator
+        return self.mover.rotator
 
     def reset(self, scene: Scene, arm_qpos: np.ndarray | None = None) -> CameraMotion:
         from rotenv.homography import HomographySource
 
         self.close()
-        self._mover.reset(scene, arm_qpos)
+        self.mover.reset(scene, arm_qpos)
         self.source = HomographySource(scene.model, scene.geom_instance, self.homography_config,
                                        profile=self.render.profile)
         self.source.render_reference(scene.data, scene.camera_id)  # every view is a crop of this one render
         self._R_cur_ref = np.eye(3)
-        return self._mover.reference_motion()
+        return self.mover.reference_motion()
 
     def apply(self, action: np.ndarray) -> CameraMotion:
-        self._mover.move(action)  # the camera moves too: truth and gravity are the rotated camera's
-        m = self._mover.motion()
+        self.mover.move(action)  # the camera moves too: truth and gravity are the rotated camera's
+        m = self.mover.motion()
         self._R_cur_ref = m.R_cur_ref
         return m
 
@@ -214,7 +214,7 @@ class HomographyCrop:
         """A wrist-camera renderer at the target's image size, for true re-renders to compare the crops with
         (:mod:`rotenv.protocol_check`); made on first use, kept until the next reset."""
         if self._target_renderer is None:
-            sc = self._mover.scene
+            sc = self.mover.scene
             self._target_renderer = SceneRenderer(sc.model, self.render, sc.geom_instance)
         return self._target_renderer
 
@@ -229,10 +229,10 @@ class HomographyCrop:
 
 class RobotMotion:
     """``robot``: the arm moves the camera (damped-least-squares IK on the camera site, position servos,
-    physics). Every step starts from the reference arm state, so steps do not depend on their order. Options:
-    :class:`rotenv.robot_motion.RobotMotionConfig`. ``CameraMotion.info``: ``robot_ok``, ``robot_warning``,
-    ``camera_rotation_error_deg`` (achieved vs requested), ``ik_converged``, ``at_joint_limit``,
-    ``arm_settle_time_s``."""
+    physics), rendered as in ``camera`` mode. Every step starts from the reference arm state, so steps do not
+    depend on their order. Options: :class:`rotenv.robot_motion.RobotMotionConfig`. ``CameraMotion.info``:
+    ``robot_ok``, ``robot_warning``, ``camera_rotation_error_deg`` (achieved vs requested), ``ik_converged``,
+    ``at_joint_limit``, ``arm_settle_time_s``."""
 
     name = "robot"
 
@@ -240,47 +240,39 @@ class RobotMotion:
         from rotenv.robot_motion import RobotMotionConfig
 
         self.robot_config = RobotMotionConfig() if config is None else config
-        self.render = render or RenderConfig()
-        self._mover = _CameraMover(control)
-        self.renderer: SceneRenderer | None = None
+        self._camera = CameraReRender(render or RenderConfig(), control)
         self.driver = None
-        self.intrinsics: Intrinsics | None = None
 
-    @property
-    def rotator(self) -> CameraRotator:
-        return self._mover.rotator
+    rotator = property(lambda self: self._camera.rotator)
+    renderer = property(lambda self: self._camera.renderer)
+    intrinsics = property(lambda self: self._camera.intrinsics)
 
     def reset(self, scene: Scene, arm_qpos: np.ndarray | None = None) -> CameraMotion:
         from rotenv.robot_motion import ArmDriver
 
-        self.close()
-        self.renderer = SceneRenderer(scene.model, self.render, scene.geom_instance)
-        self._mover.reset(scene, arm_qpos)
-        self.intrinsics = _wrist_intrinsics(scene, self.render)
+        self._camera.reset(scene, arm_qpos)
         # Built at the reference arm pose: the driver puts the arm there and saves that state, which every
-        # step's driver.reset() returns to.
+        # step's driver.reset() returns to; that state is the episode's reference view.
         self.driver = ArmDriver(scene.model, scene.data, scene.arm_qpos if arm_qpos is None else arm_qpos,
                                 self.robot_config)
-        self._mover.mark_reference()  # the driver's reference state is the episode's reference view
-        return self._mover.reference_motion()
+        mover = self._camera.mover
+        mover.mark_reference()
+        return mover.reference_motion()
 
     def apply(self, action: np.ndarray) -> CameraMotion:
         self.driver.reset()
-        res = (self.driver.move_to_joints(action) if self._mover.control == "joints"
+        res = (self.driver.move_to_joints(action) if self._camera.mover.control == "joints"
                else self.driver.move_to_camera_rotation(rot_from_action(action)))
-        return self._mover.motion({"robot_ok": bool(res.ok), "robot_warning": res.warning,
-                                   "camera_rotation_error_deg": float(res.rotation_error_deg),
-                                   "ik_converged": bool(res.ik_converged), "at_joint_limit": bool(res.at_joint_limit),
-                                   "arm_settle_time_s": float(res.settle_time_s)})
+        return self._camera.mover.motion({
+            "robot_ok": bool(res.ok), "robot_warning": res.warning,
+            "camera_rotation_error_deg": float(res.rotation_error_deg), "ik_converged": bool(res.ik_converged),
+            "at_joint_limit": bool(res.at_joint_limit), "arm_settle_time_s": float(res.settle_time_s)})
 
     def observe(self) -> tuple[Frame, None]:
-        sc = self._mover.scene
-        return self.renderer.render(sc.data, sc.camera_id), None
+        return self._camera.observe()
 
     def close(self) -> None:
-        if self.renderer is not None:
-            self.renderer.close()
-            self.renderer = None
+        self._camera.close()
 
 
 __all__ = ["CONTROLS", "CameraMotion", "CameraReRender", "HomographyCrop", "RobotMotion", "RotationProtocol",
