@@ -73,6 +73,9 @@ class FrankaWristRotationEnv(gym.Env):
             raise UnknownNameError("gravity source", gravity, GRAVITY_SOURCES)
         if reward not in REWARDS:
             raise UnknownNameError("reward", reward, REWARDS)
+        if reward.startswith("gar_") and not gar:
+            raise InvalidConfigError(f"reward={reward!r} is a GAR metric, but gar=False computes none (the reward "
+                                     f"would always be 0); turn GAR on or use reward={reward[4:]!r}")
         if render_mode not in (None, "rgb_array"):
             raise UnknownNameError("render_mode", str(render_mode), ["rgb_array"])
         max_rot = np.asarray(max_rotation_deg, dtype=np.float64)

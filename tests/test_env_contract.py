@@ -186,6 +186,7 @@ def test_bad_actions_raise_clear_value_errors(action, fragment):
     ({"depth": "lidar"}, "sensor"),
     ({"rotation_mode": "teleport"}, "camera"),
     ({"reward": "happiness"}, "icp_c_deg"),
+    ({"reward": "gar_icp_c_deg", "gar": False}, "gar=False computes none"),
     ({"reconstructor": "prior_bias", "reconstructor_kwargs": {"beta": 1}}, "alpha"),
     ({"reconstructor": "prior_bias", "reconstructor_kwargs": {"alpha": 1.5}}, r"alpha must be in \[0, 1\], got 1.5"),
     ({"depth": "sensor", "depth_kwargs": {"baseline_m": -1}}, "baseline_m must be > 0, got -1"),
