@@ -39,7 +39,7 @@ $(PY):
 	python3 -m venv $(VENV)
 
 # torch==2.13.0 is pinned in the test extra: on this machine pip takes its CPU build from disk.
-$(STAMP): pyproject.toml | $(PY)
+$(STAMP): pyproject.toml _build_backend/rotenv_backend.py | $(PY)
 	$(PIP) install -q --upgrade pip setuptools wheel 2>&1 | grep -v "is ignored: it is neither" || true
 	$(PIP) install -q -e '.[test]' 2>&1 | grep -v "is ignored: it is neither" ; test $${PIPESTATUS[0]} -eq 0
 	touch $(STAMP)

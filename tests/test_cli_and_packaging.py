@@ -2,6 +2,7 @@
 import os
 import subprocess
 import sys
+import sysconfig
 import zipfile
 from pathlib import Path
 
@@ -73,6 +74,7 @@ def test_wheel_ships_robots_scenes_and_agents(tmp_path):
     r = subprocess.run([sys.executable, "-m", "pip", "wheel", str(REPO), "--no-deps", "--no-build-isolation",
                         "-q", "-w", str(wheel_dir)], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
+    assert "Warning" not in r.stdout + r.stderr, r.stderr[-3000:]  # setuptools' license / package-data warnings
     whl = next(wheel_dir.glob("rotenv-*.whl"))
     names = set(zipfile.ZipFile(whl).namelist())
     for f in ("rotenv/robots/panda/panda.xml", "rotenv/scenes/tabletop/scene.json",
@@ -86,11 +88,68 @@ def test_wheel_ships_robots_scenes_and_agents(tmp_path):
     code = ("import rotenv, rotenv.assets as a, rotenv.agents.sweep; "
             "from rotenv.sim.scene import load_scene_spec; s = load_scene_spec('tabletop'); "
             "print(rotenv.__file__); print(a.scenes_dir()); print(a.robots_dir())")
-    env = {**os.environ, "PYTHONPATH": str(site)}
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=tmp_path, timeout=120)
+    # -S: no .pth files, so an editable install of rotenv in this venv (whose finder comes first) stays out;
+    # the dependencies come from the venv's site-packages, after the wheel's folder.
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(site), sysconfig.get_paths()["purelib"]])}
+    (tmp_path / "rotenv").mkdir()  # a same-named folder in the working directory does not shadow the install
+    r = subprocess.run([sys.executable, "-S", "-c", code], capture_output=True, text=True, env=env, cwd=tmp_path,
+                       timeout=120)
     assert r.returncode == 0, r.stderr[-2000:]
     lines = r.stdout.split()
     assert all(str(site) in ln for ln in lines), lines
+
+
+def _editable_install_of_this_checkout() -> bool:
+    import json
+    from importlib import metadata
+
+    # the installed distribution (not a rotenv.egg-info that a build left in the checkout)
+    dists = list(metadata.distributions(name="rotenv", path=[sysconfig.get_paths()["purelib"]]))
+    if not dists:
+        return False
+    direct = json.loads(dists[0].read_text("direct_url.json") or "{}")
+    url = direct.get("url", "")
+    return bool(direct.get("dir_info", {}).get("editable")) and Path(url.removeprefix("file://")).resolve() == REPO
+
+
+@pytest.mark.skipif(not _editable_install_of_this_checkout(), reason="rotenv is not installed editable from here")
+def test_editable_install_wins_over_the_clone_seen_from_its_parent_folder(tmp_path):
+    """From the folder that holds the clone (a folder named rotenv without __init__.py), `import rotenv`
+    is the installed package, not an empty namespace package, and gym.make finds the env."""
+    (tmp_path / "rotenv").symlink_to(REPO, target_is_directory=True)
+    code = ("import rotenv, gymnasium as gym, rotenv.agents.sweep, rotenv.assets as a; gym.make(rotenv.ENV_ID); "
+            "print(rotenv.__file__); print(a.robots_dir()); print(*rotenv.__path__)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    init, robots, path = r.stdout.split()[-3:]
+    assert Path(init) == REPO / "rotenv" / "__init__.py"
+    assert Path(robots).resolve() == REPO / "robots"
+    assert Path(path) == REPO / "rotenv"  # the folder itself: modules added later import without a reinstall
+
+
+def test_editable_wheel_puts_its_finder_first_and_builds_quietly(tmp_path):
+    """The in-tree backend's editable wheel: its .pth moves setuptools' finder to the front of
+    sys.meta_path, the RECORD still matches every file, and the build prints no warnings."""
+    import base64
+    import csv
+    import hashlib
+
+    pytest.importorskip("setuptools")
+    code = "import sys; sys.path.insert(0, '_build_backend'); import rotenv_backend as b; b.build_editable(sys.argv[1])"
+    r = subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True, text=True, cwd=REPO,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "Warning" not in r.stderr, r.stderr[-3000:]
+    z = zipfile.ZipFile(next(tmp_path.glob("rotenv-*.whl")))
+    (pth,) = [n for n in z.namelist() if n.endswith(".pth")]
+    line = z.read(pth).decode()
+    assert line.count("\n") == 1 and "sys.meta_path.insert(0, " in line and ".install()" in line, line
+    record = next(n for n in z.namelist() if n.endswith(".dist-info/RECORD"))
+    for name, digest, size in csv.reader(z.read(record).decode().splitlines()):
+        if digest:
+            data = z.read(name)
+            want = "sha256=" + base64.urlsafe_b64encode(hashlib.sha256(data).digest()).rstrip(b"=").decode()
+            assert (digest, int(size)) == (want, len(data)), name
 
 
 def test_replay_search_and_report_from_the_cli(tmp_path, capsys):
