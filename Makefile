@@ -4,14 +4,13 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 PIP := $(VENV)/bin/pip
 STAMP := $(VENV)/.installed-stamp
-export MUJOCO_GL ?= egl
-export PYOPENGL_PLATFORM ?= egl
+# No MUJOCO_GL here: rotenv picks a headless backend itself where there is no display (EGL, then OSMesa).
 DEMO_OUT ?= runs/demo
 
 .PHONY: demo test install sysdeps bench study clean
 
-# open3d needs the Debian library libusb-1.0-0 to import; install it when we can (root + apt), otherwise
-# say exactly what is missing.
+# open3d needs the Debian library libusb-1.0-0 to import, and headless rendering EGL (or OSMesa); install
+# them when we can (root + apt), otherwise say exactly what is missing.
 sysdeps:
 	@if ! /sbin/ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then \
 	  if [ "$$(id -u)" = "0" ] && command -v apt-get >/dev/null; then \
@@ -29,8 +28,8 @@ sysdeps:
 	    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libegl1 libgl1 libgles2) >/dev/null || \
 	      { echo "[rotenv] ERROR: apt-get install libegl1 failed"; exit 1; }; \
 	  else \
-	    echo "[rotenv] ERROR: no EGL library found (MuJoCo renders headless with MUJOCO_GL=egl)."; \
-	    echo "         Install it as root: apt-get install libegl1 libgl1"; exit 1; \
+	    echo "[rotenv] ERROR: no EGL or OSMesa library found (rotenv renders headless with one of them)."; \
+	    echo "         Install one as root: apt-get install libegl1 libgl1 (or libosmesa6)"; exit 1; \
 	  fi; \
 	fi
 

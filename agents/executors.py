@@ -6,7 +6,7 @@ finished unit (a view of the episode) and returns nothing. The parent gets every
 
 * ``serial``: ``on_item`` is called as each view finishes (a kill loses at most the view in flight).
 * ``process``: ``concurrent.futures.ProcessPoolExecutor`` with the ``spawn`` start method; each worker is
-  a fresh interpreter (its own MuJoCo EGL context; ``MUJOCO_GL=egl`` unless the caller set another). A
+  a fresh interpreter (its own MuJoCo GL context, on the parent's backend: ``rotenv.gl_backend``). A
   worker sends one progress tick per finished view through a queue; an episode's items reach ``on_item``
   when the whole episode is done (a kill loses the episodes in flight, never part of one).
 * Parallel workers cap their thread pools (llvmpipe, OpenMP, BLAS) at their share of the cores, see
@@ -15,8 +15,9 @@ finished unit (a view of the episode) and returns nothing. The parent gets every
   ``num_cpus=workers`` unless an ``address`` is given (or Ray is already initialised). Progress ticks per
   finished episode. Needs the optional extra: ``pip install 'rotenv[ray]'``.
 
-Nothing here imports MuJoCo: a spawned worker sets its GL variables before the work function's module
-(and MuJoCo with it) is imported.
+Nothing here imports MuJoCo: a spawned worker gets its GL variables (``MUJOCO_GL``, ``PYOPENGL_PLATFORM``:
+the backend this process uses, headless by itself without a display) in the environment it starts with,
+before the work function's module (and MuJoCo with it) is imported.
 """
 from __future__ import annotations
 
@@ -26,11 +27,10 @@ import queue as queue_mod
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from rotenv import gl_backend
 from rotenv.errors import InvalidConfigError
 
 EXECUTORS = ("serial", "process", "ray")
-#: set in every worker before any work is done (``setdefault``: a caller's own choice wins)
-WORKER_ENV = {"MUJOCO_GL": "egl", "PYOPENGL_PLATFORM": "egl"}
 #: thread pools a worker would otherwise size to the whole machine: Mesa llvmpipe's rasteriser threads,
 #: OpenMP (torch, open3d) and the BLAS libraries. N workers each sized to all cores oversubscribe the
 #: machine N times; on 2 cores that made 2 workers slower than 1 (benchmarks/bench_sweep.py).
@@ -48,16 +48,16 @@ def available_cores() -> int:
 
 
 def worker_env(workers: int) -> dict[str, str]:
-    """Environment for each of ``workers`` parallel workers: the GL platform, and every thread pool capped
-    at this machine's cores divided among the workers (at least 1). A variable the caller has set wins."""
+    """Environment for each of ``workers`` parallel workers: this process's GL backend
+    (:func:`rotenv.gl_backend.gl_environ`), and every thread pool capped at this machine's cores divided
+    among the workers (at least 1). A variable the caller has set wins."""
     threads = str(max(1, available_cores() // max(1, int(workers))))
-    wanted = {**WORKER_ENV, **{k: threads for k in THREAD_VARS}}
+    wanted = {**gl_backend.gl_environ(), **{k: threads for k in THREAD_VARS}}
     return {k: os.environ.get(k, v) for k, v in wanted.items()}
 
 
 def _set_worker_env() -> None:
-    for k, v in WORKER_ENV.items():
-        os.environ.setdefault(k, v)
+    gl_backend.configure()  # a worker on another machine (Ray cluster) picks its own headless backend
     _cap_open3d_threads()
 
 
@@ -96,6 +96,7 @@ def _init_process_worker(ticks, env: dict) -> None:
     global _TICKS
     for k, v in env.items():
         os.environ.setdefault(k, v)
+    gl_backend.configure()
     _cap_open3d_threads()
     _TICKS = ticks
 

@@ -1,7 +1,10 @@
 import os
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+from rotenv import gl_backend
+
+# The suite renders headless whatever the caller's MUJOCO_GL (glfw, unset, a stray PYOPENGL_PLATFORM):
+# set before anything imports MuJoCo, and inherited by the subprocesses the tests start.
+os.environ.update(gl_backend.headless_environ())
 
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
-from mujoco import gl_context
 
+from rotenv import gl_backend
 from rotenv.errors import InvalidConfigError
 
 PROFILES = ("fast", "quality")
@@ -83,10 +83,13 @@ class SceneRenderer:
         self.config = config
         self._model = model
         w, h = config.width, config.height
-        self._gl = gl_context.GLContext(w, h) if gl_context.GLContext is not None else None
-        if self._gl is not None:
-            self._gl.make_current()
-        self._con = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150.value)
+        self._con, self._gl = None, None
+        # the backend in effect (rotenv.gl_backend: headless by itself without a display), made current
+        self._gl = gl_backend.create_gl_context(w, h)
+        try:
+            self._con = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150.value)
+        except mujoco.FatalError as e:  # e.g. "an OpenGL platform library has not been loaded"
+            raise gl_backend.GLBackendError(gl_backend.describe_failure(e)) from e
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, self._con)
         self._con.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
         self._scene = mujoco.MjvScene(model, maxgeom=10000)
