@@ -31,7 +31,7 @@ from rotenv import assets
 from rotenv.camera import AXES, rot_from_action
 from rotenv.errors import InvalidConfigError
 from rotenv.report import layout_table, save_figure
-from rotenv.results import Journal, RecordWriter, rows_from_info, write_json
+from rotenv.results import Journal, RecordWriter, check_output_dir, rows_from_info, write_json
 from rotenv.trajectory import Trajectory, load_trajectory, subsample
 
 SAMPLE_RELPATH = ("panda", "trajectories", "wrist_rotation_sweep.csv")
@@ -139,7 +139,7 @@ def run_replay(path: str | Path | None = None, out_dir: str | Path | None = None
     file = sample_trajectory_path() if path is None else Path(path)
     full = load_trajectory(file, episode=episode)
     traj = _select_frames(full, every_n, max_frames)
-    out = Path(out_dir) if out_dir is not None else None
+    out = check_output_dir(out_dir) if out_dir is not None else None
     cfg = json.loads(json.dumps({"trajectory": str(file.resolve()), "source": full.source, "episode": episode,
                                  "env_kwargs": env_kwargs, "seed": seed, "every_n": every_n,
                                  "max_frames": max_frames}, default=str))

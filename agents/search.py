@@ -4,9 +4,12 @@ maximises a failure metric for one scene (episode seed) and one pipeline.
 Method (``run_search``), for an evaluation budget ``B``:
 
 1. **Warm start**: ``round(warm_start_fraction * B)`` points: the 8 corners of the action box first
-   (``warm_start_corners``, when the warm start has room for them: the largest rotations, where a failure
-   that grows with the angle peaks), then a scrambled Sobol sequence (``scipy.stats.qmc.Sobol``, seeded)
-   over the box; or a regular grid (``warm_start="grid"``, which holds the corners already).
+   (``warm_start_corners``: the largest rotations, where a failure that grows with the angle peaks), then a
+   scrambled Sobol sequence (``scipy.stats.qmc.Sobol``, seeded) over the box; or a regular grid
+   (``warm_start="grid"``, which holds the corners when it has 2 or more angles on every axis). A Sobol
+   warm start with the corners that would get fewer than 8 points is raised to the 8 corners when the budget
+   has room (``B >= 9``); below that the corners are not used. Either case, and a grid without the corners,
+   is said in ``worst.json`` (``warm_start.note``); when the corners are not used, with a warning too.
 2. **CMA-ES refinement** (``cma.CMAEvolutionStrategy``, seeded, maximising) for the rest of the budget,
    started from the best warm-start point, in coordinates normalised to ``[-1, 1]`` per axis, with the box
    as ``bounds``. The boundary handler is ``cma.BoundPenalty``: a candidate is clipped into the box, the
@@ -35,8 +38,12 @@ scenes 0-2): the search without corners matched the same-budget grid in 17 of 24
 of 24 at 120, and random search in 23 and 24 of 24; with the corners, in all of them.
 
 Every env evaluation is recorded once (an exact repeat of an evaluated rotation is served from a cache and
-costs no budget). The search's worst is the maximum over the warm start and CMA-ES only; the baselines and
-the landscape are reported beside it (``worst_any_method`` says whether any of them found worse).
+costs no budget). The search's worst is the maximum over the warm start and CMA-ES only (``value``, what the
+baselines are compared with); the worst of every evaluation, baselines and landscape included, is
+``worst_any_method`` (with the method that found it), and ``rotenv search`` prints both. The budget counts
+the search's evaluations only: ``worst.json`` gives ``search_evaluations`` (= the budget),
+``baseline_evaluations`` (random, grid: the same budget each), ``landscape_evaluations`` (the slices,
+outside every budget) and ``env_steps`` (distinct rotations rendered).
 
 Value of an evaluation (``evaluate``): metric ``"reward"`` is the env's reward (by default the mean
 ``icp_c_deg`` over valid objects, 0 when none is valid). A per-object info term (``icp_c_deg``,
@@ -73,7 +80,7 @@ from tqdm.auto import tqdm
 
 import rotenv
 from rotenv.errors import InvalidActionError, InvalidConfigError, UnknownNameError
-from rotenv.results import METRIC_COLUMNS, write_json
+from rotenv.results import METRIC_COLUMNS, check_output_dir, write_json
 
 AXES = ("roll", "pitch", "yaw")
 #: metric names ``SearchConfig.metric`` accepts: the env reward, then every per-object and scene info term
@@ -82,6 +89,7 @@ METHODS = ("warm_start", "cma", "random", "grid", "landscape")
 SEARCH_METHODS = ("warm_start", "cma")
 WARM_STARTS = ("sobol", "grid")
 CMA_BOUNDARIES = ("penalty", "transform")
+N_CORNERS = 8  # corners of the (roll, pitch, yaw) action box
 
 
 @dataclass(frozen=True)
@@ -93,7 +101,7 @@ class SearchConfig:
     episode_seed: int = 0                 # the scene: env.reset(seed=episode_seed)
     env_kwargs: dict = field(default_factory=dict)  # pipeline and scene (rotenv env kwargs), as for the sweep
     warm_start: str = "sobol"             # "sobol" | "grid"
-    warm_start_corners: bool = True       # the box's 8 corners open a Sobol warm start (if it has >= 8 points)
+    warm_start_corners: bool = True       # the box's 8 corners open a Sobol warm start (raised to 8 points if needed)
     cma_sigma0_frac: float = 0.3          # CMA-ES initial step size, as a fraction of each axis's range
     cma_popsize: int | None = None        # None: cma's default (7 in 3-D)
     cma_boundary: str = "penalty"         # "penalty" (clip + penalty; bounds reachable) | "transform"
@@ -108,6 +116,10 @@ class SearchConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.budget, (int, np.integer)) or isinstance(self.budget, bool) or self.budget < 2:
             raise InvalidConfigError(f"budget must be an integer >= 2 (env evaluations), got {self.budget!r}")
+        for name in ("seed", "episode_seed"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+                raise InvalidConfigError(f"{name} must be an integer >= 0, got {v!r}")
         if not (0.0 < float(self.warm_start_fraction) <= 1.0):
             raise InvalidConfigError(f"warm_start_fraction must be in (0, 1], got {self.warm_start_fraction}")
         if self.metric not in METRICS:
@@ -144,10 +156,53 @@ class SearchConfig:
                                      f"got {self.env_kwargs['control']!r}")
 
     @property
-    def n_warm(self) -> int:
-        """Warm-start evaluations: at least 1, leaving at least 1 for CMA-ES unless the fraction is 1."""
+    def n_warm_requested(self) -> int:
+        """``warm_start_fraction * budget``, rounded: at least 1, leaving at least 1 for CMA-ES unless the
+        fraction is 1."""
         n = int(round(self.warm_start_fraction * self.budget))
         return self.budget if self.warm_start_fraction >= 1.0 else min(max(n, 1), self.budget - 1)
+
+    @property
+    def _warm_room(self) -> int:
+        """The most warm-start points the budget allows (all of it with fraction 1, else all but one)."""
+        return self.budget if self.warm_start_fraction >= 1.0 else self.budget - 1
+
+    @property
+    def n_warm(self) -> int:
+        """Warm-start evaluations: :attr:`n_warm_requested`, raised to 8 when a Sobol warm start with the
+        corners asks for fewer and the budget has room for them (the corners are kept, CMA-ES gets the rest)."""
+        n = self.n_warm_requested
+        if self.warm_start == "sobol" and self.warm_start_corners and n < N_CORNERS <= self._warm_room:
+            return N_CORNERS
+        return n
+
+    def warm_start_note(self, lo: np.ndarray | None = None, hi: np.ndarray | None = None) -> str | None:
+        """Why the warm start differs from what the settings ask for (None when it does not): the corners
+        raised it to 8 points, or there is no room for them (``lo``/``hi``: the action bounds, rad, which a
+        grid warm start's shape depends on)."""
+        if not self.warm_start_corners:
+            return None
+        req = self.n_warm_requested
+        if self.warm_start == "sobol":
+            if req >= N_CORNERS:
+                return None
+            if N_CORNERS <= self._warm_room:
+                return (f"warm_start_fraction {self.warm_start_fraction:g} of budget {self.budget} gives {req} "
+                        f"warm-start point(s), fewer than the {N_CORNERS} corners of the action box: the warm start "
+                        f"is raised to the {N_CORNERS} corners (no Sobol point), CMA-ES gets the other "
+                        f"{self.budget - N_CORNERS}")
+            cma = " (CMA-ES needs one)" if self.warm_start_fraction < 1.0 else ""
+            need = N_CORNERS + (1 if self.warm_start_fraction < 1.0 else 0)
+            return (f"budget {self.budget} has room for at most {self._warm_room} warm-start point(s){cma}, fewer "
+                    f"than the {N_CORNERS} corners of the action box: the corners are not used and the warm start "
+                    f"is {req} Sobol point(s) (a budget >= {need} holds them)")
+        if lo is not None and hi is not None:
+            shape = grid_shape(self.n_warm, lo, hi)
+            if min(shape) < 2:
+                return (f"the grid warm start ({'x'.join(map(str, shape))} = {int(np.prod(shape))} points for "
+                        f"{self.n_warm} evaluations) has a single angle on some axis, so it holds none of the "
+                        f"{N_CORNERS} corners of the action box; warm_start='sobol' opens with them")
+        return None
 
 
 @dataclass
@@ -163,6 +218,11 @@ class SearchResult:
     trace: pd.DataFrame                   # one row per env evaluation
     summary: dict                         # what worst.json holds
     paths: dict = field(default_factory=dict)
+    worst_any: dict | None = None         # the worst of every evaluation (search, baselines, landscape), its method
+
+    @property
+    def worst_any_value(self) -> float:
+        return self.worst_any["value"] if self.worst_any else self.value
 
     @property
     def worst_rad(self) -> np.ndarray:
@@ -500,6 +560,8 @@ def plot_landscape(slices: list[dict], trace: pd.DataFrame, worst_deg: np.ndarra
 def run_search(cfg: SearchConfig, out_dir: str | Path | None = None, progress: bool = True) -> SearchResult:
     """Warm start + CMA-ES for the rotation maximising ``cfg.metric``, with same-budget baselines; writes
     ``worst.json``, ``trace.parquet``/``trace.csv`` and ``landscape.png`` into ``out_dir`` when given."""
+    if out_dir is not None:
+        check_output_dir(out_dir)  # before the search runs: its results must have somewhere to go
     n_land = 3 * cfg.landscape_grid ** 2 if out_dir is not None else 0
     total = cfg.budget * (1 + int(cfg.random_baseline) + int(cfg.grid_baseline)) + n_land
     env = gym.make(rotenv.ENV_ID, **cfg.env_kwargs)
@@ -508,6 +570,9 @@ def run_search(cfg: SearchConfig, out_dir: str | Path | None = None, progress: b
     try:
         env.reset(seed=int(cfg.episode_seed))
         lo, hi = _bounds(env)
+        note = cfg.warm_start_note(lo, hi)
+        if note and (cfg.warm_start == "grid" or cfg.n_warm < N_CORNERS):  # the corners are not used
+            warnings.warn(note, stacklevel=2)
         rec = _Recorder(env, cfg, bar)
         # 1. warm start
         bar.set_description("search: warm start")
@@ -543,6 +608,9 @@ def run_search(cfg: SearchConfig, out_dir: str | Path | None = None, progress: b
 
     rand, grid = _best(df, ["random"]), _best(df, ["grid"])
     any_best = _best(df, list(METHODS))
+    land = _best(df, ["landscape"])
+    n_eval = {m: int((df["method"] == m).sum()) for m in METHODS}
+    sources = df.loc[df["method"] == "warm_start", "source"].value_counts()
     kw = cfg.env_kwargs
     summary = {
         "metric": cfg.metric,
@@ -553,7 +621,15 @@ def run_search(cfg: SearchConfig, out_dir: str | Path | None = None, progress: b
         "grid_best": grid, "grid_best_value": grid["value"] if grid else None,
         "grid_shape": list(grid_shape(cfg.budget, lo, hi)) if cfg.grid_baseline else None,
         "worst_any_method": any_best,
-        "budget": cfg.budget, "evaluations": {m: int((df["method"] == m).sum()) for m in METHODS},
+        "landscape_best": land,
+        "budget": cfg.budget, "evaluations": n_eval,
+        "search_evaluations": n_eval["warm_start"] + n_eval["cma"],
+        "baseline_evaluations": {"random": n_eval["random"], "grid": n_eval["grid"]},
+        "landscape_evaluations": n_eval["landscape"],
+        "env_steps": len(rec.cache),
+        "warm_start": {"kind": cfg.warm_start, "points_requested": cfg.n_warm_requested, "points": cfg.n_warm,
+                       "corners": int(sources.get("corner", 0)), "sobol": int(sources.get("sobol", 0)),
+                       "grid": int(sources.get("grid", 0)), "note": note},
         "cache_hits": rec.cache_hits, "cma": cma_info,
         "bounds_deg": {"low": np.degrees(lo).tolist(), "high": np.degrees(hi).tolist()},
         "scene": kw.get("scene", "tabletop"), "episode_seed": cfg.episode_seed, "seed": cfg.seed,
@@ -566,7 +642,8 @@ def run_search(cfg: SearchConfig, out_dir: str | Path | None = None, progress: b
                        random_best_deg=np.array([rand[c] for c in ("roll_deg", "pitch_deg", "yaw_deg")]) if rand else None,
                        random_best_value=rand["value"] if rand else None,
                        grid_best_deg=np.array([grid[c] for c in ("roll_deg", "pitch_deg", "yaw_deg")]) if grid else None,
-                       grid_best_value=grid["value"] if grid else None, trace=df, summary=summary)
+                       grid_best_value=grid["value"] if grid else None, trace=df, summary=summary,
+                       worst_any=any_best)
     if out_dir is not None:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
@@ -579,7 +656,43 @@ def run_search(cfg: SearchConfig, out_dir: str | Path | None = None, progress: b
         title = (f"worst {cfg.metric} = {worst['value']:.3g} at (roll, pitch, yaw) = ({worst['roll_deg']:+.1f}, "
                  f"{worst['pitch_deg']:+.1f}, {worst['yaw_deg']:+.1f}) deg; random best "
                  f"{rand['value'] if rand else float('nan'):.3g}" + (f", grid best {grid['value']:.3g}" if grid else "")
-                 + f"\n{pipe or 'default pipeline'}; episode seed {cfg.episode_seed}, budget {cfg.budget}")
+                 + (f"; worst of any evaluation {any_best['value']:.3g} ({any_best['method']})"
+                    if any_best["value"] > worst["value"] else "")
+                 + f"\n{pipe or 'default pipeline'}; episode seed {cfg.episode_seed}, budget {cfg.budget} "
+                 f"(+ {n_eval['landscape']} landscape evaluations)")
         plot_landscape(slices, df, res.worst_deg, np.degrees(lo), np.degrees(hi), cfg.metric, paths["landscape"], title)
         res.paths = paths
     return res
+
+
+def _rpy(d: dict) -> str:
+    return f"roll {d['roll_deg']:+.2f}, pitch {d['pitch_deg']:+.2f}, yaw {d['yaw_deg']:+.2f} deg"
+
+
+def format_result(res: SearchResult, out: str | Path) -> str:
+    """What ``rotenv search`` prints: the worst of every evaluation first (and the method that found it, as
+    trace.parquet's ``method`` names it), then the search's own worst, the baselines, the landscape, and how
+    the evaluations split."""
+    s = res.summary
+    ev, ws = s["evaluations"], s["warm_start"]
+    lines = [f"\nrotenv search ({s['metric']}, budget {s['budget']}) wrote {out}/ worst.json, trace.parquet, "
+             "landscape.png"]
+    anyw = s["worst_any_method"]
+    lines.append(f"  worst of any evaluation: {anyw['value']:.3f} at {_rpy(anyw)}, found by {anyw['method']}")
+    lines.append(f"  search (warm start + CMA-ES, {s['search_evaluations']} evaluations = the budget): "
+                 f"{s['value']:.3f} at {_rpy(s)}, found by {s['found_by']}")
+    if s["random_best"] is not None:
+        lines.append(f"  random search (same budget, {ev['random']} evaluations) best: {s['random_best_value']:.3f}")
+    if s["grid_best"] is not None:
+        lines.append(f"  grid ({'x'.join(map(str, s['grid_shape']))}, {ev['grid']} evaluations) best: "
+                     f"{s['grid_best_value']:.3f}")
+    if s["landscape_evaluations"]:
+        lines.append(f"  landscape slices ({s['landscape_evaluations']} evaluations, not in the budget) best: "
+                     f"{s['landscape_best']['value']:.3f}")
+    lines.append(f"  warm start: {ws['points']} point{'s' if ws['points'] != 1 else ''} ({ws['corners']} corners, "
+                 f"{ws['sobol']} Sobol, "
+                 f"{ws['grid']} grid); {ev['cma']} CMA-ES evaluations; {s['env_steps']} distinct views rendered "
+                 f"in all")
+    if ws["note"]:
+        lines.append(f"  note: {ws['note']}")
+    return "\n".join(lines)

@@ -17,7 +17,7 @@ from rotenv.agents.sweep import SweepConfig, run_sweep
 from rotenv.camera import AXES
 from rotenv.errors import InvalidConfigError
 from rotenv.report import write_study_report
-from rotenv.results import load_records
+from rotenv.results import check_output_dir, load_records
 
 RECONSTRUCTORS = (("geometric", {}), ("prior_bias", {"alpha": 0.5}))
 POSE_STAGES = (None, "icp")
@@ -42,7 +42,7 @@ class StudyConfig:
         short = [f"{ax} (+-{b:g})" for ax, b in bounds.items() if self.step_deg > b]
         if short:
             warnings.warn(f"study step_deg {self.step_deg:g} is larger than the bound of {', '.join(short)}: "
-                          "those axes get the reference view only", stacklevel=2)
+                          "those axes get the reference view only", stacklevel=3)
 
     def pipelines(self) -> list[tuple[str, dict]]:
         """(folder name, env kwargs) of each pipeline."""
@@ -63,7 +63,9 @@ def run_study(cfg: StudyConfig, out_dir: str | Path, progress: bool = True) -> d
     """Run (or resume) every pipeline's sweep under ``out_dir/<pipeline>/`` and write the pooled report."""
     import pandas as pd
 
-    out = Path(out_dir)
+    out = check_output_dir(out_dir)
+    for name, _ in cfg.pipelines():
+        check_output_dir(out / name)
     out.mkdir(parents=True, exist_ok=True)
     frames = []
     plan = cfg.pipelines()

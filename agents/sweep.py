@@ -36,7 +36,7 @@ from tqdm.auto import tqdm
 from rotenv.agents.executors import EXECUTORS, import_ray, run_tasks
 from rotenv.camera import AXES
 from rotenv.errors import InvalidConfigError
-from rotenv.results import Journal, RecordWriter, load_records, rows_from_info, write_json
+from rotenv.results import Journal, RecordWriter, check_output_dir, load_records, rows_from_info, write_json
 
 KEY_COLUMNS = ("scene", "episode", "axis", "view")
 #: columns that differ run to run (wall-clock); leave them out when comparing runs
@@ -161,6 +161,8 @@ class SweepConfig:
             raise InvalidConfigError(f"max_rotation_deg must be 3 values in (0, 90] for {AXES}, got {list(mr)}")
         put("max_rotation_deg", mr)
         put("seed", _int(self.seed, "seed"))
+        if self.seed < 0:
+            raise InvalidConfigError(f"seed must be >= 0 (a scene seed), got {self.seed}")
         if self.episodes is not None:
             put("episodes", _int(self.episodes, "episodes"))
             if self.episodes < 1:
@@ -171,6 +173,8 @@ class SweepConfig:
                 raise InvalidConfigError("seeds is empty; give at least one seed (or leave it out and use episodes)")
             if len(set(seeds)) != len(seeds):
                 raise InvalidConfigError(f"seeds {list(seeds)} has duplicates")
+            if min(seeds) < 0:
+                raise InvalidConfigError(f"seeds {list(seeds)}: scene seeds must be >= 0")
             if self.episodes is not None and self.episodes != len(seeds):
                 raise InvalidConfigError(f"episodes={self.episodes} but {len(seeds)} seeds {list(seeds)}; give one "
                                          "of them (episodes = len(seeds))")
@@ -538,7 +542,7 @@ def run_sweep(cfg: SweepConfig, out_dir: str | Path, progress: bool = True, *, m
     ``max_views``: run at most this many of the views still to do (in plan order), then write the results
     so far; a later call resumes. The run uses ``cfg.workers`` / ``cfg.executor`` / ``cfg.ray_address``.
     """
-    out = Path(out_dir)
+    out = check_output_dir(out_dir)
     cfg_path = out / "config.json"
     _check_same_sweep(cfg, out, cfg_path)
     executor = cfg.resolved_executor

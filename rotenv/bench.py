@@ -23,6 +23,7 @@ import mujoco
 import numpy as np
 
 import rotenv
+from rotenv.errors import InvalidConfigError
 
 VIEW_SETS = ("sweep", "all-visible")
 
@@ -74,6 +75,8 @@ def _measure(env, plain: mujoco.Renderer, actions: np.ndarray) -> dict:
 def run_step_benchmark(steps: int = 20, num_objects: int = 5, width: int = 640, height: int = 480,
                        seed: int = 0, verbose: bool = True) -> dict:
     """Median timings per view set (see the module docstring); returns ``{view_set: {metric: value}}``."""
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
+        raise InvalidConfigError(f"steps must be an integer >= 1 (env steps timed per view set), got {steps!r}")
     env = gym.make(rotenv.ENV_ID, num_objects=num_objects, width=width, height=height,
                    reconstructor="geometric", gar=True, record_timings=True).unwrapped
     env.reset(seed=seed)

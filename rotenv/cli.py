@@ -3,7 +3,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import sys
+import warnings
 from pathlib import Path
 
 
@@ -17,6 +20,64 @@ def _json_dict(text: str) -> dict:
     return v
 
 
+def _int_at_least(lo: int, what: str = "an integer"):
+    """An argparse type: an integer >= ``lo``; anything else is refused with what was given."""
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what} >= {lo}, got {text!r}") from None
+        if v < lo:
+            raise argparse.ArgumentTypeError(f"expected {what} >= {lo}, got {v}")
+        return v
+    return parse
+
+
+_positive_int = _int_at_least(1)
+_seed = _int_at_least(0, "a seed (an integer)")
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
+    return v
+
+
+def _fraction(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a fraction in (0, 1], got {text!r}") from None
+    if not (0.0 < v <= 1.0):
+        raise argparse.ArgumentTypeError(f"expected a fraction in (0, 1], got {text!r}")
+    return v
+
+
+def _grid_points(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        v = None
+    if v is None or not (v == 0 or v >= 2):
+        raise argparse.ArgumentTypeError(f"expected 0 (no landscape) or an integer >= 2 (points per axis), "
+                                         f"got {text!r}")
+    return v
+
+
+def _seed_list(text: str) -> tuple[int, ...]:
+    """Comma-separated scene seeds (integers >= 0), e.g. ``0,1,5``."""
+    items = [x.strip() for x in text.split(",")]
+    bad = [repr(x) if x else "an empty entry" for x in items if not x.lstrip("+").isdigit()]
+    if bad:
+        raise argparse.ArgumentTypeError(f"expected comma-separated seeds (integers >= 0) like 0,1,5, got {text!r} "
+                                         f"({', '.join(dict.fromkeys(bad))} is not one)")
+    return tuple(int(x) for x in items)
+
+
 def _axes(text: str) -> tuple[str, ...]:
     from rotenv.camera import AXES
 
@@ -25,6 +86,14 @@ def _axes(text: str) -> tuple[str, ...]:
     if bad or not axes:
         raise argparse.ArgumentTypeError(f"--axes {text!r}: each must be one of {','.join(AXES)}")
     return axes
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse's parser, with an error as one line (``rotenv <command>: error: ...``, exit code 2) that
+    points at ``--help`` instead of printing the whole usage block."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
 
 
 class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
@@ -44,7 +113,8 @@ class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
 def _add_pipeline_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("pipeline")
     g.add_argument("--scene", default="tabletop", help="scene name in scenes/ or a path")
-    g.add_argument("--num-objects", type=int, default=None, help="fixed object count (default: the scene's 4..6)")
+    g.add_argument("--num-objects", type=_positive_int, default=None,
+                   help="fixed object count (default: the scene's 4..6)")
     g.add_argument("--reconstructor", default="geometric", help="oracle | prior_bias | geometric")
     g.add_argument("--reconstructor-kwargs", type=_json_dict, default={}, metavar="JSON",
                    help="options for the reconstructor, e.g. '{\"alpha\": 0.5}'")
@@ -94,7 +164,7 @@ def cmd_sweep(a: argparse.Namespace) -> int:
     from rotenv.agents.sweep import SweepConfig, run_sweep
 
     given = _given_dests(a.argv) if a.config else set()
-    seeds = [int(x) for x in a.seeds.split(",")] if a.seeds else None
+    seeds = list(a.seeds) if a.seeds else None
     if a.config:
         # the file is the base; a flag overrides it only when it was typed on the command line
         over: dict = {k: getattr(a, k) for k in _SWEEP_KEYS if k in given}
@@ -120,25 +190,13 @@ def cmd_sweep(a: argparse.Namespace) -> int:
 
 
 def cmd_report(a: argparse.Namespace) -> int:
-    import pandas as pd
+    from rotenv.report import DEFAULT_REPORT_DIR, write_report
 
-    from rotenv.report import plot_icp_c, write_study_report, write_summary
-    from rotenv.results import load_records
-
-    frames = []
-    for d in a.dirs:
-        df = load_records(Path(d))
-        if not df["axis"].isin(["roll", "pitch", "yaw"]).any():
-            print(f"{d}: no roll/pitch/yaw sweep records (a replay?); its own summary.md stays as it is")
-            continue
-        write_summary(df, Path(d))
-        plot_icp_c(df, Path(d))
-        frames.append(df)
-    if not frames:
-        raise FileNotFoundError(f"none of {a.dirs} holds sweep records")
-    out = Path(a.out) if a.out else (Path(a.dirs[0]) if len(a.dirs) == 1 else Path("runs/report"))
-    paths = write_study_report(pd.concat(frames, ignore_index=True), out)
-    _print_outputs(f"rotenv report: pooled {len(frames)} run(s) into {out}/:", paths, paths["report"])
+    out = Path(a.out) if a.out else DEFAULT_REPORT_DIR
+    skipped: list[str] = []
+    paths = write_report(a.dirs, out, on_skip=lambda note: (skipped.append(note), print(note)))
+    _print_outputs(f"rotenv report: pooled {len(a.dirs) - len(skipped)} run(s) into {out}/ (the inputs are "
+                   f"left as they were):", paths, paths["report"])
     return 0
 
 
@@ -163,27 +221,24 @@ def cmd_replay(a: argparse.Namespace) -> int:
 
 
 def cmd_search(a: argparse.Namespace) -> int:
-    from rotenv.agents.search import SearchConfig, run_search
+    from rotenv.agents.search import SearchConfig, format_result, run_search
 
     cfg = SearchConfig(budget=a.budget, metric=a.metric, seed=a.seed, episode_seed=a.episode_seed,
                        warm_start=a.warm_start, warm_start_corners=a.warm_start_corners,
                        warm_start_fraction=a.warm_start_fraction, landscape_grid=a.landscape_grid,
                        min_valid=a.min_valid, grid_baseline=a.best_grid, env_kwargs=_env_kwargs(a))
     res = run_search(cfg, a.out, progress=not a.quiet)
-    r, p, y = res.worst_deg
-    print(f"\nrotenv search ({cfg.metric}, budget {cfg.budget}) wrote {a.out}/ worst.json, trace.parquet, landscape.png")
-    print(f"  worst rotation: roll {r:+.2f}, pitch {p:+.2f}, yaw {y:+.2f} deg -> {res.value:.3f}")
-    if res.random_best_value is not None:
-        print(f"  random search (same budget) best: {res.random_best_value:.3f}")
-    if res.grid_best_value is not None:
-        print(f"  grid (same budget) best: {res.grid_best_value:.3f}")
+    print(format_result(res, a.out))
     return 0
 
 
 def cmd_check(a: argparse.Namespace) -> int:
     from rotenv.protocol_check import check_protocol, format_protocol_report
+    from rotenv.results import check_output_dir
 
-    seeds = tuple(int(x) for x in a.seeds.split(","))
+    if a.out:
+        check_output_dir(a.out)  # before the views are rendered
+    seeds = tuple(a.seeds)
     df = check_protocol(env_kwargs={"reconstructor": "oracle", "gar": False, "width": a.width, "height": a.height},
                         seeds=seeds)
     text = format_protocol_report(df)
@@ -205,38 +260,40 @@ def cmd_bench(a: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="rotenv", description="Stress-test single-view 3D reconstruction under "
+    p = _Parser(prog="rotenv", description="Stress-test single-view 3D reconstruction under "
                                 "robot wrist-camera rotation (MuJoCo Franka + D435-like camera).")
     sub = p.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser("sweep", help="roll/pitch/yaw sweeps; writes records, summary.md and icp_c.png",
                        formatter_class=_HelpFormatter)
     s.add_argument("--axes", type=_axes, default=("roll", "pitch", "yaw"), help="comma-separated axes (default: roll,pitch,yaw)")
-    s.add_argument("--step-deg", type=float, default=5.0, help="angle step; each axis spans its action bounds "
+    s.add_argument("--step-deg", type=_positive_float, default=5.0, help="angle step; each axis spans its action bounds "
                    "(roll +-30, pitch +-20, yaw +-20 deg)")
-    s.add_argument("--episodes", type=int, default=2, help="scenes (episodes), seeds seed..seed+episodes-1")
-    s.add_argument("--seed", type=int, default=0, help="first scene seed")
+    s.add_argument("--episodes", type=_positive_int, default=2, help="scenes (episodes), seeds seed..seed+episodes-1")
+    s.add_argument("--seed", type=_seed, default=0, help="first scene seed")
     s.add_argument("--out", default="runs/sweep", help="output folder (a rerun resumes it)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.add_argument("--config", default=None, metavar="FILE", help="sweep config (TOML/YAML/JSON; see "
                    "docs/sweep_config_example.toml): grids, combined rotations, scenes, seeds; flags typed on the "
                    "command line override it")
-    s.add_argument("--seeds", default=None, help="explicit comma-separated scene seeds (instead of --episodes/--seed)")
-    s.add_argument("--workers", type=int, default=1, help="parallel episode processes (each its own EGL context)")
+    s.add_argument("--seeds", type=_seed_list, default=None,
+                   help="explicit comma-separated scene seeds (instead of --episodes/--seed)")
+    s.add_argument("--workers", type=_positive_int, default=1, help="parallel episode processes (each its own EGL context)")
     s.add_argument("--executor", default=None, choices=["serial", "process", "ray"],
                    help="how episodes run (default: serial for 1 worker, process otherwise); ray needs "
                    "pip install 'rotenv[ray]'")
     s.add_argument("--ray-address", default=None, help="Ray cluster address (default: a local Ray instance)")
-    s.add_argument("--max-views", type=int, default=None, help="stop after this many views, rerun to resume "
+    s.add_argument("--max-views", type=_positive_int, default=None, help="stop after this many views, rerun to resume "
                    "(default: no limit)")
     _add_pipeline_args(s)
     s.set_defaults(func=cmd_sweep)
 
     r = sub.add_parser("report", help="study-style tables (I-III, PDE triple) and figures from sweep folders",
                        formatter_class=_HelpFormatter)
-    r.add_argument("dirs", nargs="+", help="sweep output folders (one pipeline each; they are pooled)")
-    r.add_argument("--out", default=None, help="report folder (default: the folder itself for one run, "
-                   "runs/report for several)")
+    r.add_argument("dirs", nargs="+", help="sweep output folders, or their records.csv / records.parquet (one "
+                   "pipeline each; they are pooled); they are only read")
+    r.add_argument("--out", default=None, help="report folder, not an input folder nor inside one (default: "
+                   "runs/report)")
     r.set_defaults(func=cmd_report)
 
     rp = sub.add_parser("replay", help="replay a recorded Franka trajectory (CSV/NPZ/LeRobot parquet) with the "
@@ -245,9 +302,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "robots/panda/trajectories/wrist_rotation_sweep.csv; schema in its README.md)")
     rp.add_argument("--out", default="runs/replay", help="output folder: records.csv/.parquet (per frame and "
                     "object), drift.png, summary.md, config.json; a rerun with the same settings resumes it")
-    rp.add_argument("--seed", type=int, default=0, help="scene seed")
-    rp.add_argument("--every-n", type=int, default=1, help="replay every n-th frame, the first included")
-    rp.add_argument("--max-frames", type=int, default=None, help="replay at most this many frames, evenly spread "
+    rp.add_argument("--seed", type=_seed, default=0, help="scene seed")
+    rp.add_argument("--every-n", type=_positive_int, default=1, help="replay every n-th frame, the first included")
+    rp.add_argument("--max-frames", type=_positive_int, default=None, help="replay at most this many frames, evenly spread "
                     "over the trajectory, first and last included; replaces --every-n (default: no limit)")
     rp.add_argument("--episode", type=int, default=None, help="LeRobot parquet: episode_index to replay "
                     "(default: the file's first)")
@@ -258,18 +315,18 @@ def build_parser() -> argparse.ArgumentParser:
     se = sub.add_parser("search", help="adversarial worst-angle search (Sobol warm start + CMA-ES, random-search "
                         "baseline); worst.json, trace.parquet, landscape.png",
                         formatter_class=_HelpFormatter)
-    se.add_argument("--budget", type=int, default=60, help="env evaluations for the search (and for each baseline)")
+    se.add_argument("--budget", type=_int_at_least(2), default=60, help="env evaluations for the search (and for each baseline)")
     se.add_argument("--metric", default="reward", help="reward, or an info term (e.g. gar_icp_c_deg, pen_rate_delta)")
-    se.add_argument("--seed", type=int, default=0, help="optimiser seed")
-    se.add_argument("--episode-seed", type=int, default=0, help="scene seed")
+    se.add_argument("--seed", type=_seed, default=0, help="optimiser seed")
+    se.add_argument("--episode-seed", type=_seed, default=0, help="scene seed")
     se.add_argument("--warm-start", default="sobol", choices=list(_WARM_STARTS),
                     help="warm-start point set: scrambled Sobol, or a regular grid (endpoints included)")
     se.add_argument("--warm-start-corners", action=argparse.BooleanOptionalAction, default=True,
                     help="open a Sobol warm start with the 8 corners of the action box (the largest rotations)")
-    se.add_argument("--warm-start-fraction", type=float, default=0.35, help="share of --budget spent on the "
+    se.add_argument("--warm-start-fraction", type=_fraction, default=0.35, help="share of --budget spent on the "
                     "warm start; CMA-ES refines with the rest")
-    se.add_argument("--landscape-grid", type=int, default=7, help="grid per slice of landscape.png (0: no plot)")
-    se.add_argument("--min-valid", type=int, default=1, help="views with fewer valid objects score 0")
+    se.add_argument("--landscape-grid", type=_grid_points, default=7, help="grid per slice of landscape.png (0: no plot)")
+    se.add_argument("--min-valid", type=_positive_int, default=1, help="views with fewer valid objects score 0")
     se.add_argument("--best-grid", action="store_true", help="also run a same-budget regular grid")
     se.add_argument("--out", default="runs/search", help="output folder: worst.json, trace.parquet/.csv, "
                     "landscape.png")
@@ -279,13 +336,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     st = sub.add_parser("study", help="run the study's pipelines (one/two-stage, GAR, gt/sensor depth) and "
                         "write the study-style report", formatter_class=_HelpFormatter)
-    st.add_argument("--episodes", type=int, default=1, help="scenes per pipeline")
-    st.add_argument("--step-deg", type=float, default=10.0, help="angle step of each axis sweep (deg)")
+    st.add_argument("--episodes", type=_positive_int, default=1, help="scenes per pipeline")
+    st.add_argument("--step-deg", type=_positive_float, default=10.0, help="angle step of each axis sweep (deg)")
     st.add_argument("--full", action="store_true", help="scale up: >= 5 scenes and 5 deg steps")
-    st.add_argument("--seed", type=int, default=0, help="first scene seed")
+    st.add_argument("--seed", type=_seed, default=0, help="first scene seed")
     st.add_argument("--width", type=int, default=640, help="image width (px)")
     st.add_argument("--height", type=int, default=480, help="image height (px)")
-    st.add_argument("--num-objects", type=int, default=None, help="fixed object count (default: the scene's 4..6)")
+    st.add_argument("--num-objects", type=_positive_int, default=None, help="fixed object count (default: the scene's 4..6)")
     st.add_argument("--out", default="runs/study", help="output folder (one subfolder per pipeline, pooled report)")
     st.add_argument("--quiet", action="store_true", help="no progress bar")
     st.set_defaults(func=cmd_study)
@@ -293,7 +350,7 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("check", help="physical checks: 'protocol' = homography views vs true re-renders",
                        formatter_class=_HelpFormatter)
     c.add_argument("what", choices=["protocol"], help="protocol: homography views vs true re-renders")
-    c.add_argument("--seeds", default="0,1", help="comma-separated scene seeds")
+    c.add_argument("--seeds", type=_seed_list, default=(0, 1), help="comma-separated scene seeds")
     c.add_argument("--width", type=int, default=640, help="image width (px)")
     c.add_argument("--height", type=int, default=480, help="image height (px)")
     c.add_argument("--out", default=None, help="also write protocol_check.csv / .md here (default: print only)")
@@ -301,11 +358,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("bench", help="step time vs raw render time, GAR ms/object, penetration ms/scene",
                        formatter_class=_HelpFormatter)
-    b.add_argument("--steps", type=int, default=20, help="env steps timed")
-    b.add_argument("--num-objects", type=int, default=5, help="fixed object count")
+    b.add_argument("--steps", type=_positive_int, default=20, help="env steps timed (per view set)")
+    b.add_argument("--num-objects", type=_positive_int, default=5, help="fixed object count")
     b.add_argument("--width", type=int, default=640, help="image width (px)")
     b.add_argument("--height", type=int, default=480, help="image height (px)")
-    b.add_argument("--seed", type=int, default=0, help="scene seed")
+    b.add_argument("--seed", type=_seed, default=0, help="scene seed")
     b.set_defaults(func=cmd_bench)
     return p
 
@@ -326,16 +383,49 @@ def _given_dests(argv: list[str] | None) -> set[str]:
     return set(vars(twin.parse_args(argv))) - {"command"}
 
 
+def _rotenv_roots() -> tuple[str, ...]:
+    """The folders of rotenv's own code (the package and its agents), to tell rotenv's warnings apart."""
+    import importlib.util
+
+    roots = [str(Path(__file__).resolve().parent)]
+    spec = importlib.util.find_spec("rotenv.agents")
+    roots += [str(Path(p).resolve()) for p in (spec.submodule_search_locations or [])] if spec else []
+    return tuple(roots)
+
+
+def _one_line_warnings(command: str):
+    """A ``warnings.formatwarning`` that writes a warning rotenv's own code raised (a ``UserWarning``) as one
+    line, ``rotenv <command>: warning: ...``, and every other warning in Python's own format. (Formatting
+    only: code that records warnings, e.g. ``pytest.warns``, still records them.)"""
+    original, roots = warnings.formatwarning, _rotenv_roots()
+
+    def fmt(message, category, filename, lineno, line=None):
+        if issubclass(category, UserWarning) and str(Path(filename).resolve()).startswith(roots):
+            text = str(message)
+            if text.startswith("rotenv "):  # already names its command
+                text = text.split(": ", 1)[-1]
+            return f"rotenv {command}: warning: {text}\n"
+        return original(message, category, filename, lineno, line)
+    return fmt
+
+
 def main(argv: list[str] | None = None) -> int:
     from rotenv.errors import RotenvInputError
 
     args = build_parser().parse_args(argv)
     args.argv = sys.argv[1:] if argv is None else list(argv)
+    previous = warnings.formatwarning
+    warnings.formatwarning = _one_line_warnings(args.command)
     try:
         return int(args.func(args) or 0)
     except (RotenvInputError, FileNotFoundError) as e:  # bad user input: one clear line, no traceback
         print(f"rotenv {args.command}: error: {e}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # the output went into a pipe that closed early (e.g. `| head`)
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
+    finally:
+        warnings.formatwarning = previous
 
 
 if __name__ == "__main__":

@@ -21,6 +21,8 @@ Best values (lowest) are bold.
 from __future__ import annotations
 
 import json
+import warnings
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import matplotlib
@@ -32,6 +34,18 @@ import pandas as pd  # noqa: E402
 
 AXIS_ORDER = ("roll", "pitch", "yaw")
 AXIS_LETTER = {"roll": "r", "pitch": "p", "yaw": "y"}
+#: the columns of each table, also when it has no rows (its CSV is then the header alone)
+LAYOUT_COLUMNS = ("stage", "pipeline", "rot_icp_c_deg", "rot_err_deg", "trans_drift", "scale_drift",
+                  "pen_rate_delta", "valid_pairs", "all_pairs")
+PER_AXIS_COLUMNS = ("pipeline", "axis", "icp_c_deg", "rot_err_deg", "trans_drift", "scale_drift", "valid_pairs")
+MDE_COLUMNS = ("depth",) + tuple(f"{m}_{AXIS_LETTER[a]}" for m in ("sc_niod", "abs_rel_delta", "normal_err_delta_deg")
+                                 for a in AXIS_ORDER)
+PDE_COLUMNS = ("pipeline", "axis", "mean_err_deg", "instability_deg", "inconsistency_deg", "series")
+PROPAGATION_COLUMNS = ("pipeline", "axis", "channel", "pearson_r", "pearson_p", "spearman_rho", "spearman_p", "n",
+                       "stars", "spearman_stars")
+#: columns a records file must have to be reported (what every sweep writes)
+REPORT_COLUMNS = ("episode", "axis", "angle_deg", "object", "valid", "depth", "reconstructor", "icp_c_deg",
+                  "rot_err_deg", "trans_drift", "scale_drift", "pen_rate_delta")
 
 
 # ----------------------------------------------------------------------------------------------- labels
@@ -110,7 +124,7 @@ def layout_table(df: pd.DataFrame) -> pd.DataFrame:
                 "valid_pairs": int(len(v)),
                 "all_pairs": int(len(g)),
             })
-    out = pd.DataFrame(rows)
+    out = pd.DataFrame(rows, columns=list(LAYOUT_COLUMNS))
     return out.sort_values(["stage", "pipeline"], kind="stable").reset_index(drop=True) if len(out) else out
 
 
@@ -127,13 +141,13 @@ def per_axis_table(df: pd.DataFrame) -> pd.DataFrame:
             row.update(rot_err_deg=a["rot_err_deg"].median(), trans_drift=a["trans_drift"].median(),
                        scale_drift=a["scale_drift"].median(), valid_pairs=int(len(a)))
             rows.append(row)
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows) if rows else pd.DataFrame(columns=list(PER_AXIS_COLUMNS))
 
 
 def mde_table(df: pd.DataFrame) -> pd.DataFrame:
     """Table I: per depth source, SC-nIoD median per axis and scene AbsRel / NormErr delta means per axis."""
     if not _has(df, "sc_niod"):
-        return pd.DataFrame()
+        return pd.DataFrame(columns=list(MDE_COLUMNS))
     rows = []
     rot = _rotated(df)
     for depth, g in rot.groupby("depth", sort=True):
@@ -149,7 +163,7 @@ def mde_table(df: pd.DataFrame) -> pd.DataFrame:
             row[f"normal_err_delta_deg_{AXIS_LETTER[axis]}"] = \
                 scene.loc[scene["axis"] == axis, "normal_err_delta_deg"].mean() if "normal_err_delta_deg" in scene else np.nan
         rows.append(row)
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows, columns=list(MDE_COLUMNS))
 
 
 def pde_table(df: pd.DataFrame, col: str = "tilt_err_deg") -> pd.DataFrame:
@@ -158,7 +172,7 @@ def pde_table(df: pd.DataFrame, col: str = "tilt_err_deg") -> pd.DataFrame:
     Per (episode, object, axis) series e(theta) over the sweep's valid views: mean error = mean e;
     instability = std e; inconsistency = mean |e(theta) - e(0)| over rotated views. Averaged over series."""
     if not _has(df, col):
-        return pd.DataFrame()
+        return pd.DataFrame(columns=list(PDE_COLUMNS))
     rows = []
     for meta, g in _groups(df):
         variants = [(False, col)] + ([(True, f"gar_{col}")] if _has(g, f"gar_{col}") else [])
@@ -176,7 +190,7 @@ def pde_table(df: pd.DataFrame, col: str = "tilt_err_deg") -> pd.DataFrame:
                     m = np.mean(trip, axis=0)
                     rows.append({"pipeline": pipeline_label(meta, with_gar), "axis": axis, "mean_err_deg": m[0],
                                  "instability_deg": m[1], "inconsistency_deg": m[2], "series": len(trip)})
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows, columns=list(PDE_COLUMNS))
 
 
 def propagation_tables(df: pd.DataFrame) -> pd.DataFrame:
@@ -184,7 +198,7 @@ def propagation_tables(df: pd.DataFrame) -> pd.DataFrame:
     from rotenv.metrics.propagation import CHANNELS, propagation_table
 
     if not all(f"mde_{c}" in df and f"lay_{c}" in df for c in CHANNELS):
-        return pd.DataFrame()
+        return pd.DataFrame(columns=list(PROPAGATION_COLUMNS))
     out = []
     for meta, g in _groups(_rotated(df)):
         v = g[g["valid"]]
@@ -193,13 +207,14 @@ def propagation_tables(df: pd.DataFrame) -> pd.DataFrame:
         t = propagation_table(v)
         t.insert(0, "pipeline", pipeline_label(meta, False))
         out.append(t)
-    return pd.concat(out, ignore_index=True) if out else pd.DataFrame()
+    return pd.concat(out, ignore_index=True) if out else pd.DataFrame(columns=list(PROPAGATION_COLUMNS))
 
 
 # ----------------------------------------------------------------------------------------------- markdown
-def _md(df: pd.DataFrame, floatfmt: str = ".4f", bold_min: tuple[str, ...] = ()) -> str:
+def _md(df: pd.DataFrame, floatfmt: str = ".4f", bold_min: tuple[str, ...] = (), why: str = "") -> str:
+    """A Markdown table; a table with no rows is one line saying so, and ``why``."""
     if df is None or not len(df):
-        return "_(no data)_"
+        return f"_(no data: {why})_" if why else "_(no data)_"
     cols = list(df.columns)
     best = {c: df[c].min() for c in bold_min if c in df and df[c].notna().any()}
     lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
@@ -216,6 +231,53 @@ def _md(df: pd.DataFrame, floatfmt: str = ".4f", bold_min: tuple[str, ...] = ())
             cells.append(s)
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def _why_no_rows(df: pd.DataFrame, table: str) -> str:
+    """Why ``table`` ("layout", "mde", "pde") has no rows for the records ``df``, in words for the report."""
+    if not len(df):
+        return "no records"
+    if table == "mde" and not _has(df, "sc_niod"):
+        return ("the records have no MDE-side metrics (SC-nIoD, AbsRel, normal error): they are recorded when the "
+                "depth source is not ground truth (e.g. `--depth sensor`) or with the env option mde_metrics=True")
+    if table == "pde" and not _has(df, "tilt_err_deg"):
+        return "the records have no upright-axis error (tilt_err_deg)"
+    if not len(_rotated(df)):
+        return "the records hold the reference view (angle 0) only, so there is no rotated view to compare with it"
+    if table == "pde":
+        return ("no (episode, object) series has the reference view and another valid view on the same axis "
+                "(objects that leave the view are not valid)")
+    return "no valid (object, rotated view) pair"
+
+
+_NO_VALID = "no valid object\nin the rotated views"
+_REF_ONLY = "reference view only:\nthe angle step exceeds\nthis axis's bound"
+
+
+def _panel(v: pd.DataFrame, df: pd.DataFrame, axis: str) -> tuple[pd.DataFrame, str]:
+    """The valid rows ``v`` of one axis for a figure panel, and what the panel says when it gets none: an axis
+    with the reference view only (no rotated view) draws nothing."""
+    if not (df.loc[df["axis"] == axis, "angle_deg"] != 0).any():
+        return v.iloc[0:0], _REF_ONLY
+    return v[v["axis"] == axis], _NO_VALID
+
+
+def _legend(axes, **kw) -> None:
+    """The legend on the last panel of ``axes`` that has labelled lines (none when no panel has)."""
+    for ax in reversed(list(axes)):
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(**kw)
+            return
+
+
+def _no_data(ax, why: str = "") -> None:
+    """Mark a figure panel that got no data (instead of leaving empty axes)."""
+    if ax.has_data():
+        return
+    ax.text(0.5, 0.5, "no data" + (f"\n{why}" if why else ""), transform=ax.transAxes, ha="center",
+            va="center", fontsize=9, color="0.35")
+    ax.set_xticks([])
+    ax.set_yticks([])
 
 
 def _prop_md(t: pd.DataFrame) -> str:
@@ -238,8 +300,9 @@ def write_summary(df: pd.DataFrame, out_dir: Path, title: str = "rotenv sweep") 
             "## Layout consistency (Table II style)", "",
             "Axis-pooled medians over valid (object, rotated view) pairs; PenRate delta is the mean over rotated "
             "views of PenRate(rotated) - PenRate(reference). Lower is better; best in bold.", "",
-            _md(lt, bold_min=("rot_icp_c_deg", "rot_err_deg", "trans_drift", "scale_drift", "pen_rate_delta")), "",
-            "## Per axis (medians)", "", _md(per_axis_table(df)), ""]
+            _md(lt, bold_min=("rot_icp_c_deg", "rot_err_deg", "trans_drift", "scale_drift", "pen_rate_delta"),
+                why=_why_no_rows(df, "layout")), "",
+            "## Per axis (medians)", "", _md(per_axis_table(df), why=_why_no_rows(df, "layout")), ""]
     path = out_dir / "summary.md"
     path.write_text("\n".join(text))
     return path
@@ -252,16 +315,21 @@ def _coverage(df: pd.DataFrame, rot: pd.DataFrame) -> str:
         spans.append(f"{ax} {a.min():g}..{a.max():g}")
         if not (a != 0).any():
             empty.append(ax)
-    text = (f"{df['episode'].nunique()} episode(s), angles (deg) {', '.join(spans)}; "
-            f"{100 * rot['valid'].mean():.1f} % of (object, rotated view) pairs pass the visibility filter.")
+    passing = (f"{100 * rot['valid'].mean():.1f} % of (object, rotated view) pairs pass the visibility filter"
+               if len(rot) else "no rotated view")
+    text = f"{df['episode'].nunique()} episode(s), angles (deg) {', '.join(spans)}; {passing}."
     if empty:
         text += (f" **{', '.join(empty)}: the reference view only** (the angle step is larger than the axis's "
                  "bound), so its columns are empty.")
     return text
 
 
-def write_study_report(df: pd.DataFrame, out_dir: Path, title: str = "rotenv study report") -> dict:
-    """All tables (Markdown ``report.md`` + CSVs) and figures for pooled records of several pipelines."""
+def write_study_report(df: pd.DataFrame, out_dir: Path, title: str = "rotenv study report",
+                       sources: Sequence[str] = (), skipped: Sequence[str] = ()) -> dict:
+    """All tables (Markdown ``report.md`` + CSVs) and figures for pooled records of several pipelines,
+    written into ``out_dir`` only. A table with no rows is written as its header, and ``report.md`` says
+    why it is empty. ``sources``: where the records came from, ``skipped``: notes on inputs left out (both
+    listed in ``report.md``)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     df = df[df["axis"].isin(AXIS_ORDER)]  # sweep axes only (replays have their own drift report)
@@ -275,32 +343,111 @@ def write_study_report(df: pd.DataFrame, out_dir: Path, title: str = "rotenv stu
         paths[name] = p
     figs = {"fig5_mde_canonical": plot_mde_canonical(df, out), "fig6_icp_c": plot_icp_c_families(df, out)}
     paths.update({k: v for k, v in figs.items() if v is not None})
-    text = [f"# {title}", "", _coverage(df, _rotated(df)), "",
+    text = [f"# {title}", ""] + ([f"Records: {', '.join(f'`{x}`' for x in sources)}.", ""] if sources else []) + (
+        [f"Skipped: {'; '.join(skipped)}.", ""] if skipped else []) + [
+            _coverage(df, _rotated(df)), "",
             "Pipelines: " + ", ".join(sorted({pipeline_label(m, False) for m, _ in _groups(df)})) + ".", "",
             "## Table I: object-level MDE errors", "",
             "SC-nIoD: raw axis-pooled medians over rotated views (valid objects). Scene deltas: means per axis of "
             "metric(rotated) - metric(reference). With ground-truth depth the scene deltas are 0 and SC-nIoD shows its "
             "floor (the Chamfer distance of two discrete samplings of one surface; it grows as the image shrinks: measured ~0.003 at 640x480, ~0.005 at 320x240, ~0.012 at 160x120).", "",
-            _md(t1, bold_min=tuple(c for c in t1.columns if c != "depth")), "",
+            _md(t1, bold_min=tuple(c for c in t1.columns if c != "depth"), why=_why_no_rows(df, "mde")), "",
             "## Table II: layout consistency and physical plausibility", "",
             "Rot = ICP-C (deg), Trans = normalised translation drift, Scale = fractional scale drift: medians over "
             "valid (object, rotated view) pairs of all axes; PenRate delta: mean over rotated views.", "",
-            _md(t2, bold_min=("rot_icp_c_deg", "rot_err_deg", "trans_drift", "scale_drift", "pen_rate_delta")), "",
+            _md(t2, bold_min=("rot_icp_c_deg", "rot_err_deg", "trans_drift", "scale_drift", "pen_rate_delta"),
+                why=_why_no_rows(df, "layout")), "",
             "## Table III: direction-resolved error propagation", "",
             "Pearson r and Spearman rho between matched MDE-side and layout-side channels over the same valid pairs; "
             "* p<0.05, ** p<0.01, *** p<0.001 (the p-values themselves are in table3_propagation.csv).", "", _prop_md(t3), "",
             "## PDE-style triple (upright-axis error against ground truth, deg)", "",
             "Per axis: mean error over the sweep, instability (std over the sweep), inconsistency with the base view "
             "(mean |e(theta) - e(0)|); averaged over (episode, object) series.", "",
-            _md(pde, floatfmt=".3f", bold_min=("mean_err_deg", "instability_deg", "inconsistency_deg")), "",
+            _md(pde, floatfmt=".3f", bold_min=("mean_err_deg", "instability_deg", "inconsistency_deg"),
+                why=_why_no_rows(df, "pde")), "",
             "## Figures", ""]
     for k, p in figs.items():
         if p is not None:
             text.append(f"![{k}]({p.name})")
+        elif k == "fig5_mde_canonical":
+            text.append("Fig. 5 (SC-nIoD and canonical rotation error against angle) is not drawn: the records have "
+                        "neither sc_niod nor rot_can_deg.")
     path = out / "report.md"
     path.write_text("\n".join(text) + "\n")
     paths["report"] = path
     return paths
+
+
+# ----------------------------------------------------------------------------------------------- from folders
+#: where ``rotenv report`` writes when no --out is given (never one of its inputs)
+DEFAULT_REPORT_DIR = Path("runs/report")
+
+
+def _input_folder(path: Path) -> Path:
+    return path if path.is_dir() else path.parent
+
+
+def check_report_out(out_dir: str | Path, inputs: Sequence[str | Path]) -> Path:
+    """``out_dir`` for a report of ``inputs``: refused (:class:`~rotenv.errors.InvalidOutputError`) when it is a
+    file, or equals or lies inside an input folder (a folder given, or the folder of a records file given):
+    a report never writes into its inputs."""
+    from rotenv.errors import InvalidOutputError
+    from rotenv.results import check_output_dir
+
+    out = check_output_dir(out_dir)
+    o = out.resolve()
+    for x in inputs:
+        x = Path(x)
+        folder = _input_folder(x)
+        f = folder.resolve()
+        if o == f or f in o.parents:
+            where = "is" if o == f else "lies inside"
+            whose = f"the input folder {folder}" if x.is_dir() else f"{folder}, the folder of the input {x}"
+            raise InvalidOutputError(f"--out {out} {where} {whose}; a report never writes into its inputs: give "
+                                     f"an --out outside {folder}")
+    return out
+
+
+def write_report(inputs: Sequence[str | Path], out_dir: str | Path = DEFAULT_REPORT_DIR,
+                 title: str = "rotenv study report", on_skip: Callable[[str], None] | None = None) -> dict:
+    """Pool the sweep records of ``inputs`` (sweep folders, or their ``records.csv`` / ``records.parquet``)
+    into :func:`write_study_report` in ``out_dir``. Nothing is written into an input folder: ``out_dir`` may
+    not be one or lie inside one, and every input is read (and checked) before anything is written.
+    Inputs without roll/pitch/yaw records (replays) are skipped: ``on_skip`` gets a one-line note for each
+    (default: a ``UserWarning``), and ``report.md`` lists them."""
+    from rotenv.errors import RotenvInputError
+    from rotenv.results import load_records, records_path
+
+    if not inputs:
+        raise RotenvInputError("no input folders given; expected one or more sweep folders")
+    seen: dict[Path, str] = {}
+    for x in inputs:
+        records_path(Path(x))  # it exists and is a records file (or a folder that holds one)
+        folder = _input_folder(Path(x)).resolve()
+        if folder in seen:
+            raise RotenvInputError(f"{seen[folder]} and {x} are the records of one run ({_input_folder(Path(x))}); "
+                                   f"give each run once")
+        seen[folder] = str(x)
+    out = check_report_out(out_dir, inputs)
+    frames, used, skipped = [], [], []
+    for x in inputs:
+        df = load_records(Path(x), required=REPORT_COLUMNS)
+        if not df["axis"].isin(AXIS_ORDER).any():
+            found = ", ".join(sorted(map(str, pd.unique(df["axis"])))) or "(no rows)"
+            note = (f"{x}: skipped, it holds no roll/pitch/yaw sweep records (axis: {found}; a replay has its own "
+                    f"summary.md)")
+            skipped.append(note)
+            if on_skip is None:
+                warnings.warn(note, stacklevel=2)
+            else:
+                on_skip(note)
+            continue
+        frames.append(df)
+        used.append(str(x))
+    if not frames:
+        raise RotenvInputError(f"none of {', '.join(map(str, inputs))} holds roll/pitch/yaw sweep records; "
+                               f"expected folders written by `rotenv sweep` (or `rotenv study`)")
+    return write_study_report(pd.concat(frames, ignore_index=True), out, title=title, sources=used, skipped=skipped)
 
 
 # ----------------------------------------------------------------------------------------------- figures
@@ -327,14 +474,15 @@ def plot_icp_c(df: pd.DataFrame, out_dir: Path) -> Path:
     fig, axs = plt.subplots(1, len(axes_present), figsize=(4.2 * len(axes_present), 3.4), squeeze=False)
     v = df[df["valid"]]
     for ax, axis in zip(axs[0], axes_present):
-        d = v[v["axis"] == axis]
+        d, why = _panel(v, df, axis)
         _median_band(ax, d, "icp_c_deg", "layout", "tab:red")
         _median_band(ax, d, "gar_icp_c_deg", "layout + GAR", "tab:blue")
         ax.set_title(f"{axis} sweep")
         ax.set_xlabel(f"{axis} angle (deg)")
         ax.grid(alpha=0.3)
+        _no_data(ax, why)
     axs[0][0].set_ylabel("ICP-C (deg), median and IQR")
-    axs[0][-1].legend(loc="upper center", fontsize=8)
+    _legend(axs[0], loc="upper center", fontsize=8)
     fig.suptitle(f"Layout rotation consistency vs camera rotation ({', '.join(sorted(set(df['reconstructor'])))},"
                  f" {', '.join(sorted(set(df['depth'])))} depth)", fontsize=10)
     return save_figure(fig, Path(out_dir) / "icp_c.png")
@@ -349,7 +497,7 @@ def plot_mde_canonical(df: pd.DataFrame, out_dir: Path) -> Path | None:
     v = df[df["valid"]]
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for j, axis in enumerate(axes_present):
-        d = v[v["axis"] == axis]
+        d, why = _panel(v, df, axis)
         for k, (depth, g) in enumerate(d.groupby("depth", sort=True)):
             _median_band(axs[0][j], g.drop_duplicates(["episode", "object", "angle_deg"]), "sc_niod",
                          pipeline_label({"depth": depth, "reconstructor": ""}, False).rstrip("-"), colours[k % 10])
@@ -359,11 +507,13 @@ def plot_mde_canonical(df: pd.DataFrame, out_dir: Path) -> Path | None:
         axs[1][j].set_xlabel(f"{axis} angle (deg)")
         for r in (0, 1):
             axs[r][j].grid(alpha=0.3)
+        _no_data(axs[0][j], "no SC-nIoD in the records\n(ground-truth depth\nwithout mde_metrics)"
+                 if not _has(df, "sc_niod") else why)
+        _no_data(axs[1][j], "no canonical rotation error\nin the records" if not _has(df, "rot_can_deg") else why)
     axs[0][0].set_ylabel("SC-nIoD (median, IQR)")
     axs[1][0].set_ylabel("canonical rotation error (deg)")
     for r in (0, 1):
-        if axs[r][-1].get_legend_handles_labels()[0]:
-            axs[r][-1].legend(fontsize=7)
+        _legend(axs[r], fontsize=7)
     return save_figure(fig, Path(out_dir) / "fig5_mde_canonical.png")
 
 
@@ -378,7 +528,7 @@ def plot_icp_c_families(df: pd.DataFrame, out_dir: Path) -> Path:
     for k, (meta, g) in enumerate(_groups(v)):
         r = stages.index(_stage(meta))
         for j, axis in enumerate(axes_present):
-            d = g[g["axis"] == axis]
+            d, _ = _panel(g, df, axis)
             _median_band(axs[r][j], d, "icp_c_deg", pipeline_label(meta, False), colours[k % 10])
             _median_band(axs[r][j], d, "gar_icp_c_deg", pipeline_label(meta, True), colours[k % 10], style="--s")
     for r, stage in enumerate(stages):
@@ -387,6 +537,6 @@ def plot_icp_c_families(df: pd.DataFrame, out_dir: Path) -> Path:
             axs[r][j].grid(alpha=0.3)
             axs[r][j].set_title(f"{stage}, {axis} sweep", fontsize=9)
             axs[r][j].set_xlabel(f"{axis} angle (deg)")
-        if axs[r][-1].get_legend_handles_labels()[0]:
-            axs[r][-1].legend(fontsize=6)
+            _no_data(axs[r][j], _panel(v, df, axis)[1])
+        _legend(axs[r], fontsize=6)
     return save_figure(fig, Path(out_dir) / "fig6_icp_c.png")

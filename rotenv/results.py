@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from rotenv.errors import InvalidConfigError
+from rotenv.errors import InvalidConfigError, InvalidOutputError, RotenvInputError
 from rotenv.evaluation import MDE_SCENE_METRICS, OBJECT_METRICS, SCENE_METRICS
 
 METRIC_COLUMNS = OBJECT_METRICS + SCENE_METRICS + MDE_SCENE_METRICS
@@ -78,23 +78,83 @@ class RecordWriter:
         return df
 
 
-def load_records(path: Path) -> pd.DataFrame:
-    """Records from a folder or a ``records.csv`` / ``records.parquet`` file."""
+class RecordsError(RotenvInputError):
+    """A records file that cannot be read as rotenv records (damaged, not a table, wrong columns)."""
+
+
+#: what ``load_records`` reads: a folder holding one of these, or one of them given directly
+RECORD_FILES = ("records.parquet", "records.csv")
+RECORD_SUFFIXES = (".parquet", ".csv")
+
+
+def _folder_listing(folder: Path, limit: int = 12) -> str:
+    names = sorted(p.name + ("/" if p.is_dir() else "") for p in folder.iterdir())
+    if not names:
+        return "it is empty"
+    return "it holds " + ", ".join(names[:limit]) + (f", ... ({len(names)} entries)" if len(names) > limit else "")
+
+
+def records_path(path: Path) -> Path:
+    """The records file ``load_records`` reads for ``path`` (a folder or a records file): a folder's
+    ``records.parquet``, unless its ``records.csv`` is newer (a run interrupted before it wrote the Parquet).
+    ``FileNotFoundError`` when there is none, :class:`RecordsError` for a file of another kind."""
     path = Path(path)
     if path.is_dir():
         pq, cs = path / "records.parquet", path / "records.csv"
-        path = pq if pq.exists() and (not cs.exists() or pq.stat().st_mtime >= cs.stat().st_mtime) else cs
+        if not pq.exists() and not cs.exists():
+            raise FileNotFoundError(f"no records in {path}: expected records.csv or records.parquet (written by "
+                                    f"`rotenv sweep`), but {_folder_listing(path)}")
+        return pq if pq.exists() and (not cs.exists() or pq.stat().st_mtime >= cs.stat().st_mtime) else cs
     if not path.exists():
-        raise FileNotFoundError(f"no records at {path} (expected records.csv or records.parquet from `rotenv sweep`)")
-    if path.suffix == ".parquet":
-        return pd.read_parquet(path)
-    df = pd.read_csv(path, keep_default_na=True, na_values=["nan", "NaN", ""])
+        raise FileNotFoundError(f"no records at {path}: no such file or folder (expected a sweep folder, or its "
+                                f"records.csv / records.parquet)")
+    if path.suffix.lower() not in RECORD_SUFFIXES:
+        raise RecordsError(f"{path} is not a records file: expected a sweep folder, or a records.csv / "
+                           f"records.parquet written by `rotenv sweep` (got a {path.suffix or 'suffix-less'} file)")
+    return path
+
+
+def load_records(path: Path, required: Sequence[str] = ()) -> pd.DataFrame:
+    """Records from a folder or a ``records.csv`` / ``records.parquet`` file (see :func:`records_path`).
+    A file that is not a readable table, or lacks any of the ``required`` columns, raises
+    :class:`RecordsError` naming the file, the columns found and the ones expected."""
+    path = records_path(path)
+    try:
+        if path.suffix.lower() == ".parquet":
+            df = pd.read_parquet(path)
+        else:
+            df = pd.read_csv(path, keep_default_na=True, na_values=["nan", "NaN", ""])
+    except (ValueError, OSError, UnicodeDecodeError, pd.errors.ParserError, pd.errors.EmptyDataError) as e:
+        kind = "Parquet" if path.suffix.lower() == ".parquet" else "CSV"
+        size = path.stat().st_size
+        raise RecordsError(f"{path}: not readable as a {kind} table of records ({size} bytes; "
+                           f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}); expected the "
+                           f"records.csv / records.parquet that `rotenv sweep` writes") from None
+    missing = [c for c in required if c not in df.columns]
+    if missing:
+        shown = ", ".join(map(str, df.columns[:20])) + (" ..." if len(df.columns) > 20 else "")
+        raise RecordsError(f"{path}: not rotenv records: missing column(s) {', '.join(missing)}; columns found: "
+                           f"{shown or '(none)'}; expected the records that `rotenv sweep` writes")
+    if path.suffix.lower() == ".parquet":
+        return df
     for c in ("valid", "gar"):
         if c in df and df[c].dtype == object:
             df[c] = df[c].astype(str).str.lower().eq("true")
     if "error" in df:  # an all-empty column reads as float NaN
         df["error"] = [x if isinstance(x, str) else "" for x in df["error"]]
     return df
+
+
+def check_output_dir(path: str | Path, what: str = "--out") -> Path:
+    """``path`` as an output folder, checked before any work is done: it may be missing (it is created
+    later) or a folder; :class:`~rotenv.errors.InvalidOutputError` when it, or a folder above it, is a file."""
+    path = Path(path)
+    for p in (path, *path.parents):
+        if p.exists() and not p.is_dir():
+            where = "is an existing file" if p == path else f"lies under {p}, which is a file"
+            raise InvalidOutputError(f"{what} {path} {where}; expected a folder (a new one, or one this command "
+                                     f"wrote before)")
+    return path
 
 
 def write_json(path: Path, obj) -> None:

@@ -15,7 +15,10 @@ CSV (``.csv``, ``.txt``) — one header row, one row per frame; ``#`` comment li
 * joints, the first complete set wins: ``panda_joint1..7``; ``q0..q6``; ``position_0..6``;
   ``field.position0..6`` (franka_ros ``rostopic echo -p``; when ``field.name0..`` columns name the joints,
   the positions are matched to ``panda_joint1..7`` by those names); ``q[0]..q[6]`` and ``state.q[0]..[6]``
-  (libfranka ``logToCSV``).
+  (libfranka ``logToCSV``); ``field.q0..6`` (franka_ros ``FrankaState``, ``rostopic echo -p
+  /franka_state_controller/franka_states``). Joint indices in these sets count from 0, as libfranka and
+  franka_ros write them; a 1-based set such as ``q1..q7`` is refused with a message that says so
+  (``panda_joint1..7`` is the 1-based set).
 
 NPZ (``.npz``) — arrays ``time_s`` (seconds) or ``t`` (seconds), and ``q`` or ``joint_positions``, shape
 (T, 7), or (T, 9) with the two finger joints last (franka_ros ``joint_states`` order; they are dropped).
@@ -55,14 +58,20 @@ TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
 CSV_TIME_COLUMNS: tuple[tuple[str, str], ...] = (
     ("time_s", "s"), ("time", "s"), ("timestamp", "s"), ("%time", "ns"), ("field.header.stamp", "ns"),
     ("duration", "ms"))
+#: CSV joint column schemes indexed from 0 (how libfranka and franka_ros number the joints): name -> a
+#: template of the column name for joint index i
+CSV_ZERO_BASED_TEMPLATES: dict[str, str] = {
+    "q": "q{}",
+    "position_": "position_{}",
+    "field.position": "field.position{}",
+    "libfranka q[i]": "q[{}]",
+    "libfranka state.q[i]": "state.q[{}]",
+    "field.q": "field.q{}",  # franka_ros FrankaState (rostopic echo -p .../franka_states)
+}
 #: CSV joint column schemes, in order of preference: name -> the 7 column names.
 CSV_JOINT_SCHEMES: dict[str, tuple[str, ...]] = {
     "panda_joint": ARM_JOINTS,
-    "q": tuple(f"q{i}" for i in range(N_JOINTS)),
-    "position_": tuple(f"position_{i}" for i in range(N_JOINTS)),
-    "field.position": tuple(f"field.position{i}" for i in range(N_JOINTS)),
-    "libfranka q[i]": tuple(f"q[{i}]" for i in range(N_JOINTS)),
-    "libfranka state.q[i]": tuple(f"state.q[{i}]" for i in range(N_JOINTS)),
+    **{k: tuple(t.format(i) for i in range(N_JOINTS)) for k, t in CSV_ZERO_BASED_TEMPLATES.items()},
 }
 _INT_RE = re.compile(r"^[+-]?\d+$")
 NPZ_TIME_KEYS = ("time_s", "t")
@@ -196,6 +205,16 @@ def _pick_joint_columns(path: Path, header: list[str], header_line: int, first_r
                                           f"but the header (line {header_line}) lacks {', '.join(missing)}")
                 return [cols[c] for c in chosen], chosen
         return [cols[n] for n in names], list(names)
+    for scheme, template in CSV_ZERO_BASED_TEMPLATES.items():
+        one_based = [template.format(i) for i in range(1, N_JOINTS + 1)]
+        if all(c in cols for c in one_based):  # e.g. q1..q7: numbered from 1, which no Franka export does
+            zero_based = CSV_JOINT_SCHEMES[scheme]
+            raise TrajectoryError(
+                f"{path}: line {header_line}: joint columns {one_based[0]}..{one_based[-1]} are numbered from 1, "
+                f"but {zero_based[0]}..{zero_based[-1]} (numbered from 0, as libfranka and franka_ros write them) "
+                f"are expected, and {zero_based[0]} is missing; renumber them from 0 ({one_based[0]} -> "
+                f"{zero_based[0]}, ..., {one_based[-1]} -> {zero_based[-1]}) or rename them panda_joint1..panda_joint7 "
+                f"(franka_description's names, numbered from 1). Columns found: {', '.join(header)}")
     if partial:  # some joint columns but not 7: the wrong joint count
         n, names = max(partial, key=lambda p: p[0])
         missing = [c for c in names if c not in cols]
@@ -419,6 +438,17 @@ def _load_parquet(path: Path, time_unit: str | None, episode: int | None) -> Tra
 
 # -- public API ----------------------------------------------------------------------------------------
 
+def _trajectory_files_in(folder: Path, limit: int = 5) -> str:
+    """The trajectory files under ``folder`` (the first ``limit`` found), for a message."""
+    import itertools
+
+    found = sorted(str(p) for p in itertools.islice(
+        (p for p in folder.rglob("*") if p.suffix.lower() in FORMATS and p.is_file()), limit + 1))
+    if not found:
+        return "it holds no such file"
+    more = " ..." if len(found) > limit else ""
+    return "files there: " + ", ".join(found[:limit]) + more
+
 def load_trajectory(path: str | Path, *, episode: int | None = None, time_unit: str | None = None) -> Trajectory:
     """Read a trajectory file (format from its suffix; see the module docstring for the schemas).
 
@@ -430,12 +460,15 @@ def load_trajectory(path: str | Path, *, episode: int | None = None, time_unit: 
     path = Path(path)
     if time_unit is not None and time_unit not in TIME_UNITS:
         raise TrajectoryError(f"time_unit {time_unit!r} unknown; expected one of {', '.join(TIME_UNITS)}")
+    if path.is_dir():
+        raise TrajectoryError(f"{path} is a folder; expected a trajectory file ({', '.join(sorted(FORMATS))}: CSV, "
+                              f"NPZ or LeRobot-style Parquet); {_trajectory_files_in(path)}")
+    if not path.exists():
+        raise FileNotFoundError(f"no trajectory file at {path}")
     fmt = FORMATS.get(path.suffix.lower())
     if fmt is None:
         raise TrajectoryError(f"{path}: unknown trajectory format {path.suffix!r}; expected one of "
                               f"{', '.join(sorted(FORMATS))} (CSV, NPZ or LeRobot-style Parquet)")
-    if not path.is_file():
-        raise FileNotFoundError(f"no trajectory file at {path}")
     if fmt != "parquet" and episode is not None:
         raise TrajectoryError(f"{path}: episode={episode!r} applies to LeRobot Parquet files only")
     if fmt == "csv":
