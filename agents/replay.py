@@ -27,7 +27,7 @@ import pandas as pd
 from tqdm.auto import tqdm
 
 import rotenv
-from rotenv import assets
+from rotenv import assets, so3
 from rotenv.camera import AXES, rot_from_action
 from rotenv.errors import InvalidConfigError
 from rotenv.report import layout_table, save_figure
@@ -47,16 +47,11 @@ def sample_trajectory_path() -> Path:
     return path
 
 
-def _rotation_angle_deg(a_rad: np.ndarray) -> float:
-    R = rot_from_action(a_rad)
-    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))))
-
-
 def _context(env_kwargs: dict, seed: int, traj_name: str, frame: int, time_s: float, info: dict) -> dict:
     a = np.asarray(info["camera_rotation_rad"], dtype=np.float64)
     roll, pitch, yaw = np.degrees(a) + 0.0  # no -0.0 in the records
     return {"scene": env_kwargs.get("scene", "tabletop"), "episode": 0, "seed": seed, "axis": "replay",
-            "view": f"frame={int(frame)}", "angle_deg": _rotation_angle_deg(a),
+            "view": f"frame={int(frame)}", "angle_deg": so3.angle_deg(rot_from_action(a)),
             "roll_deg": float(roll), "pitch_deg": float(pitch), "yaw_deg": float(yaw),
             "reconstructor": env_kwargs.get("reconstructor", "geometric"),
             "reconstructor_kwargs": json.dumps(env_kwargs.get("reconstructor_kwargs", {}) or {}, sort_keys=True),

@@ -34,7 +34,8 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from rotenv.agents.executors import EXECUTORS, import_ray, run_tasks
-from rotenv.camera import AXES
+from rotenv import so3
+from rotenv.camera import AXES, rot_from_action
 from rotenv.errors import InvalidConfigError
 from rotenv.results import Journal, RecordWriter, check_output_dir, load_records, rows_from_info, write_json
 
@@ -302,8 +303,6 @@ class SweepConfig:
 
     def views(self) -> list[View]:
         """The views of one episode, in plan order: single-axis sweeps (in ``axes`` order), then the grid."""
-        from scipy.spatial.transform import Rotation
-
         out = []
         for axis in self.axes:
             for a in self.angles_deg(axis):
@@ -322,7 +321,7 @@ class SweepConfig:
                 if lab in seen:
                     continue
                 seen.add(lab)
-                ang = float(np.degrees(Rotation.from_euler("ZXY", np.radians(rpy)).magnitude()))
+                ang = so3.angle_deg(rot_from_action(np.radians(rpy)))
                 out.append(View("grid", rpy, round(ang, 9)))
         return out
 

@@ -115,13 +115,15 @@ def _add_pipeline_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--scene", default="tabletop", help="scene name in scenes/ or a path")
     g.add_argument("--num-objects", type=_positive_int, default=None,
                    help="fixed object count (default: the scene's 4..6)")
-    g.add_argument("--reconstructor", default="geometric", help="oracle | prior_bias | geometric")
+    g.add_argument("--reconstructor", default="geometric", help="a registered reconstructor: geometric, oracle, "
+                   "prior_bias or a plugin's (rotenv list)")
     g.add_argument("--reconstructor-kwargs", type=_json_dict, default={}, metavar="JSON",
                    help="options for the reconstructor, e.g. '{\"alpha\": 0.5}'")
-    g.add_argument("--pose-stage", default=None, help="two-stage pipeline: icp (default: none, one-stage)")
+    g.add_argument("--pose-stage", default=None, help="two-stage pipeline: icp or a plugin's (rotenv list) "
+                   "(default: none, one-stage)")
     g.add_argument("--pose-stage-kwargs", type=_json_dict, default={}, metavar="JSON",
                    help="options for the pose stage")
-    g.add_argument("--depth", default="gt", help="point-map source: gt | sensor")
+    g.add_argument("--depth", default="gt", help="point-map source: gt, sensor or a plugin's (rotenv list)")
     g.add_argument("--depth-kwargs", type=_json_dict, default={}, metavar="JSON",
                    help="options for the depth source")
     g.add_argument("--gar", action=argparse.BooleanOptionalAction, default=True,
@@ -252,6 +254,22 @@ def cmd_check(a: argparse.Namespace) -> int:
     return 0 if bool(df["passed"].all()) else 1
 
 
+def cmd_list(a: argparse.Namespace) -> int:
+    from rotenv.registry import FAMILIES, describe_all, format_listing
+
+    rows = describe_all()
+    if a.family:
+        rows = [r for r in rows if r["family"] == a.family]
+    if a.json:
+        print(json.dumps(rows, indent=2))
+    else:
+        print(format_listing(rows))
+        print(f"\n{sum(r['available'] for r in rows)} of {len(rows)} components can run here. Choose one with "
+              "--depth / --reconstructor / --pose-stage (and rotation_mode= in Python); options as JSON in "
+              "--*-kwargs.")
+    return 0
+
+
 def cmd_bench(a: argparse.Namespace) -> int:
     from rotenv.bench import run_step_benchmark
 
@@ -278,7 +296,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "command line override it")
     s.add_argument("--seeds", type=_seed_list, default=None,
                    help="explicit comma-separated scene seeds (instead of --episodes/--seed)")
-    s.add_argument("--workers", type=_positive_int, default=1, help="parallel episode processes (each its own EGL context)")
+    s.add_argument("--workers", type=_positive_int, default=1, help="parallel episode processes (each its own GL context)")
     s.add_argument("--executor", default=None, choices=["serial", "process", "ray"],
                    help="how episodes run (default: serial for 1 worker, process otherwise); ray needs "
                    "pip install 'rotenv[ray]'")
@@ -355,6 +373,14 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--height", type=int, default=480, help="image height (px)")
     c.add_argument("--out", default=None, help="also write protocol_check.csv / .md here (default: print only)")
     c.set_defaults(func=cmd_check)
+
+    ls = sub.add_parser("list", help="every depth source, reconstructor, pose stage and rotation protocol "
+                        "(built in or from installed plugins), whether it can run here, and its options",
+                        formatter_class=_HelpFormatter)
+    ls.add_argument("--family", default=None, choices=["depth source", "reconstructor", "pose stage",
+                                                       "rotation protocol"], help="only this family")
+    ls.add_argument("--json", action="store_true", help="machine-readable output")
+    ls.set_defaults(func=cmd_list)
 
     b = sub.add_parser("bench", help="step time vs raw render time, GAR ms/object, penetration ms/scene",
                        formatter_class=_HelpFormatter)

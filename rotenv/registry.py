@@ -22,6 +22,7 @@ import importlib
 import importlib.metadata
 import importlib.util
 import inspect
+import textwrap
 import warnings
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
@@ -78,12 +79,23 @@ def _resolve(target: str | Callable | type) -> Any:
     return obj
 
 
-def _option_rows(obj) -> list[tuple[str, str]]:
-    """(name, default) of a config dataclass's fields, or of a callable's keyword parameters."""
+def _summary(factory) -> str:
+    """The first sentence of a factory's own docstring ('' for none, or for a dataclass's generated one)."""
+    doc = inspect.getdoc(factory) or ""
+    if not doc or doc.startswith(f"{getattr(factory, '__name__', '')}("):
+        return ""
+    para = " ".join(doc.split("\n\n")[0].split())
+    end = para.find(". ")
+    return para if end < 0 else para[: end + 1]
+
+
+def _option_rows(obj) -> list[tuple[str, str | None]]:
+    """(name, default) of a config dataclass's fields, or of a callable's keyword parameters (default None:
+    an option without a stated default)."""
     if obj is None:
         return []
     if isinstance(obj, Mapping):  # {option: description}, options a factory validates itself
-        return [(k, "see docs") for k in obj]
+        return [(k, None) for k in obj]
     if dataclasses.is_dataclass(obj):
         rows = []
         for f in dataclasses.fields(obj):
@@ -239,9 +251,7 @@ class Registry:
             return row
         opts = _resolve(e.options) if e.options is not None else factory
         row["options"] = [(k, v) for k, v in _option_rows(opts) if k not in ("render", "control")]
-        if not row["summary"]:
-            doc = inspect.getdoc(factory) or ""
-            row["summary"] = doc.strip().splitlines()[0] if doc.strip() else ""
+        row["summary"] = row["summary"] or _summary(factory)
         return row
 
 
@@ -252,16 +262,25 @@ ROTATION_PROTOCOLS = Registry("rotation protocol", ENTRY_POINT_GROUPS["rotation 
 FAMILIES = {r.family: r for r in (DEPTH_SOURCES, RECONSTRUCTORS, POSE_STAGES, ROTATION_PROTOCOLS)}
 
 # built-ins (lazy: nothing below is imported until used)
-DEPTH_SOURCES.register("gt", "rotenv.depth:GroundTruthDepth")
-DEPTH_SOURCES.register("sensor", "rotenv.depth:SensorDepth", options="rotenv.depth.sensor:SensorNoiseConfig")
-RECONSTRUCTORS.register("oracle", "rotenv.recon.reference:Oracle")
-RECONSTRUCTORS.register("prior_bias", "rotenv.recon.reference:PriorBias")
-RECONSTRUCTORS.register("geometric", "rotenv.recon.geometric:Geometric")
-POSE_STAGES.register("icp", "rotenv.recon.pose_icp:IcpPoseStage", options="rotenv.recon.pose_icp:IcpPoseConfig")
-ROTATION_PROTOCOLS.register("camera", "rotenv.rotation:CameraReRender")
+DEPTH_SOURCES.register("gt", "rotenv.depth:GroundTruthDepth",
+                       summary="the camera's depth as is (in simulation: the rendered depth, a perfect sensor)")
+DEPTH_SOURCES.register("sensor", "rotenv.depth:SensorDepth", options="rotenv.depth.sensor:SensorNoiseConfig",
+                       summary="D435-like depth noise, edge dropout, 1 mm quantisation (seeded per view)")
+RECONSTRUCTORS.register("geometric", "rotenv.recon.geometric:Geometric",
+                        summary="baseline from the point map alone: oriented box, up = a fixed image direction")
+RECONSTRUCTORS.register("oracle", "rotenv.recon.reference:Oracle",
+                        summary="harness check: the simulator's mesh and pose (zero drift; reads the truth)")
+RECONSTRUCTORS.register("prior_bias", "rotenv.recon.reference:PriorBias",
+                        summary="harness check: follows 1 - alpha of the camera rotation (drift alpha*theta)")
+POSE_STAGES.register("icp", "rotenv.recon.pose_icp:IcpPoseStage", options="rotenv.recon.pose_icp:IcpPoseConfig",
+                     summary="register the stage-1 mesh to the masked point map (multi-hypothesis ICP)")
+ROTATION_PROTOCOLS.register("camera", "rotenv.rotation:CameraReRender",
+                            summary="rotate the wrist camera about its optical centre and re-render")
 ROTATION_PROTOCOLS.register("homography", "rotenv.rotation:HomographyCrop",
-                            options="rotenv.homography:HOMOGRAPHY_KWARGS")
-ROTATION_PROTOCOLS.register("robot", "rotenv.rotation:RobotMotion", options="rotenv.robot_motion:RobotMotionConfig")
+                            options="rotenv.homography:HOMOGRAPHY_KWARGS",
+                            summary="the study's constant-FOV crops of one wide-FOV reference render")
+ROTATION_PROTOCOLS.register("robot", "rotenv.rotation:RobotMotion", options="rotenv.robot_motion:RobotMotionConfig",
+                            summary="the arm reaches the view (IK, servos, physics); metrics use the achieved pose")
 
 
 def describe_all() -> list[dict]:
@@ -284,7 +303,9 @@ def format_listing(rows: list[dict]) -> str:
         if not r["available"]:
             lines.append(f"  {'':<14s} {r['reason']}")
         if r["options"]:
-            lines.append(f"  {'':<14s} options: " + ", ".join(f"{k}={v}" for k, v in r["options"]))
+            opts = ", ".join(k if v is None else f"{k}={v}" for k, v in r["options"])
+            lines += textwrap.wrap(f"options: {opts}", width=110, initial_indent=" " * 17,
+                                   subsequent_indent=" " * 26, break_on_hyphens=False)
     return "\n".join(lines).lstrip("\n")
 
 

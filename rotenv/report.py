@@ -99,7 +99,7 @@ def _has(df: pd.DataFrame, col: str) -> bool:
 
 
 def _scene_rows(g: pd.DataFrame) -> pd.DataFrame:
-    keys = [c for c in ("scene", "episode", "axis", "angle_deg", "view") if c in g]
+    keys = [c for c in ("scene", "seed", "episode", "axis", "angle_deg", "view") if c in g]
     return g.drop_duplicates(keys)
 
 
@@ -169,17 +169,19 @@ def mde_table(df: pd.DataFrame) -> pd.DataFrame:
 def pde_table(df: pd.DataFrame, col: str = "tilt_err_deg") -> pd.DataFrame:
     """Per pipeline, GAR variant and axis: (mean error, instability, inconsistency) of ``col`` over sweeps.
 
-    Per (episode, object, axis) series e(theta) over the sweep's valid views: mean error = mean e;
+    Per (scene, seed, episode, object, axis) series e(theta) over the sweep's valid views (episodes count from 0
+    in every scene and object names repeat, so a series is keyed by all of them): mean error = mean e;
     instability = std e; inconsistency = mean |e(theta) - e(0)| over rotated views. Averaged over series."""
     if not _has(df, col):
         return pd.DataFrame(columns=list(PDE_COLUMNS))
     rows = []
+    series_keys = [k for k in ("scene", "seed", "episode", "object") if k in df]
     for meta, g in _groups(df):
         variants = [(False, col)] + ([(True, f"gar_{col}")] if _has(g, f"gar_{col}") else [])
         for with_gar, c in variants:
             for axis in _axes(g):
                 trip = []
-                for _, s in g[(g["axis"] == axis) & g["valid"]].groupby(["episode", "object"]):
+                for _, s in g[(g["axis"] == axis) & g["valid"]].groupby(series_keys):
                     base = s.loc[s["angle_deg"] == 0, c]
                     e = s[c].dropna()
                     if len(e) < 2 or base.empty or not np.isfinite(base.iloc[0]):

@@ -143,6 +143,14 @@ def test_an_entry_point_reconstructor_is_found_by_gym_make_and_the_listing(plugi
     listing = "\n".join(lines[2:])
     assert "fake_ep" in listing and "[from rotenv-fake-plugin]" in listing and "flip=True" in listing
     assert "Fake external model for rotenv's tests." in listing
+    # and `rotenv list`, as a user runs it
+    env = {**os.environ, "PYTHONPATH": str(plugin_site)}
+    cli = subprocess.run([sys.executable, "-m", "rotenv.cli", "list", "--family", "reconstructor"],
+                         capture_output=True, text=True, env=env, timeout=120)
+    assert cli.returncode == 0, cli.stderr
+    row = next(line for line in cli.stdout.splitlines() if line.strip().startswith("fake_ep"))
+    assert " ok [from rotenv-fake-plugin]" in row
+    assert "depth source" not in cli.stdout and "4 of 4 components can run here" in cli.stdout
 
 
 def test_without_the_package_the_name_is_unknown(plugin_site):

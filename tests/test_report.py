@@ -1,4 +1,5 @@
 """Study-style report on tiny sweeps: every table and plot, no NaN where data exists."""
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -66,3 +67,23 @@ def test_prior_bias_layout_row_matches_its_records(pooled):
     assert t2.loc["GTdep-prior_bias[alpha=0.5]", "rot_err_deg"] == pytest.approx(v["rot_err_deg"].median())
     assert t2.loc["GTdep-prior_bias[alpha=0.5]", "rot_err_deg"] == pytest.approx(
         0.5 * v["angle_deg"].abs().median(), abs=0.5)
+
+
+def test_pde_series_of_different_scenes_are_not_merged():
+    """Episodes count from 0 in every scene and object names repeat: the PDE triple keys a series by scene
+    and seed too. Two scenes with the same episode index and object name, computed by hand."""
+    import pandas as pd
+
+    from rotenv.report import pde_table
+
+    rows = []
+    for scene, seed, errs in (("tabletop", 0, (1.0, 0.0, 1.0)), ("other", 7, (5.0, 4.0, 5.0))):
+        for ang, e in zip((-10.0, 0.0, 10.0), errs):
+            rows.append(dict(scene=scene, seed=seed, episode=0, object="box_0", axis="roll", angle_deg=ang,
+                             valid=True, tilt_err_deg=e, depth="gt", reconstructor="geometric",
+                             reconstructor_kwargs="{}", pose_stage=None))
+    t = pde_table(pd.DataFrame(rows))
+    assert len(t) == 1 and t["series"].iloc[0] == 2
+    assert t["mean_err_deg"].iloc[0] == pytest.approx((2 / 3 + 14 / 3) / 2)
+    assert t["instability_deg"].iloc[0] == pytest.approx(np.std([1.0, 0.0, 1.0]))
+    assert t["inconsistency_deg"].iloc[0] == pytest.approx(1.0)  # merged series: 3.0

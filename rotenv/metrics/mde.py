@@ -261,8 +261,8 @@ def normal_angle_error_deg(
 ) -> float:
     """Mean angle (degrees) between the normals of two point maps (H, W, 3) over pixels valid in both.
 
-    Normals come from :func:`normals_from_point_map` (both oriented towards the camera, so the angle is
-    ``arccos(n_pred . n_gt)`` in [0, 180]); pixels where either normal is undefined, or outside the optional
+    Normals come from :func:`normals_from_point_map` (both oriented towards the camera; the angle, in
+    [0, 180], is :func:`rotenv.so3.vector_angle_deg`, accurate near 0); pixels where either normal is undefined, or outside the optional
     boolean ``mask`` (H, W), are skipped. Scale-invariant in the predicted map. This is our reading of the
     paper's "normal-based depth error". Returns NaN when no pixel is valid.
     """
@@ -279,7 +279,4 @@ def normal_angle_error_deg(
         valid &= m
     if not valid.any():
         return float("nan")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        cos = np.clip(np.sum(na[valid].astype(np.float64) * nb[valid], axis=1), -1.0, 1.0)
-    return float(np.degrees(np.arccos(cos)).mean())
+    return float(np.mean(so3.vector_angle_deg(na[valid].astype(np.float64), nb[valid].astype(np.float64))))
