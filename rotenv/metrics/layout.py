@@ -12,6 +12,7 @@ Frames and conventions (DESIGN section 2, ``rotenv.camera``):
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from rotenv.errors import import_open3d
 from rotenv.metrics.pointcloud import as_cloud, bbox_diagonal
@@ -28,6 +29,41 @@ ICP_C_MAX_CORR_FRAC = 0.5
 #: of fitness and RMSE: on exact correspondences that leaves < 1e-4 deg, at ~30 % less time than 1e-8).
 ICP_C_MAX_ITER = 200
 
+#: Turns (deg) about the reference shape's axis of revolution from which the symmetry-aware ICP starts
+#: (:func:`icp_angle_deg`). Every such start is the identity modulo the symmetry, so none is preferred. Measured
+#: on the shipped faceted solids (can, bowl, bottle, cup; 4 draws, turns 0..45 deg, tilt 0 or 5 deg, 300
+#: paired samples): one start from the identity finds the exact alignment only up to ~10-15 deg (163 of 320
+#: cases off by up to 5 deg); these five find it in all 320 (error < 1e-13 deg), 2.3 starts on average.
+REVOLUTION_SPIN_STARTS_DEG = (0.0, 20.0, -20.0, 40.0, -40.0)
+
+#: An ICP fit is exact (no other start can beat it) when every source point has a correspondence and the
+#: inlier RMSE is below this fraction of the correspondence radius.
+EXACT_FIT_RMSE_FRAC = 1e-9
+
+
+def _icp(source: np.ndarray, target: np.ndarray, max_corr_m: float, max_iter: int,
+         init_R: np.ndarray | None = None) -> tuple[np.ndarray, float, float]:
+    """(R (3, 3), fitness, inlier RMSE in metres) of open3d's point-to-point ICP from rotation ``init_R``."""
+    src = as_cloud(source, "source")
+    tgt = as_cloud(target, "target")
+    if not (np.isfinite(max_corr_m) and max_corr_m > 0):
+        raise ValueError(f"max_corr_m must be a positive distance in metres, got {max_corr_m}")
+    o3d = import_open3d("icp_rotation")
+    reg = o3d.pipelines.registration
+    init = np.eye(4)
+    if init_R is not None:
+        init[:3, :3] = init_R
+    result = reg.registration_icp(
+        o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src)),
+        o3d.geometry.PointCloud(o3d.utility.Vector3dVector(tgt)),
+        float(max_corr_m),
+        init,
+        reg.TransformationEstimationPointToPoint(),
+        reg.ICPConvergenceCriteria(relative_fitness=1e-6, relative_rmse=1e-6, max_iteration=int(max_iter)),
+    )
+    R = np.array(result.transformation[:3, :3], dtype=np.float64)
+    return R, float(result.fitness), float(result.inlier_rmse)
+
 
 def icp_rotation(
     source: np.ndarray, target: np.ndarray, max_corr_m: float, max_iter: int = 50
@@ -38,23 +74,86 @@ def icp_rotation(
     correspondence radius in metres. The returned R satisfies ``R @ s + t ~ target`` for the estimated t,
     which is dropped. Both clouds must be in the same frame.
     """
+    return _icp(source, target, max_corr_m, max_iter)[0]
+
+
+def as_axes(axes: np.ndarray | None, name: str = "symmetry_axes") -> np.ndarray:
+    """``axes`` as unit rows (K, 3), K >= 0 (None: no axis); ValueError for zero, non-finite or parallel axes."""
+    if axes is None:
+        return np.zeros((0, 3))
+    a = np.asarray(axes, dtype=np.float64)
+    if a.ndim == 1:
+        a = a[None]
+    if a.ndim != 2 or a.shape[1] != 3:
+        raise ValueError(f"{name} must be (K, 3) direction vectors, got shape {a.shape}")
+    n = np.linalg.norm(a, axis=1)
+    if not (np.all(np.isfinite(a)) and np.all(n > 1e-12)):
+        raise ValueError(f"{name} must be finite non-zero vectors, got {a.tolist()}")
+    a = a / n[:, None]
+    for i in range(len(a)):
+        for j in range(i):
+            if np.linalg.norm(np.cross(a[i], a[j])) < 1e-9:
+                raise ValueError(f"{name} must be distinct (non-parallel) axes, got {a.tolist()}")
+    return a
+
+
+def angle_modulo_revolution_deg(R: np.ndarray, axes: np.ndarray | None = None) -> float:
+    """Smallest geodesic angle (degrees) of ``Rot(u, phi) @ R`` over turns ``phi`` about the axes ``u``.
+
+    ``axes`` (K, 3) are the directions (any length) about which the shape that R moves is a solid of
+    revolution, in R's frame. K = 0: the geodesic angle of R. K = 1: the swing of R, the angle between u and
+    ``R u`` (the twist about u, which such a shape cannot show, is removed; turning before or after R gives
+    the same value). K >= 2: 0, since two axes of revolution make the shape a sphere. Computed with atan2,
+    accurate near 0 and 180 deg.
+    """
+    M = np.asarray(R, dtype=np.float64)
+    if M.shape != (3, 3) or not np.all(np.isfinite(M)):
+        raise ValueError(f"R must be a finite (3, 3) rotation, got shape {M.shape}")
+    a = as_axes(axes)
+    if len(a) == 0:
+        return geodesic_angle_deg(M)
+    if len(a) >= 2:
+        return 0.0
+    u = a[0]
+    v = M @ u
+    return float(np.degrees(np.arctan2(np.linalg.norm(np.cross(u, v)), float(u @ v))))
+
+
+def icp_angle_deg(
+    source: np.ndarray,
+    target: np.ndarray,
+    max_corr_m: float,
+    max_iter: int = ICP_C_MAX_ITER,
+    symmetry_axes: np.ndarray | None = None,
+) -> float:
+    """Angle (degrees) of the ICP rotation aligning ``source`` (N, 3) onto ``target`` (M, 3), modulo the
+    target's continuous symmetry.
+
+    ``symmetry_axes`` (K, 3): directions, in the clouds' frame, of the axes through the target's centre about
+    which the target shape is a solid of revolution (None or K = 0: none). Without axes, point-to-point ICP
+    runs from the identity and the geodesic angle of its rotation is returned. With one axis u, any turn about
+    u aligns the target with itself, so ICP cannot (and should not) tell such a turn: it runs from the turns
+    :data:`REVOLUTION_SPIN_STARTS_DEG` about u, keeps the best fit (most inliers, then lowest RMSE; an exact
+    fit stops the search) and returns :func:`angle_modulo_revolution_deg` of its rotation, the tilt of the
+    axis. With two or more axes (a sphere) nothing is visible and 0 is returned.
+    """
     src = as_cloud(source, "source")
     tgt = as_cloud(target, "target")
-    if not (np.isfinite(max_corr_m) and max_corr_m > 0):
-        raise ValueError(f"max_corr_m must be a positive distance in metres, got {max_corr_m}")
-    o3d = import_open3d("icp_rotation")
-    reg = o3d.pipelines.registration
-    pcd_src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src))
-    pcd_tgt = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(tgt))
-    result = reg.registration_icp(
-        pcd_src,
-        pcd_tgt,
-        float(max_corr_m),
-        np.eye(4),
-        reg.TransformationEstimationPointToPoint(),
-        reg.ICPConvergenceCriteria(relative_fitness=1e-6, relative_rmse=1e-6, max_iteration=int(max_iter)),
-    )
-    return np.array(result.transformation[:3, :3], dtype=np.float64)
+    axes = as_axes(symmetry_axes)
+    if len(axes) >= 2:
+        return 0.0
+    if len(axes) == 0:
+        return geodesic_angle_deg(_icp(src, tgt, max_corr_m, max_iter)[0])
+    best_key, best_R = None, None
+    for phi in REVOLUTION_SPIN_STARTS_DEG:
+        start = Rotation.from_rotvec(np.radians(phi) * axes[0]).as_matrix()
+        R, fitness, rmse = _icp(src, tgt, max_corr_m, max_iter, start)
+        key = (-fitness, rmse)
+        if best_key is None or key < best_key:
+            best_key, best_R = key, R
+        if fitness >= 1.0 and rmse <= EXACT_FIT_RMSE_FRAC * max_corr_m:
+            break
+    return angle_modulo_revolution_deg(best_R, axes)
 
 
 def icp_c_deg(
@@ -62,6 +161,7 @@ def icp_c_deg(
     X_rot_in_ref: np.ndarray,
     max_corr_frac: float = ICP_C_MAX_CORR_FRAC,
     max_iter: int = ICP_C_MAX_ITER,
+    symmetry_axes: np.ndarray | None = None,
 ) -> float:
     """The paper's ICP-C (degrees): angle of the ICP rotation between the two centred clouds.
 
@@ -70,16 +170,23 @@ def icp_c_deg(
     in the reference camera frame, metres. Each cloud is centred at its own mean, ICP runs from the identity
     aligning ``X_rot_in_ref`` onto ``X_ref`` with correspondence radius ``max_corr_frac * L_diag(X_ref)``
     (:data:`ICP_C_MAX_CORR_FRAC`), and the geodesic angle of its rotation is returned. 0 means the rotated
-    view's reconstruction followed the camera exactly (up to translation). Symmetric shapes can hide
-    rotations about their symmetry axes, as in the paper.
+    view's reconstruction followed the camera exactly (up to translation).
+
+    ``symmetry_axes`` (K, 3): directions, in the reference camera frame, of the axes about which the
+    reference object's shape is a solid of revolution (its layout rotation applied to the canonical axes
+    that :func:`rotenv.metrics.canonical.revolution_axes` finds). A turn about such an axis is then not
+    counted (:func:`icp_angle_deg`): ICP-C is the tilt of the axis. Why: the study (arXiv 2606.22987) runs
+    ICP between two independently predicted meshes, where such a turn is invisible up to sampling noise;
+    when both views carry the same canonical samples (a reconstructor returning one mesh for both views),
+    point-to-point ICP can undo the turn exactly and would count it. Without axes every rotation counts.
     """
     a = as_cloud(X_ref, "X_ref")
     b = as_cloud(X_rot_in_ref, "X_rot_in_ref")
     diag = bbox_diagonal(a)
     if not diag > 0:
         raise ValueError("X_ref has a zero bounding-box diagonal (all points coincide)")
-    R = icp_rotation(b - b.mean(axis=0), a - a.mean(axis=0), max_corr_frac * diag, max_iter=max_iter)
-    return geodesic_angle_deg(R)
+    return icp_angle_deg(b - b.mean(axis=0), a - a.mean(axis=0), max_corr_frac * diag, max_iter=max_iter,
+                         symmetry_axes=symmetry_axes)
 
 
 def to_reference_frame(
