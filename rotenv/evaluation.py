@@ -102,13 +102,17 @@ def compare_views(ref: ViewResult, cur: ViewResult, pair_visible: np.ndarray, R_
         X0 = a.camera_points()
         L = bbox_diagonal(X0)
         Xa0 = lm.to_reference_frame(b.camera_points(), R_cur_ref, t_cur_ref)
-        out["icp_c_deg"][i] = lm.icp_c_deg(_icp_sub(X0), _icp_sub(Xa0))
+        # turns about the reference shape's axes of revolution are not counted (invisible to the study's ICP
+        # between independently predicted meshes; see docs/metrics.md)
+        axes = list(a.revolution_axes)
+        out["icp_c_deg"][i] = lm.icp_c_deg(_icp_sub(X0), _icp_sub(Xa0), symmetry_axes=a.recon.R[:, axes].T)
         out["rot_err_deg"][i] = lm.rot_err_deg(a.recon.R, b.recon.R, R_cur_ref)
         out["trans_drift"][i] = lm.trans_drift(a.recon.t, b.recon.t, R_cur_ref, L, t_cur_ref)
         out["scale_drift"][i] = lm.scale_drift(a.recon.s, b.recon.s)
         # identical canonical samples (oracle, prior_bias: one mesh in both views): ICP from identity is exact
         out["rot_can_deg"][i] = (0.0 if a.canonical_points is b.canonical_points else
-                                 rot_can_deg(_icp_sub(a.canonical_points), _icp_sub(b.canonical_points)))
+                                 rot_can_deg(_icp_sub(a.canonical_points), _icp_sub(b.canonical_points),
+                                             symmetry_axes=np.eye(3)[axes]))
         if mde and len(a.observed_points) >= 10 and len(b.observed_points) >= 10:
             _mde_pair(out, i, a, b, R_cur_ref, t_cur_ref, L)
         if truth_cur:
@@ -118,7 +122,7 @@ def compare_views(ref: ViewResult, cur: ViewResult, pair_visible: np.ndarray, R_
         if a.gar_R is not None and b.gar_R is not None:
             G0 = a.camera_points(a.gar_R)
             Ga0 = lm.to_reference_frame(b.camera_points(b.gar_R), R_cur_ref, t_cur_ref)
-            out["gar_icp_c_deg"][i] = lm.icp_c_deg(_icp_sub(G0), _icp_sub(Ga0))
+            out["gar_icp_c_deg"][i] = lm.icp_c_deg(_icp_sub(G0), _icp_sub(Ga0), symmetry_axes=a.gar_R[:, axes].T)
             out["gar_rot_err_deg"][i] = lm.rot_err_deg(a.gar_R, b.gar_R, R_cur_ref)
             out["gar_trans_drift"][i] = out["trans_drift"][i]
             out["gar_scale_drift"][i] = out["scale_drift"][i]

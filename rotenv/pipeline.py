@@ -8,6 +8,7 @@ output) marks only that object as failed, with its reason; nothing else is lost.
 """
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -16,6 +17,7 @@ import numpy as np
 
 from rotenv.errors import InvalidConfigError, config_from_kwargs
 from rotenv.gar import GARConfig, refine_rotation
+from rotenv.metrics.canonical import revolution_axes
 from rotenv.metrics.physics import ConvexHull3, convex_hull3
 from rotenv.metrics.pointcloud import sample_surface, subsample
 from rotenv.observation import Observation, PointMap, Privileged, uses_privileged
@@ -59,6 +61,13 @@ class ObjectResult:
     @property
     def ok(self) -> bool:
         return self.recon is not None
+
+    @functools.cached_property
+    def revolution_axes(self) -> tuple[int, ...]:
+        """Canonical axes (0 = X, 1 = Y, 2 = Z) about which the canonical mesh is a solid of revolution
+        (:func:`rotenv.metrics.canonical.revolution_axes`); computed on first use, i.e. for the reference
+        view's objects, whose shape the ICP-based metrics compare against."""
+        return revolution_axes(self.recon.canonical_mesh)
 
     def camera_points(self, R: np.ndarray | None = None) -> np.ndarray:
         """(n, 3) ``s R C + t`` of the canonical samples (with GAR's R if given)."""

@@ -17,8 +17,10 @@ import rotenv
 from rotenv.agents.search import (METRICS, SearchConfig, evaluate, grid_points, grid_shape, metric_value,
                                   run_search)
 
+# prior_bias's rotation error is exactly alpha * theta for every object (ICP-C is only the tilt for solids of
+# revolution), so the reward grows with the rotation angle and peaks on corners of the box
 ENV_KW = dict(reconstructor="prior_bias", reconstructor_kwargs={"alpha": 0.5}, gar=False, width=160, height=120,
-              num_objects=4)
+              num_objects=4, reward="rot_err_deg")
 BUDGET = 24
 LANDSCAPE = 3
 CFG = SearchConfig(budget=BUDGET, seed=0, episode_seed=0, env_kwargs=ENV_KW, grid_baseline=True,
