@@ -4,7 +4,7 @@ Run ``python benchmarks/bench_gar.py`` (``--help`` for options). Objects: asymme
 off-centre bump, ~2000 canonical points each, observed as a partial (camera-facing) noisy view of ~2000
 points, starting 10-15 deg off, with the true gravity direction. Reports the median wall time per object of
 ``refine_rotation`` (median over ``reps`` repetitions, then over objects) and the time of the naive loop of
-DESIGN section 7 (dense ``torch.cdist`` Chamfer + gravity term, axis-angle parameter, Adam), once per
+docs/metrics.md (dense ``torch.cdist`` Chamfer + gravity term, axis-angle parameter, Adam), once per
 object, plus both solutions' exact full-point loss.
 """
 from __future__ import annotations

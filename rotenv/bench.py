@@ -1,7 +1,7 @@
 """Step-time benchmark: everything measured in one run, on the same machine state, reported as ratios.
 
 Two raw-render baselines for the same views (RGB + depth + segmentation, the images an observation needs):
-``mujoco.Renderer`` with its three passes (what a user would write, and what DESIGN section 8 timed), and
+``mujoco.Renderer`` with its three passes (what a user would write), and
 rotenv's own two-pass renderer (the stricter one: it is what the step itself pays). env step = rotate the
 camera, render, geometric reconstruction, GAR, all metrics, info. Targets (issue 2): step / raw render
 <= 2.0, GAR <= 20 ms per object.

@@ -1,4 +1,4 @@
-"""Gravity-Aware Refinement (GAR): rotation-only, per-object post-hoc refinement (DESIGN section 7).
+"""Gravity-Aware Refinement (GAR): rotation-only, per-object post-hoc refinement (docs/metrics.md).
 
 For one object with canonical points ``C`` (N, 3) (canonical frame: bounding-box centred, +Z upright, inside
 [-0.5, 0.5]^3), layout ``(R, t, s)`` (rotation camera <- canonical, translation in metres in the camera frame,
@@ -13,14 +13,14 @@ length of the axis-aligned bounding-box diagonal of ``Y`` (metres) and ``g`` the
 camera frame (``g_a = R_a g_0``). The gravity term only asks the upright axis to be *parallel* to gravity:
 ``u' = g`` and ``u' = -g`` both cost zero, as in the paper.
 
-Where this differs from the paper (``paper/000_82371dc4fbaf4336.txt``, "Gravity-Aware Refinement"), chosen
+Where this differs from the paper (arXiv 2606.22987, "Gravity-Aware Refinement"), chosen
 deliberately:
 
-* The paper writes row vectors, ``X_hat = s (C R_hat) + t``; rotenv uses column vectors (DESIGN section 2),
+* The paper writes row vectors, ``X_hat = s (C R_hat) + t``; rotenv uses column vectors (docs/conventions.md),
   ``X = s R C + t``, i.e. with points as rows ``X = s * C @ R.T + t``. The paper's ``R_hat`` is our ``R.T``.
 * The paper's loss averages un-normalised CD over all objects plus ``lambda`` times the mean gravity term.
-  With ``t`` and ``s`` fixed the objects decouple, so GAR solves one object at a time, and (as DESIGN
-  section 7 says) divides CD by ``L_diag(Y)`` so that one ``lambda_grav`` fits objects of any size.
+  With ``t`` and ``s`` fixed the objects decouple, so GAR solves one object at a time, and divides CD by
+  ``L_diag(Y)`` so that one ``lambda_grav`` fits objects of any size.
 
 Solver (no autograd), in :func:`refine_rotation`:
 

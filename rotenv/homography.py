@@ -1,4 +1,4 @@
-"""The homography (constant-FOV crop) protocol of the paper (DESIGN section 4, paper Eqs. 2-4).
+"""The homography (constant-FOV crop) protocol of the paper (docs/protocol.md; arXiv 2606.22987, Eqs. 2-4).
 
 One wide-FOV *source* view is rendered at the reference camera pose; each rotated view is synthesised from
 it by inverse warping into a fixed *target* crop. For a target pixel ``u`` (homogeneous ``(u, v, 1)``)::
@@ -11,7 +11,7 @@ it by inverse warping into a fixed *target* crop. For a target pixel ``u`` (homo
 ``rotenv.camera.R_rot_ref_from_action(a)`` (points map ``x_a = R_a x_0``). ``K_t``, the crop and the output
 size never change with ``a``.
 
-Sampling (DESIGN section 4): RGB bilinearly (``cv2.remap``, ``BORDER_CONSTANT`` 0); instance ids and source
+Sampling (docs/protocol.md): RGB bilinearly (``cv2.remap``, ``BORDER_CONSTANT`` 0); instance ids and source
 depth by nearest neighbour; the target depth is *recomputed* as the z of the rotated 3D point,
 ``X_src = depth_s(u_s') K_s^-1 (u_s', 1)`` at the nearest source pixel ``u_s'``, ``depth_t = (R_a X_src)_z``,
 not the warped source z (which would be the depth along the wrong axis).

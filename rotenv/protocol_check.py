@@ -1,4 +1,4 @@
-"""Physical check of the homography protocol: homography views against true re-renders (DESIGN section 4).
+"""Physical check of the homography protocol: homography views against true re-renders (docs/protocol.md).
 
 For each (seed, axis, angle) the check renders
 

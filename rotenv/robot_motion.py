@@ -1,6 +1,6 @@
 """Robot motion: move the Panda's arm to a camera pose or a joint target with its servos and physics.
 
-This is the ``rotation_mode="robot"`` protocol of DESIGN section 4 and the ``control="joints"`` path of
+This is the ``rotation_mode="robot"`` protocol of docs/protocol.md and the ``control="joints"`` path of
 section 3. A requested camera rotation ``Rot(a)`` (the camera's new axes in its reference axes, see
 :mod:`rotenv.camera`) becomes the camera target ``R_world_cam_cv(0) @ Rot(a)`` with the optical centre held
 at the reference ``p_world_cam(0)``; damped-least-squares IK on the camera site

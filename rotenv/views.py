@@ -1,6 +1,6 @@
 """The rotation protocol: rotated views of the wrist camera, and the visibility filter.
 
-``camera`` mode (DESIGN section 4): the wrist camera is rotated about its optical centre by writing
+``camera`` mode (docs/protocol.md): the wrist camera is rotated about its optical centre by writing
 ``model.cam_quat`` (wxyz, camera-in-body, MuJoCo camera axes) and the scene is re-rendered. With
 ``R_world_cam_cv(a) = R_world_cam_cv(0) @ Rot(a)`` and ``R_cv = R_mj @ diag(1,-1,-1)``, the MuJoCo camera
 rotates by ``diag(1,-1,-1) Rot(a) diag(1,-1,-1)`` in its own frame, so the new body quaternion is

@@ -1,4 +1,4 @@
-"""Camera conventions (DESIGN section 2) checked against independent constructions."""
+"""Camera conventions (docs/conventions.md) checked against independent constructions."""
 import numpy as np
 from scipy.spatial.transform import Rotation
 

@@ -1,4 +1,4 @@
-"""The Gymnasium contract (DESIGN section 3): check_env, determinism, memory, reward, bad input."""
+"""The Gymnasium contract (docs/env.md): check_env, determinism, memory, reward, bad input."""
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -53,7 +53,7 @@ def _nan_aware_equivalence(a, b, exact: bool = False) -> bool:
 
 def test_check_env_on_the_default_configuration(monkeypatch):
     """The registered id with its defaults, full action box: check_env's random action leaves objects
-    invalid, so info holds NaN ('not computed', DESIGN section 3), and gymnasium's determinism check
+    invalid, so info holds NaN ('not computed', docs/env.md), and gymnasium's determinism check
     compares infos with np.allclose without equal_nan. With that one comparison made NaN-aware the whole
     checker passes; unpatched, the only failure allowed is that one (should gymnasium compare NaN-aware one
     day, the unpatched run simply passes too)."""

@@ -115,7 +115,7 @@ def test_gar_loss_is_chamfer_plus_gravity_term():
 
 
 def test_gar_loss_rotation_convention_is_column_vectors():
-    """X = s R C + t (DESIGN section 2), not the paper's row-vector s C R + t."""
+    """X = s R C + t (docs/conventions.md), not the paper's row-vector s C R + t."""
     rng = np.random.default_rng(1)
     C, Y, R, t, s = _scene(rng, _canonical_mesh(), 300, seed=2, same_points=True)
     g = np.array([0.0, 0.0, 1.0])

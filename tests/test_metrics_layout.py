@@ -1,4 +1,4 @@
-"""Layout metrics against naive and analytic cases (DESIGN section 5)."""
+"""Layout metrics against naive and analytic cases (docs/metrics.md)."""
 from __future__ import annotations
 
 import numpy as np

@@ -1,4 +1,4 @@
-"""MDE-side and canonical metrics against analytic cases (DESIGN section 5)."""
+"""MDE-side and canonical metrics against analytic cases (docs/metrics.md)."""
 from __future__ import annotations
 
 import numpy as np

@@ -1,4 +1,4 @@
-"""Pose stage ``icp`` (DESIGN section 6, the two-stage pipeline): from a wrong stage-1 rotation the stage
+"""Pose stage ``icp`` (docs/models.md, the two-stage pipeline): from a wrong stage-1 rotation the stage
 recovers the true camera-space pose, on a synthetic asymmetric mesh and on real rotenv scenes.
 
 Error conventions (stated bounds: rotation < 3 deg, translation < 5 mm):
@@ -71,7 +71,7 @@ def _render_points(mesh_cam: trimesh.Trimesh, K: np.ndarray, w: int, h: int) -> 
 
 
 def _canonical(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
-    """Bbox-centred, largest extent 1 (the canonical frame of DESIGN section 2)."""
+    """Bbox-centred, largest extent 1 (the canonical frame of docs/conventions.md)."""
     lo, hi = mesh.bounds
     return mesh.copy().apply_translation(-(lo + hi) / 2).apply_scale(1.0 / float((hi - lo).max()))
 

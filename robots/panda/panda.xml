@@ -26,9 +26,9 @@
       damping ratio of about 1.2-2 (critical kv = 2 sqrt(kp I): 96 163 117 114 33 33 29) with a factor
       >= 2 of margin to that bound.
   [C] Camera: Intel RealSense D435 colour stream at 640x480 has fx ~ fy ~ 614 px, i.e. a vertical field of
-      view of 2*atan(240/614) = 42.7 deg (rotenv DESIGN.md section 8); fovy="42.5" as DESIGN asks
+      view of 2*atan(240/614) = 42.7 deg (a D435's colour intrinsics); fovy="42.5"
       (MuJoCo then renders fy = 240/tan(21.25 deg) = 617.2 px). Body 90 x 25 x 25 mm (D435 datasheet).
-      Mount (DESIGN.md section 8): on the hand's +x face, optical centre (0.05, -0.0325, 0.04) m in the hand
+      Mount: on the hand's +x face, optical centre (0.05, -0.0325, 0.04) m in the hand
       frame, optical axis = hand +z (approach), image up = hand +x.
 -->
 <mujoco model="panda_d435">

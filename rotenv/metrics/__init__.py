@@ -1,1 +1,1 @@
-"""Pure metric functions (DESIGN section 5)."""
+"""Pure metric functions (docs/metrics.md)."""

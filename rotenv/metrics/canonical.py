@@ -1,8 +1,8 @@
-"""Canonical-mesh metric (DESIGN section 5, paper Sec. "Canonical Mesh", Eq. 6): ``Rot_can``; and the test
+"""Canonical-mesh metric (docs/metrics.md; arXiv 2606.22987, Sec. "Canonical Mesh", Eq. 6): ``Rot_can``; and the test
 that finds a canonical mesh's axes of revolution, which the ICP-based metrics do not count turns about.
 
 Canonical clouds are (N, 3) points sampled from the canonical meshes reconstructed from the two views, in the
-canonical object frame (DESIGN section 2: origin at the bounding-box centre, +Z up, largest extent 1), so they
+canonical object frame (docs/conventions.md: origin at the bounding-box centre, +Z up, largest extent 1), so they
 are unitless and no camera motion needs undoing.
 """
 from __future__ import annotations

@@ -1,6 +1,6 @@
-"""Layout metrics between the reference view and a rotated view (DESIGN section 5, paper Sec. "Layout").
+"""Layout metrics between the reference view and a rotated view (docs/metrics.md; arXiv 2606.22987, Sec. "Layout").
 
-Frames and conventions (DESIGN section 2, ``rotenv.camera``):
+Frames and conventions (docs/conventions.md, ``rotenv.camera``):
 
 * ``R_rot_ref`` (the paper's ``R_a``) maps reference-camera coordinates to rotated-camera coordinates,
   ``x_rot = R_rot_ref @ x_ref + t_rot_ref``; a pure camera rotation has ``t_rot_ref = 0``. Undoing the known

@@ -1,6 +1,6 @@
-"""MDE-side metrics (DESIGN section 5, paper Sec. "Object Point Cloud"): SC-nIoD, AbsRel, normal-angle error.
+"""MDE-side metrics (docs/metrics.md; arXiv 2606.22987, Sec. "Object Point Cloud"): SC-nIoD, AbsRel, normal-angle error.
 
-Frames and conventions (DESIGN section 2, ``rotenv.camera``, ``rotenv.metrics.layout``):
+Frames and conventions (docs/conventions.md, ``rotenv.camera``, ``rotenv.metrics.layout``):
 
 * Point clouds are (N, 3) float rows in a camera frame (OpenCV: x right, y down, z forward), metres (or the
   MDE model's units: every metric here is unitless or scale-invariant).

@@ -1,4 +1,4 @@
-"""Physical plausibility: inter-object penetration between reconstructed meshes (DESIGN section 5).
+"""Physical plausibility: inter-object penetration between reconstructed meshes (docs/metrics.md).
 
 Definition (the paper leaves the "normalised penetration fraction" phi_ij open; this module fixes it):
 

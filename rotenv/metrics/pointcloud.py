@@ -1,6 +1,6 @@
 """Point-cloud primitives: Chamfer distance, bounding-box diagonal, surface sampling.
 
-Chamfer convention (DESIGN section 2): symmetric, the average of the two directed means of nearest-
+Chamfer convention (docs/conventions.md): symmetric, the average of the two directed means of nearest-
 neighbour Euclidean (not squared) distances, ``CD(A, B) = (mean_a min_b |a-b| + mean_b min_a |a-b|) / 2``.
 """
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""MDE-to-layout error propagation (DESIGN section 5, paper Sec. "Layout", Eq. 8-9, Table III).
+"""MDE-to-layout error propagation (docs/metrics.md; arXiv 2606.22987, Sec. "Layout", Eq. 8-9, Table III).
 
 For each object-rotation pair, both sides are summarised by a *relative similarity* ``T = (R, t, s)``,
 ``x -> s R x + t``, in the reference camera frame (OpenCV: x right, y down, z forward), that maps the

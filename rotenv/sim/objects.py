@@ -1,6 +1,6 @@
 """Object assets for tabletop scenes: procedural kinds, user meshes and the canonical object frame.
 
-Canonical frame (DESIGN section 2): origin at the centre of the axis-aligned bounding box, +Z = the
+Canonical frame (docs/conventions.md): origin at the centre of the axis-aligned bounding box, +Z = the
 object's upright direction, mesh scaled so its largest extent is exactly 1 (inside [-0.5, 0.5]^3). The
 physical mesh is ``scale_m * canonical``, so ``scale_m`` is the largest extent in metres: the ``s`` of a
 layout ``(R, t, s)``. Every procedural kind rests stably on its flat canonical bottom, at

@@ -5,7 +5,7 @@ together with its colours (``mjr_readPixels(rgb, depth)``), and a second pass wi
 flags gives the ids. The depth conversion and id decoding follow ``mujoco.Renderer`` exactly (mujoco
 4.0 ``rendering/classic/renderer.py``); ``tests/test_render.py`` checks all three images against it.
 
-Facts this relies on (DESIGN section 8): depth is metric planar z; empty pixels read the far plane (we
+Facts this relies on (checked with mujoco 4.0): depth is metric planar z; empty pixels read the far plane (we
 zero them using the segmentation); segmentation decodes to [object id, object type] with -1 for background.
 """
 from __future__ import annotations

@@ -4,7 +4,7 @@ A scene is data (``scenes/<name>/scene.json``): table, placement region, lights,
 pose and the object set (``objects.json``, see :mod:`rotenv.sim.objects`). :func:`build_scene` draws the
 objects from the env's ``np_random`` only, places them without overlap (bounding circles in the table
 plane), compiles one MuJoCo model, drives the arm to the reach pose and steps physics until every object
-is at rest. Each object is one free body whose frame *is* its canonical frame (DESIGN section 2): origin at
+is at rest. Each object is one free body whose frame *is* its canonical frame (docs/conventions.md): origin at
 the bounding-box centre, +Z upright, mesh vertices = ``scale_m * canonical``.
 
 The arm's geoms do not collide with the scene: the arm is the camera carrier, and the reach pose keeps it
