@@ -28,8 +28,6 @@ from rotenv.sim.render import RenderConfig
 from rotenv.sim.scene import Scene, build_scene, load_scene_spec
 from rotenv.views import VisibilityConfig, mask_visibility
 
-#: the built-in rotation protocols (``rotation_mode``); packages may register more (rotenv.registry)
-ROTATION_MODES = ("camera", "homography", "robot")
 GRAVITY_SOURCES = ("gt",)
 #: reward names: the mean over valid objects of one per-object info term (0 when no object is valid)
 REWARDS = PER_OBJECT_METRICS + GAR_METRICS
@@ -65,7 +63,8 @@ class FrankaWristRotationEnv(gym.Env):
                  render_profile: str = "fast", max_rotation_deg: tuple[float, float, float] = (30.0, 20.0, 20.0),
                  reward: str = "icp_c_deg", min_visible_pixels: int = 150, record_timings: bool = False,
                  mde_metrics: bool | None = None, homography_kwargs: dict | None = None,
-                 robot_kwargs: dict | None = None, render_mode: str | None = None) -> None:
+                 robot_kwargs: dict | None = None, rotation_kwargs: dict | None = None,
+                 render_mode: str | None = None) -> None:
         ROTATION_PROTOCOLS.entry(rotation_mode)  # an unknown rotation_mode lists the known ones
         if control not in CONTROLS:
             raise UnknownNameError("control", control, CONTROLS)
@@ -111,11 +110,16 @@ class FrankaWristRotationEnv(gym.Env):
             if given and rotation_mode != mode:
                 raise InvalidConfigError(f"{key} {given!r} only apply to rotation_mode={mode!r}, got "
                                          f"rotation_mode={rotation_mode!r}")
+        # the protocol's options: rotation_kwargs for any protocol; the built-ins' own names still work
+        own = {"homography": self.homography_kwargs, "robot": self.robot_kwargs}.get(rotation_mode, {})
+        if rotation_kwargs and own:
+            raise InvalidConfigError(f"give the options of rotation_mode={rotation_mode!r} once: rotation_kwargs "
+                                     f"{rotation_kwargs!r} or its own kwargs {own!r}, not both")
         #: the rotation protocol (camera re-render, homography crop, robot motion, or a plugin), built and
         #: validated here; every reset hands it the new scene
         self.protocol: RotationProtocol = ROTATION_PROTOCOLS.make(
             rotation_mode, context={"render": self.render_config, "control": control},
-            **{"homography": self.homography_kwargs, "robot": self.robot_kwargs}.get(rotation_mode, {}))
+            **dict(rotation_kwargs or own))
         #: the homography protocol's source / target intrinsics (``rotation_mode="homography"``, else None);
         #: the target is the observation's intrinsics in that mode
         self.homography_config = getattr(self.protocol, "homography_config", None)
@@ -184,7 +188,7 @@ class FrankaWristRotationEnv(gym.Env):
         self._ref_visible = np.ones(len(sc.objects), dtype=bool)
         obs, view, frame, self._ref_visible, self._ref_reasons, rend_ms = self._observe(ref, np.zeros(3))
         self._ref_view: ViewResult = view
-        self._ref_scene_err = (scene_depth_errors(view.depth_m, frame.depth_m, self.intrinsics.K)
+        self._ref_scene_err = (scene_depth_errors(view.point_map, frame.depth_m, self.intrinsics.K)
                                if self.mde_metrics else (np.nan, np.nan))
         self._ref_pen_cache: dict = {}
         self._last_overlay = None
@@ -219,7 +223,7 @@ class FrankaWristRotationEnv(gym.Env):
                      if self.mde_metrics or k not in MDE_OBJECT_METRICS})
         if self.mde_metrics:
             tm = time.perf_counter()
-            err = scene_depth_errors(view.depth_m, frame.depth_m, self.intrinsics.K)
+            err = scene_depth_errors(view.point_map, frame.depth_m, self.intrinsics.K)
             ref = self._ref_scene_err
             info.update(abs_rel=err[0], abs_rel_ref=ref[0], abs_rel_delta=err[0] - ref[0], normal_err_deg=err[1],
                         normal_err_ref_deg=ref[1], normal_err_delta_deg=err[1] - ref[1])
@@ -307,10 +311,11 @@ class FrankaWristRotationEnv(gym.Env):
         visible, reasons = mask_visibility(frame.instance, n, self.visibility, valid_px)
         g = motion.R_world_cam.T @ G_WORLD
         self._last_truth = self._truth(motion.R_world_cam, motion.p_world_cam)
-        observation = Observation(rgb=frame.rgb, instance=frame.instance, K=self.intrinsics.K, n_objects=n,
-                                  depth_m=frame.depth_m)
+        observation = Observation(rgb=frame.rgb, instance=frame.instance, K=self.intrinsics.K, n_objects=n)
+        depth_gt = frame.depth_m.view()
+        depth_gt.setflags(write=False)  # the evaluation compares with it: no component may change it
         privileged = Privileged(truth=self._last_truth, R_cur_ref=motion.R_cur_ref, t_cur_ref=motion.t_cur_ref,
-                                gravity_cam=g, depth_gt_m=frame.depth_m)
+                                gravity_cam=g, depth_gt_m=depth_gt)
         view = self.pipeline.run(observation, privileged, g, self._view_rng(action_rad),
                                  only=visible & self._ref_visible)
         self._last_rgb = frame.rgb

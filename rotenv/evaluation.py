@@ -20,7 +20,7 @@ from rotenv.metrics.mde import abs_rel, normal_angle_error_deg, sc_niod
 from rotenv.metrics.propagation import CHANNELS, layout_relative, mde_relative, relative_channels
 from rotenv.metrics.physics import DEFAULT_PEN_THRESHOLD, pen_rate
 from rotenv.metrics.pointcloud import bbox_diagonal, subsample
-from rotenv.observation import ObjectTruth
+from rotenv.observation import ObjectTruth, PointMap
 from rotenv.pipeline import ViewResult
 
 PER_OBJECT_METRICS = ("icp_c_deg", "rot_err_deg", "trans_drift", "scale_drift")
@@ -72,10 +72,13 @@ def tilt_error_deg(R_pred: np.ndarray, R_true: np.ndarray) -> float:
     return so3.vector_angle_deg(R_pred[:, 2], R_true[:, 2])
 
 
-def scene_depth_errors(depth_m: np.ndarray, depth_gt_m: np.ndarray, K: np.ndarray) -> tuple[float, float]:
-    """Scene-level MDE metrics of one view: AbsRel and mean normal-angle error (deg) against ground truth."""
-    return (abs_rel(depth_m, depth_gt_m),
-            normal_angle_error_deg(backproject(depth_m, K), backproject(depth_gt_m, K)))
+def scene_depth_errors(point_map: PointMap, depth_gt_m: np.ndarray, K: np.ndarray) -> tuple[float, float]:
+    """Scene-level MDE metrics of one view against ground truth: AbsRel of the point map's depth (aligned by
+    the median ratio first when the point map is not metric) and the mean normal-angle error (deg) between
+    the point map's own points (made with its ``K_used``) and the true depth back-projected with the camera's
+    ``K`` (3, 3)."""
+    return (abs_rel(point_map.depth_m, depth_gt_m, align="none" if point_map.is_metric else "median"),
+            normal_angle_error_deg(point_map.points_cam, backproject(depth_gt_m, K)))
 
 
 def compare_views(ref: ViewResult, cur: ViewResult, pair_visible: np.ndarray, R_cur_ref: np.ndarray,

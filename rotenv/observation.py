@@ -2,11 +2,13 @@
 (:class:`Privileged`).
 
 Every depth source, reconstructor and pose stage receives an :class:`Observation`: the RGB image, the
-instance masks, the intrinsics, the camera's depth channel and, once a point-map source has run, the point
-map. The simulator's ground truth and the known camera motion are in :class:`Privileged`, which the
-pipeline hands only to components that declare ``uses_privileged = True`` (the harness checks ``oracle`` and
-``prior_bias``, a relative-depth alignment against true depth) as the keyword argument ``privileged``; any
-other component gets nothing to read. Evaluation gets the truth from the env directly.
+instance masks, the intrinsics and, once a point-map source has run, the point map (and its depth). The
+simulator's ground truth (object meshes and poses, the rendered depth, gravity) and the known camera motion
+are in :class:`Privileged`, which the pipeline hands only to components that declare
+``uses_privileged = True`` (the depth sources ``gt`` and ``sensor``, which start from the true depth; the
+harness checks ``oracle`` and ``prior_bias``; a relative-depth alignment against true depth) as the keyword
+argument ``privileged``; any other component gets nothing to read. Evaluation gets the truth from the env
+directly.
 
 Frames and units (see ``docs/conventions.md``): OpenCV camera frame of the current view (x right, y down,
 z forward), metres, pixel centres at integer coordinates.
@@ -71,9 +73,10 @@ class Observation:
         instance: (H, W) int32 instance masks: 0 background, ``i + 1`` for object index ``i``.
         K: (3, 3) float64 intrinsics of ``rgb`` (pixels).
         n_objects: number of object indices ``0 .. n_objects - 1`` a component is asked about.
-        depth_m: (H, W) float32 depth aligned to ``rgb`` (metres, 0 = no reading) or None. Before the
-            point-map source it is the RGB-D camera's depth channel; afterwards (what reconstructors and pose
-            stages see) it is the point map's z.
+        depth_m: (H, W) float32 depth aligned to ``rgb`` (metres, 0 = no reading) or None. What a
+            point-map source sees: a depth channel the camera measured itself (a real RGB-D recording), else
+            None; in simulation the rendered depth is truth (:attr:`Privileged.depth_gt_m`). What
+            reconstructors and pose stages see: the point map's z.
         point_map: the point-map source's :class:`PointMap`, or None before it has run.
     """
 

@@ -3,8 +3,9 @@
 Data flow: :class:`~rotenv.observation.Observation` -> point-map source -> :class:`~rotenv.observation.PointMap`
 -> reconstructor (per object, or one ``reconstruct_view`` call per view) -> pose stage -> GAR. Components see
 the observation only; those that declare ``uses_privileged = True`` also get the view's
-:class:`~rotenv.observation.Privileged` truth as ``privileged=``. A failing component (exception, NaN, empty
-output) marks only that object as failed, with its reason; nothing else is lost.
+:class:`~rotenv.observation.Privileged` truth as ``privileged=``. A failing reconstructor or pose stage
+(exception, NaN, empty output) marks only that object as failed, with its reason; a failing point-map source
+marks every object of the view; nothing else is lost.
 """
 from __future__ import annotations
 
@@ -21,7 +22,7 @@ from rotenv.metrics.canonical import revolution_axes
 from rotenv.metrics.physics import ConvexHull3, convex_hull3
 from rotenv.metrics.pointcloud import sample_surface, subsample
 from rotenv.observation import Observation, PointMap, Privileged, uses_privileged
-from rotenv.recon.base import ObjectRecon
+from rotenv.recon.base import BatchedReconstructor, ObjectRecon
 from rotenv.registry import DEPTH_SOURCES, POSE_STAGES, RECONSTRUCTORS
 
 
@@ -111,6 +112,7 @@ class Pipeline:
         self.pose_stage = None
         if config.pose_stage is not None:
             self.pose_stage = POSE_STAGES.make(config.pose_stage, **config.pose_stage_kwargs)
+        self._open = (self.depth_source, self.reconstructor, self.pose_stage)  # what close() still has to close
 
     def _canonical(self, recon: ObjectRecon, seed: int) -> tuple[np.ndarray, ConvexHull3]:
         """Surface samples (n, 3) and convex hull of a canonical mesh, computed once per mesh object (the
@@ -127,10 +129,20 @@ class Pipeline:
         self._canonical_cache[id(mesh)] = (mesh, pts, hull)
         return pts, hull
 
+    def _point_map(self, observation: Observation, rng: np.random.Generator, priv: Privileged) -> PointMap:
+        pm = _call(self.depth_source, "__call__", observation, rng, privileged=priv)
+        if not isinstance(pm, PointMap):
+            raise TypeError(f"it returned {type(pm).__name__}, expected a rotenv.observation.PointMap")
+        if pm.points_cam.shape[:2] != observation.instance.shape:
+            raise ValueError(f"its point map is {pm.points_cam.shape[1]}x{pm.points_cam.shape[0]} px, the image "
+                             f"{observation.instance.shape[1]}x{observation.instance.shape[0]} px; a point-map "
+                             "source returns one point per image pixel (resize its output to the image)")
+        return pm
+
     def _stage1(self, obs: Observation, indices: Sequence[int], priv: Privileged) -> dict[int, object]:
         """Reconstructor output per index: an :class:`ObjectRecon`, or the exception that stopped it."""
         rec = self.reconstructor
-        if hasattr(rec, "reconstruct_view"):  # one call per view (GPU models batch the objects)
+        if isinstance(rec, BatchedReconstructor):  # one call per view (GPU models batch the objects)
             try:
                 out = dict(_call(rec, "reconstruct_view", obs, list(indices), privileged=priv) or {})
             except Exception as e:  # the whole view failed: every object carries the reason
@@ -150,15 +162,18 @@ class Pipeline:
         are skipped). ``observation`` carries the camera's depth channel; ``gravity_cam`` (3,) is the gravity
         cue GAR uses (camera frame); ``rng`` the view's generator for the point-map source."""
         t0 = time.perf_counter()
-        point_map = _call(self.depth_source, "__call__", observation, rng, privileged=privileged)
-        if not isinstance(point_map, PointMap):
-            raise TypeError(f"depth source {self.config.depth!r} returned {type(point_map).__name__}, expected a "
-                            "rotenv.observation.PointMap")
-        obs = observation.with_point_map(point_map)
-        t1 = time.perf_counter()
         n = observation.n_objects
         todo = [i for i in range(n) if only is None or only[i]]
-        stage1 = self._stage1(obs, todo, privileged)
+        try:
+            point_map = self._point_map(observation, rng, privileged)
+            failed = ""
+        except Exception as e:  # no point map for this view: every object fails with the reason, the episode goes on
+            h, w = observation.instance.shape
+            point_map = PointMap(np.zeros((h, w, 3), np.float32), np.zeros((h, w), bool), observation.K)
+            failed = f"depth source {self.config.depth!r} failed: {type(e).__name__}: {e}"
+        obs = observation.with_point_map(point_map)
+        t1 = time.perf_counter()
+        stage1 = ({i: RuntimeError(failed) for i in todo} if failed else self._stage1(obs, todo, privileged))
         results: list[ObjectResult] = []
         t_gar = t_pose = 0.0
         for i in range(n):
@@ -200,8 +215,16 @@ class Pipeline:
             "pose_stage": 1e3 * t_pose, "gar": 1e3 * t_gar})
 
     def close(self) -> None:
-        """Close every component that has a ``close()`` (models, worker processes, GPU memory)."""
-        for c in (self.depth_source, self.reconstructor, self.pose_stage):
+        """Close every component that has a ``close()`` (models, worker processes, GPU memory), once; a
+        component whose ``close()`` fails does not keep the others open (the first error is raised after)."""
+        components, self._open = self._open, ()
+        error = None
+        for c in components:
             close = getattr(c, "close", None)
             if callable(close):
-                close()
+                try:
+                    close()
+                except Exception as e:  # noqa: BLE001 - re-raised below, after the rest are closed
+                    error = error or e
+        if error is not None:
+            raise error

@@ -28,7 +28,7 @@ from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from rotenv.errors import InvalidConfigError, UnknownNameError, config_from_kwargs
+from rotenv.errors import InvalidConfigError, RotenvInputError, UnknownNameError, config_from_kwargs
 
 #: entry-point group of each family
 ENTRY_POINT_GROUPS = {
@@ -39,8 +39,9 @@ ENTRY_POINT_GROUPS = {
 }
 
 
-class MissingDependencyError(ImportError):
-    """A registered component whose optional dependencies are not installed; says what to pip install."""
+class MissingDependencyError(RotenvInputError, ImportError):
+    """A registered component whose optional dependencies are not installed; says what to pip install (an
+    ImportError, and a user-input error: the CLI prints it as one line)."""
 
 
 @dataclass(frozen=True)
@@ -226,13 +227,19 @@ class Registry:
             return config_from_kwargs(factory, options, what, exclude=("name",))
         if dataclasses.is_dataclass(opts):  # the options are a config dataclass: the factory gets it validated
             return factory(config_from_kwargs(opts, options, what), **ctx)
+        try:  # options the factory does not take are the user's mistake; errors inside it are the factory's
+            inspect.signature(factory).bind(**options, **ctx)
+        except TypeError as err:
+            allowed = [k for k, _ in _option_rows(opts if opts is not None else factory) if k not in ctx]
+            raise InvalidConfigError(f"{what} {options}: {err}; allowed options: {allowed}") from None
+        except ValueError:  # no signature to check (a builtin): let the call tell
+            pass
         try:
             return factory(**options, **ctx)
         except InvalidConfigError as err:
             raise InvalidConfigError(f"{what}: {err}") from None
-        except (TypeError, ValueError) as err:
-            allowed = [k for k, _ in _option_rows(opts if opts is not None else factory) if k not in ctx]
-            raise InvalidConfigError(f"{what} {options}: {err}; allowed options: {allowed}") from err
+        except ValueError as err:  # a factory's own check of an option's value
+            raise InvalidConfigError(f"{what} {options}: {err}") from err
 
     # -- listing
     def describe(self, name: str) -> dict:

@@ -247,7 +247,7 @@ def _why_no_rows(df: pd.DataFrame, table: str) -> str:
     if not len(_rotated(df)):
         return "the records hold the reference view (angle 0) only, so there is no rotated view to compare with it"
     if table == "pde":
-        return ("no (episode, object) series has the reference view and another valid view on the same axis "
+        return ("no (scene, seed, episode, object) series has the reference view and another valid view on the same axis "
                 "(objects that leave the view are not valid)")
     return "no valid (object, rotated view) pair"
 
@@ -364,7 +364,7 @@ def write_study_report(df: pd.DataFrame, out_dir: Path, title: str = "rotenv stu
             "* p<0.05, ** p<0.01, *** p<0.001 (the p-values themselves are in table3_propagation.csv).", "", _prop_md(t3), "",
             "## PDE-style triple (upright-axis error against ground truth, deg)", "",
             "Per axis: mean error over the sweep, instability (std over the sweep), inconsistency with the base view "
-            "(mean |e(theta) - e(0)|); averaged over (episode, object) series.", "",
+            "(mean |e(theta) - e(0)|); averaged over (scene, seed, episode, object) series.", "",
             _md(pde, floatfmt=".3f", bold_min=("mean_err_deg", "instability_deg", "inconsistency_deg"),
                 why=_why_no_rows(df, "pde")), "",
             "## Figures", ""]

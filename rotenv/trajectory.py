@@ -439,15 +439,27 @@ def _load_parquet(path: Path, time_unit: str | None, episode: int | None) -> Tra
 # -- public API ----------------------------------------------------------------------------------------
 
 def _trajectory_files_in(folder: Path, limit: int = 5) -> str:
-    """The trajectory files under ``folder`` (the first ``limit`` found), for a message."""
+    """The trajectory files in ``folder`` and its subfolders one level down (the first ``limit`` found), for a
+    message; never a walk of a whole tree (``rotenv replay ~`` must answer at once)."""
     import itertools
 
-    found = sorted(str(p) for p in itertools.islice(
-        (p for p in folder.rglob("*") if p.suffix.lower() in FORMATS and p.is_file()), limit + 1))
+    def candidates():
+        for p in folder.iterdir():
+            if p.is_dir():
+                yield from p.iterdir()
+            else:
+                yield p
+
+    try:
+        found = sorted(str(p) for p in itertools.islice(
+            (p for p in candidates() if p.suffix.lower() in FORMATS and p.is_file()), limit + 1))
+    except OSError:  # unreadable folders: say nothing about their content
+        found = []
     if not found:
         return "it holds no such file"
     more = " ..." if len(found) > limit else ""
     return "files there: " + ", ".join(found[:limit]) + more
+
 
 def load_trajectory(path: str | Path, *, episode: int | None = None, time_unit: str | None = None) -> Trajectory:
     """Read a trajectory file (format from its suffix; see the module docstring for the schemas).

@@ -5,14 +5,16 @@ import numpy as np
 import pytest
 
 from rotenv.depth import make_depth_source
-from rotenv.observation import Observation, PointMap
+from rotenv.observation import Observation, PointMap, Privileged, uses_privileged
 from rotenv.depth.sensor import SensorNoiseConfig, d435_sensor_depth
 
 
-def _obs(depth: np.ndarray, K: np.ndarray) -> Observation:
+def _view(depth: np.ndarray, K: np.ndarray) -> tuple[Observation, Privileged]:
+    """An observation without a depth channel (as in simulation) and the view's truth holding the depth."""
     h, w = depth.shape
-    return Observation(rgb=np.zeros((h, w, 3), np.uint8), instance=np.zeros((h, w), np.int32), K=K, n_objects=0,
-                       depth_m=depth)
+    obs = Observation(rgb=np.zeros((h, w, 3), np.uint8), instance=np.zeros((h, w), np.int32), K=K, n_objects=0)
+    return obs, Privileged(truth=(), R_cur_ref=np.eye(3), t_cur_ref=np.zeros(3), gravity_cam=np.array([0, 1.0, 0]),
+                           depth_gt_m=depth)
 
 
 K_TEST = np.array([[50.0, 0.0, 5.5], [0.0, 52.0, 4.5], [0.0, 0.0, 1.0]])
@@ -21,7 +23,8 @@ K_TEST = np.array([[50.0, 0.0, 5.5], [0.0, 52.0, 4.5], [0.0, 0.0, 1.0]])
 def test_gt_source_back_projects_the_camera_depth_with_its_intrinsics():
     d = np.random.default_rng(0).uniform(0.3, 1, (10, 12)).astype(np.float32)
     d[2, 3] = 0.0  # no reading
-    pm = make_depth_source("gt")(_obs(d, K_TEST), np.random.default_rng(0))
+    obs, priv = _view(d, K_TEST)
+    pm = make_depth_source("gt")(obs, np.random.default_rng(0), privileged=priv)
     assert isinstance(pm, PointMap) and pm.is_metric
     np.testing.assert_array_equal(pm.K_used, K_TEST)
     np.testing.assert_array_equal(pm.depth_m, d)
@@ -34,16 +37,19 @@ def test_gt_source_back_projects_the_camera_depth_with_its_intrinsics():
 
 def test_sensor_source_is_the_noise_model_on_the_camera_depth():
     d = np.random.default_rng(1).uniform(0.3, 1, (30, 40)).astype(np.float32)
-    pm = make_depth_source("sensor")(_obs(d, K_TEST), np.random.default_rng(5))
+    obs, priv = _view(d, K_TEST)
+    pm = make_depth_source("sensor")(obs, np.random.default_rng(5), privileged=priv)
     np.testing.assert_array_equal(pm.depth_m, d435_sensor_depth(d, np.random.default_rng(5), SensorNoiseConfig()))
     np.testing.assert_array_equal(pm.valid, pm.depth_m > 0)
 
 
-def test_depth_sources_need_a_depth_channel():
-    obs = replace(_obs(np.ones((4, 4), np.float32), K_TEST), depth_m=None)
+def test_gt_and_sensor_declare_that_they_read_the_true_depth():
+    obs, priv = _view(np.ones((4, 4), np.float32), K_TEST)
     for name in ("gt", "sensor"):
-        with pytest.raises(ValueError, match="depth channel"):
-            make_depth_source(name)(obs, np.random.default_rng(0))
+        src = make_depth_source(name)
+        assert uses_privileged(src)
+        with pytest.raises(ValueError, match="true depth"):
+            src(obs, np.random.default_rng(0), privileged=replace(priv, depth_gt_m=None))
 
 
 def test_sensor_noise_std_follows_z_squared_model():

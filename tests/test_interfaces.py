@@ -8,6 +8,9 @@ import numpy as np
 import pytest
 
 from conftest import axis_action, make_env
+from rotenv.camera import backproject
+from rotenv.errors import InvalidConfigError
+from rotenv.metrics.mde import normal_angle_error_deg
 from rotenv.observation import Observation, PointMap, Privileged
 from rotenv.recon import ObjectRecon
 from rotenv.recon.geometric import Geometric
@@ -67,6 +70,72 @@ class _DeclaredOracle:
         self.seen.append(privileged)
         o = privileged.truth[i]
         return ObjectRecon(o.canonical_mesh, o.R_cam_obj, o.t_cam_obj, o.scale_m)
+
+
+class _MonocularSpy:
+    """An RGB-only source that records what it was given: a plane 1 m away, relative (not metric) depth."""
+
+    def __init__(self) -> None:
+        self.seen = []
+
+    def __call__(self, observation, rng, privileged=None):
+        self.seen.append((observation, privileged))
+        return PointMap.from_depth(np.full(observation.instance.shape, 2.0, np.float32), observation.K,
+                                   is_metric=False)
+
+
+def test_an_undeclared_depth_source_gets_no_depth_and_relative_depth_is_median_aligned(registered):
+    spy = _MonocularSpy()
+    env = make_env(depth=registered(DEPTH_SOURCES, "mono_spy", lambda: spy), num_objects=4)
+    try:
+        env.reset(seed=3)
+        _, _, _, _, info = env.step(axis_action("pitch", 5))
+        depth_gt = env.protocol.observe()[0].depth_m
+    finally:
+        env.close()
+    for observation, privileged in spy.seen:
+        assert privileged is None and observation.depth_m is None and observation.point_map is None
+    # AbsRel of a relative point map after the median ratio: the constant plane scaled to the median depth
+    g = depth_gt[depth_gt > 0].astype(np.float64)
+    expected = np.mean(np.abs(np.median(g) - g) / g)
+    assert info["abs_rel"] == pytest.approx(expected, rel=1e-6) and abs(info["abs_rel"] - 1.0) > 0.1
+
+
+class _Broken:
+    def __call__(self, observation, rng):
+        raise RuntimeError("the depth model is not loaded")
+
+
+class _WrongSize:
+    def __call__(self, observation, rng):
+        return PointMap.from_depth(np.ones((4, 4), np.float32), observation.K)
+
+
+@pytest.mark.parametrize("source, fragment", [(_Broken, "the depth model is not loaded"),
+                                              (_WrongSize, "point map is 4x4 px, the image 320x240 px")])
+def test_a_failing_depth_source_marks_every_object_and_the_episode_goes_on(registered, source, fragment):
+    env = make_env(depth=registered(DEPTH_SOURCES, "bad_depth", source), num_objects=4)
+    try:
+        obs, info = env.reset(seed=0)
+        _, r, _, _, info1 = env.step(axis_action("yaw", 5))
+    finally:
+        env.close()
+    for inf in (info, info1):
+        assert not inf["valid"].any()
+        assert all(fragment in e for e in inf["errors"][:4] if not e.startswith("not visible"))
+    assert r == 0.0 and env.observation_space["depth"].contains(obs["depth"]) and not obs["depth"].any()
+
+
+def test_a_plugin_with_a_missing_dependency_is_one_line_in_the_cli(registered, capsys):
+    from rotenv.cli import main
+
+    registered(RECONSTRUCTORS, "needs_extra", "rotenv_no_such_pkg:Model", requires=("rotenv_no_such_pkg",),
+               install="pip install rotenv-no-such-pkg")
+    code = main(["sweep", "--reconstructor", "needs_extra", "--episodes", "1", "--axes", "roll", "--step-deg", "30",
+                 "--width", "160", "--height", "120", "--quiet", "--out", str(pytest.importorskip("tempfile").mkdtemp())])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1
+    assert "needs rotenv_no_such_pkg" in err and "pip install rotenv-no-such-pkg" in err
 
 
 def test_an_undeclared_model_sees_the_observation_only(registered):
@@ -181,13 +250,17 @@ class _Closable:
 
 
 class _ClosableDepth(_Closable):
-    """A monocular-style source: its own intrinsics (focal 10 % longer), relative (not metric) points."""
+    """The true depth back-projected with intrinsics of its own (focal 10 % longer), as a model that estimates
+    its own focal length would."""
 
-    def __call__(self, observation, rng):
+    uses_privileged = True
+
+    def __call__(self, observation, rng, privileged):
         K = observation.K.copy()
         K[0, 0] *= 1.1
         K[1, 1] *= 1.1
-        pm = PointMap.from_depth(observation.depth_m, K, is_metric=False)
+        self.K_used = K
+        pm = PointMap.from_depth(privileged.depth_gt_m, K)
         self.last = pm
         return pm
 
@@ -208,17 +281,26 @@ def test_depth_source_and_pose_stage_get_the_observation_and_are_closed(register
                    pose_stage=registered(POSE_STAGES, "pose_test", lambda: pose), num_objects=4, gar=False)
     try:
         obs, info = env.reset(seed=1)
+        pm_ref, n_calls = depth.last, len(pose.calls)
+        _, _, _, _, info1 = env.step(axis_action("roll", 5))
+        depth_gt = env.protocol.observe()[0].depth_m
     finally:
         env.close()
+        env.close()  # a second close closes nothing twice
     assert depth.closed == 1 and pose.closed == 1
+    # the scene metrics use the source's own points (made with its K_used), not the camera's K: the depth is
+    # the true one, so AbsRel is 0 while the normals differ; with the camera's K both would be 0
+    assert info1["abs_rel"] == 0.0
+    expected = normal_angle_error_deg(backproject(depth_gt, depth.K_used), backproject(depth_gt, obs["intrinsics"]))
+    assert expected > 1.0 and info1["normal_err_deg"] == pytest.approx(expected, rel=1e-9)
     # the point map is the source's own: its intrinsics, its validity
-    np.testing.assert_array_equal(obs["depth"], depth.last.depth_m)
-    assert pose.calls
-    for observation, i, stage1 in pose.calls:
-        assert observation.point_map is depth.last
+    np.testing.assert_array_equal(obs["depth"], pm_ref.depth_m)
+    assert n_calls
+    for observation, i, stage1 in pose.calls[:n_calls]:
+        assert observation.point_map is pm_ref
         assert isinstance(stage1, ObjectRecon)
-        np.testing.assert_array_equal(observation.object_points(i), depth.last.points_cam[
-            (observation.instance == i + 1) & depth.last.valid])
+        np.testing.assert_array_equal(observation.object_points(i), pm_ref.points_cam[
+            (observation.instance == i + 1) & pm_ref.valid])
         if info["valid"][i]:  # the icp stage's observation interface: registration on the object's segment
             again = IcpPoseStage().register(stage1, observation.object_points(i))
             np.testing.assert_allclose(info["layout_R"][i], again.R, atol=1e-9)
@@ -230,9 +312,10 @@ class _CountingProtocol(CameraReRender):
 
     name = "counting"
 
-    def __init__(self, render, control="camera"):
+    def __init__(self, render, control="camera", label="none"):
         super().__init__(render, control)
         self.calls: list[str] = []
+        self.label = label
 
     def reset(self, scene, arm_qpos=None):
         self.calls.append("reset")
@@ -249,8 +332,13 @@ class _CountingProtocol(CameraReRender):
 
 def test_a_registered_rotation_protocol_drives_the_env_through_three_calls(registered):
     name = registered(ROTATION_PROTOCOLS, "counting_test", _CountingProtocol)
-    env = make_env(rotation_mode=name, reconstructor="prior_bias", num_objects=4)
+    env = make_env(rotation_mode=name, reconstructor="prior_bias", num_objects=4, rotation_kwargs={"label": "x"})
     base = make_env(reconstructor="prior_bias", num_objects=4)
+    assert env.protocol.label == "x"
+    with pytest.raises(InvalidConfigError, match=r"allowed options: \['label'\]"):
+        make_env(rotation_mode=name, rotation_kwargs={"colour": 1})
+    with pytest.raises(InvalidConfigError, match="not both"):
+        make_env(rotation_mode="robot", rotation_kwargs={"max_settle_time_s": 1.0}, robot_kwargs={"ik_damping": 0.0})
     try:
         env.reset(seed=5)
         base.reset(seed=5)
