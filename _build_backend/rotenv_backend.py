@@ -77,5 +77,8 @@ def build_editable(wheel_directory, config_settings=None, metadata_directory=Non
         # the rewritten finder below is what makes that notice obsolete.
         warnings.filterwarnings("ignore", message="Editable installation")
         name = _setuptools.build_editable(wheel_directory, config_settings, metadata_directory)
-    _put_finder_first(os.path.join(wheel_directory, name))
+    if not _put_finder_first(os.path.join(wheel_directory, name)):
+        warnings.warn("rotenv's build backend did not find setuptools' editable finder line (another setuptools "
+                      "strategy or version): the editable install works, but a folder named rotenv in the "
+                      "directory Python starts in may shadow it", stacklevel=2)
     return name

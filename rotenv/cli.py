@@ -255,7 +255,7 @@ def cmd_check(a: argparse.Namespace) -> int:
 
 
 def cmd_list(a: argparse.Namespace) -> int:
-    from rotenv.registry import FAMILIES, describe_all, format_listing
+    from rotenv.registry import describe_all, format_listing
 
     rows = describe_all()
     if a.family:

@@ -28,7 +28,7 @@ T0 = np.array([0.05, -0.02, 0.6])
 R_CAM = R_rot_ref_from_action(np.radians([-20.0, 8.0, 5.0]))
 #: exact ICP on paired samples leaves ~1e-13 deg (measured on these cases: <= 5e-14 for the solids of
 #: revolution, <= 1.3e-12 for the others)
-EXACT_DEG = 1e-6
+EXACT_DEG = 1e-10
 
 
 def _rot(axis: np.ndarray, deg: float) -> np.ndarray:

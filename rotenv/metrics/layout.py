@@ -47,7 +47,7 @@ def _icp(source: np.ndarray, target: np.ndarray, max_corr_m: float, max_iter: in
     tgt = as_cloud(target, "target")
     if not (np.isfinite(max_corr_m) and max_corr_m > 0):
         raise ValueError(f"max_corr_m must be a positive distance in metres, got {max_corr_m}")
-    o3d = import_open3d("icp_rotation")
+    o3d = import_open3d("ICP-C / Rot_can")
     reg = o3d.pipelines.registration
     init = np.eye(4)
     if init_R is not None:
@@ -62,18 +62,6 @@ def _icp(source: np.ndarray, target: np.ndarray, max_corr_m: float, max_iter: in
     )
     R = np.array(result.transformation[:3, :3], dtype=np.float64)
     return R, float(result.fitness), float(result.inlier_rmse)
-
-
-def icp_rotation(
-    source: np.ndarray, target: np.ndarray, max_corr_m: float, max_iter: int = 50
-) -> np.ndarray:
-    """Rotation (3, 3) of point-to-point ICP aligning ``source`` (N, 3) onto ``target`` (M, 3), from identity.
-
-    Uses open3d's ``registration_icp`` with ``TransformationEstimationPointToPoint``; ``max_corr_m`` is the
-    correspondence radius in metres. The returned R satisfies ``R @ s + t ~ target`` for the estimated t,
-    which is dropped. Both clouds must be in the same frame.
-    """
-    return _icp(source, target, max_corr_m, max_iter)[0]
 
 
 def as_axes(axes: np.ndarray | None, name: str = "symmetry_axes") -> np.ndarray:

@@ -14,7 +14,6 @@ Frames and conventions (docs/conventions.md, ``rotenv.camera``, ``rotenv.metrics
 """
 from __future__ import annotations
 
-import warnings
 from typing import NamedTuple
 
 import numpy as np
