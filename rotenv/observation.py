@@ -58,9 +58,9 @@ class PointMap:
         z = np.where(valid, z, np.float32(0.0))
         return cls(backproject(z, K), valid, np.asarray(K, dtype=np.float64), bool(is_metric))
 
-    @property
+    @cached_property
     def depth_m(self) -> np.ndarray:
-        """(H, W) float32 planar depth of the points (z), 0 where invalid."""
+        """(H, W) float32 planar depth of the points (z), 0 where invalid (computed once)."""
         return np.where(self.valid, self.points_cam[..., 2], np.float32(0.0)).astype(np.float32, copy=False)
 
 

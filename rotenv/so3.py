@@ -9,6 +9,8 @@ in the trace is a 1e-6 deg error in the angle); atan2 stays accurate over the wh
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -38,6 +40,15 @@ def exp(w: np.ndarray) -> np.ndarray:
     v = np.asarray(w, dtype=np.float64)
     if v.shape[-1:] != (3,) or not np.all(np.isfinite(v)):
         raise ValueError(f"so3.exp needs finite axis-angle vectors of shape (..., 3), got shape {v.shape}")
+    if v.shape == (3,):  # one vector (GAR's and IK's inner loops): scalar math, ~3x faster than the batch path
+        t = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+        K = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+        if t < 1e-8:
+            a, b = 1.0 - t * t / 6.0, 0.5 - t * t / 24.0
+        else:
+            h = math.sin(t / 2.0) / t
+            a, b = math.sin(t) / t, 2.0 * h * h
+        return np.eye(3) + a * K + b * (K @ K)
     th = np.sqrt(np.sum(v * v, axis=-1))[..., None, None]
     K = skew(v)
     small = th < 1e-8
@@ -97,6 +108,9 @@ def vector_angle_deg(u: np.ndarray, v: np.ndarray) -> np.ndarray | float:
     and 180 deg, independent of the vectors' lengths (which must be > 0). Batched."""
     a = np.asarray(u, dtype=np.float64)
     b = np.asarray(v, dtype=np.float64)
+    if a.shape == b.shape == (3,):  # one pair (per-object metrics): no np.cross overhead
+        c = (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+        return math.degrees(math.atan2(math.sqrt(c[0] ** 2 + c[1] ** 2 + c[2] ** 2), float(a @ b)))
     out = np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), np.sum(a * b, axis=-1)))
     return float(out) if np.ndim(out) == 0 else out
 

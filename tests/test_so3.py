@@ -87,7 +87,7 @@ def test_exp_is_batched() -> None:
     w = np.random.default_rng(2).normal(size=(4, 5, 3))
     R = so3.exp(w)
     assert R.shape == (4, 5, 3, 3)
-    np.testing.assert_allclose(R[2, 3], so3.exp(w[2, 3]), atol=0)
+    np.testing.assert_allclose(R[2, 3], so3.exp(w[2, 3]), atol=1e-15)  # batch path vs one-vector path
     np.testing.assert_allclose(so3.skew(w)[1, 2] @ np.ones(3), np.cross(w[1, 2], np.ones(3)), atol=1e-15)
 
 
