@@ -46,7 +46,10 @@ def test_tiny_sweep_writes_records_summary_and_plot(tmp_path):
     assert sorted(df["angle_deg"].unique()) == [-30, -20, -10, 0, 10, 20, 30]
     assert len(df) == 4 * (7 + 5)
     v = df[df["valid"]]
-    assert ((v["rot_err_deg"] - 0.5 * v["angle_deg"].abs()).abs() < 0.5).all()
+    assert len(v) >= 0.5 * len(df)
+    # prior_bias: rot_err = alpha |theta| on every valid object (measured <= 5.2e-14 deg; alpha 0.485: >= 0.15 deg)
+    err = (v["rot_err_deg"] - 0.5 * v["angle_deg"].abs()).abs()
+    assert err.max() < 1e-12, err.max()
     assert "GTdep-prior_bias" in (out / "summary.md").read_text()
     # rerunning the same sweep resumes: nothing is added
     assert main(args) == 0

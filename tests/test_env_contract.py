@@ -143,7 +143,7 @@ def test_reward_equals_mean_icp_c_over_valid_objects():
 
 def test_info_keys_shapes_and_observation_in_space():
     env = make_env(num_objects=4)
-    obs, _ = env.reset(seed=6)
+    obs0, _ = env.reset(seed=6)
     obs, r, _, _, info = env.step(axis_action("yaw", 10))
     assert env.observation_space.contains(obs)
     n = env.n_slots
@@ -159,8 +159,14 @@ def test_info_keys_shapes_and_observation_in_space():
     assert env.last_timings_ms["step_total"] > 0
     np.testing.assert_allclose(info["camera_rotation_rad"], [0, 0, np.radians(10)], atol=1e-6)
     np.testing.assert_allclose(info["camera_translation_m"], 0, atol=1e-9)
-    # gravity observation is the world's down in the current camera frame: g_a = R_a g_0
-    assert np.linalg.norm(obs["gravity"]) == pytest.approx(1, abs=1e-6)
+    # gravity observation is the world's down in the current camera frame: g_a = R_a g_0 with R_a = Rot(a)^T,
+    # Rot(a) = scipy from_euler("ZXY", (roll, pitch, yaw)) (float32: 1e-7); its sign and frame against MuJoCo's
+    # camera pose are checked in test_gravity.py
+    from scipy.spatial.transform import Rotation
+    R_a = Rotation.from_euler("ZXY", [0.0, 0.0, 10.0], degrees=True).as_matrix().T
+    assert obs["gravity"].dtype == np.float32 and np.linalg.norm(obs["gravity"]) == pytest.approx(1, abs=1e-6)
+    np.testing.assert_allclose(obs["gravity"], R_a @ obs0["gravity"].astype(np.float64), rtol=0, atol=1e-7)
+    assert obs0["gravity"][1] > 0.4 and obs0["gravity"][2] > 0.8  # the camera looks down: down the image, ahead
     env.close()
 
 

@@ -11,6 +11,13 @@ from rotenv.homography import HOMOGRAPHY_KWARGS, paper_target
 from conftest import axis_action, make_env
 
 
+#: measured on the views below (every valid object): oracle ICP-C <= 9.2e-15 deg, trans_drift <= 4.5e-15,
+#: prior_bias |rot_err - alpha |theta|| <= 1.2e-14 deg; tolerances allow ~100x for other machines' rounding.
+#: A 3 % error in alpha (0.485) is 0.2-0.3 deg here.
+EXACT_DEG = 1e-12
+EXACT_TRANS = 1e-13
+
+
 def test_homography_mode_oracle_zero_drift_and_prior_bias_alpha_theta():
     for recon, kw in (("oracle", {}), ("prior_bias", {"alpha": 0.5})):
         env = make_env(rotation_mode="homography", reconstructor=recon, reconstructor_kwargs=kw, gar=False,
@@ -21,10 +28,12 @@ def test_homography_mode_oracle_zero_drift_and_prior_bias_alpha_theta():
             _, _, _, _, info = env.step(axis_action(axis, angle))
             v = info["valid"]
             n += v.sum()
+            alpha = kw.get("alpha", 0.0)  # the oracle is prior_bias with alpha = 0
+            np.testing.assert_allclose(info["rot_err_deg"][v], alpha * abs(angle), rtol=0, atol=EXACT_DEG)
+            np.testing.assert_allclose(info["trans_drift"][v], 0.0, rtol=0, atol=EXACT_TRANS)
+            assert np.all(info["scale_drift"][v] == 0.0)
             if recon == "oracle":
-                assert np.all(info["icp_c_deg"][v] < 0.2) and np.all(info["trans_drift"][v] < 0.002)
-            else:
-                np.testing.assert_allclose(info["rot_err_deg"][v], 0.5 * angle if angle > 0 else -0.5 * angle, atol=0.5)
+                np.testing.assert_allclose(info["icp_c_deg"][v], 0.0, rtol=0, atol=EXACT_DEG)
         assert n >= 5
         env.close()
 

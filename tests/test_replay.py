@@ -96,9 +96,10 @@ def test_oracle_drift_is_zero_after_fk_compensation(oracle_replay):
     df = result["records"]
     v = df[df["valid"]]
     assert len(v) >= 0.5 * len(df)
-    per_frame = v.groupby("frame")[["icp_c_deg", "trans_drift"]].median()
-    assert per_frame["icp_c_deg"].max() < 0.2
-    assert per_frame["trans_drift"].max() < 0.002
+    # every valid object of every frame (measured: ICP-C <= 2.3e-14 deg, rot_err <= 7.9e-15 deg, trans_drift
+    # <= 1.1e-14): the achieved FK pose is compensated exactly
+    assert v["icp_c_deg"].abs().max() < 1e-12 and v["rot_err_deg"].abs().max() < 1e-12
+    assert v["trans_drift"].abs().max() < 1e-12 and (v["scale_drift"] == 0).all()
 
 
 def test_prior_bias_drift_is_half_the_achieved_rotation(tmp_path, sample_path):
@@ -108,7 +109,13 @@ def test_prior_bias_drift_is_half_the_achieved_rotation(tmp_path, sample_path):
     df = run_replay(sample_path, out_dir=None, env_kwargs=kw, max_frames=10, progress=False)["records"]
     v = df[df["valid"]]
     assert v["angle_deg"].max() > 10
-    np.testing.assert_allclose(v["rot_err_deg"], 0.5 * v["angle_deg"], atol=0.5)
+    # the achieved rotation's angle from its (roll, pitch, yaw) by scipy (docs/conventions.md: "ZXY")
+    from scipy.spatial.transform import Rotation
+    theta = np.degrees(Rotation.from_euler("ZXY", v[["roll_deg", "pitch_deg", "yaw_deg"]].to_numpy(),
+                                           degrees=True).magnitude())
+    np.testing.assert_allclose(v["angle_deg"], theta, rtol=0, atol=1e-9)
+    # every object: measured |rot_err - alpha theta| <= 3.9e-14 deg; alpha 0.485 would be 0.3 deg off at 20 deg
+    np.testing.assert_allclose(v["rot_err_deg"], 0.5 * theta, rtol=0, atol=1e-12)
 
 
 def test_replay_resumes_and_rejects_other_config(tmp_path, sample_path):

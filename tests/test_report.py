@@ -65,8 +65,11 @@ def test_prior_bias_layout_row_matches_its_records(pooled):
     t2 = pd.read_csv(paths["table2_layout"]).set_index("pipeline")
     v = df[(df["depth"] == "gt") & df["valid"] & (df["angle_deg"] != 0)]
     assert t2.loc["GTdep-prior_bias[alpha=0.5]", "rot_err_deg"] == pytest.approx(v["rot_err_deg"].median())
+    # every record is alpha |theta| (measured <= 5.2e-14 deg; alpha 0.485 is >= 0.15 deg off), so the median is
+    # alpha times the median angle
+    np.testing.assert_allclose(v["rot_err_deg"], 0.5 * v["angle_deg"].abs(), rtol=0, atol=1e-12)
     assert t2.loc["GTdep-prior_bias[alpha=0.5]", "rot_err_deg"] == pytest.approx(
-        0.5 * v["angle_deg"].abs().median(), abs=0.5)
+        0.5 * v["angle_deg"].abs().median(), rel=0, abs=1e-12)
 
 
 def test_pde_series_of_different_scenes_are_not_merged():

@@ -303,9 +303,13 @@ def test_make_vec_async_resets_steps_and_stacks_infos():
         assert infos["layout_R"].shape == (2, n_slots, 3, 3)
         assert infos["errors"].shape == (2,) and all(len(e) == n_slots for e in infos["errors"])
         np.testing.assert_allclose(infos["camera_rotation_rad"][0], [np.radians(10.0), 0, 0], atol=1e-6)
-        # the prior_bias reconstructor's rotation error is alpha * angle on valid objects
-        v = infos["valid"][0]
-        np.testing.assert_allclose(infos["rot_err_deg"][0][v], 5.0, atol=0.5)
+        # the prior_bias reconstructor's rotation error is alpha * angle on every valid object, both envs; the
+        # angle is the float32 action's (measured error <= 2.1e-14 deg; alpha 0.485 would be 0.15 deg off)
+        for k in range(2):
+            v = infos["valid"][k]
+            assert v.any()
+            theta_deg = np.degrees(np.abs(action[k].astype(np.float64)).max())
+            np.testing.assert_allclose(infos["rot_err_deg"][k][v], 0.5 * theta_deg, rtol=0, atol=1e-12)
     finally:
         envs.close()
 
