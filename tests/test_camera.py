@@ -1,5 +1,6 @@
 """Camera conventions (docs/conventions.md) checked against independent constructions."""
 import numpy as np
+import pytest
 from scipy.spatial.transform import Rotation
 
 from rotenv.camera import Intrinsics, R_rot_ref_from_action, action_from_rot, backproject, project, rot_from_action
@@ -32,10 +33,20 @@ def test_positive_yaw_moves_points_left_in_the_image():
     assert ua[0] < u0[0] - 10
 
 
-def test_intrinsics_from_fovy_match_d435_colour():
+def test_intrinsics_from_fovy_are_mujocos_pinhole():
+    # MuJoCo's fovy is the vertical field of view: f = (H / 2) / tan(fovy / 2), square pixels, principal point
+    # at the image centre, pixel centres at integers (OpenCV): (W - 1) / 2, (H - 1) / 2
     intr = Intrinsics.from_fovy(42.5, 640, 480)
-    assert abs(intr.fy - 614) < 5 and intr.fx == intr.fy  # fovy 42.5 deg -> 617 px (D435 ~614)
-    assert abs(intr.fovy_deg - 42.5) < 1e-9
+    f = 240.0 / np.tan(np.radians(42.5 / 2.0))  # 617.16 px
+    assert intr.fy == pytest.approx(f, rel=1e-12) and intr.fx == intr.fy
+    assert (intr.cx, intr.cy) == (319.5, 239.5)
+    np.testing.assert_allclose(intr.K, [[f, 0, 319.5], [0, f, 239.5], [0, 0, 1]], rtol=1e-12)
+    assert intr.fovy_deg == pytest.approx(42.5, abs=1e-12)
+    # the D435 colour stream's fy ~ 614 px (vertical FOV 2 atan(240 / 614) = 42.7 deg): fovy 42.5 deg is 0.51 %
+    # above it (robots/panda/panda.xml)
+    assert 614.0 < f < 614.0 * 1.006
+    # other sizes scale with the height
+    assert Intrinsics.from_fovy(42.5, 320, 240).fy == pytest.approx(f / 2, rel=1e-12)
 
 
 def test_backproject_then_project_roundtrip():

@@ -61,9 +61,14 @@ def _obs_K(**homography_kwargs) -> np.ndarray:
 
 
 def test_target_intrinsics_are_configurable_and_are_the_observations():
-    # default: the paper's target (f = 1300 px at 1408 px, 56.9 deg) at the env's 320x240
-    np.testing.assert_allclose(_obs_K(), paper_target(320, 240).K, rtol=1e-6)
-    assert 2 * math.degrees(math.atan(160 / _obs_K()[0, 0])) == pytest.approx(56.9, abs=0.05)
+    # default: the paper's target (f = 1300 px at 1408 px, 56.9 deg) at the env's 320x240, from its numbers
+    # (float32 observation: rtol 1e-6)
+    f = 1300.0 * 320 / 1408
+    K = _obs_K()
+    np.testing.assert_allclose(K, [[f, 0, 159.5], [0, f, 119.5], [0, 0, 1]], rtol=1e-6)
+    np.testing.assert_allclose(K, paper_target(320, 240).K, rtol=1e-6)
+    assert 2 * math.degrees(math.atan(704 / 1300)) == pytest.approx(56.9, abs=0.05)  # the paper's 56.9 deg
+    assert 2 * math.degrees(math.atan(160 / K[0, 0])) == pytest.approx(56.9, abs=0.05)
     f60 = 160 / math.tan(math.radians(30))
     np.testing.assert_allclose(_obs_K(target_hfov_deg=60.0), [[f60, 0, 159.5], [0, f60, 119.5], [0, 0, 1]], rtol=1e-6)
     # explicit intrinsics, not even MuJoCo-renderable (the warp handles any pinhole target)

@@ -17,6 +17,13 @@ from rotenv.metrics.pointcloud import chamfer_distance
 from rotenv import so3
 
 
+#: Measured errors of the cases below (exact inputs: the same points, exact rotations): rot_err_deg <= 1.4e-14
+#: deg (matrix algebra and atan2 angles); ICP-C <= 3.6e-14 deg (ICP on exactly corresponding points converges
+#: to the exact rotation). Tolerances leave ~100x (ICP ~1000x) for other machines' BLAS and open3d rounding.
+EXACT_DEG = 1e-12
+ICP_EXACT_DEG = 1e-10
+
+
 def _unit(v: np.ndarray) -> np.ndarray:
     return np.asarray(v, dtype=float) / np.linalg.norm(v)
 
@@ -80,13 +87,13 @@ def test_rot_err_is_theta_when_stuck_and_zero_when_following(theta_deg: float) -
         action[axis] = np.radians(theta_deg)
         R_a = R_rot_ref_from_action(action)
         # Prediction stuck to the image: it does not follow the camera -> error |theta|.
-        assert rot_err_deg(R_ref_pred, R_ref_pred, R_a) == pytest.approx(abs(theta_deg), abs=1e-6)
+        assert rot_err_deg(R_ref_pred, R_ref_pred, R_a) == pytest.approx(abs(theta_deg), abs=EXACT_DEG)
         # Prediction that follows the camera exactly -> 0.
-        assert rot_err_deg(R_ref_pred, R_a @ R_ref_pred, R_a) == pytest.approx(0.0, abs=1e-6)
+        assert rot_err_deg(R_ref_pred, R_a @ R_ref_pred, R_a) == pytest.approx(0.0, abs=EXACT_DEG)
         # Following a fraction (1 - alpha) of the rotation (the prior_bias model) -> alpha |theta|.
         alpha = 0.3
         R_part = so3.exp((1 - alpha) * so3.log(R_a)) @ R_ref_pred
-        assert rot_err_deg(R_ref_pred, R_part, R_a) == pytest.approx(alpha * abs(theta_deg), abs=1e-6)
+        assert rot_err_deg(R_ref_pred, R_part, R_a) == pytest.approx(alpha * abs(theta_deg), abs=EXACT_DEG)
 
 
 def _asymmetric_cloud(n: int = 1500, seed: int = 0) -> np.ndarray:
@@ -101,15 +108,15 @@ def _asymmetric_cloud(n: int = 1500, seed: int = 0) -> np.ndarray:
 
 def test_icp_c_is_zero_for_identical_and_translated_clouds() -> None:
     X = _asymmetric_cloud()
-    assert icp_c_deg(X, X) < 0.05
-    assert icp_c_deg(X, X + np.array([0.05, -0.02, 0.1])) < 0.05
+    assert icp_c_deg(X, X) < ICP_EXACT_DEG
+    assert icp_c_deg(X, X + np.array([0.05, -0.02, 0.1])) < ICP_EXACT_DEG
 
 
 def test_icp_c_is_zero_when_the_reconstruction_follows_the_camera() -> None:
     X_ref = _asymmetric_cloud()
     R_a = R_rot_ref_from_action(np.radians([20.0, -10.0, 15.0]))
     X_rot = X_ref @ R_a.T  # what the rotated camera sees of the same object
-    assert icp_c_deg(X_ref, to_reference_frame(X_rot, R_a)) < 0.05
+    assert icp_c_deg(X_ref, to_reference_frame(X_rot, R_a)) < ICP_EXACT_DEG
 
 
 @pytest.mark.parametrize("theta_deg", [5.0, 10.0, 20.0, 30.0])
@@ -120,7 +127,7 @@ def test_icp_c_recovers_the_object_rotation(theta_deg: float) -> None:
     for axis in ([0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.3, -0.8, 0.5]):
         E = so3.exp(np.radians(theta_deg) * _unit(axis))  # reconstruction error, about the object's centre
         X_rot = ((X_ref - c) @ E.T + c + np.array([0.02, 0.0, -0.03])) @ R_a.T
-        assert icp_c_deg(X_ref, to_reference_frame(X_rot, R_a)) == pytest.approx(theta_deg, abs=0.5)
+        assert icp_c_deg(X_ref, to_reference_frame(X_rot, R_a)) == pytest.approx(theta_deg, abs=ICP_EXACT_DEG)
 
 
 def test_icp_c_rejects_empty_clouds() -> None:

@@ -37,6 +37,18 @@ def _random_sim3(rng: np.random.Generator, max_deg: float = 20.0) -> Sim3:
 
 
 OBJ_CENTRE = np.array([0.1, -0.05, 1.2])  # the object sits 1.2 m in front of the camera
+#: Measured errors of the exact cases below: Sim(3) alignment rotation <= 6.6e-14 deg, scale and translation
+#: <= 4e-15; SC-nIoD of a similar copy <= 4e-15; plane normals <= 3.1e-13 deg; normal-angle error <= 3.9e-14
+#: deg; Rot_can <= 3.2e-14 deg (exact correspondences). Tolerances leave ~100x (ICP-based ~1000x) for other
+#: machines' rounding; angles are atan2-based (rotenv.so3), accurate near 0.
+EXACT = 1e-12
+EXACT_DEG = 1e-11
+ICP_EXACT_DEG = 1e-10
+
+
+def _angles_deg(N: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """Angles (degrees) between rows of N and n, by atan2 (no arccos rounding near 0)."""
+    return np.degrees(np.arctan2(np.linalg.norm(np.cross(N, n), axis=-1), N @ n))
 
 
 def test_sim3_helpers_roundtrip() -> None:
@@ -59,10 +71,10 @@ def test_sim3_align_recovers_known_similarity() -> None:
         Q = T.apply(P)
         A = sim3_align(Q, P)  # A(Q) ~ P, so A = T^-1
         inv = T.inverse()
-        assert so3.angle_deg(A.R.T @ inv.R) < 1e-3
-        assert A.s == pytest.approx(inv.s, rel=1e-5)
-        np.testing.assert_allclose(A.t, inv.t, atol=1e-5)
-        np.testing.assert_allclose(A.apply(Q), P, atol=1e-5)
+        assert so3.angle_deg(A.R.T @ inv.R) < EXACT_DEG
+        assert A.s == pytest.approx(inv.s, rel=EXACT)
+        np.testing.assert_allclose(A.t, inv.t, rtol=0, atol=EXACT)
+        np.testing.assert_allclose(A.apply(Q), P, rtol=0, atol=EXACT)
 
 
 def test_sc_niod_zero_for_a_similar_copy() -> None:
@@ -71,8 +83,8 @@ def test_sc_niod_zero_for_a_similar_copy() -> None:
     for _ in range(4):
         T = _random_sim3(rng)
         value, A = sc_niod(P, T.apply(P))
-        assert 0.0 <= value < 1e-3
-        assert A.s == pytest.approx(1.0 / T.s, rel=1e-4)
+        assert 0.0 <= value < EXACT
+        assert A.s == pytest.approx(1.0 / T.s, rel=EXACT)
 
 
 def test_sc_niod_grows_with_anisotropic_stretch() -> None:
@@ -84,7 +96,7 @@ def test_sc_niod_grows_with_anisotropic_stretch() -> None:
     for k in (0.0, 0.05, 0.1, 0.2):
         stretched = c + (P - c) * np.array([1.0 + k, 1.0, 1.0])
         values.append(sc_niod(P, T.apply(stretched))[0])
-    assert values[0] < 1e-3
+    assert values[0] < EXACT
     assert all(b > a for a, b in zip(values, values[1:])), values
     assert values[1] > 2e-3
 
@@ -93,7 +105,7 @@ def test_sc_niod_subsampling_and_validation() -> None:
     P = _asymmetric_cloud() + OBJ_CENTRE
     value, _ = sc_niod(P, P, max_points=500)
     assert value < 0.05  # different random subsets of the same surface
-    assert sc_niod(P, P, max_points=None)[0] == pytest.approx(0.0, abs=1e-9)
+    assert sc_niod(P, P, max_points=None)[0] == pytest.approx(0.0, abs=EXACT)
     with pytest.raises(ValueError):
         sc_niod(np.zeros((0, 3)), P)
     with pytest.raises(ValueError):
@@ -132,11 +144,10 @@ def test_normals_of_a_plane_equal_its_normal() -> None:
     inner = N[1:-1, 1:-1].reshape(-1, 3)
     assert np.all(np.isfinite(inner))
     np.testing.assert_allclose(np.linalg.norm(inner, axis=1), 1.0, atol=1e-12)
-    ang = np.degrees(np.arccos(np.clip(inner @ n, -1, 1)))
-    assert ang.max() < 0.5
+    assert _angles_deg(inner, n).max() < EXACT_DEG
     # orientation does not depend on the pixel order: flipping the image keeps the normal
     flipped = normals_from_point_map(P[:, ::-1])[1:-1, 1:-1].reshape(-1, 3)
-    assert np.degrees(np.arccos(np.clip(flipped @ n, -1, 1))).max() < 0.5
+    assert _angles_deg(flipped, n).max() < EXACT_DEG
     # invalid pixels (z = 0) poison their neighbours, not the rest
     Q = P.copy()
     Q[10, 10] = 0.0
@@ -152,14 +163,14 @@ def test_normal_error_of_two_planes_is_their_angle(angle_deg: float) -> None:
     a = np.radians(angle_deg)
     n2 = np.array([np.sin(a), 0.0, -np.cos(a)])
     P1, P2 = _plane_point_map(n1, 2.0), _plane_point_map(n2, 1.0)
-    assert normal_angle_error_deg(P2, P1) == pytest.approx(angle_deg, abs=0.05)
-    assert normal_angle_error_deg(P1, P1) == pytest.approx(0.0, abs=1e-5)
+    assert normal_angle_error_deg(P2, P1) == pytest.approx(angle_deg, abs=EXACT_DEG)
+    assert normal_angle_error_deg(P1, P1) == pytest.approx(0.0, abs=EXACT_DEG)
     # scale-invariant in the prediction; a mask restricts the pixels
-    assert normal_angle_error_deg(3.0 * P2, P1) == pytest.approx(angle_deg, abs=0.05)
+    assert normal_angle_error_deg(3.0 * P2, P1) == pytest.approx(angle_deg, abs=EXACT_DEG)
     mask = np.zeros(P1.shape[:2], dtype=bool)
     assert np.isnan(normal_angle_error_deg(P2, P1, mask=mask))
     mask[5:8, 5:8] = True
-    assert normal_angle_error_deg(P2, P1, mask=mask) == pytest.approx(angle_deg, abs=0.05)
+    assert normal_angle_error_deg(P2, P1, mask=mask) == pytest.approx(angle_deg, abs=EXACT_DEG)
 
 
 def _canonical_cloud() -> np.ndarray:
@@ -171,7 +182,7 @@ def _canonical_cloud() -> np.ndarray:
 
 def test_rot_can_zero_for_identical_clouds() -> None:
     C = _canonical_cloud()
-    assert rot_can_deg(C, C) == pytest.approx(0.0, abs=1e-6)
+    assert rot_can_deg(C, C) == pytest.approx(0.0, abs=ICP_EXACT_DEG)
 
 
 @pytest.mark.parametrize("theta_deg", [5.0, 15.0, 25.0])
@@ -179,8 +190,8 @@ def test_rot_can_recovers_the_rotation(theta_deg: float) -> None:
     C = _canonical_cloud()
     rng = np.random.default_rng(int(theta_deg))
     R = so3.exp(_unit(rng.normal(size=3)) * np.radians(theta_deg))
-    assert rot_can_deg(C, C @ R.T) == pytest.approx(theta_deg, abs=0.05)
-    assert rot_can_deg(C @ R.T, C) == pytest.approx(theta_deg, abs=0.05)
+    assert rot_can_deg(C, C @ R.T) == pytest.approx(theta_deg, abs=ICP_EXACT_DEG)
+    assert rot_can_deg(C @ R.T, C) == pytest.approx(theta_deg, abs=ICP_EXACT_DEG)
 
 
 def test_sc_niod_of_identical_clouds_is_exactly_zero_with_subsampling():
@@ -189,47 +200,90 @@ def test_sc_niod_of_identical_clouds_is_exactly_zero_with_subsampling():
 
     P = np.random.default_rng(3).normal(size=(5000, 3)) * [0.05, 0.03, 0.02]
     value, A = sc_niod(P, P.copy(), max_points=3000, align_points=500)
-    assert value < 1e-9
+    assert value < EXACT  # measured 2.3e-17
 
 
 # ------------------------------------------------------------------------------------------------------------
 # In the env: the ground-truth-depth floor of the MDE-side metrics, and the sensor model above it.
 #
 # With depth="gt" the point map *is* the rendered ground truth, so the scene metrics (AbsRel, normal-angle
-# error, and their rotated-minus-reference deltas) are 0 up to float rounding. SC-nIoD is not 0: the reference
-# and the rotated view sample the same surfaces at different points (each view's own pixel grid, one point
-# per pixel), and the Chamfer distance of two discrete samplings of one surface is a fraction of the sample
-# spacing (~ z / f per pixel), here ~0.5% of the object's diagonal. The Sim(3) alignment runs on a
-# 2000-point subsample (SC_NIOD_ALIGN_POINTS), which adds a little where segments are larger. The floor is
-# therefore a discretisation effect: it roughly doubles when the resolution is halved (checked below).
-# Measured (oracle, 4 objects, the six views below, seeds 0-2, 320x240): SC-nIoD median 0.0043-0.0053, max
-# 0.0071, min 0.0026; 160x120: median 0.011; 640x480: median 0.0032 (where the 2000-point alignment
-# subsample starts to matter, so it only falls 1.6x). The sensor model (z^2 noise, quantisation, edge
-# dropout) raised SC-nIoD on every paired object, by 1.18x at least and 1.34-1.47x in the median.
+# error, and their rotated-minus-reference deltas) are exactly 0. SC-nIoD is not 0: a pure rotation about the
+# optical centre leaves the visible surface unchanged, but the reference and the rotated view sample it at
+# different points (each view's own pixel grid), and the Chamfer distance of two discrete samplings of one
+# surface is a fraction of the sample spacing (~ z / f per pixel; 0.5 % of the object's diagonal at 320x240).
+# That floor is computed here independently: the Chamfer distance (scipy cKDTree) of the two views' masked
+# depth clouds after undoing the known camera rotation (scipy), over L_diag of the reference cloud. SC-nIoD
+# differs from it only by its Sim(3) alignment A, and since a nearest-neighbour distance moves by at most as
+# much as its point, |CD(A(Q), P) - CD(Q, P)| <= max_q |A(q) - q|. That bound follows from A's own channels
+# in info (mde_dt_norm, mde_dr_norm, mde_s_minus_1; _alignment_bound). It is a discretisation effect: halving
+# the resolution doubles the pixel spacing and about doubles the floor (checked below).
+# The sensor model (z^2 noise, quantisation, edge dropout) raised SC-nIoD on every paired object (measured
+# by 1.18x at least, 1.34-1.47x in the median).
 
 _MDE_VIEWS = (("roll", -30.0), ("roll", 15.0), ("pitch", 20.0), ("pitch", -10.0), ("yaw", -20.0), ("yaw", 10.0))
 _MDE_SEEDS = (0, 1)
 _N_OBJ = 4
-#: absolute bounds with a stated margin over the measured floor (max 0.0071, median <= 0.0053 at 320x240)
-GT_SC_NIOD_MAX = 0.012
-GT_SC_NIOD_MEDIAN_MAX = 0.008
+
+
+def _masked_cloud(obs: dict, i: int) -> np.ndarray:
+    """Object i's depth pixels back-projected (camera frame, metres), from the observation alone."""
+    from rotenv.camera import backproject
+
+    P = backproject(obs["depth"], obs["intrinsics"].astype(np.float64))
+    return P[(obs["segmentation"] == i + 1) & (obs["depth"] > 0)].astype(np.float64)
+
+
+def _chamfer(a: np.ndarray, b: np.ndarray) -> float:
+    from scipy.spatial import cKDTree
+
+    return 0.5 * (cKDTree(b).query(a)[0].mean() + cKDTree(a).query(b)[0].mean())
+
+
+def _alignment_bound(info: dict, i: int, Q: np.ndarray, c: np.ndarray, L: float) -> float:
+    """Upper bound, over L, on how far SC-nIoD's alignment A moves a point of Q (the rotated view's cloud in
+    the reference frame). info reports T = A^-1, x -> s R x + t, through d = T(c) - c (c = centroid of P_ref,
+    |d| = dt_norm L), the angle of R (dr_norm) and s - 1. For x = A(q): |q - x| = |T(x) - x| <= |d| + k |x - c|
+    with k = ||s R - I|| <= |s - 1| + s angle(R), and |x - c| <= |q - c| + |q - x|, so
+    |q - x| <= (|d| + k max|q - c|) / (1 - k)."""
+    s = 1.0 + info["mde_s_minus_1"][i]
+    k = abs(s - 1.0) + s * np.radians(info["mde_dr_norm"][i])
+    assert k < 1.0
+    r = np.linalg.norm(Q - c, axis=1).max()
+    return float((info["mde_dt_norm"][i] * L + k * r) / (1.0 - k) / L)
 
 
 def _mde_sweep(depth: str, seed: int, width: int = 320, height: int = 240, **kw) -> dict:
     from conftest import axis_action, make_env
+    from scipy.spatial.transform import Rotation
 
     env = make_env(reconstructor="oracle", gar=False, depth=depth, num_objects=_N_OBJ, width=width,
                    height=height, **kw)
+    floor = np.full((len(_MDE_VIEWS), _N_OBJ), np.nan)
+    bound = np.full((len(_MDE_VIEWS), _N_OBJ), np.nan)
     try:
-        env.reset(seed=seed)
-        rows = [env.step(axis_action(axis, ang))[4] for axis, ang in _MDE_VIEWS]
+        obs0, _ = env.reset(seed=seed)
+        rows = []
+        for k, (axis, ang) in enumerate(_MDE_VIEWS):
+            obs, _, _, _, info = env.step(axis_action(axis, ang))
+            rows.append(info)
+            if "mde_dt_norm" not in info:
+                continue
+            a = np.zeros(3)
+            a[("roll", "pitch", "yaw").index(axis)] = ang
+            R_a = Rotation.from_euler("ZXY", a, degrees=True).as_matrix().T  # docs/conventions.md
+            for i in np.flatnonzero(info["valid"][:_N_OBJ]):
+                P, Q = _masked_cloud(obs0, i), _masked_cloud(obs, i) @ R_a  # x_0 = R_a^T x_a
+                L = float(np.linalg.norm(P.max(axis=0) - P.min(axis=0)))
+                floor[k, i] = _chamfer(P, Q) / L
+                bound[k, i] = _alignment_bound(info, i, Q, P.mean(axis=0), L)
     finally:
         env.close()
     sc = np.array([np.where(r["valid"], r["sc_niod"], np.nan)[:_N_OBJ] for r in rows])
     scene = {k: np.array([r[k] for r in rows]) for k in
              ("abs_rel", "abs_rel_ref", "abs_rel_delta", "normal_err_deg", "normal_err_ref_deg",
               "normal_err_delta_deg")}
-    return {"sc_niod": sc, "valid": np.array([r["valid"][:_N_OBJ] for r in rows]), **scene}
+    return {"sc_niod": sc, "floor": floor, "bound": bound,
+            "valid": np.array([r["valid"][:_N_OBJ] for r in rows]), **scene}
 
 
 @pytest.fixture(scope="module")
@@ -247,14 +301,15 @@ def test_gt_depth_mde_metrics_sit_at_their_floor(mde_runs) -> None:
     assert np.isfinite(v).all() and np.isnan(sc[~valid]).all()
     # not exactly 0: the rotated view really samples the surface anew (a reused reference cloud would give 0)
     assert v.min() > 1e-4
-    assert v.max() < GT_SC_NIOD_MAX, v.max()
-    assert np.median(v) < GT_SC_NIOD_MEDIAN_MAX, np.median(v)
     for s in _MDE_SEEDS:
         r = mde_runs[("gt", s)]
-        for k in ("abs_rel", "abs_rel_ref", "abs_rel_delta"):
+        m = r["valid"]
+        # every object: the independently computed sampling floor, up to what the alignment can change
+        gap = np.abs(r["sc_niod"][m] - r["floor"][m])
+        assert np.all(gap <= r["bound"][m] + 1e-12), (gap, r["bound"][m])
+        for k in ("abs_rel", "abs_rel_ref", "abs_rel_delta", "normal_err_deg", "normal_err_ref_deg",
+                  "normal_err_delta_deg"):
             assert np.all(r[k] == 0.0), (k, r[k])  # the point map is the ground truth, bit for bit
-        for k in ("normal_err_deg", "normal_err_ref_deg", "normal_err_delta_deg"):
-            assert np.all(np.abs(r[k]) < 1e-5), (k, r[k])  # arccos of a rounded unit dot product
 
 
 def test_gt_sc_niod_floor_is_discretisation(mde_runs) -> None:
@@ -265,7 +320,6 @@ def test_gt_sc_niod_floor_is_discretisation(mde_runs) -> None:
     assert m.sum() >= 8
     ratio = coarse[m] / fine[m]
     assert np.median(ratio) > 1.5, ratio
-    assert np.median(coarse[m]) > GT_SC_NIOD_MEDIAN_MAX  # the 320x240 bound would not hold at 160x120
 
 
 def test_sensor_depth_lifts_the_mde_metrics_clearly_above_the_floor(mde_runs) -> None:
@@ -276,6 +330,8 @@ def test_sensor_depth_lifts_the_mde_metrics_clearly_above_the_floor(mde_runs) ->
         np.testing.assert_array_equal(g["valid"], n["valid"])
         m = g["valid"]
         ratios.append(n["sc_niod"][m] / g["sc_niod"][m])
+        # the noisy clouds' Chamfer distance at the known motion, up to the alignment's effect (as with gt)
+        assert np.all(np.abs(n["sc_niod"][m] - n["floor"][m]) <= n["bound"][m] + 1e-12)
         assert np.all(n["abs_rel"] > 1e-3) and np.all(n["abs_rel_ref"] > 1e-3)  # measured >= 1.86e-3
         assert np.all(n["normal_err_deg"] > 10.0)  # measured >= 27 deg (quantised depth, noisy normals)
         # the rotated views' errors differ from the reference view's (deltas are exactly 0 with gt)

@@ -64,6 +64,25 @@ def test_depth_intrinsics_and_camera_pose_put_pixels_on_the_object_surfaces(env_
     assert checked >= 3
 
 
+def test_table_pixels_back_project_onto_the_table_top(env_and_obs):
+    """Intrinsics, planar depth and the camera pose as MuJoCo has it (``cam_xmat`` and the OpenCV flip
+    diag(1, -1, -1)) put every background pixel over the table on its top, world z = 0 (scene.json: a box of
+    the given size whose top is at z = 0). Float32 depth at <= 1 m rounds to <= 6e-8 m (measured <= 1.6e-7 m
+    at 640x480); a 0.5 % focal-length error moves these points by up to 0.75 mm, half a pixel of principal
+    point by 0.3 mm."""
+    env, obs, _ = env_and_obs
+    sc = env.scene
+    R_world_cam = env.data.cam_xmat[sc.camera_id].reshape(3, 3) @ np.diag([1.0, -1.0, -1.0])
+    p_world_cam = env.data.cam_xpos[sc.camera_id]
+    pts = backproject(obs["depth"], obs["intrinsics"].astype(np.float64))
+    bg = (obs["segmentation"] == 0) & (obs["depth"] > 0)
+    world = pts[bg].astype(np.float64) @ R_world_cam.T + p_world_cam
+    (cx, cy), (sx, sy) = sc.spec.table_center_xy, sc.spec.table_size_xy
+    over = (np.abs(world[:, 0] - cx) < sx / 2 - 0.01) & (np.abs(world[:, 1] - cy) < sy / 2 - 0.01)
+    assert over.mean() > 0.9  # the camera looks at the table
+    assert np.abs(world[over, 2]).max() < 2e-6
+
+
 def test_most_objects_fully_visible_in_the_reference_view(env_and_obs):
     env, _, info = env_and_obs
     n = len(env.scene.objects)
