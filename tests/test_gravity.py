@@ -14,16 +14,16 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+import rotenv
 import rotenv.pipeline
 from rotenv.camera import R_MJ_CV, backproject
 from rotenv.observation import PointMap
 from rotenv.registry import DEPTH_SOURCES
-
-from conftest import make_env
 
 REPO = Path(__file__).resolve().parents[1]
 MODES = ("camera", "homography", "robot")
@@ -39,6 +39,11 @@ IK_TOL = 1e-6 + F32_TOL
 #: source pixel). A flipped gravity is 180 deg off, a gravity left in the reference frame 15-30 deg.
 PLANE_TOL_DEG = {"camera": 5e-5, "homography": 0.1, "robot": 5e-5}
 PROBE = "_gravity_probe"
+
+
+def make_env(**kw):
+    """The unwrapped env at the suite's small test resolution (320x240)."""
+    return gym.make(rotenv.ENV_ID, **{"width": 320, "height": 240, **kw}).unwrapped
 
 
 class _GravityProbe:
