@@ -363,10 +363,12 @@ def test_built_in_protocols_start_at_the_identity_and_report_the_rotation(mode):
         frame, valid = env.protocol.observe()
     finally:
         env.close()
-    from rotenv import so3
-    from rotenv.camera import R_rot_ref_from_action
+    from scipy.spatial.transform import Rotation
 
-    assert so3.relative_angle_deg(m.R_cur_ref, R_rot_ref_from_action(a)) < (0.05 if mode == "robot" else 1e-9)
+    # the requested rotation, independently: Rot(a) = Rz(roll) Rx(pitch) Ry(yaw) and R_cur_ref = Rot(a)^T
+    R_req = Rotation.from_euler("ZXY", a).as_matrix().T
+    gap_deg = np.degrees(Rotation.from_matrix(m.R_cur_ref.T @ R_req).magnitude())
+    assert gap_deg < (0.05 if mode == "robot" else 1e-9)
     assert frame.rgb.shape == (240, 320, 3) and frame.instance.shape == (240, 320)
     assert (valid is None) == (mode != "homography")
     assert set(m.info) == ({"robot_ok", "robot_warning", "camera_rotation_error_deg", "ik_converged",

@@ -47,8 +47,9 @@ def test_camera_intrinsics_are_d435_colour(model):
     assert cam.fovy[0] == pytest.approx(42.5)
     assert tuple(model.cam_resolution[cam.id]) == (640, 480)
     K = Intrinsics.from_fovy(float(cam.fovy[0]), 640, 480)
-    # D435 colour at 640x480: fx ~ fy ~ 614 px; fovy 42.5 deg gives 617.2 px (0.5 % off, see panda.xml).
-    assert K.fy == pytest.approx(614.0, rel=0.01)
+    # MuJoCo's fovy camera: f = (H / 2) / tan(fovy / 2) = 240 / tan(21.25 deg) = 617.16 px (a D435's colour
+    # stream reads about 614 px: 0.5 % off, see panda.xml)
+    assert K.fy == pytest.approx(240.0 / np.tan(np.radians(21.25)), rel=1e-12)
     assert K.fx == K.fy
 
 
