@@ -108,11 +108,15 @@ def test_layout_channels_agree_with_layout_metrics() -> None:
     L = 0.4
     R, t, s = layout_relative(R_ref_pred, t_ref, s_ref, R_in_ref, t_in_ref, s_rot)
     ch = relative_channels(R, t, s, L_diag=L, center=t_ref)
-    assert ch["dt_norm"] == pytest.approx(trans_drift(t_ref, t_rot_pred, R_cam, L))
-    assert ch["dr_norm"] == pytest.approx(rot_err_deg(R_ref_pred, R_rot_pred, R_cam))
-    assert ch["t_y"] == pytest.approx(0.03 / L)
-    assert ch["t_z"] == pytest.approx(-0.05 / L)
-    assert ch["s_minus_1"] == pytest.approx(s_rot / s_ref - 1.0)
+    # the constructed error, analytically: a 4 deg turn and a (0, 0.03, -0.05) m shift in the reference frame
+    assert ch["dr_norm"] == pytest.approx(4.0, abs=1e-12)
+    assert ch["dt_norm"] == pytest.approx(np.hypot(0.03, 0.05) / L, abs=1e-12)
+    # and the layout metrics agree
+    assert ch["dt_norm"] == pytest.approx(trans_drift(t_ref, t_rot_pred, R_cam, L), abs=1e-12)
+    assert ch["dr_norm"] == pytest.approx(rot_err_deg(R_ref_pred, R_rot_pred, R_cam), abs=1e-12)
+    assert ch["t_y"] == pytest.approx(0.03 / L, abs=1e-12)
+    assert ch["t_z"] == pytest.approx(-0.05 / L, abs=1e-12)
+    assert ch["s_minus_1"] == pytest.approx(s_rot / s_ref - 1.0, abs=1e-12)
 
 
 def test_mde_relative_is_the_inverse_alignment() -> None:
