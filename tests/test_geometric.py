@@ -145,6 +145,22 @@ def test_tall_box_surface_scale_is_its_height():
     assert rec.canonical_mesh.extents[2] == pytest.approx(1.0, abs=EXACT)
 
 
+def test_box_without_its_bottom_face_is_centred_on_its_bounding_box():
+    """What a camera above the table sees: the top and the four sides, no bottom face. The points' mean is
+    then above the box's centre; t must be the centre of the bounding box (the canonical frame's origin),
+    not the mean."""
+    R_box = _frame(UP, (1.0, -0.2, 0.1))
+    t = np.array([0.02, 0.01, 0.5])
+    ext = (0.1, 0.08, 0.06)
+    local = _box_surface(ext)
+    local = local[local[:, 2] > -ext[2] / 2 + 1e-9]  # drop the bottom face's interior ...
+    local = np.vstack([local, _box_corners(-np.asarray(ext) / 2, np.asarray(ext) / 2)[:4]])  # ... keep its rim
+    pts = _place(local, R_box, t)
+    assert np.linalg.norm(pts.mean(axis=0) - t) > 0.005
+    rec = Geometric().reconstruct(_observation(pts), 0)
+    _assert_layout(rec, R_box, t, ext)
+
+
 def test_lying_cylinder_axis_is_x():
     """A cylinder lying in the plane orthogonal to the prior: X is its axis (signed towards camera +x), the
     extents are (length, 2 r, 2 r)."""
