@@ -10,7 +10,20 @@ from gymnasium.wrappers import TimeLimit
 import rotenv
 from rotenv.env import REWARDS
 
-from conftest import SMALL, axis_action, make_env
+# local helpers (not imported from conftest: the file also runs under --import-mode=importlib)
+SMALL = dict(width=320, height=240)
+
+
+def make_env(**kw):
+    """An unwrapped env at a small test resolution (no TimeLimit wrapper in the way)."""
+    return gym.make(rotenv.ENV_ID, **{**SMALL, **kw}).unwrapped
+
+
+def axis_action(axis: str, angle_deg: float) -> np.ndarray:
+    a = np.zeros(3)
+    a[("roll", "pitch", "yaw").index(axis)] = np.radians(angle_deg)
+    return a
+
 
 #: docs/env.md: the eight allowed reward names
 DOCUMENTED_REWARDS = ("icp_c_deg", "rot_err_deg", "trans_drift", "scale_drift", "gar_icp_c_deg", "gar_rot_err_deg",

@@ -15,11 +15,13 @@ rebuilds from the observations with ``geometric`` itself.
 """
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
+import rotenv
 from rotenv.errors import InvalidConfigError
 from rotenv.evaluation import ICP_POINTS
 from rotenv.metrics.canonical import ROT_CAN_MAX_CORR_FRAC
@@ -31,7 +33,20 @@ from rotenv.recon.base import ObjectRecon, ReconstructionFailed
 from rotenv.recon.geometric import DEFAULT_UP_PRIOR_CAM, Geometric
 from rotenv.registry import RECONSTRUCTORS
 
-from conftest import axis_action, make_env
+# local helpers (not imported from conftest: the file also runs under --import-mode=importlib)
+SMALL = dict(width=320, height=240)
+
+
+def make_env(**kw):
+    """An unwrapped env at a small test resolution (no TimeLimit wrapper in the way)."""
+    return gym.make(rotenv.ENV_ID, **{**SMALL, **kw}).unwrapped
+
+
+def axis_action(axis: str, angle_deg: float) -> np.ndarray:
+    a = np.zeros(3)
+    a[("roll", "pitch", "yaw").index(axis)] = np.radians(angle_deg)
+    return a
+
 
 #: float64 rounding on points ~0.5 m from the camera: R, t, s and the canonical extents of the box and
 #: lying-cylinder cases are off by at most 7.8e-16 (measured)

@@ -6,11 +6,13 @@ rotated view's point map, a registered reconstructor that follows ``1 - alpha`` 
 adds a known translation and scale)."""
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
+import rotenv
 from rotenv.evaluation import SC_NIOD_ALIGN_POINTS
 from rotenv.metrics.mde import sc_niod
 from rotenv.metrics.physics import DEFAULT_PEN_THRESHOLD, pairwise_penetration
@@ -21,7 +23,20 @@ from rotenv.recon.base import ObjectRecon, ReconstructionFailed
 from rotenv.recon.geometric import Geometric
 from rotenv.registry import DEPTH_SOURCES, RECONSTRUCTORS
 
-from conftest import axis_action, make_env
+# local helpers (not imported from conftest: the file also runs under --import-mode=importlib)
+SMALL = dict(width=320, height=240)
+
+
+def make_env(**kw):
+    """An unwrapped env at a small test resolution (no TimeLimit wrapper in the way)."""
+    return gym.make(rotenv.ENV_ID, **{**SMALL, **kw}).unwrapped
+
+
+def axis_action(axis: str, angle_deg: float) -> np.ndarray:
+    a = np.zeros(3)
+    a[("roll", "pitch", "yaw").index(axis)] = np.radians(angle_deg)
+    return a
+
 
 #: tilt_err from the layouts and the truth: the env and this file compute the same atan2 on the same
 #: vectors (measured difference <= 1.8e-15 deg; 1.2e-14 deg for prior_bias's analytic value)
@@ -245,10 +260,10 @@ def _boxes(obs: dict, n: int) -> list:
 
 
 def test_pen_rate_of_geometric_boxes_matches_exact_pairwise_depths():
-    """``geometric``'s boxes on a scene where they penetrate (seed 1; measured: pen_rate 1/6 and 1/3 with
-    0 for GAR, and 1/3 in the reference view with GAR): each of the six terms equals the exact pairwise
-    depths of the info's layouts (layout_R or gar_R) over the pair-valid objects, and the layout and GAR
-    terms differ at least once (so a mix-up of the two rotations is seen)."""
+    """``geometric``'s boxes on a scene where they penetrate (seed 1; measured: pen_rate 1/6 after roll 20
+    and 1/3 after yaw -15, 0 in the reference view and 0 for GAR in all): each of the six terms equals the
+    exact pairwise depths of the info's layouts (layout_R or gar_R) over the pair-valid objects, and the
+    layout and GAR terms differ (so a mix-up of the two rotations is seen)."""
     env = make_env()
     try:
         obs0, info0 = env.reset(seed=1)

@@ -16,9 +16,14 @@ from gymnasium.wrappers import RecordVideo
 
 import rotenv
 
-from conftest import SMALL, axis_action
+SMALL = dict(width=320, height=240)
 
-pytest.importorskip("moviepy", reason="RecordVideo needs moviepy: pip install 'rotenv[video]'")
+
+def axis_action(axis: str, angle_deg: float) -> np.ndarray:
+    a = np.zeros(3)
+    a[("roll", "pitch", "yaw").index(axis)] = np.radians(angle_deg)
+    return a
+
 
 ROLLS_DEG = (10.0, 20.0, 30.0)
 
@@ -47,6 +52,7 @@ def _decode(path) -> list[np.ndarray]:
 
 
 def test_record_video_writes_the_overlay_frames(tmp_path):
+    pytest.importorskip("moviepy", reason="RecordVideo needs moviepy: pip install 'rotenv[video]'")
     env = gym.make(rotenv.ENV_ID, **SMALL, num_objects=4, render_mode="rgb_array")
     env = RecordVideo(env, video_folder=str(tmp_path / "videos"), name_prefix="roll_sweep",
                       episode_trigger=lambda episode: True, disable_logger=True)

@@ -14,6 +14,7 @@ import gymnasium as gym
 import numpy as np
 import pandas as pd
 import pytest
+from scipy.spatial.transform import Rotation
 
 import rotenv
 from rotenv.agents.search import (METRICS, SearchConfig, evaluate, grid_points, grid_shape, metric_value,
@@ -21,7 +22,6 @@ from rotenv.agents.search import (METRICS, SearchConfig, evaluate, grid_points, 
 from rotenv.camera import action_from_rot
 from rotenv.recon.base import ObjectRecon
 from rotenv.registry import RECONSTRUCTORS
-from scipy.spatial.transform import Rotation
 
 # prior_bias's rotation error is exactly alpha * theta for every object (ICP-C is only the tilt for solids of
 # revolution), so the reward grows with the rotation angle and peaks on corners of the box
@@ -94,12 +94,13 @@ PEAK_BUDGET = 120
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_search_finds_an_interior_worst_case(interior_peak, seed):
     """The worst rotation lies inside the box (20 deg at (12, -6, 5) deg; every corner scores < 0.5 deg, the
-    best point of the same-budget grid 14.5 deg): the shipped search (corners, Sobol, CMA-ES) must beat the
-    grid by a margin and come within 10 % of the peak. A search that relied on its corner prior, or whose
-    CMA-ES did not refine, fails here."""
+    best point of the same-budget regular grid 14.5 deg, computed on the bump itself, which bounds what the
+    env's grid baseline can score): the shipped search (corners, Sobol, CMA-ES) must beat the grid by a
+    margin and come within 10 % of the peak. A search that relied on its corner prior, or whose CMA-ES did
+    not refine, fails here."""
     bump = InteriorPeak()
     env_kw = {**ENV_KW, "reconstructor": interior_peak, "reconstructor_kwargs": {}}
-    cfg = SearchConfig(budget=PEAK_BUDGET, seed=seed, episode_seed=0, env_kwargs=env_kw, grid_baseline=True,
+    cfg = SearchConfig(budget=PEAK_BUDGET, seed=seed, episode_seed=0, env_kwargs=env_kw, grid_baseline=False,
                        random_baseline=False, landscape_grid=0)
     res = run_search(cfg, progress=False)
     t = res.trace
@@ -111,8 +112,12 @@ def test_search_finds_an_interior_worst_case(interior_peak, seed):
     corners = t[t["source"] == "corner"]
     assert len(corners) == 8 and corners["value"].max() < 0.5
     assert t["method"].isin(SEARCH_ROWS).sum() == PEAK_BUDGET
-    assert (t["method"] == "grid").sum() == int(np.prod(grid_shape(PEAK_BUDGET, -np.ones(3), np.ones(3))))
-    assert res.value > res.grid_best_value + 3.0, (res.value, res.grid_best_value)
+    lim = np.radians([30.0, 20.0, 20.0])
+    grid = grid_points(PEAK_BUDGET, -lim, lim)
+    assert len(grid) == int(np.prod(grid_shape(PEAK_BUDGET, -lim, lim))) <= PEAK_BUDGET
+    grid_best = max(bump.value_deg(np.degrees(a)) for a in grid)
+    assert 10.0 < grid_best < 15.0  # the landscape is as designed: the grid misses the peak
+    assert res.value > grid_best + 3.0, (res.value, grid_best)
     assert res.value >= 0.9 * bump.peak, (res.value, res.worst_deg)
     assert res.summary["found_by"] in SEARCH_ROWS and res.value == t.loc[t["method"].isin(SEARCH_ROWS), "value"].max()
 
