@@ -109,13 +109,11 @@ def test_quality_render_profile_renders_and_differs_from_fast(profiles):
     assert diff.mean() > 1.0 and (diff.max(axis=2) > 20).mean() > 0.01, (diff.mean(), (diff.max(axis=2) > 20).mean())
 
 
-@pytest.mark.xfail(strict=True, reason="render_profile='quality' changes the rendered (ground-truth) depth: "
-                   "every pixel by a median -0.07 % and depth edges by up to 0.19 m (multisampled depth); "
-                   "against mujoco.mj_ray on 300 pixels fast is off by <= 1.2e-7 m (p90), quality by a median "
-                   "-0.35 mm (320x240, seed 0); reported for rotenv/sim/render.py")
 def test_quality_render_profile_keeps_the_true_depth(profiles):
     """The profile is a look (docs/env.md: shadows, reflections, MSAA); the depth, which the metrics treat as
-    the truth, should not depend on it."""
+    the truth, must not depend on it. (It did: read from the multisampled colour pass, quality's depth was off
+    by a median -0.07 % everywhere and up to 0.19 m at edges against mujoco.mj_ray; it now comes from the
+    segmentation pass, which MuJoCo draws without multisampling.)"""
     np.testing.assert_array_equal(profiles["quality"]["depth"], profiles["fast"]["depth"])
 
 

@@ -1,8 +1,9 @@
 """Headless RGB, metric depth and instance segmentation of one MuJoCo camera.
 
-Two GPU passes per view instead of ``mujoco.Renderer``'s three: the colour pass's depth buffer is read
-together with its colours (``mjr_readPixels(rgb, depth)``), and a second pass with MuJoCo's segmentation
-flags gives the ids. The depth conversion and id decoding follow ``mujoco.Renderer`` exactly (mujoco
+Two GPU passes per view instead of ``mujoco.Renderer``'s three: a colour pass, and a pass with MuJoCo's
+segmentation flags whose depth buffer is read together with the ids (``mjr_readPixels(ids, depth)``). MuJoCo
+draws segmentation without multisampling, so the depth is each pixel's own also with the ``quality``
+profile's MSAA (read from the colour pass it would be averaged across depth edges). The depth conversion and id decoding follow ``mujoco.Renderer`` exactly (mujoco
 4.0 ``rendering/classic/renderer.py``); ``tests/test_render.py`` checks all three images against it.
 
 Facts this relies on (checked with mujoco 4.0): depth is metric planar z; empty pixels read the far plane (we
@@ -129,14 +130,16 @@ class SceneRenderer:
             self._gl.make_current()
         self._update(data, camera)
         mujoco.mjr_render(self._rect, self._scene, self._con)
-        mujoco.mjr_readPixels(self._rgb, self._depth, self._rect, self._con)
+        mujoco.mjr_readPixels(self._rgb, None, self._rect, self._con)
         flags = self._scene.flags
         saved = flags.copy()
         flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = True
         flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = True
         try:
+            # depth from the segmentation pass: MuJoCo draws it without multisampling, so with the quality
+            # profile's MSAA the depth is still each pixel's own (the colour pass would average it across edges)
             mujoco.mjr_render(self._rect, self._scene, self._con)
-            mujoco.mjr_readPixels(self._seg_rgb, None, self._rect, self._con)
+            mujoco.mjr_readPixels(self._seg_rgb, self._depth, self._rect, self._con)
         finally:
             np.copyto(flags, saved)
         # GL images are bottom-up
