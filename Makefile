@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed-stamp
 # No MUJOCO_GL here: rotenv picks a headless backend itself where there is no display (EGL, then OSMesa).
 DEMO_OUT ?= runs/demo
 
-.PHONY: demo test install sysdeps bench study clean
+.PHONY: demo test install sysdeps bench study clean mutation coverage
 
 # open3d needs the Debian library libusb-1.0-0 to import, and headless rendering EGL (or OSMesa); install
 # them when we can (root + apt), otherwise say exactly what is missing.
@@ -57,6 +57,21 @@ bench: install
 # the study's pipelines on a few seeded scenes -> runs/study/report.md (STUDY_FLAGS=--full to scale up)
 study: install
 	$(VENV)/bin/rotenv study --out runs/study $(STUDY_FLAGS)
+
+# Named-fault mutation check (docs/testing.md): each fault is applied to a copy of the tree and its tests are
+# run there; the table goes to runs/mutation/table.md. Slow (a few minutes per fault), not part of `make test`.
+# MUTATION_FLAGS="--only gravity_sign,alpha_scale", "--full", "--list", "--check".
+mutation: install
+	$(PY) scripts/mutation.py $(MUTATION_FLAGS)
+
+# Line coverage per module of rotenv/ and agents/ (the test process only, not the subprocesses it starts),
+# with the tests that ran each line (html: runs/coverage/html, "show contexts"); table: runs/coverage/table.md
+coverage: install
+	@mkdir -p runs/coverage
+	COVERAGE_FILE=runs/coverage/.coverage $(PY) -m pytest -q --cov=rotenv --cov=agents --cov-context=test \
+	  --cov-report=term --cov-report=html:runs/coverage/html --cov-report=json:runs/coverage/coverage.json $(COVERAGE_FLAGS)
+	$(PY) -m coverage report --data-file=runs/coverage/.coverage --format=markdown > runs/coverage/table.md
+	@echo "[rotenv] coverage table: runs/coverage/table.md"
 
 clean:
 	rm -rf $(VENV) runs build *.egg-info
