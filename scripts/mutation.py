@@ -124,7 +124,7 @@ FAULTS: tuple[Fault, ...] = (
     Fault("pen_delta_sign", "pen_rate_delta = reference - current instead of current - reference",
           (Edit(_EVAL, 'scene["pen_rate_delta"] = scene["pen_rate"] - scene["pen_rate_ref"]',
                 'scene["pen_rate_delta"] = scene["pen_rate_ref"] - scene["pen_rate"]'),),
-          ("tests/test_physics.py", "tests/test_harness_invariants.py")),
+          ("tests/test_physics.py", "tests/test_harness_invariants.py", "tests/test_direct_modules.py")),
     # --- further faults judged important ----------------------------------------------------------------------
     Fault("homography_H_transposed", "the crop homography uses R_a instead of R_a^T (H = K_s R_a K_t^-1)",
           (Edit("rotenv/homography.py", "return _K(K_s) @ np.asarray(R_a, dtype=np.float64).T @ np.linalg.inv(_K(K_t))",
@@ -140,7 +140,7 @@ FAULTS: tuple[Fault, ...] = (
           ("tests/test_gar.py",)),
     Fault("geometric_x_sign", "geometric's canonical X points to image left (sign test flipped)",
           (Edit("rotenv/recon/geometric.py", "if x[0] < 0:", "if x[0] > 0:"),),
-          ("tests/test_interfaces.py", "tests/test_registry.py")),
+          ("tests/test_interfaces.py", "tests/test_registry.py", "tests/test_direct_modules.py")),
     Fault("reward_invalid_as_zero", "the reward averages over every slot, invalid objects counted as 0",
           (Edit(_ENV, 'v = np.asarray(info[name], dtype=np.float64)[np.asarray(info["valid"], dtype=bool)]\n'
                       '        v = v[np.isfinite(v)]\n',
@@ -156,7 +156,7 @@ FAULTS: tuple[Fault, ...] = (
     Fault("tilt_axis_row", "tilt_err_deg compares rows R[2] instead of the upright axes R e_z",
           (Edit(_EVAL, "return so3.vector_angle_deg(R_pred[:, 2], R_true[:, 2])",
                 "return so3.vector_angle_deg(R_pred[2], R_true[2])"),),
-          ("tests/test_gar.py", "tests/test_harness_invariants.py")),
+          ("tests/test_gar.py", "tests/test_harness_invariants.py", "tests/test_direct_modules.py")),
     Fault("principal_point_half_pixel", "from_fovy puts the principal point at W/2, H/2 (not (W-1)/2, (H-1)/2)",
           (Edit(_CAM, "return cls(f, f, (width - 1) / 2.0, (height - 1) / 2.0, width, height)",
                 "return cls(f, f, width / 2.0, height / 2.0, width, height)"),),
@@ -167,7 +167,7 @@ FAULTS: tuple[Fault, ...] = (
     Fault("noise_unseeded", "the per-view sensor-noise generator is seeded from the OS, not the episode",
           (Edit(_ENV, "return np.random.default_rng([self._noise_seed, *bits.tolist()])",
                 "return np.random.default_rng()"),),
-          ("tests/test_depth_sources.py", "tests/test_replay.py", "tests/test_sweep_scale.py")),
+          ("tests/test_depth_sources.py", "tests/test_env_contract.py", "tests/test_replay.py", "tests/test_sweep_scale.py")),
     Fault("overlay_reference_not_carried", "the overlay draws the reference layout with R_a^T instead of R_a",
           (Edit("rotenv/overlay.py", "_corners(ref.objects[i]) @ R_cur_ref.T + t_cur_ref",
                 "_corners(ref.objects[i]) @ R_cur_ref + t_cur_ref"),),
@@ -416,7 +416,8 @@ def _tests_for(fault: Fault, root: Path, full: bool) -> tuple[list[str], list[st
     return [t for t in wanted if t not in missing], missing
 
 
-def _on_sigterm(signum, frame):  # noqa: ARG001
+def _on_signal(signum, frame):  # noqa: ARG001
+    """SIGTERM / SIGINT / SIGHUP: unwind through the cleanup (end pytest, delete the copies)."""
     raise KeyboardInterrupt
 
 
@@ -445,7 +446,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"default tests: {', '.join(DEFAULT_TESTS)}")
         return 0
 
-    signal.signal(signal.SIGTERM, _on_sigterm)
+    for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):  # SIGINT too: a background job inherits it ignored
+        signal.signal(sig, _on_signal)
     dirty = dirty_files(REPO)
     head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True, text=True).stdout.strip()
     state = f"HEAD {head}" + (f" + {len(dirty)} uncommitted file(s)" if dirty else " (clean tree)")
