@@ -1,4 +1,6 @@
 import os
+import sys
+from pathlib import Path
 
 from rotenv import gl_backend
 
@@ -6,18 +8,16 @@ from rotenv import gl_backend
 # set before anything imports MuJoCo, and inherited by the subprocesses the tests start.
 os.environ.update(gl_backend.headless_environ())
 
-import gymnasium as gym  # noqa: E402
-import numpy as np  # noqa: E402
+# The shared helpers live in tests/helpers.py. The default import mode ("prepend") puts this folder on
+# sys.path when it imports this file; --import-mode=importlib does not, so do what pytest's
+# `pythonpath = ["tests"]` setting would: conftest.py is imported before any test module in every mode.
+_TESTS_DIR = str(Path(__file__).resolve().parent)
+if _TESTS_DIR not in sys.path:
+    sys.path.insert(0, _TESTS_DIR)
+
 import pytest  # noqa: E402
 
-import rotenv  # noqa: E402,F401  (registers the env id)
-
-SMALL = dict(width=320, height=240)
-
-
-def make_env(**kw):
-    """An unwrapped env at a small test resolution (no TimeLimit wrapper in the way)."""
-    return gym.make(rotenv.ENV_ID, **{**SMALL, **kw}).unwrapped
+from helpers import SMALL, axis_action, make_env  # noqa: E402,F401  (`from conftest import make_env` still works)
 
 
 @pytest.fixture(scope="module")
@@ -26,9 +26,3 @@ def oracle_env():
     env.reset(seed=3)
     yield env
     env.close()
-
-
-def axis_action(axis: str, angle_deg: float) -> np.ndarray:
-    a = np.zeros(3)
-    a[("roll", "pitch", "yaw").index(axis)] = np.radians(angle_deg)
-    return a

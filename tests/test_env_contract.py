@@ -9,7 +9,7 @@ from rotenv.env import FrankaWristRotationEnv
 from rotenv.errors import RotenvInputError
 from rotenv.recon import ObjectRecon, register_reconstructor, RECONSTRUCTORS
 
-from conftest import SMALL, axis_action, make_env
+from helpers import SMALL, axis_action, make_env
 
 
 def test_check_env_on_registered_id():

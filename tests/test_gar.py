@@ -8,10 +8,9 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
+from rotenv import so3
 from rotenv.gar import GARConfig, GARResult, gar_loss, refine_rotation
 from rotenv.metrics.pointcloud import sample_surface
-
-torch = pytest.importorskip("torch")
 
 
 # --------------------------------------------------------------------------------------------- helpers
@@ -29,7 +28,8 @@ def _canonical_mesh(extents=(1.0, 0.6, 0.3), bump_at=(0.3, 0.15, 0.2), bump=(0.3
 
 
 def _angle_deg(A: np.ndarray, B: np.ndarray) -> float:
-    return float(np.degrees(np.arccos(np.clip((np.trace(A.T @ B) - 1.0) / 2.0, -1.0, 1.0))))
+    """Geodesic angle (deg) between rotations A and B (atan2 form: accurate near 0 and 180 deg)."""
+    return float(so3.relative_angle_deg(A, B))
 
 
 def _perturb(R: np.ndarray, deg: float, rng: np.random.Generator) -> np.ndarray:
@@ -40,10 +40,18 @@ def _perturb(R: np.ndarray, deg: float, rng: np.random.Generator) -> np.ndarray:
 
 def _tilt_deg(R: np.ndarray, g: np.ndarray) -> float:
     """Angle (deg) between the upright axis R e_z and the line of gravity (either sign)."""
-    return float(np.degrees(np.arccos(np.clip(abs(R[:, 2] @ g), 0.0, 1.0))))
+    u = R[:, 2]
+    return float(so3.vector_angle_deg(u if u @ g >= 0.0 else -u, g))
 
 
-def _naive_refine(R, t, s, C, Y, g, lam, steps=300) -> float:
+@pytest.fixture
+def torch():
+    """torch, for the tests against the naive autograd reference, the only ones that need it: they alone
+    are skipped where it is not installed."""
+    return pytest.importorskip("torch", reason="the naive autograd reference needs torch (pip install torch)")
+
+
+def _naive_refine(torch, R, t, s, C, Y, g, lam, steps=300) -> float:
     """Naive reference: dense torch.cdist Chamfer + gravity term, axis-angle parameter, Adam.
 
     Returns the best exact loss seen over the run (float64 throughout).
@@ -127,7 +135,7 @@ def test_gar_loss_rotation_convention_is_column_vectors():
 
 
 @pytest.mark.parametrize("case", range(4))
-def test_not_worse_than_naive_autograd_reference(case: int):
+def test_not_worse_than_naive_autograd_reference(case: int, torch):
     """On asymmetric shapes and perturbed starts the fast solver's exact loss <= naive Adam's + tol."""
     rng = np.random.default_rng(100 + case)
     mesh = _canonical_mesh(
@@ -143,7 +151,7 @@ def test_not_worse_than_naive_autograd_reference(case: int):
     # default solver settings; 400 points <= n_points, so the solver's objective is the exact one
     res = refine_rotation(R0, t, s, C, Y, g, GARConfig(lambda_grav=lam))
     fast = gar_loss(res.R, t, s, C, Y, g, lam)
-    naive = _naive_refine(R0, t, s, C, Y, g, lam)
+    naive = _naive_refine(torch, R0, t, s, C, Y, g, lam)
     start = gar_loss(R0, t, s, C, Y, g, lam)
     assert res.loss_final == pytest.approx(fast, rel=1e-9)  # no subsampling at 400 points
     assert fast < start
@@ -172,14 +180,14 @@ def test_large_lambda_makes_upright_parallel_to_gravity():
         # an upright pose (u = sign * g) with a random yaw about g, then tilted by 15 deg
         R_up = Rotation.align_vectors([sign * g], [[0.0, 0.0, 1.0]])[0].as_matrix()
         R_up = Rotation.from_rotvec(g * rng.uniform(-np.pi, np.pi)).as_matrix() @ R_up
-        assert _tilt_deg(R_up, g) < 1e-4
+        assert _tilt_deg(R_up, g) < 1e-9  # measured <= 3e-12 (arccos of the dot product: up to 2.6e-6)
         tilt_axis = np.cross(g, rng.normal(size=3))
         tilt_axis /= np.linalg.norm(tilt_axis)
         R0 = Rotation.from_rotvec(np.radians(15.0) * tilt_axis).as_matrix() @ R_up
         C = sample_surface(mesh, 1500, seed=30 + k)
         t, s = np.array([0.0, 0.1, 0.8]), 0.2
         Y = s * sample_surface(mesh, 1500, seed=40 + k) @ R0.T + t  # the point map agrees with the tilt
-        assert _tilt_deg(R0, g) == pytest.approx(15.0, abs=1e-4)
+        assert _tilt_deg(R0, g) == pytest.approx(15.0, abs=1e-9)
         res = refine_rotation(R0, t, s, C, Y, g, GARConfig(lambda_grav=100.0))
         assert _tilt_deg(res.R, g) < 1.0
         assert res.loss_final < res.loss_init

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from conftest import axis_action, make_env
+from helpers import axis_action, make_env
 
 SWEEP = [("roll", a) for a in (-30, -20, -10, 10, 20, 30)] + \
         [(ax, a) for ax in ("pitch", "yaw") for a in (-20, -10, 10, 20)]

@@ -180,7 +180,7 @@ def test_osmesa_renders_the_scene_that_egl_renders(tmp_path):
     the same depth (both rasterise the same scene; a GPU may differ in the last bits)."""
     import numpy as np
 
-    from conftest import make_env
+    from helpers import make_env
 
     code = """
     import os, sys
@@ -205,7 +205,7 @@ def test_osmesa_renders_the_scene_that_egl_renders(tmp_path):
 @linux_only
 def test_windowed_backend_without_a_display_says_what_to_set(monkeypatch):
     """A MUJOCO_GL the user set is kept; glfw with no display fails with the fix, before any GL call."""
-    from conftest import make_env
+    from helpers import make_env
 
     monkeypatch.setenv("MUJOCO_GL", "glfw")
     monkeypatch.delenv("PYOPENGL_PLATFORM", raising=False)

@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 import pytest
 
-from conftest import axis_action, make_env
+from helpers import axis_action, make_env
 from rotenv.camera import Intrinsics, R_rot_ref_from_action, rot_from_action
 from rotenv.homography import (HomographyConfig, HomographySource, homography_matrix, make_source_renderer,
                                paper_target, render_at_fovy, render_source, source_camera_fovy_deg, source_coords,

@@ -8,7 +8,7 @@ from rotenv.camera import Intrinsics
 from rotenv.errors import InvalidConfigError
 from rotenv.homography import HOMOGRAPHY_KWARGS, paper_target
 
-from conftest import axis_action, make_env
+from helpers import axis_action, make_env
 
 
 def test_homography_mode_oracle_zero_drift_and_prior_bias_alpha_theta():

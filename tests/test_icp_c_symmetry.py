@@ -12,7 +12,7 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from conftest import axis_action, make_env
+from helpers import axis_action, make_env
 from rotenv.camera import R_rot_ref_from_action
 from rotenv.metrics.canonical import revolution_axes, rot_can_deg
 from rotenv.metrics.layout import angle_modulo_revolution_deg, icp_c_deg, to_reference_frame

@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from conftest import axis_action, make_env
+from helpers import axis_action, make_env
 from rotenv.camera import backproject
 from rotenv.errors import InvalidConfigError
 from rotenv.metrics.mde import normal_angle_error_deg

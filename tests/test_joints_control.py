@@ -5,7 +5,7 @@ from gymnasium.utils.env_checker import check_env
 
 from rotenv.sim import robot
 
-from conftest import make_env
+from helpers import make_env
 
 
 def test_joint_moves_are_compensated_for_the_oracle_and_reported():

@@ -216,7 +216,7 @@ GT_SC_NIOD_MEDIAN_MAX = 0.008
 
 
 def _mde_sweep(depth: str, seed: int, width: int = 320, height: int = 240, **kw) -> dict:
-    from conftest import axis_action, make_env
+    from helpers import axis_action, make_env
 
     env = make_env(reconstructor="oracle", gar=False, depth=depth, num_objects=_N_OBJ, width=width,
                    height=height, **kw)
@@ -286,7 +286,7 @@ def test_sensor_depth_lifts_the_mde_metrics_clearly_above_the_floor(mde_runs) ->
 
 
 def test_mde_metrics_default_off_for_gt_depth() -> None:
-    from conftest import axis_action, make_env
+    from helpers import axis_action, make_env
 
     env = make_env(reconstructor="oracle", gar=False, num_objects=_N_OBJ, width=160, height=120)
     try:

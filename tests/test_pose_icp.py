@@ -22,7 +22,7 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from conftest import make_env
+from helpers import make_env
 from rotenv.camera import backproject, project
 from rotenv.errors import InvalidConfigError, UnknownNameError
 from rotenv.recon.base import ObjectRecon, ReconstructionFailed

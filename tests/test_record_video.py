@@ -12,7 +12,7 @@ from gymnasium.wrappers import RecordVideo
 
 import rotenv
 
-from conftest import SMALL, axis_action
+from helpers import SMALL, axis_action
 
 pytest.importorskip("moviepy", reason="RecordVideo needs moviepy: pip install 'rotenv[video]'")
 

@@ -2,7 +2,7 @@
 import mujoco
 import numpy as np
 
-from conftest import make_env
+from helpers import make_env
 
 
 def test_two_pass_render_matches_mujoco_renderer():

@@ -360,13 +360,20 @@ def test_replay_of_every_frame_of_the_sample(tmp_path, sample_path):
     assert (tmp_path / "all" / "records.journal").read_bytes().count(b"\n") == n_rows
 
 
+# The resume tests replay on the D435-like sensor noise (seeded per episode and view, here per frame's joint
+# positions) through the geometric reconstructor and GAR: the noise reaches every metric column, so noise
+# that depended on the frames replayed before would change the resumed records.
+NOISY_TINY_ENV = {**TINY_ENV, "depth": "sensor", "reconstructor": "geometric", "gar": True}
+
+
 def _replay_frames(out: Path, max_frames: int = 6) -> pd.DataFrame:
     from rotenv.agents.replay import run_replay
 
-    return run_replay(out_dir=out, env_kwargs=TINY_ENV, max_frames=max_frames, progress=False)["records"]
+    return run_replay(out_dir=out, env_kwargs=NOISY_TINY_ENV, max_frames=max_frames, progress=False)["records"]
 
 
 def _same_records(a: pd.DataFrame, b: pd.DataFrame) -> None:
+    """Every column but the wall-clock ones equal, bit for bit (NaN where the other has NaN)."""
     from rotenv.agents.sweep import records_equal
 
     assert records_equal(a, b)
@@ -376,7 +383,11 @@ def _same_records(a: pd.DataFrame, b: pd.DataFrame) -> None:
 @pytest.fixture(scope="module")
 def replay_ref(tmp_path_factory):
     out = tmp_path_factory.mktemp("replay_ref")
-    return out, _replay_frames(out)
+    df = _replay_frames(out)
+    # the noise is in the records (with the true depth abs_rel is exactly 0), layouts and GAR included
+    assert (df["abs_rel"] > 0).all() and df["valid"].any()
+    assert np.isfinite(df.loc[df["valid"], ["icp_c_deg", "gar_icp_c_deg"]].to_numpy()).all()
+    return out, df
 
 
 def _copy_run(src: Path, dst: Path) -> Path:

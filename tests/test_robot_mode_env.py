@@ -8,7 +8,7 @@ from rotenv.errors import InvalidConfigError
 from rotenv.metrics import layout as lm
 from rotenv.sim import robot
 
-from conftest import axis_action, make_env
+from helpers import axis_action, make_env
 
 #: Oracle drift after compensating the achieved pose. Not 0 with physics: the objects are simulated while
 #: the arm moves and creep by up to ~1e-4 deg / a few um (measured 6e-5 to 9.3e-5 deg icp_c_deg on seed 0,

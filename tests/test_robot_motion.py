@@ -12,7 +12,7 @@ from rotenv.robot_motion import ArmDriver, MotionResult, RobotMotionConfig
 from rotenv.sim import robot as rb
 from rotenv.views import CameraRotator
 
-from conftest import make_env
+from helpers import make_env
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,7 @@ from rotenv.metrics.pointcloud import sample_surface
 from rotenv.rotation import camera_pose
 from rotenv.sim.scene import load_scene_spec
 
-from conftest import make_env
+from helpers import make_env
 
 
 @pytest.fixture(scope="module", params=[0, 1, 2])

@@ -6,7 +6,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import gymnasium as gym
@@ -18,12 +17,19 @@ import rotenv
 from rotenv.agents.sweep import KEY_COLUMNS, TIMING_COLUMNS, SweepConfig, run_sweep, view_label
 from rotenv.errors import InvalidConfigError, RotenvInputError
 
+from helpers import axis_action, make_env
+
 REPO = Path(__file__).resolve().parent.parent
 SMALL_ENV = dict(width=320, height=240, num_objects=4, reconstructor="prior_bias",
                  reconstructor_kwargs={"alpha": 0.5}, gar=False)
-# 2 episodes x (7 roll + 5 pitch + 5 yaw + 4 grid) views = 42 views
-BASE = SweepConfig(step_deg=10.0, episodes=2, env_kwargs=SMALL_ENV, grid=({"roll": [-10, 10], "pitch": [-10, 10]},))
-N_VIEWS = 2 * (7 + 5 + 5 + 4)
+# The equality tests (resume, kill, workers, Ray) run on the D435-like sensor noise (seeded per episode and
+# view) with the geometric reconstructor and GAR, so the noise reaches every metric column: a noise stream
+# that depended on the order of the views, the process or the executor would change the records.
+# (160x120 and 20 deg steps: about the CPU time of the prior_bias / true-depth runs at 320x240 and 10 deg.)
+NOISY_ENV = dict(width=160, height=120, num_objects=4, depth="sensor", reconstructor="geometric", gar=True)
+# 2 episodes x (3 roll + 3 pitch + 3 yaw + 4 grid) views = 26 views
+BASE = SweepConfig(step_deg=20.0, episodes=2, env_kwargs=NOISY_ENV, grid=({"roll": [-10, 10], "pitch": [-10, 10]},))
+N_VIEWS = 2 * (3 + 3 + 3 + 4)
 
 
 def _records(out: Path) -> pd.DataFrame:
@@ -31,6 +37,7 @@ def _records(out: Path) -> pd.DataFrame:
 
 
 def assert_same_records(a: pd.DataFrame, b: pd.DataFrame) -> None:
+    """Every column but the wall-clock ones equal, bit for bit (NaN where the other has NaN), same order."""
     drop = [c for c in TIMING_COLUMNS if c in a]
     pd.testing.assert_frame_equal(a.drop(columns=drop), b.drop(columns=drop), check_exact=True)
 
@@ -48,7 +55,29 @@ def serial_run(tmp_path_factory):
     run_sweep(BASE, out, progress=False)
     df = _records(out)
     assert df[list(KEY_COLUMNS)].drop_duplicates().shape[0] == N_VIEWS
+    # the noise is in the records (with the true depth abs_rel is exactly 0), on enough valid objects for
+    # the layout and GAR columns to carry it too
+    assert (df["abs_rel"] > 0).all() and df["valid"].mean() > 0.5
+    assert np.isfinite(df.loc[df["valid"], ["icp_c_deg", "gar_icp_c_deg", "sc_niod"]].to_numpy()).all()
     return out, df
+
+
+def test_record_comparison_is_exact_and_nan_aware(serial_run):
+    """The equality the tests below rely on: one ulp anywhere is a difference, NaN matches NaN only."""
+    _, ref = serial_run
+    assert_same_records(ref, ref.copy())
+    col = "gar_icp_c_deg"
+    i = ref.index[ref["valid"]][3]
+    for value in (np.nextafter(ref.at[i, col], np.inf), np.nan):
+        bumped = ref.copy()
+        bumped.at[i, col] = value
+        with pytest.raises(AssertionError):
+            assert_same_records(bumped, ref)
+    j = ref.index[ref[col].isna()][0]
+    filled = ref.copy()
+    filled.at[j, col] = 0.0
+    with pytest.raises(AssertionError):
+        assert_same_records(filled, ref)
 
 
 # ----------------------------------------------------------------------------------------- config files
@@ -209,31 +238,28 @@ def test_resume_without_journal_drops_torn_csv_line(serial_run, tmp_path):
 
 
 def test_killed_sweep_resumes_without_duplicates(serial_run, tmp_path):
+    """SIGKILL at the worst moment of a sweep: the 6th view's rows are in records.csv, its journal entry is
+    not. The child kills itself right there (no polling, no clock: the same on a slow machine); the resumed
+    sweep cuts the unjournalled rows and gives the uninterrupted run's records."""
     _, ref = serial_run
     out = tmp_path / "killed"
     cfg_file = tmp_path / "cfg.json"
     cfg_file.write_text(json.dumps(BASE.to_dict()))
-    code = ("from rotenv.agents.sweep import SweepConfig, run_sweep\n"
+    code = ("import os, signal\n"
+            "from rotenv import results\n"
+            "from rotenv.agents.sweep import SweepConfig, run_sweep\n"
+            "commit, n = results.Journal.commit, [0]\n"
+            "def commit_or_die(self, key):\n"
+            "    n[0] += 1\n"
+            "    if n[0] == 6:  # the view's rows are appended and flushed; its entry would come next\n"
+            "        os.kill(os.getpid(), signal.SIGKILL)\n"
+            "    commit(self, key)\n"
+            "results.Journal.commit = commit_or_die\n"
             f"run_sweep(SweepConfig.from_file({str(cfg_file)!r}), {str(out)!r}, progress=False)\n")
-    env = {**os.environ, "MUJOCO_GL": "egl", "PYOPENGL_PLATFORM": "egl"}
-    proc = subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE)
-    journal = out / "records.journal"
-    deadline = time.monotonic() + 120  # a safety net, not a timing assertion
-    try:
-        while proc.poll() is None and time.monotonic() < deadline:
-            if journal.exists() and journal.read_bytes().count(b"\n") >= 5:
-                break
-            time.sleep(0.02)
-        assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-        proc.stderr.close()
-    n_before = journal.read_bytes().count(b"\n")
-    assert 5 <= n_before < N_VIEWS
+    r = subprocess.run([sys.executable, "-c", code], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    assert r.returncode == -signal.SIGKILL, r.stderr.decode()[-2000:]
+    assert (out / "records.journal").read_bytes().count(b"\n") == 5
+    assert pd.read_csv(out / "records.csv")[list(KEY_COLUMNS)].drop_duplicates().shape[0] == 6
     run_sweep(BASE, out, progress=False)
     df = _records(out)
     assert_same_records(df, ref)
@@ -279,6 +305,57 @@ def test_several_scenes_get_their_own_keys(tmp_path):
             for s in ("tabletop", scene_dir))
     pd.testing.assert_frame_equal(a, b)  # same scene file, same seed: same records
     assert set(df["view"]) == {"roll=+0,pitch=+0,yaw=-20", "roll=+0,pitch=+0,yaw=+0", "roll=+0,pitch=+0,yaw=+20"}
+
+
+# ------------------------------------------------------------------------------------------ determinism
+def _random_dropout(depth_sensor: np.ndarray, depth_true: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(dropped, support): the pixels where the true depth is smooth (every 4-neighbour within 5 mm; the
+    model's edges are jumps over 20 mm) and well inside the sensor's range, and those of them the noise
+    model read as 0. On such pixels only its random dropout acts (probability 0.002 per pixel, drawn from
+    the view's generator)."""
+    z = depth_true.astype(np.float64)
+    pad = np.pad(z, 1, mode="edge")
+    jump = np.zeros(z.shape, dtype=bool)
+    for dy, dx in ((0, 1), (2, 1), (1, 0), (1, 2)):
+        jump |= np.abs(pad[dy:dy + z.shape[0], dx:dx + z.shape[1]] - z) > 0.005
+    support = (z > 0.3) & (z < 5.0) & ~jump
+    return support & (depth_sensor == 0), support
+
+
+def _overlap(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]) -> float:
+    """Fraction of the random dropouts on the pixels both views support that fall on the same pixel."""
+    both = a[1] & b[1]
+    da, db = a[0] & both, b[0] & both
+    assert da.sum() > 40 and db.sum() > 40  # enough dropouts for the fraction to mean something
+    return (da & db).sum() / min(da.sum(), db.sum())
+
+
+def test_sensor_noise_is_a_function_of_episode_and_view():
+    """The noise a view gets depends on (episode seed, view) only: the same view again in the episode, or
+    first after a new reset on the seed, gets the same depth bit for bit, whatever came before it; another
+    view or another episode gets independent noise. Independent dropout draws share a pixel with
+    probability 0.002 (a generator not keyed by the view or the episode repeats them: overlap ~1)."""
+    a, b = axis_action("roll", 10.0), axis_action("pitch", -10.0)
+    kw = dict(num_objects=4, reconstructor="oracle", gar=False)
+    noisy, true = make_env(depth="sensor", **kw), make_env(depth="gt", **kw)
+    try:
+        obs0, _ = noisy.reset(seed=5)
+        d_a = noisy.step(a)[0]["depth"]
+        d_b = noisy.step(b)[0]["depth"]
+        np.testing.assert_array_equal(noisy.step(a)[0]["depth"], d_a)  # the same view again
+        noisy.reset(seed=5)
+        np.testing.assert_array_equal(noisy.step(b)[0]["depth"], d_b)  # first after a reset
+        t0, _ = true.reset(seed=5)
+        t_a = true.step(a)[0]["depth"]
+        assert not np.array_equal(d_a, t_a)
+        drop_ref, drop_a = _random_dropout(obs0["depth"], t0["depth"]), _random_dropout(d_a, t_a)
+        assert _overlap(drop_ref, drop_a) < 0.05  # another view: fresh noise
+        other, _ = noisy.reset(seed=6)
+        t_other, _ = true.reset(seed=6)
+        assert _overlap(drop_ref, _random_dropout(other["depth"], t_other["depth"])) < 0.05  # another episode
+    finally:
+        noisy.close()
+        true.close()
 
 
 # ---------------------------------------------------------------------------------------- vector envs
