@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from conftest import axis_action, make_env
+from helpers import axis_action, make_env
 
 ALPHA = 0.5
 #: Tolerances a few times (to about 10x for the ICP's float rounding) the errors measured over the sweep below

@@ -8,7 +8,7 @@ from rotenv.camera import Intrinsics
 from rotenv.errors import InvalidConfigError
 from rotenv.homography import HOMOGRAPHY_KWARGS, paper_target
 
-from conftest import axis_action, make_env
+from helpers import axis_action, make_env
 
 
 #: measured on the views below (every valid object): oracle ICP-C <= 9.2e-15 deg, trans_drift <= 4.5e-15,

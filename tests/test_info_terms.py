@@ -6,13 +6,11 @@ rotated view's point map, a registered reconstructor that follows ``1 - alpha`` 
 adds a known translation and scale)."""
 from __future__ import annotations
 
-import gymnasium as gym
 import numpy as np
 import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-import rotenv
 from rotenv.evaluation import SC_NIOD_ALIGN_POINTS
 from rotenv.metrics.mde import sc_niod
 from rotenv.metrics.physics import DEFAULT_PEN_THRESHOLD, pairwise_penetration
@@ -22,21 +20,7 @@ from rotenv.pipeline import PipelineConfig
 from rotenv.recon.base import ObjectRecon, ReconstructionFailed
 from rotenv.recon.geometric import Geometric
 from rotenv.registry import DEPTH_SOURCES, RECONSTRUCTORS
-
-# local helpers (not imported from conftest: the file also runs under --import-mode=importlib)
-SMALL = dict(width=320, height=240)
-
-
-def make_env(**kw):
-    """An unwrapped env at a small test resolution (no TimeLimit wrapper in the way)."""
-    return gym.make(rotenv.ENV_ID, **{**SMALL, **kw}).unwrapped
-
-
-def axis_action(axis: str, angle_deg: float) -> np.ndarray:
-    a = np.zeros(3)
-    a[("roll", "pitch", "yaw").index(axis)] = np.radians(angle_deg)
-    return a
-
+from helpers import axis_action, make_env
 
 #: tilt_err from the layouts and the truth: the env and this file compute the same atan2 on the same
 #: vectors (measured difference <= 1.8e-15 deg; 1.2e-14 deg for prior_bias's analytic value)

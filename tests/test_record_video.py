@@ -16,13 +16,7 @@ from gymnasium.wrappers import RecordVideo
 
 import rotenv
 
-SMALL = dict(width=320, height=240)
-
-
-def axis_action(axis: str, angle_deg: float) -> np.ndarray:
-    a = np.zeros(3)
-    a[("roll", "pitch", "yaw").index(axis)] = np.radians(angle_deg)
-    return a
+from helpers import SMALL, axis_action
 
 
 ROLLS_DEG = (10.0, 20.0, 30.0)

@@ -8,7 +8,7 @@ from rotenv.errors import InvalidConfigError
 from rotenv.metrics import layout as lm
 from rotenv.sim import robot
 
-from conftest import axis_action, make_env
+from helpers import axis_action, make_env
 
 #: Exact compensation leaves only float rounding (measured <= 5e-15 deg against the objects' own creep).
 EXACT_DEG = 1e-12
