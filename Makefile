@@ -37,7 +37,7 @@ $(PY):
 	@command -v python3 >/dev/null || { echo "[rotenv] ERROR: python3 (>=3.10) is required"; exit 1; }
 	python3 -m venv $(VENV)
 
-# torch==2.13.0 is pinned in the test extra: on this machine pip takes its CPU build from disk.
+# torch==2.13.0 is pinned in the core dependencies: on this machine pip takes its CPU build from disk.
 $(STAMP): pyproject.toml _build_backend/rotenv_backend.py | $(PY)
 	$(PIP) install -q --upgrade pip setuptools wheel 2>&1 | grep -v "is ignored: it is neither" || true
 	$(PIP) install -q -e '.[test]' 2>&1 | grep -v "is ignored: it is neither" ; test $${PIPESTATUS[0]} -eq 0

@@ -1,10 +1,9 @@
 """Helpers the test modules share: ``from helpers import make_env, axis_action, SMALL``.
 
 A plain module, not ``conftest.py``: pytest imports conftest files itself, and under
-``--import-mode=importlib`` by a name of its own (``tests.conftest``), so ``from conftest import ...`` either
-fails there (no ``conftest`` on ``sys.path``) or runs conftest.py a second time as another module. This
-module is found in every import mode because ``conftest.py`` puts this folder on ``sys.path`` (what
-pytest's ``pythonpath = ["tests"]`` setting does) before any test module is imported.
+``--import-mode=importlib`` by a name of its own, so ``from conftest import ...`` either fails there or runs
+conftest.py a second time as another module. This module is found in every import mode through pyproject's
+``pythonpath = ["tests"]``.
 """
 from __future__ import annotations
 
