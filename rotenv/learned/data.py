@@ -26,6 +26,7 @@ key                   shape, dtype          meaning
 ``scene_seed``        (V,) int64            the scene's seed
 ``view_rpy_deg``      (V, 3) float64        the view's (roll, pitch, yaw) about the reach pose
 ``obj_view``          (M,) int32            view index (in the shard) of each object sample
+``obj_index``         (M,) int32            the object's index in its scene (instance id - 1)
 ``obj_label``         (M,) int32            index into ``dataset.json``'s ``labels`` (the object entry)
 ``obj_points_cam``    (M, P, 3) float32     P masked points of the full-resolution true point map, camera frame, m
 ``obj_rgb``           (M, P, 3) uint8       their colours
@@ -183,6 +184,7 @@ def render_scene_views(config: DatasetConfig, scene_seed: int) -> dict[str, list
                 take = rng.choice(idx, config.points_per_object, replace=len(idx) < config.points_per_object)
                 R_wo, p_wo = scene.object_pose_world(i)
                 out["obj_view"].append(vi)
+                out["obj_index"].append(i)
                 out["obj_label"].append(labels.index(entry_name(a.name)))
                 out["obj_points_cam"].append(pts_full.reshape(-1, 3)[take].astype(np.float32))
                 out["obj_rgb"].append(frame.rgb.reshape(-1, 3)[take])
@@ -197,7 +199,7 @@ def render_scene_views(config: DatasetConfig, scene_seed: int) -> dict[str, list
 
 
 _KEYS = {"rgb": np.uint8, "depth_m": np.float32, "K": np.float64, "scene_seed": np.int64,
-         "view_rpy_deg": np.float64, "obj_view": np.int32, "obj_label": np.int32, "obj_points_cam": np.float32,
+         "view_rpy_deg": np.float64, "obj_view": np.int32, "obj_index": np.int32, "obj_label": np.int32, "obj_points_cam": np.float32,
          "obj_rgb": np.uint8, "obj_R_cam_obj": np.float64, "obj_t_cam_m": np.float64, "obj_scale_m": np.float64,
          "obj_extent": np.float64, "obj_symmetry": np.int32}
 

@@ -1,0 +1,96 @@
+"""The findings table on records whose answers are known by construction (each direction both ways), and the
+upright- vs augmented-training table."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from rotenv.findings import FINDINGS_COLUMNS, findings_table, training_comparison
+
+ANGLES = (-20.0, -10.0, 0.0, 10.0, 20.0)
+
+
+def _records(values: dict, sc_niod_slope: float = 1e-3, rot_can: float = 0.5, kwargs: dict | None = None):
+    """Records of the learned pipelines: ``values[(depth, stage)] = (icp_c, gar_icp_c, trans, scale)`` on every
+    valid rotated pair (0 at the reference view); SC-nIoD = slope * |angle| for the learned depth."""
+    rows = []
+    for (depth, stage), (icp, gar_icp, trans, scale) in values.items():
+        for axis in ("roll", "pitch", "yaw"):
+            for angle in ANGLES:
+                for obj in range(3):
+                    rot = angle != 0
+                    rows.append({
+                        "scene": "tabletop", "seed": 0, "episode": 0, "axis": axis, "view": f"{axis}{angle}",
+                        "angle_deg": angle, "object": f"o{obj}", "valid": True, "depth": depth,
+                        "reconstructor": "learned", "reconstructor_kwargs": json.dumps(kwargs or {}),
+                        "pose_stage": stage,
+                        "icp_c_deg": icp * rot, "gar_icp_c_deg": gar_icp * rot, "rot_err_deg": icp * rot,
+                        "gar_rot_err_deg": gar_icp * rot, "trans_drift": trans * rot, "gar_trans_drift": trans * rot,
+                        "scale_drift": scale * rot, "gar_scale_drift": scale * rot, "pen_rate_delta": 0.0,
+                        "gar_pen_rate_delta": 0.0, "rot_can_deg": rot_can * rot, "tilt_err_deg": 1.0 + abs(angle) / 10,
+                        "sc_niod": sc_niod_slope * abs(angle) + 1e-4 * obj if depth == "learned" else 0.003,
+                    })
+    return pd.DataFrame(rows)
+
+
+STUDY_LIKE = {("gt", None): (4.0, 2.0, 0.03, 0.02), ("learned", None): (5.0, 2.5, 0.08, 0.06),
+              ("gt", "icp"): (2.0, 5.0, 0.02, 0.02), ("learned", "icp"): (3.0, 7.0, 0.04, 0.06)}
+OPPOSITE = {("gt", None): (4.0, 6.0, 0.08, 0.06), ("learned", None): (3.0, 6.0, 0.03, 0.02),
+            ("gt", "icp"): (5.0, 2.0, 0.02, 0.02), ("learned", "icp"): (4.0, 1.0, 0.01, 0.01)}
+
+
+def test_every_finding_reproduces_on_study_like_records():
+    t = findings_table(_records(STUDY_LIKE))
+    assert list(t.columns) == list(FINDINGS_COLUMNS)
+    assert len(t) == 1 + 2 + 2 + 4 + 2
+    assert (t["reproduces"] == "yes").all(), t[["comparison", "rotenv", "reproduces"]].to_string()
+    row = t[t["comparison"].str.startswith("gt depth: ICP-C one-stage")].iloc[0]
+    assert row["rotenv"] == "4.000 -> 2.000" and row["study"] == "4.148 -> 2.404"
+
+
+def test_every_finding_fails_on_opposite_records():
+    t = findings_table(_records(OPPOSITE, sc_niod_slope=-1e-4, rot_can=10.0))
+    verdict = dict(zip(t["comparison"], t["reproduces"]))
+    assert all(v == "no" for v in verdict.values()), t[["comparison", "rotenv", "reproduces"]].to_string()
+
+
+def test_mixed_layout_metrics_are_partly():
+    mixed = dict(STUDY_LIKE)
+    mixed[("learned", None)] = (5.0, 2.5, 0.01, 0.06)  # worse rotation and scale, better translation
+    t = findings_table(_records(mixed))
+    row = t[t["comparison"] == "one-stage: gt -> learned depth"].iloc[0]
+    assert row["reproduces"] == "partly (2/3)"
+
+
+def test_missing_pipelines_say_no_data():
+    only_gt = {k: v for k, v in STUDY_LIKE.items() if k == ("gt", None)}
+    t = findings_table(_records(only_gt))
+    verdict = dict(zip(t["comparison"], t["reproduces"]))
+    assert verdict["gt depth: ICP-C one-stage -> two-stage (deg)"] == "no data"
+    assert verdict["learned depth: Spearman rho(|angle|, SC-nIoD)"] == "no data"
+    assert verdict["gt depth, one-stage: ICP-C without -> with GAR (deg), GAR helps"] == "yes"
+    empty = findings_table(_records(STUDY_LIKE).iloc[:0])
+    assert (empty["reproduces"] == "no data").all()
+
+
+def test_other_reconstructors_and_options_are_not_mixed_in():
+    df = _records(STUDY_LIKE)
+    other = _records(OPPOSITE, kwargs={"weights": "augmented"})
+    t = findings_table(pd.concat([df, other], ignore_index=True))
+    assert (t["reproduces"] == "yes").all()
+
+
+def test_training_comparison_medians():
+    up = _records(STUDY_LIKE)
+    aug = _records({k: (1.0, 0.5, 0.01, 0.01) for k in STUDY_LIKE}, kwargs={"weights": "augmented"})
+    t = training_comparison(pd.concat([up, aug], ignore_index=True))
+    assert len(t) == 8
+    r = t[(t["weights"] == "augmented") & (t["depth"] == "gt") & (t["stage"] == "one-stage")].iloc[0]
+    assert r["icp_c_deg"] == pytest.approx(1.0) and r["gar_icp_c_deg"] == pytest.approx(0.5)
+    assert r["tilt_err_deg_at_0"] == pytest.approx(1.0)
+    assert r["tilt_err_deg_rotated"] == pytest.approx(np.median([3.0, 2.0, 2.0, 3.0]))
+    assert r["valid_pairs"] == 3 * 4 * 3
+    assert len(training_comparison(up.iloc[:0])) == 0
