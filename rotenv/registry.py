@@ -275,6 +275,9 @@ DEPTH_SOURCES.register("sensor", "rotenv.depth:SensorDepth", options="rotenv.dep
                        summary="D435-like depth noise, edge dropout, 1 mm quantisation (seeded per view)")
 RECONSTRUCTORS.register("geometric", "rotenv.recon.geometric:Geometric",
                         summary="baseline from the point map alone: oriented box, up = a fixed image direction")
+RECONSTRUCTORS.register("learned", "rotenv.learned.recon_net:LearnedReconstructor",
+                        summary="PointNet over the masked points + RGB: label, 6D rotation, offset, extents; "
+                                "template mesh (trained on upright views)")
 RECONSTRUCTORS.register("oracle", "rotenv.recon.reference:Oracle",
                         summary="harness check: the simulator's mesh and pose (zero drift; reads the truth)")
 RECONSTRUCTORS.register("prior_bias", "rotenv.recon.reference:PriorBias",
