@@ -273,6 +273,8 @@ DEPTH_SOURCES.register("gt", "rotenv.depth:GroundTruthDepth",
                        summary="the camera's depth as is (in simulation: the rendered depth, a perfect sensor)")
 DEPTH_SOURCES.register("sensor", "rotenv.depth:SensorDepth", options="rotenv.depth.sensor:SensorNoiseConfig",
                        summary="D435-like depth noise, edge dropout, 1 mm quantisation (seeded per view)")
+DEPTH_SOURCES.register("learned", "rotenv.learned.depth_net:LearnedDepth",
+                       summary="monocular metric depth from the RGB and K (small U-Net trained on upright views)")
 RECONSTRUCTORS.register("geometric", "rotenv.recon.geometric:Geometric",
                         summary="baseline from the point map alone: oriented box, up = a fixed image direction")
 RECONSTRUCTORS.register("oracle", "rotenv.recon.reference:Oracle",
