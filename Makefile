@@ -49,7 +49,7 @@ test: install
 	$(PY) -m pytest -q
 
 demo: install
-	$(VENV)/bin/rotenv sweep --out $(DEMO_OUT)
+	$(VENV)/bin/rotenv demo --out $(DEMO_OUT)
 
 bench: install
 	$(VENV)/bin/rotenv bench

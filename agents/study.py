@@ -1,10 +1,16 @@
 """The study's evaluation on rotenv's own scenes: every pipeline the study compares that exists today, one
 sweep each, pooled into the study-style report (Tables I-III, PDE triple, Figs. 5-6).
 
-Pipelines: reconstructor (``geometric``, ``prior_bias`` alpha 0.5) x stage (one-stage, two-stage with the
-``icp`` pose stage) x depth (``gt``, ``sensor``); GAR runs in every sweep, so each pipeline also yields its
-``-GAR`` variant. MDE-side metrics are on everywhere, so Table I shows the ground-truth floor next to the
-sensor model.
+Pipelines, each one-stage and two-stage (the ``icp`` pose stage):
+
+* ``geometric`` and ``prior_bias`` (alpha 0.5) on depth ``gt`` and ``sensor``;
+* ``learned`` (rotenv's reconstructor trained on upright views) on depth ``gt`` and ``learned`` (its monocular
+  depth network): the study's GTdep / MDE-dep comparison with learned models;
+* ``learned`` with ``weights="augmented"`` (trained on the action box's rotations) on the same two depths.
+
+GAR runs in every sweep, so each pipeline also yields its ``-GAR`` variant. MDE-side metrics are on
+everywhere, so Table I shows the ground-truth floor next to the sensor model and the depth network. The
+report adds the findings table (:mod:`rotenv.findings`) and the upright- vs augmented-training comparison.
 """
 from __future__ import annotations
 
@@ -15,13 +21,15 @@ from pathlib import Path
 
 from rotenv.agents.sweep import SweepConfig, run_sweep
 from rotenv.camera import AXES
-from rotenv.errors import InvalidConfigError
+from rotenv.errors import InvalidConfigError, UnknownNameError
 from rotenv.report import write_study_report
 from rotenv.results import check_output_dir, load_records
 
-RECONSTRUCTORS = (("geometric", {}), ("prior_bias", {"alpha": 0.5}))
+#: (reconstructor, its kwargs, the depth sources it runs on)
+PIPELINE_FAMILIES = (("geometric", {}, ("gt", "sensor")), ("prior_bias", {"alpha": 0.5}, ("gt", "sensor")),
+                     ("learned", {}, ("gt", "learned")), ("learned", {"weights": "augmented"}, ("gt", "learned")))
 POSE_STAGES = (None, "icp")
-DEPTHS = ("gt", "sensor")
+SUITES = ("study", "demo")
 
 
 @dataclass(frozen=True)
@@ -33,8 +41,12 @@ class StudyConfig:
     height: int = 480
     num_objects: int | None = None
     env_kwargs: dict = field(default_factory=dict)  # extra env kwargs for every pipeline
+    #: "study": every pipeline; "demo": one-stage GTdep-geometric, GTdep-learned and LEARNEDdep-learned
+    suite: str = "study"
 
     def __post_init__(self) -> None:
+        if self.suite not in SUITES:
+            raise UnknownNameError("study suite", self.suite, SUITES)
         if self.episodes < 1 or not self.step_deg > 0:
             raise InvalidConfigError(f"study needs episodes >= 1 and step_deg > 0, got {self.episodes}, {self.step_deg}")
         # the study's sweeps keep SweepConfig's default bounds
@@ -45,10 +57,16 @@ class StudyConfig:
                           "those axes get the reference view only", stacklevel=3)
 
     def pipelines(self) -> list[tuple[str, dict]]:
-        """(folder name, env kwargs) of each pipeline."""
+        """(folder name, env kwargs) of each pipeline of :attr:`suite`."""
+        plan = [(rec, kw, depth, stage) for (rec, kw, depths), stage in itertools.product(PIPELINE_FAMILIES, POSE_STAGES)
+                for depth in depths]
+        if self.suite == "demo":
+            plan = [p for p in plan if p[3] is None and (p[:2] == ("geometric", {}) and p[2] == "gt"
+                                                         or p[:2] == ("learned", {}))]
         out = []
-        for (rec, kw), stage, depth in itertools.product(RECONSTRUCTORS, POSE_STAGES, DEPTHS):
-            name = f"{depth}-{rec}" + ("-icp" if stage else "")
+        for rec, kw, depth, stage in plan:
+            tag = f"-{kw['weights']}" if "weights" in kw else ""
+            name = f"{depth}-{rec}{tag}" + ("-icp" if stage else "")
             env_kw = {"reconstructor": rec, "reconstructor_kwargs": kw, "depth": depth, "gar": True,
                       "mde_metrics": True, "width": self.width, "height": self.height, **self.env_kwargs}
             if stage:
@@ -71,11 +89,11 @@ def run_study(cfg: StudyConfig, out_dir: str | Path, progress: bool = True) -> d
     plan = cfg.pipelines()
     for k, (name, env_kw) in enumerate(plan, 1):
         if progress:
-            print(f"[study {k}/{len(plan)}] {name}", flush=True)
+            print(f"[{cfg.suite} {k}/{len(plan)}] {name}", flush=True)
         sweep = SweepConfig(step_deg=cfg.step_deg, episodes=cfg.episodes, seed=cfg.seed, env_kwargs=env_kw)
         run_sweep(sweep, out / name, progress=progress)
         frames.append(load_records(out / name))
     paths = write_study_report(pd.concat(frames, ignore_index=True), out,
-                               title=f"rotenv study: {len(plan)} pipelines, {cfg.episodes} scene(s), "
+                               title=f"rotenv {cfg.suite}: {len(plan)} pipelines, {cfg.episodes} scene(s), "
                                      f"{cfg.step_deg:g} deg steps")
     return paths

@@ -213,6 +213,39 @@ def cmd_study(a: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_demo(a: argparse.Namespace) -> int:
+    from rotenv.agents.study import StudyConfig, run_study
+
+    cfg = StudyConfig(episodes=a.episodes, step_deg=a.step_deg, seed=a.seed, suite="demo")
+    paths = run_study(cfg, a.out, progress=not a.quiet)
+    _print_outputs(f"rotenv demo wrote {a.out}/ (one folder per pipeline, pooled report):", paths, paths["report"])
+    return 0
+
+
+#: rotenv train MODEL -> (module, config class) of its training code
+_TRAINERS = {"depth": ("rotenv.learned.train_depth", "DepthTrainConfig"),
+             "recon": ("rotenv.learned.train_recon", "ReconTrainConfig")}
+
+
+def cmd_train(a: argparse.Namespace) -> int:
+    import dataclasses
+    import importlib
+
+    mod_name, cls_name = _TRAINERS[a.model]
+    mod = importlib.import_module(mod_name)
+    cls = getattr(mod, cls_name)
+    base = cls.tiny() if a.tiny else cls()
+    cfg = dataclasses.replace(base, camera=a.camera, seed=a.seed)
+    out = Path(a.out or f"runs/train/{a.model}_{a.camera}_seed{a.seed}")
+    card = mod.train(cfg, out, data_dir=a.data, progress=not a.quiet)
+    paths = {k: out / f for k, f in (("weights", "model.safetensors"), ("model card", "model_card.md"),
+                                      ("model card (json)", "model_card.json"), ("loss curves", "loss.png"))}
+    _print_outputs(f"rotenv train {a.model} wrote {out}/ (use it with {a.model}_kwargs={{'weights': '{out}'}}):",
+                   paths, paths["model card"])
+    del card
+    return 0
+
+
 def cmd_replay(a: argparse.Namespace) -> int:
     from rotenv.agents.replay import run_replay
 
@@ -364,6 +397,31 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--out", default="runs/study", help="output folder (one subfolder per pipeline, pooled report)")
     st.add_argument("--quiet", action="store_true", help="no progress bar")
     st.set_defaults(func=cmd_study)
+
+    dm = sub.add_parser("demo", help="what `make demo` runs: geometric on true depth, and the learned "
+                        "reconstructor on true and on learned depth, each with and without GAR; pooled report + plots",
+                        formatter_class=_HelpFormatter)
+    dm.add_argument("--episodes", type=_positive_int, default=2, help="scenes per pipeline")
+    dm.add_argument("--step-deg", type=_positive_float, default=5.0, help="angle step of each axis sweep (deg)")
+    dm.add_argument("--seed", type=_seed, default=0, help="first scene seed")
+    dm.add_argument("--out", default="runs/demo", help="output folder (a rerun resumes it)")
+    dm.add_argument("--quiet", action="store_true", help="no progress bar")
+    dm.set_defaults(func=cmd_demo)
+
+    tr = sub.add_parser("train", help="train rotenv's learned depth network or reconstructor on its own views "
+                        "(CPU, seeded); writes weights, a model card and loss curves", formatter_class=_HelpFormatter)
+    tr.add_argument("model", choices=sorted(_TRAINERS), help="depth: monocular metric depth; recon: single-view "
+                    "reconstructor (label, rotation, centre, extents per object)")
+    tr.add_argument("--camera", default="upright", choices=["upright", "augmented"],
+                    help="training views: upright (+-3 deg jitter) or augmented (the action box: roll +-30, "
+                         "pitch/yaw +-20 deg)")
+    tr.add_argument("--seed", type=_seed, default=0, help="training seed (also picks the training scenes, all "
+                    "with scene seeds >= 1,000,000)")
+    tr.add_argument("--out", default=None, help="output folder (default runs/train/<model>_<camera>_seed<seed>)")
+    tr.add_argument("--data", default=None, help="dataset folder (default <out>/data; written if missing, resumable)")
+    tr.add_argument("--tiny", action="store_true", help="a few batches on a few scenes (a smoke test)")
+    tr.add_argument("--quiet", action="store_true", help="no progress bars")
+    tr.set_defaults(func=cmd_train)
 
     c = sub.add_parser("check", help="physical checks: 'protocol' = homography views vs true re-renders",
                        formatter_class=_HelpFormatter)

@@ -326,6 +326,27 @@ def _coverage(df: pd.DataFrame, rot: pd.DataFrame) -> str:
     return text
 
 
+def _findings_md(df: pd.DataFrame, found: pd.DataFrame, trained: pd.DataFrame) -> list[str]:
+    """The findings section (study vs rotenv, learned pipelines) and the upright- vs augmented-training table."""
+    if not (df["reconstructor"] == "learned").any():
+        return ["## Findings", "", "The findings table compares the study's five findings with rotenv's `learned` "
+                "pipelines; these records have none (run `rotenv study`).", ""]
+    table = ["| finding | comparison | study | rotenv | reproduces |", "|---|---|---|---|---|"] + [
+        f"| {r.finding} | {r.comparison} | {r.study} | {r.rotenv} | **{r.reproduces}** |" for r in found.itertuples()]
+    out = ["## Findings: the study's five, with rotenv's learned models", "",
+           "Study numbers: arXiv 2606.22987 (SAM 3D Objects, MoGe, FoundationPose on Aria Digital Twin). rotenv: its "
+           "`learned` reconstructor trained on upright views, on ground-truth depth (`gt`) and on its own monocular "
+           "depth network (`learned`), one-stage and with the `icp` pose stage; medians as in Table II. "
+           "'reproduces' is about the direction only.", "", *table, ""]
+    if len(trained):
+        out += ["## Beyond the study: trained on upright vs rotated views", "",
+                "The `learned` reconstructor with its upright weights and with `weights=augmented` (trained on the "
+                "action box's rotations): ICP-C over rotated views (without / with GAR) and the upright-axis error "
+                "against the truth at angle 0 (what training on rotations costs there) and over rotated views.", "",
+                _md(trained, floatfmt=".3f"), ""]
+    return out
+
+
 def write_study_report(df: pd.DataFrame, out_dir: Path, title: str = "rotenv study report",
                        sources: Sequence[str] = (), skipped: Sequence[str] = ()) -> dict:
     """All tables (Markdown ``report.md`` + CSVs) and figures for pooled records of several pipelines,
@@ -337,9 +358,13 @@ def write_study_report(df: pd.DataFrame, out_dir: Path, title: str = "rotenv stu
     df = df[df["axis"].isin(AXIS_ORDER)]  # sweep axes only (replays have their own drift report)
     if not len(df):
         raise ValueError("no roll/pitch/yaw sweep records to report (replay folders have their own summary.md)")
+    from rotenv.findings import findings_table, training_comparison
+
     t1, t2, t3, pde = mde_table(df), layout_table(df), propagation_tables(df), pde_table(df)
+    found, trained = findings_table(df), training_comparison(df)
     paths = {}
-    for name, t in (("table1_mde", t1), ("table2_layout", t2), ("table3_propagation", t3), ("pde_triple", pde)):
+    for name, t in (("table1_mde", t1), ("table2_layout", t2), ("table3_propagation", t3), ("pde_triple", pde),
+                    ("findings", found), ("training_comparison", trained)):
         p = out / f"{name}.csv"
         t.to_csv(p, index=False)
         paths[name] = p
@@ -367,6 +392,7 @@ def write_study_report(df: pd.DataFrame, out_dir: Path, title: str = "rotenv stu
             "(mean |e(theta) - e(0)|); averaged over (scene, seed, episode, object) series.", "",
             _md(pde, floatfmt=".3f", bold_min=("mean_err_deg", "instability_deg", "inconsistency_deg"),
                 why=_why_no_rows(df, "pde")), "",
+            *_findings_md(df, found, trained),
             "## Figures", ""]
     for k, p in figs.items():
         if p is not None:

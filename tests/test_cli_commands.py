@@ -18,10 +18,13 @@ from rotenv.results import load_records
 
 # ------------------------------------------------------------------------------------------------- study
 STUDY_ARGS = ["--episodes", "1", "--step-deg", "30", "--width", "160", "--height", "120", "--num-objects", "4"]
-#: the study's pipelines (agents/study.py docstring): reconstructor x stage x depth, each with and without GAR
-STUDY_FOLDERS = [f"{d}-{r}{s}" for d in ("gt", "sensor") for r in ("geometric", "prior_bias") for s in ("", "-icp")]
-STUDY_LABELS = {f"{D}dep-{r}{s}{g}" for D in ("GT", "SENSOR") for r in ("geometric", "prior_bias[alpha=0.5]")
-                for s in ("", "-ICP") for g in ("", "-GAR")}
+#: the study's pipelines (agents/study.py docstring): reconstructor x its depths x stage, each with and without GAR
+STUDY_FOLDERS = ([f"{d}-{r}{s}" for d in ("gt", "sensor") for r in ("geometric", "prior_bias") for s in ("", "-icp")]
+                 + [f"{d}-{r}{s}" for d in ("gt", "learned") for r in ("learned", "learned-augmented") for s in ("", "-icp")])
+STUDY_LABELS = ({f"{D}dep-{r}{s}{g}" for D in ("GT", "SENSOR") for r in ("geometric", "prior_bias[alpha=0.5]")
+                 for s in ("", "-ICP") for g in ("", "-GAR")}
+                | {f"{D}dep-{r}{s}{g}" for D in ("GT", "LEARNED") for r in ("learned", "learned[weights=augmented]")
+                   for s in ("", "-ICP") for g in ("", "-GAR")})
 LAYOUT_COLS = ["rot_icp_c_deg", "rot_err_deg", "trans_drift", "scale_drift", "pen_rate_delta"]
 
 
@@ -43,7 +46,8 @@ def study(tmp_path_factory):
 def test_study_exits_0_and_writes_every_file(study) -> None:
     rc, out, text, _ = study
     assert rc == 0
-    for name in ("table1_mde.csv", "table2_layout.csv", "table3_propagation.csv", "pde_triple.csv", "report.md",
+    for name in ("table1_mde.csv", "table2_layout.csv", "table3_propagation.csv", "pde_triple.csv", "findings.csv",
+                 "training_comparison.csv", "report.md",
                  "fig5_mde_canonical.png", "fig6_icp_c.png"):
         p = out / name
         assert p.exists() and p.stat().st_size > 0, name
@@ -57,13 +61,13 @@ def test_study_exits_0_and_writes_every_file(study) -> None:
 
 def test_study_records_cover_every_pipeline(study) -> None:
     _, _, _, df = study
-    assert set(df["depth"]) == {"gt", "sensor"}
-    assert set(df["reconstructor"]) == {"geometric", "prior_bias"}
+    assert set(df["depth"]) == {"gt", "sensor", "learned"}
+    assert set(df["reconstructor"]) == {"geometric", "prior_bias", "learned"}
     rot = df[df["angle_deg"] != 0]
     assert len(rot) and rot["valid"].any()
     # every (depth, reconstructor, stage) has rotated valid pairs; GAR and MDE metrics ran everywhere
-    groups = rot.assign(stage=_stage(rot)).groupby(["depth", "reconstructor", "stage"])
-    assert groups.ngroups == 8
+    groups = rot.assign(stage=_stage(rot)).groupby(["depth", "reconstructor", "reconstructor_kwargs", "stage"])
+    assert groups.ngroups == 16
     for key, g in groups:
         v = g[g["valid"]]
         assert len(v) > 0, key

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 import textwrap
@@ -150,7 +151,8 @@ def test_an_entry_point_reconstructor_is_found_by_gym_make_and_the_listing(plugi
     assert cli.returncode == 0, cli.stderr
     row = next(line for line in cli.stdout.splitlines() if line.strip().startswith("fake_ep"))
     assert " ok [from rotenv-fake-plugin]" in row
-    assert "depth source" not in cli.stdout and "4 of 4 components can run here" in cli.stdout
+    # every reconstructor, the plugin's among them, can run here (and only reconstructors are listed)
+    assert "depth source" not in cli.stdout and re.search(r"\b(\d+) of \1 components can run here", cli.stdout)
 
 
 def test_without_the_package_the_name_is_unknown(plugin_site):
