@@ -353,3 +353,33 @@ def test_mde_metrics_default_off_for_gt_depth() -> None:
         env.close()
     assert "sc_niod" not in info and "abs_rel" not in info
     assert "icp_c_deg" in info
+
+
+def test_sim3_align_survives_the_scaled_icp_collapse():
+    """Two views of one object under the learned depth network (tests/data/sim3_collapse.npz, 500 points each,
+    reference-camera frame): plain scaled point-to-point ICP shrinks the source onto the target (scale ~0.15
+    where the RMS-radius ratio is ~1.06; with 2000 points it reaches NaN). sim3_align keeps a scale within its
+    band and an alignment at least as good as its init."""
+    from pathlib import Path
+
+    import open3d as o3d
+
+    from rotenv.metrics.mde import SIM3_MAX_CORR_FRAC, SIM3_MAX_ITER, SIM3_RELATIVE_TOL, SIM3_SCALE_BAND, Sim3, \
+        _rms_radius, sim3_align
+    from rotenv.metrics.pointcloud import bbox_diagonal, chamfer_distance
+
+    z = np.load(Path(__file__).parent / "data" / "sim3_collapse.npz")
+    src, tgt = z["source"].astype(np.float64), z["target"].astype(np.float64)
+    s0 = _rms_radius(tgt) / _rms_radius(src)
+    init = Sim3(np.eye(3), tgt.mean(axis=0) - s0 * src.mean(axis=0), s0)
+    reg = o3d.pipelines.registration
+    plain = reg.registration_icp(
+        o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src)), o3d.geometry.PointCloud(o3d.utility.Vector3dVector(tgt)),
+        SIM3_MAX_CORR_FRAC * bbox_diagonal(tgt), init.matrix, reg.TransformationEstimationPointToPoint(with_scaling=True),
+        reg.ICPConvergenceCriteria(relative_fitness=SIM3_RELATIVE_TOL, relative_rmse=SIM3_RELATIVE_TOL,
+                                   max_iteration=SIM3_MAX_ITER))
+    plain_scale = np.cbrt(np.linalg.det(np.asarray(plain.transformation)[:3, :3]))
+    assert not plain_scale > s0 / SIM3_SCALE_BAND, "the fixture no longer shows the collapse"
+    A = sim3_align(src, tgt)
+    assert s0 / SIM3_SCALE_BAND <= A.s <= s0 * SIM3_SCALE_BAND
+    assert chamfer_distance(A.apply(src), tgt) <= chamfer_distance(init.apply(src), tgt)

@@ -38,6 +38,11 @@ SIM3_REFINE_CORR_FRAC = 0.1
 #: elongated shapes. Each stage stops earlier when fitness and inlier RMSE change by < 1e-8 (relative).
 SIM3_MAX_ITER = 200
 SIM3_RELATIVE_TOL = 1e-8
+#: scaled point-to-point ICP can shrink the source onto a dense part of the target (its nearest-neighbour cost
+#: falls with the scale): a fitted scale more than this factor away from the RMS-radius ratio is taken as that
+#: collapse, and the fit is redone rigidly at the RMS-radius ratio (measured on learned-depth clouds of one
+#: object in two views: the scale fell from 0.97 to 0.11 in 50 iterations, then to NaN)
+SIM3_SCALE_BAND = 2.0
 
 #: Default cap on the points used by :func:`sc_niod` (per cloud, deterministic subsample).
 SC_NIOD_MAX_POINTS = 20000
@@ -108,6 +113,9 @@ def sim3_align(
     3. Stage 2 (unless ``refine_corr_frac`` is None): ICP from stage 1's result with the tighter radius
        ``refine_corr_frac * L_diag(target)`` (:data:`SIM3_REFINE_CORR_FRAC`), which drops non-overlapping
        parts. If stage 2 matches fewer than half of the source points it is discarded (stage 1 kept).
+    4. Collapse guard: scaled ICP can shrink the source onto a dense part of the target. A stage whose scale
+       is not finite or leaves ``[s0 / SIM3_SCALE_BAND, s0 * SIM3_SCALE_BAND]`` (``s0`` the RMS-radius ratio)
+       is discarded; when stage 1 is, both stages are redone rigidly with the scale fixed at ``s0``.
 
     Each stage runs at most ``max_iter`` iterations and stops when fitness and inlier RMSE change by less than
     :data:`SIM3_RELATIVE_TOL` (relative). "Best" is therefore ICP's criterion (least squares on the directed
@@ -138,15 +146,34 @@ def sim3_align(
     )
     estimation = reg.TransformationEstimationPointToPoint(with_scaling=True)
 
-    def run(radius: float, T: np.ndarray):
-        return reg.registration_icp(pcd_src, pcd_tgt, float(radius), T, estimation, criteria)
+    def run(radius: float, T: np.ndarray, scaled: bool = True, cloud=pcd_src):
+        est = estimation if scaled else reg.TransformationEstimationPointToPoint(with_scaling=False)
+        return reg.registration_icp(cloud, pcd_tgt, float(radius), T, est, criteria)
+
+    def sane(T: np.ndarray) -> bool:
+        """Finite, and a scale within SIM3_SCALE_BAND of the RMS-radius ratio (not the shrinking collapse)."""
+        if not np.isfinite(T).all():
+            return False
+        s = float(np.cbrt(np.linalg.det(T[:3, :3])))
+        return bool(s > 0 and s0 / SIM3_SCALE_BAND <= s <= s0 * SIM3_SCALE_BAND)
 
     res = run(max_corr_frac * diag, init)
     T = np.asarray(res.transformation, dtype=np.float64)
+    if not sane(T):  # collapsed: rigid ICP of the source scaled by s0 about the origin; T = T_rigid @ diag(s0)
+        pcd_scaled = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(s0 * src))
+        rigid0 = Sim3(R0, mu_t - s0 * R0 @ mu_s, 1.0).matrix
+        S = np.diag([s0, s0, s0, 1.0])
+        T = np.asarray(run(max_corr_frac * diag, rigid0, False, pcd_scaled).transformation) @ S
+        if refine_corr_frac is not None:
+            res2 = run(refine_corr_frac * diag, T @ np.linalg.inv(S), False, pcd_scaled)
+            if res2.fitness >= 0.5:
+                T = np.asarray(res2.transformation, dtype=np.float64) @ S
+        return Sim3.from_matrix(T)
     if refine_corr_frac is not None:
         res2 = run(refine_corr_frac * diag, T)
-        if res2.fitness >= 0.5:
-            T = np.asarray(res2.transformation, dtype=np.float64)
+        T2 = np.asarray(res2.transformation, dtype=np.float64)
+        if res2.fitness >= 0.5 and sane(T2):
+            T = T2
     return Sim3.from_matrix(T)
 
 
