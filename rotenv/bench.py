@@ -112,3 +112,61 @@ def format_benchmark(res: dict, num_objects: int, size: str) -> str:
         lines.append(f"  {label:44s}" + "".join(fmt.format(res[s][key]) for s in sets))
     lines.append("  targets: step / raw render (mujoco.Renderer) <= 2.0; GAR per object <= 20 ms")
     return "\n".join(lines)
+
+
+#: inference targets of the learned models on 2 cores at 640x480
+LEARNED_TARGETS = {"depth_ms_per_frame": 60.0, "recon_ms_per_object": 10.0}
+
+
+def run_learned_benchmark(seeds: tuple[int, ...] = (0, 1, 2), reps: int = 10, threads: int | None = None,
+                          width: int = 640, height: int = 480, verbose: bool = True) -> dict:
+    """Inference of ``depth="learned"`` (ms per frame: RGB -> PointMap) and ``reconstructor="learned"`` (ms per
+    object: one ``reconstruct_view`` over the view's objects), on the reference views of ``seeds``, medians of
+    ``reps`` timed calls after a warm-up, next to the raw render of the same view (rotenv's renderer)."""
+    from rotenv.learned.depth_net import LearnedDepth
+    from rotenv.learned.recon_net import LearnedReconstructor
+
+    depth, recon = LearnedDepth(threads=threads), LearnedReconstructor(threads=threads)
+
+    def median_ms(fn) -> float:
+        fn()
+        times = []
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            fn()
+            times.append(1e3 * (time.perf_counter() - t0))
+        return float(np.median(times))
+
+    rows = []
+    env = gym.make(rotenv.ENV_ID, width=width, height=height, reconstructor="geometric", gar=False).unwrapped
+    try:
+        for seed in seeds:
+            env.reset(seed=int(seed))
+            frame, _ = env.protocol.observe()
+            from rotenv.observation import Observation
+
+            obs = Observation(rgb=frame.rgb, instance=frame.instance, K=env.intrinsics.K,
+                              n_objects=len(env.scene.objects))
+            pm = depth(obs, np.random.default_rng(0))
+            with_pm = obs.with_point_map(pm)
+            idx = [i for i in range(obs.n_objects) if len(with_pm.object_points(i)) >= recon.min_points]
+            render_ms = median_ms(lambda: env.protocol.renderer.render(env.data, env.scene.camera_id))
+            depth_ms = median_ms(lambda: depth(obs, np.random.default_rng(0)))
+            recon_ms = median_ms(lambda: recon.reconstruct_view(with_pm, idx))
+            rows.append((render_ms, depth_ms, recon_ms / max(1, len(idx)), len(idx)))
+    finally:
+        env.close()
+    render_ms, depth_ms, recon_obj_ms, n = (float(np.median(c)) for c in zip(*rows))
+    res = {"views": len(rows), "objects_per_view": n, "raw_render_rotenv_ms": render_ms, "depth_ms_per_frame": depth_ms,
+           "recon_ms_per_object": recon_obj_ms, "depth_over_render": depth_ms / render_ms,
+           "torch_threads": __import__("torch").get_num_threads()}
+    if verbose:
+        print(f"rotenv bench --learned: {width}x{height}, {res['views']} reference views, torch threads "
+              f"{res['torch_threads']} (medians)")
+        print(f"  raw render, rotenv renderer (2 passes) ms {render_ms:10.1f}")
+        for key, label in (("depth_ms_per_frame", "learned depth ms per frame"),
+                           ("recon_ms_per_object", "learned recon ms per object")):
+            target = LEARNED_TARGETS[key]
+            print(f"  {label:42s} {res[key]:10.1f}   target <= {target:g}: {'met' if res[key] <= target else 'MISSED'}")
+        print(f"  learned depth / raw render               {res['depth_over_render']:10.2f}")
+    return res

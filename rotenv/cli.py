@@ -304,8 +304,11 @@ def cmd_list(a: argparse.Namespace) -> int:
 
 
 def cmd_bench(a: argparse.Namespace) -> int:
-    from rotenv.bench import run_step_benchmark
+    from rotenv.bench import run_learned_benchmark, run_step_benchmark
 
+    if a.learned:
+        run_learned_benchmark(width=a.width, height=a.height)
+        return 0
     run_step_benchmark(steps=a.steps, num_objects=a.num_objects, width=a.width, height=a.height, seed=a.seed)
     return 0
 
@@ -447,6 +450,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--width", type=int, default=640, help="image width (px)")
     b.add_argument("--height", type=int, default=480, help="image height (px)")
     b.add_argument("--seed", type=_seed, default=0, help="scene seed")
+    b.add_argument("--learned", action="store_true", help="instead: inference time of the learned depth network "
+                   "(ms/frame) and reconstructor (ms/object) against their targets")
     b.set_defaults(func=cmd_bench)
     return p
 

@@ -84,10 +84,10 @@ def findings_table(df: pd.DataFrame, reconstructor: str = "learned", mde_depth: 
     if len(mde) >= 3 and mde["sc_niod"].nunique() > 1:
         rho, p = spearmanr(mde["angle_deg"].abs(), mde["sc_niod"])
         meds = "/".join(_fmt(mde.loc[mde["axis"] == a, "sc_niod"].median(), 4) for a in ("pitch", "roll", "yaw"))
-        add(f1, f"{mde_depth} depth: Spearman rho(|angle|, SC-nIoD)", study,
+        add(f1, f"{mde_depth} depth: Spearman rho(abs(angle), SC-nIoD)", study,
             f"rho {rho:+.3f} (p {p:.1e}, n {len(mde)}); medians p/r/y {meds}", bool(rho > 0 and p < 0.05))
     else:
-        add(f1, f"{mde_depth} depth: Spearman rho(|angle|, SC-nIoD)", study, "no SC-nIoD records", None)
+        add(f1, f"{mde_depth} depth: Spearman rho(abs(angle), SC-nIoD)", study, "no SC-nIoD records", None)
 
     # 2. canonical meshes stay stable (rot_can far below ICP-C)
     f2 = "2. canonical meshes stay stable"

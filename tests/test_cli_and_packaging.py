@@ -81,7 +81,10 @@ def test_wheel_ships_robots_scenes_and_agents(tmp_path):
     whl = next(wheel_dir.glob("rotenv-*.whl"))
     names = set(zipfile.ZipFile(whl).namelist())
     for f in ("rotenv/robots/panda/panda.xml", "rotenv/scenes/tabletop/scene.json",
-              "rotenv/scenes/tabletop/objects.json", "rotenv/agents/sweep.py", "rotenv/env.py"):
+              "rotenv/scenes/tabletop/objects.json", "rotenv/agents/sweep.py", "rotenv/env.py",
+              "rotenv/learned/weights/SHA256SUMS", "rotenv/learned/weights/depth_upright/model.safetensors",
+              "rotenv/learned/weights/recon_upright/model.safetensors",
+              "rotenv/learned/weights/recon_augmented/model_card.md"):
         assert f in names, f
     assert not any(n.startswith("agents/") for n in names)  # no top-level `agents` package
     site = tmp_path / "site"
@@ -90,6 +93,8 @@ def test_wheel_ships_robots_scenes_and_agents(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     code = ("import rotenv, rotenv.assets as a, rotenv.agents.sweep; "
             "from rotenv.sim.scene import load_scene_spec; s = load_scene_spec('tabletop'); "
+            "from rotenv.learned.weights import load_weights; "
+            "[load_weights(f, w) for f, w in (('depth', 'upright'), ('recon', 'upright'), ('recon', 'augmented'))]; "
             "print(rotenv.__file__); print(a.scenes_dir()); print(a.robots_dir())")
     # -S: no .pth files, so an editable install of rotenv in this venv (whose finder comes first) stays out;
     # the dependencies come from the venv's site-packages, after the wheel's folder.
@@ -218,7 +223,7 @@ def test_search_warm_start_flags_reach_the_config(tmp_path):
         main(["search", "--warm-start", "lhs"])
 
 
-@pytest.mark.parametrize("command", ["sweep", "replay", "search", "study", "check", "bench", "report"])
+@pytest.mark.parametrize("command", ["sweep", "replay", "search", "study", "demo", "train", "check", "bench", "report"])
 def test_every_option_has_help_and_states_its_default_once(command, capsys):
     import re
 

@@ -70,7 +70,7 @@ def test_missing_pipelines_say_no_data():
     t = findings_table(_records(only_gt))
     verdict = dict(zip(t["comparison"], t["reproduces"]))
     assert verdict["gt depth: ICP-C one-stage -> two-stage (deg)"] == "no data"
-    assert verdict["learned depth: Spearman rho(|angle|, SC-nIoD)"] == "no data"
+    assert verdict["learned depth: Spearman rho(abs(angle), SC-nIoD)"] == "no data"
     assert verdict["gt depth, one-stage: ICP-C without -> with GAR (deg), GAR helps"] == "yes"
     empty = findings_table(_records(STUDY_LIKE).iloc[:0])
     assert (empty["reproduces"] == "no data").all()
