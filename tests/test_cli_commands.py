@@ -222,3 +222,18 @@ def test_bench_prints_finite_ratio_and_gar_lines(capsys) -> None:
         for ln, vals in data:
             # ratios of two positive durations are > 0; GAR ms per object >= 0
             assert all(math.isfinite(v) and v > lo for v in vals), ln
+
+
+def test_study_findings_table_has_a_verdict_wherever_its_pipelines_ran(study) -> None:
+    """Every learned pipeline ran, so every comparison of the findings table has numbers and a verdict."""
+    _, out, _, _ = study
+    f = pd.read_csv(out / "findings.csv")
+    assert len(f) == 11 and f["finding"].str[0].astype(int).tolist() == [1, 2, 2, 3, 3, 4, 4, 4, 4, 5, 5]
+    assert not f["reproduces"].str.contains("no data").any(), f.to_string()
+    assert not f["rotenv"].str.contains(r"n/a|nan").any(), f.to_string()
+    assert f["reproduces"].str.match(r"^(yes|no|partly \(\d/\d\))$").all()
+    t = pd.read_csv(out / "training_comparison.csv")
+    assert set(t["weights"]) == {"upright", "augmented"} and set(t["depth"]) == {"gt", "learned"}
+    assert t[["icp_c_deg", "gar_icp_c_deg", "tilt_err_deg_at_0"]].notna().all().all()
+    text = (out / "report.md").read_text()
+    assert "## Findings: the study's five" in text and "## Beyond the study" in text
