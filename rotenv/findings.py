@@ -81,7 +81,10 @@ def findings_table(df: pd.DataFrame, reconstructor: str = "learned", mde_depth: 
     mde = mde[mde["sc_niod"].notna()] if len(mde) else mde
     study = "SC-nIoD rises away from 0 (Fig. 5); MoGe medians p/r/y " + "/".join(
         f"{STUDY_MOGE_SC_NIOD[a]:.4f}" for a in ("pitch", "roll", "yaw"))
-    if len(mde) >= 3 and mde["sc_niod"].nunique() > 1:
+    if len(mde) and mde["angle_deg"].abs().nunique() < 2:
+        add(f1, f"{mde_depth} depth: Spearman rho(abs(angle), SC-nIoD)", study,
+            f"one angle magnitude ({mde['angle_deg'].abs().iloc[0]:g} deg; a trend needs >= 2)", None)
+    elif len(mde) >= 3 and mde["sc_niod"].nunique() > 1:
         rho, p = spearmanr(mde["angle_deg"].abs(), mde["sc_niod"])
         meds = "/".join(_fmt(mde.loc[mde["axis"] == a, "sc_niod"].median(), 4) for a in ("pitch", "roll", "yaw"))
         add(f1, f"{mde_depth} depth: Spearman rho(abs(angle), SC-nIoD)", study,

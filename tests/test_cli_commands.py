@@ -84,8 +84,9 @@ def test_study_layout_table_lists_every_pipeline_without_nan(study) -> None:
     assert (t2["valid_pairs"] > 0).all() and (t2["valid_pairs"] <= t2["all_pairs"]).all()
     # valid_pairs recomputed from the records: the rotated (object, view) pairs of that pipeline, all axes
     rot = df[df["angle_deg"] != 0]
-    n_valid = rot.assign(stage=_stage(rot)).groupby(["depth", "reconstructor", "stage"])["valid"].sum()
-    assert len(n_valid) == 8
+    n_valid = rot.assign(stage=_stage(rot)).groupby(["depth", "reconstructor", "reconstructor_kwargs",
+                                                     "stage"])["valid"].sum()
+    assert len(n_valid) == 16
     assert sorted(t2["valid_pairs"].unique()) == sorted(set(int(x) for x in n_valid))
     text = (out / "report.md").read_text()
     for label in STUDY_LABELS:
@@ -95,7 +96,7 @@ def test_study_layout_table_lists_every_pipeline_without_nan(study) -> None:
 def test_study_mde_table_has_data_exactly_where_records_do(study) -> None:
     _, out, _, df = study
     t1 = pd.read_csv(out / "table1_mde.csv").set_index("depth")
-    assert set(t1.index) == {"GTdep", "SENSORdep"}
+    assert set(t1.index) == {"GTdep", "SENSORdep", "LEARNEDdep"}
     rot = df[(df["angle_deg"] != 0) & df["valid"]]
     for axis, a in (("roll", "r"), ("pitch", "p"), ("yaw", "y")):
         has = bool((rot["axis"] == axis).any())  # 30 deg steps: pitch and yaw (+-20) have no rotated view
@@ -225,13 +226,16 @@ def test_bench_prints_finite_ratio_and_gar_lines(capsys) -> None:
 
 
 def test_study_findings_table_has_a_verdict_wherever_its_pipelines_ran(study) -> None:
-    """Every learned pipeline ran, so every comparison of the findings table has numbers and a verdict."""
+    """Every learned pipeline ran, so every layout comparison of the findings table has numbers and a verdict;
+    finding 1 (distortion grows with the angle) needs two angle magnitudes, and 30 deg steps give one."""
     _, out, _, _ = study
     f = pd.read_csv(out / "findings.csv")
     assert len(f) == 11 and f["finding"].str[0].astype(int).tolist() == [1, 2, 2, 3, 3, 4, 4, 4, 4, 5, 5]
-    assert not f["reproduces"].str.contains("no data").any(), f.to_string()
-    assert not f["rotenv"].str.contains(r"n/a|nan").any(), f.to_string()
-    assert f["reproduces"].str.match(r"^(yes|no|partly \(\d/\d\))$").all()
+    assert f.loc[0, "reproduces"] == "no data" and "one angle magnitude" in f.loc[0, "rotenv"]
+    rest = f.iloc[1:]
+    assert not rest["reproduces"].str.contains("no data").any(), f.to_string()
+    assert not rest["rotenv"].str.contains(r"n/a|nan").any(), f.to_string()
+    assert rest["reproduces"].str.match(r"^(yes|no|partly \(\d/\d\))$").all()
     t = pd.read_csv(out / "training_comparison.csv")
     assert set(t["weights"]) == {"upright", "augmented"} and set(t["depth"]) == {"gt", "learned"}
     assert t[["icp_c_deg", "gar_icp_c_deg", "tilt_err_deg_at_0"]].notna().all().all()

@@ -94,3 +94,10 @@ def test_training_comparison_medians():
     assert r["tilt_err_deg_rotated"] == pytest.approx(np.median([3.0, 2.0, 2.0, 3.0]))
     assert r["valid_pairs"] == 3 * 4 * 3
     assert len(training_comparison(up.iloc[:0])) == 0
+
+
+def test_one_angle_magnitude_gives_no_trend():
+    df = _records(STUDY_LIKE)
+    df = df[df["angle_deg"].abs().isin([0.0, 20.0])]
+    t = findings_table(df)
+    assert t.loc[0, "reproduces"] == "no data" and "one angle magnitude (20 deg" in t.loc[0, "rotenv"]

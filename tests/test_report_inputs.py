@@ -83,7 +83,7 @@ def test_report_leaves_its_inputs_byte_identical(inputs, tmp_path, capsys, monke
     # nothing but the report's own files in --out
     assert {p.name for p in (tmp_path / "rep").iterdir()} == {
         "report.md", "table1_mde.csv", "table2_layout.csv", "table3_propagation.csv", "pde_triple.csv",
-        "fig5_mde_canonical.png", "fig6_icp_c.png"}
+        "findings.csv", "training_comparison.csv", "fig5_mde_canonical.png", "fig6_icp_c.png"}
 
 
 @pytest.mark.parametrize("where", ["the folder", "inside", "deep inside", "the records file's folder"])
