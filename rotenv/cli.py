@@ -237,12 +237,11 @@ def cmd_train(a: argparse.Namespace) -> int:
     base = cls.tiny() if a.tiny else cls()
     cfg = dataclasses.replace(base, camera=a.camera, seed=a.seed)
     out = Path(a.out or f"runs/train/{a.model}_{a.camera}_seed{a.seed}")
-    card = mod.train(cfg, out, data_dir=a.data, progress=not a.quiet)
+    mod.train(cfg, out, data_dir=a.data, progress=not a.quiet)
     paths = {k: out / f for k, f in (("weights", "model.safetensors"), ("model card", "model_card.md"),
                                       ("model card (json)", "model_card.json"), ("loss curves", "loss.png"))}
     _print_outputs(f"rotenv train {a.model} wrote {out}/ (use it with {a.model}_kwargs={{'weights': '{out}'}}):",
                    paths, paths["model card"])
-    del card
     return 0
 
 

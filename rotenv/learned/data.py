@@ -44,7 +44,6 @@ from __future__ import annotations
 
 import json
 import zipfile
-from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -306,12 +305,6 @@ def load_split(folder: str | Path, split: str) -> dict[str, np.ndarray]:
     for k in _KEYS:
         out[k] = np.concatenate([p[k] for p in parts])
     return out
-
-
-def iter_shards(folder: str | Path, split: str) -> Iterator[Path]:
-    meta = read_meta(folder)
-    for name in meta["shards"][split]:
-        yield Path(folder) / name
 
 
 __all__ = ["CAMERAS", "DatasetConfig", "MIN_TRAIN_SEED", "SYMMETRIES", "check_training_seed", "entry_name",
