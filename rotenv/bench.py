@@ -125,6 +125,7 @@ def run_learned_benchmark(seeds: tuple[int, ...] = (0, 1, 2), reps: int = 10, th
     ``reps`` timed calls after a warm-up, next to the raw render of the same view (rotenv's renderer)."""
     from rotenv.learned.depth_net import LearnedDepth
     from rotenv.learned.recon_net import LearnedReconstructor
+    from rotenv.observation import Observation
 
     depth, recon = LearnedDepth(threads=threads), LearnedReconstructor(threads=threads)
 
@@ -143,8 +144,6 @@ def run_learned_benchmark(seeds: tuple[int, ...] = (0, 1, 2), reps: int = 10, th
         for seed in seeds:
             env.reset(seed=int(seed))
             frame, _ = env.protocol.observe()
-            from rotenv.observation import Observation
-
             obs = Observation(rgb=frame.rgb, instance=frame.instance, K=env.intrinsics.K,
                               n_objects=len(env.scene.objects))
             pm = depth(obs, np.random.default_rng(0))

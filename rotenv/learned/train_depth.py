@@ -76,8 +76,7 @@ class DepthTrainConfig:
     timing_frames: int = 20           # full-resolution inference timings (median)
 
     def __post_init__(self) -> None:
-        if self.camera not in CAMERAS:
-            raise InvalidConfigError(f"camera must be one of {list(CAMERAS)}, got {self.camera!r}")
+        self.data_config()  # validates the camera, the dataset sizes and the seed
         for k in ("epochs", "batch_size", "base_channels", "levels", "threads", "grad_scales", "val_width",
                   "val_height", "timing_frames"):
             v = getattr(self, k)
@@ -90,7 +89,6 @@ class DepthTrainConfig:
         if not self.lr > 0 or self.color_jitter >= 1:
             raise InvalidConfigError(f"DepthTrainConfig needs lr > 0 and color_jitter < 1, got lr={self.lr}, "
                                      f"color_jitter={self.color_jitter}")
-        self.data_config()  # validates the dataset sizes and seed
 
     def data_config(self) -> DatasetConfig:
         return DatasetConfig(camera=self.camera, seed=self.seed, train_scenes=self.train_scenes,

@@ -87,9 +87,7 @@ def save_weights(state_dict: dict, family: str, arch: dict[str, Any], path: str 
 def load_weights(family: str, weights: str | Path) -> tuple[dict, dict[str, Any], Path]:
     """``(state_dict, arch, path)`` for ``weights`` (see :func:`resolve`), verified: shipped files against
     ``SHA256SUMS``, every file by safetensors' parser and its ``rotenv_family``."""
-    from safetensors import SafetensorError
-    from safetensors.torch import load_file
-    from safetensors import safe_open
+    from safetensors import SafetensorError, safe_open
 
     path = resolve(family, weights)
     try:
@@ -106,9 +104,9 @@ def load_weights(family: str, weights: str | Path) -> tuple[dict, dict[str, Any]
                                f"file is corrupt or was replaced; reinstall rotenv or retrain with `rotenv train "
                                f"{family}`)")
     try:
-        with safe_open(str(path), framework="pt") as f:
+        with safe_open(str(path), framework="pt") as f:  # one pass: the header, then the tensors
             meta = f.metadata() or {}
-        state = load_file(str(path))
+            state = {k: f.get_tensor(k) for k in f.keys()}
     except (SafetensorError, OSError, ValueError, RuntimeError) as err:
         raise WeightsError(f"{path}: not a readable safetensors file ({err})") from err
     if meta.get("rotenv_family") != family:

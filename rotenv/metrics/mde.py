@@ -157,21 +157,16 @@ def sim3_align(
         s = float(np.cbrt(np.linalg.det(T[:3, :3])))
         return bool(s > 0 and s0 / SIM3_SCALE_BAND <= s <= s0 * SIM3_SCALE_BAND)
 
-    res = run(max_corr_frac * diag, init)
-    T = np.asarray(res.transformation, dtype=np.float64)
-    if not sane(T):  # collapsed: rigid ICP of the source scaled by s0 about the origin; T = T_rigid @ diag(s0)
-        pcd_scaled = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(s0 * src))
-        rigid0 = Sim3(R0, mu_t - s0 * R0 @ mu_s, 1.0).matrix
-        S = np.diag([s0, s0, s0, 1.0])
-        T = np.asarray(run(max_corr_frac * diag, rigid0, False, pcd_scaled).transformation) @ S
-        if refine_corr_frac is not None:
-            res2 = run(refine_corr_frac * diag, T @ np.linalg.inv(S), False, pcd_scaled)
-            if res2.fitness >= 0.5:
-                T = np.asarray(res2.transformation, dtype=np.float64) @ S
-        return Sim3.from_matrix(T)
+    scaled, cloud, S = True, pcd_src, np.eye(4)
+    T = np.asarray(run(max_corr_frac * diag, init).transformation, dtype=np.float64)
+    if not sane(T):  # collapsed: register the source scaled by s0 (about the origin) rigidly; T = T_rigid @ S
+        scaled, S = False, np.diag([s0, s0, s0, 1.0])
+        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(s0 * src))
+        T = np.asarray(run(max_corr_frac * diag, Sim3(R0, mu_t - s0 * R0 @ mu_s, 1.0).matrix, False, cloud)
+                       .transformation) @ S
     if refine_corr_frac is not None:
-        res2 = run(refine_corr_frac * diag, T)
-        T2 = np.asarray(res2.transformation, dtype=np.float64)
+        res2 = run(refine_corr_frac * diag, T @ np.linalg.inv(S), scaled, cloud)
+        T2 = np.asarray(res2.transformation, dtype=np.float64) @ S
         if res2.fitness >= 0.5 and sane(T2):
             T = T2
     return Sim3.from_matrix(T)
