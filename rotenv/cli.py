@@ -308,7 +308,8 @@ def cmd_bench(a: argparse.Namespace) -> int:
     if a.learned:
         run_learned_benchmark(width=a.width, height=a.height)
         return 0
-    run_step_benchmark(steps=a.steps, num_objects=a.num_objects, width=a.width, height=a.height, seed=a.seed)
+    run_step_benchmark(steps=a.steps, num_objects=a.num_objects, width=a.width, height=a.height, seed=a.seed,
+                       sweep_episodes=None if a.no_sweep else a.sweep_episodes)
     return 0
 
 
@@ -442,13 +443,17 @@ def build_parser() -> argparse.ArgumentParser:
     ls.add_argument("--json", action="store_true", help="machine-readable output")
     ls.set_defaults(func=cmd_list)
 
-    b = sub.add_parser("bench", help="step time vs raw render time, GAR ms/object, penetration ms/scene",
+    b = sub.add_parser("bench", help="step time vs raw render time, per-stage breakdown, homography mode, "
+                       "2 workers vs serial; each target with met/MISSED",
                        formatter_class=_HelpFormatter)
     b.add_argument("--steps", type=_positive_int, default=20, help="env steps timed (per view set)")
     b.add_argument("--num-objects", type=_positive_int, default=5, help="fixed object count")
     b.add_argument("--width", type=int, default=640, help="image width (px)")
     b.add_argument("--height", type=int, default=480, help="image height (px)")
     b.add_argument("--seed", type=_seed, default=0, help="scene seed")
+    b.add_argument("--sweep-episodes", type=_positive_int, default=2, help="episodes of the sweep run serially and "
+                   "with 2 workers (a default-size sweep)")
+    b.add_argument("--no-sweep", action="store_true", help="skip the serial vs 2-worker sweep")
     b.add_argument("--learned", action="store_true", help="instead: inference time of the learned depth network "
                    "(ms/frame) and reconstructor (ms/object) against their targets")
     b.set_defaults(func=cmd_bench)
