@@ -133,6 +133,21 @@ def test_box_upright_in_the_prior_frame(x_hint, flips):
     _assert_layout(rec, R_exp, t, ext)
 
 
+def test_canonical_box_is_trimeshs_box_of_the_extents():
+    """The canonical mesh is a closed box equal, vertex for vertex and face for face, to
+    ``trimesh.creation.box`` of the normalised extents (built from a cached unit box, without processing)."""
+    import trimesh
+
+    ext = (0.12, 0.07, 0.05)
+    for R_box in (_frame(UP, (1.0, 0.0, 0.0)), _frame(UP, (0.3, 1.0, 0.0))):
+        mesh = Geometric().reconstruct(_observation(_place(_box_grid(ext), R_box, np.array([0.0, 0.0, 0.6]))),
+                                       0).canonical_mesh
+        ref = trimesh.creation.box(extents=mesh.extents)
+        assert np.array_equal(mesh.faces, ref.faces)
+        np.testing.assert_allclose(mesh.vertices, ref.vertices, rtol=0, atol=1e-15)
+        assert mesh.is_watertight and mesh.is_volume
+
+
 def test_tall_box_surface_scale_is_its_height():
     """Only the box's surface (what a depth camera sees of all sides), tallest along Z: s is the height and
     the canonical box is (e_x, e_y, e_z) / e_z."""

@@ -13,6 +13,7 @@ Rule, stated because it is exactly the kind of prior the study probes:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 import trimesh
@@ -62,5 +63,17 @@ class Geometric:
         if not s > 0:
             raise ReconstructionFailed("degenerate point set (zero extent)")
         t = R @ ((lo + hi) / 2.0)
-        box = trimesh.creation.box(extents=np.maximum(ext / s, 1e-3))
+        V, F = _unit_box()
+        box = trimesh.Trimesh(vertices=V * np.maximum(ext / s, 1e-3), faces=F, process=False)
         return ObjectRecon(box, R, t, s)
+
+
+@lru_cache(maxsize=1)
+def _unit_box() -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (8, 3) and faces (12, 3) of ``trimesh.creation.box`` with unit extents: scaling the vertices
+    gives the same mesh as ``box(extents=...)`` (same vertex and face order) without its processing."""
+    b = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
+    V, F = np.array(b.vertices, dtype=np.float64), np.array(b.faces)
+    V.setflags(write=False)
+    F.setflags(write=False)
+    return V, F
