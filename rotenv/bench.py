@@ -168,10 +168,10 @@ def _startup_probe(width: int, height: int) -> dict:
     import subprocess
     import sys
 
-    from agents.executors import worker_env
+    from rotenv.agents.executors import worker_env
 
     code = ("import time, json; t0 = time.perf_counter(); import numpy as np, gymnasium as gym, rotenv, "
-            "rotenv.env, rotenv.evaluation, agents.sweep; t1 = time.perf_counter(); "
+            "rotenv.env, rotenv.evaluation, rotenv.agents.sweep; t1 = time.perf_counter(); "
             f"env = gym.make(rotenv.ENV_ID, width={int(width)}, height={int(height)}, reconstructor='geometric', "
             "gar=True); t2 = time.perf_counter(); env.reset(seed=0); t3 = time.perf_counter(); env.close(); "
             "print(json.dumps({'imports_s': t1 - t0, 'env_make_s': t2 - t1, 'first_reset_s': t3 - t2}))")
@@ -195,7 +195,7 @@ def run_sweep_benchmark(episodes: int = 2, workers: int = 2, width: int = 640, h
 
     import pandas as pd
 
-    from agents.sweep import SweepConfig, records_equal, run_sweep
+    from rotenv.agents.sweep import SweepConfig, records_equal, run_sweep
 
     cfg = SweepConfig(step_deg=5.0, episodes=int(episodes),
                       env_kwargs=dict(width=int(width), height=int(height), reconstructor="geometric", gar=True))

@@ -10,13 +10,16 @@ import csv
 import json
 import os
 from collections.abc import Callable, Iterable, Sequence
+from typing import TYPE_CHECKING
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from rotenv.errors import InvalidConfigError, InvalidOutputError, RotenvInputError
 from rotenv.evaluation import MDE_SCENE_METRICS, OBJECT_METRICS, SCENE_METRICS
+
+if TYPE_CHECKING:  # pandas loads on first use: a sweep worker only appends CSV rows
+    import pandas as pd
 
 METRIC_COLUMNS = OBJECT_METRICS + SCENE_METRICS + MDE_SCENE_METRICS
 
@@ -72,6 +75,8 @@ class RecordWriter:
             f.flush()
 
     def close(self) -> pd.DataFrame:
+        import pandas as pd
+
         df = load_records(self.csv_path) if self._columns is not None else pd.DataFrame()
         if len(df):
             df.to_parquet(self.parquet_path, index=False)
@@ -118,6 +123,8 @@ def load_records(path: Path, required: Sequence[str] = ()) -> pd.DataFrame:
     """Records from a folder or a ``records.csv`` / ``records.parquet`` file (see :func:`records_path`).
     A file that is not a readable table, or lacks any of the ``required`` columns, raises
     :class:`RecordsError` naming the file, the columns found and the ones expected."""
+    import pandas as pd
+
     path = records_path(path)
     try:
         if path.suffix.lower() == ".parquet":

@@ -15,13 +15,14 @@ per-sweep-axis Pearson and Spearman correlations of matched channels (Eq. 9).
 from __future__ import annotations
 
 import warnings
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
-import pandas as pd
-from scipy import stats
 
 from rotenv import so3
+
+if TYPE_CHECKING:  # pandas and scipy.stats load on first use (a sweep worker never needs them)
+    import pandas as pd
 
 #: Error channels of Eq. 8, in the paper's order.
 CHANNELS = ("t_y", "t_z", "r_yaw", "dr_norm", "dt_norm", "s_minus_1")
@@ -132,6 +133,8 @@ def correlate(mde: np.ndarray, layout: np.ndarray) -> dict[str, float]:
     out = {"pearson_r": np.nan, "pearson_p": np.nan, "spearman_rho": np.nan, "spearman_p": np.nan, "n": n}
     if n < 3 or np.ptp(x) == 0 or np.ptp(y) == 0:
         return out
+    from scipy import stats
+
     with warnings.catch_warnings(), np.errstate(all="ignore"):
         warnings.simplefilter("ignore")
         pr = stats.pearsonr(x, y)
@@ -164,6 +167,8 @@ def propagation_table(
     ``spearman_stars`` (from the Spearman p), see :func:`significance_stars`. Raises KeyError for a missing
     column. No multiple-comparison correction is applied (the paper reports none).
     """
+    import pandas as pd
+
     missing = [c for c in [axis_col] + [p + ch for ch in channels for p in (mde_prefix, layout_prefix)]
                if c not in df.columns]
     if missing:
