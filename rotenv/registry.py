@@ -286,6 +286,12 @@ RECONSTRUCTORS.register("prior_bias", "rotenv.recon.reference:PriorBias",
                         summary="harness check: follows 1 - alpha of the camera rotation (drift alpha*theta)")
 POSE_STAGES.register("icp", "rotenv.recon.pose_icp:IcpPoseStage", options="rotenv.recon.pose_icp:IcpPoseConfig",
                      summary="register the stage-1 mesh to the masked point map (multi-hypothesis ICP)")
+# clients of `rotenv serve` (a model in another process or environment; docs/http.md)
+DEPTH_SOURCES.register("http", "rotenv.remote.client:HttpDepth", options="rotenv.remote.client:HttpClientConfig",
+                       summary="a depth source served by `rotenv serve depth NAME` (url, timeout_s, retries)")
+RECONSTRUCTORS.register("http", "rotenv.remote.client:HttpReconstructor",
+                        options="rotenv.remote.client:HttpClientConfig",
+                        summary="a reconstructor served by `rotenv serve reconstructor NAME` (one request per view)")
 ROTATION_PROTOCOLS.register("camera", "rotenv.rotation:CameraReRender",
                             summary="rotate the wrist camera about its optical centre and re-render")
 ROTATION_PROTOCOLS.register("homography", "rotenv.rotation:HomographyCrop",
