@@ -37,6 +37,7 @@ from rotenv.agents.executors import EXECUTORS, import_ray, run_tasks
 from rotenv import so3
 from rotenv.camera import AXES, rot_from_action
 from rotenv.errors import InvalidConfigError
+from rotenv.remote.client import is_transport_error
 from rotenv.results import Journal, RecordWriter, check_output_dir, load_records, rows_from_info, write_json
 
 KEY_COLUMNS = ("scene", "episode", "axis", "view")
@@ -576,7 +577,8 @@ def run_sweep(cfg: SweepConfig, out_dir: str | Path, progress: bool = True, *, m
         def on_item(task: EpisodeTask, item) -> None:
             key, rows = item
             writer.append(rows)
-            journal.commit(key)
+            # a view whose objects failed in transit (a model server down, a timeout) is run again on resume
+            journal.commit(key, retry=any(is_transport_error(r["error"]) for r in rows))
 
         try:
             run_tasks(run_episode, tasks, on_item, executor=executor, workers=cfg.workers, on_progress=bar.update,

@@ -179,6 +179,7 @@ class Journal:
         """Cut the CSV (and the journal) back to their last complete entries; the keys already done."""
         csv_size = self.csv_path.stat().st_size if self.csv_path.exists() else 0
         keys, good_bytes, csv_ok = [], 0, 0
+        retry: dict[tuple, bool] = {}  # key -> its last entry asked for a rerun
         if self.path.exists():
             raw = self.path.read_bytes()
             pos = 0
@@ -194,6 +195,7 @@ class Journal:
                 if n > csv_size or n < csv_ok:
                     break
                 keys.append(key)
+                retry[key] = bool(e.get("retry", False))
                 csv_ok, pos = n, nl + 1
             good_bytes = pos
             with self.path.open("r+b") as f:
@@ -201,6 +203,9 @@ class Journal:
             if csv_size > csv_ok:
                 with self.csv_path.open("r+b") as f:
                     f.truncate(csv_ok)
+            again = {k for k, r in retry.items() if r}
+            if again:  # steps that failed in transit: drop their rows, so that they run again
+                return self._drop(again)
             return set(keys)
         if csv_size == 0:
             self.path.touch()
@@ -243,8 +248,34 @@ class Journal:
                 f.write(json.dumps({"key": list(k), "csv_bytes": size}) + "\n")
         return done
 
-    def commit(self, key: tuple) -> None:
-        """Record ``key`` as done; call it after the step's rows are appended to (and flushed into) the CSV."""
+    def _drop(self, keys: set[tuple]) -> set[tuple]:
+        """Remove the rows of steps ``keys`` from the CSV and rewrite the journal with the others; the keys
+        still done."""
+        with self.csv_path.open(newline="") as f:
+            rows = list(csv.reader(f))
+        header, body = rows[0], rows[1:]
+        idx = [header.index(c) for c in self.key_columns]
+        body = [r for r in body if self.key_fn(*(r[i] for i in idx)) not in keys]
+        tmp = self.csv_path.with_suffix(".csv.tmp")
+        with tmp.open("w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(header)
+            w.writerows(body)
+        os.replace(tmp, self.csv_path)
+        done = {self.key_fn(*(r[i] for i in idx)) for r in body}
+        size = self.csv_path.stat().st_size
+        with self.path.open("w") as f:
+            for k in sorted(done):
+                f.write(json.dumps({"key": list(k), "csv_bytes": size}) + "\n")
+        return done
+
+    def commit(self, key: tuple, retry: bool = False) -> None:
+        """Record ``key`` as done; call it after the step's rows are appended to (and flushed into) the CSV.
+        ``retry``: the step's rows are kept for now, but the next :meth:`recover` drops them and reports the
+        step as not done (a model server was unreachable: a resumed run tries again)."""
+        entry = {"key": list(key), "csv_bytes": self.csv_path.stat().st_size}
+        if retry:
+            entry["retry"] = True
         with self.path.open("a") as f:
-            f.write(json.dumps({"key": list(key), "csv_bytes": self.csv_path.stat().st_size}) + "\n")
+            f.write(json.dumps(entry) + "\n")
             f.flush()

@@ -1,0 +1,267 @@
+"""`rotenv serve` and the http clients over real HTTP on 127.0.0.1: a served oracle gives the in-process
+records, every transport fault is survived with its reason, vector-env workers share one server, and a
+resumed sweep re-runs the views that failed in transit."""
+from __future__ import annotations
+
+import io
+import json
+import socket
+import threading
+import time
+import zipfile
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from helpers import SMALL, axis_action, make_env
+
+import rotenv
+from rotenv.agents.sweep import SweepConfig, run_sweep
+from rotenv.io import wire
+from rotenv.recon.base import ObjectRecon
+from rotenv.recon.reference import Oracle
+from rotenv.remote.server import ServeConfig, make_server, serve_in_thread
+
+IDENTITY_COLS = ("reconstructor", "reconstructor_kwargs", "depth", "step_ms")
+
+
+@pytest.fixture
+def served():
+    """serve(family, name | component) -> a running server; all are shut down after the test."""
+    servers = []
+
+    def start(family="reconstructor", name="oracle", component=None, port=0, **options):
+        srv = make_server(ServeConfig(family, name, options, port=port), component=component)
+        serve_in_thread(srv)
+        servers.append(srv)
+        return srv
+
+    yield start
+    for s in servers:
+        s.shutdown()
+        s.server_close()
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _same_info(a: dict, b: dict) -> None:
+    assert set(a) == set(b)
+    for k in a:
+        if k == "timings_ms":
+            continue
+        x, y = np.asarray(a[k]), np.asarray(b[k])
+        if x.dtype.kind == "f":
+            np.testing.assert_array_equal(x, y, err_msg=k)
+        else:
+            assert x.tolist() == y.tolist(), k
+
+
+def _sweep_cfg(**env) -> SweepConfig:
+    return SweepConfig(axes=("roll",), step_deg=15.0, seeds=(4,), env_kwargs={**SMALL, "num_objects": 4, **env})
+
+
+def _metrics(df):
+    return df.drop(columns=[c for c in IDENTITY_COLS if c in df]).reset_index(drop=True)
+
+
+def test_served_oracle_sweep_equals_in_process(served, tmp_path):
+    import pandas as pd
+
+    srv = served()
+    ref = run_sweep(_sweep_cfg(reconstructor="oracle"), tmp_path / "local", progress=False)
+    rem = run_sweep(_sweep_cfg(reconstructor="http", reconstructor_kwargs={"url": srv.url}), tmp_path / "http",
+                    progress=False)
+    a, b = pd.read_parquet(ref["records_parquet"]), pd.read_parquet(rem["records_parquet"])
+    assert len(a) == 5 * 4 and a["valid"].sum() >= 10  # 5 views x 4 objects, most of them valid
+    pd.testing.assert_frame_equal(_metrics(a), _metrics(b), check_exact=True)
+    assert (b["reconstructor"] == "http").all()
+    assert srv.n_requests == 5 + 1  # one request per view (reference + 5 steps; the 0 deg view is a step)
+
+
+def test_served_sensor_depth_draws_the_same_noise(served):
+    srv = served("depth", "sensor")
+    e1, e2 = make_env(depth="sensor", num_objects=4), make_env(depth="http", depth_kwargs={"url": srv.url}, num_objects=4)
+    try:
+        _, i1 = e1.reset(seed=2)
+        _, i2 = e2.reset(seed=2)
+        _same_info(i1, i2)
+        for a in (axis_action("yaw", 8), axis_action("pitch", -6)):
+            o1, r1, *_, i1 = e1.step(a)
+            o2, r2, *_, i2 = e2.step(a)
+            np.testing.assert_array_equal(o1["depth"], o2["depth"])  # the view's rng state travelled
+            assert r1 == r2
+            _same_info(i1, i2)
+        assert e2.pipeline.depth_source.uses_privileged  # sensor reads the true depth: the server says so
+    finally:
+        e1.close(), e2.close()
+
+
+class _Slow:
+    name = "slow"
+
+    def reconstruct(self, obs, i):
+        time.sleep(1.5)
+        raise AssertionError("the client should have given up")
+
+
+class _NaN:
+    name = "nan"
+
+    def reconstruct(self, obs, i):
+        import trimesh
+
+        R = np.eye(3)
+        R[0, 0] = np.nan
+        return ObjectRecon(trimesh.creation.box(), R, np.zeros(3), 0.1)
+
+
+def _raw_server(status: int, body: bytes, ctype: str = "application/zip"):
+    """A server that says it is a rotenv reconstructor and then answers every POST with (status, body)."""
+    info = json.dumps({"protocol": wire.PROTOCOL, "family": "reconstructor", "name": "raw",
+                       "uses_privileged": False}).encode()
+
+    class H(BaseHTTPRequestHandler):
+        def log_message(self, *a):
+            pass
+
+        def _send(self, code, b, ct):
+            self.send_response(code)
+            self.send_header("Content-Type", ct)
+            self.send_header("Content-Length", str(len(b)))
+            self.end_headers()
+            self.wfile.write(b)
+
+        def do_GET(self):
+            self._send(200, info, "application/json")
+
+        def do_POST(self):
+            self.rfile.read(int(self.headers["Content-Length"]))
+            self._send(status, body, ctype)
+
+    srv = ThreadingHTTPServer(("127.0.0.1", 0), H)
+    threading.Thread(target=srv.serve_forever, daemon=True).start()
+    return srv
+
+
+def _zip_with_meta(meta_text: str) -> bytes:
+    b = io.BytesIO()
+    with zipfile.ZipFile(b, "w") as z:
+        z.writestr("meta.json", meta_text)
+    return b.getvalue()
+
+
+def _fault_cases(served):
+    dead = f"http://127.0.0.1:{_free_port()}"
+    slow = served(component=_Slow(), name="slow")
+    nan = served(component=_NaN(), name="nan")
+    e500 = _raw_server(500, b'{"error": "CUDA out of memory"}', "application/json")
+    bad_json = _raw_server(200, _zip_with_meta("{not json"))
+    not_zip = _raw_server(200, b"<html>proxy error</html>", "text/html")
+    yield "server down", {"url": dead, "retries": 1, "retry_wait_s": 0.05}, ["TransportError:", "unreachable"]
+    yield "timeout", {"url": slow.url, "timeout_s": 0.3, "retries": 0}, ["TransportError:", "timeout_s=0.3"]
+    yield "HTTP 500", {"url": f"http://127.0.0.1:{e500.server_address[1]}", "retries": 1, "retry_wait_s": 0.05}, \
+        ["TransportError:", "HTTP 500", "CUDA out of memory"]
+    yield "malformed JSON", {"url": f"http://127.0.0.1:{bad_json.server_address[1]}"}, \
+        ["TransportError:", "malformed response", "meta.json is not valid JSON"]
+    yield "not an archive", {"url": f"http://127.0.0.1:{not_zip.server_address[1]}"}, \
+        ["TransportError:", "malformed response", "proxy error"]
+    yield "NaN arrays", {"url": nan.url}, ["ReconstructionFailed:", "NaN"]
+    for s in (e500, bad_json, not_zip):
+        s.shutdown()
+        s.server_close()
+
+
+def test_every_fault_is_survived_with_its_reason(served):
+    for what, kwargs, expected in _fault_cases(served):
+        env = make_env(reconstructor="http", reconstructor_kwargs=kwargs, num_objects=4)
+        try:
+            _, info = env.reset(seed=1)
+            _, reward, *_, info = env.step(axis_action("roll", 10))  # the episode goes on
+            assert reward == 0.0 and not info["valid"].any(), what
+            checked = 0
+            for i, err in enumerate(info["errors"]):  # every object, with the reason
+                if err.startswith("not visible"):
+                    continue
+                checked += 1
+                assert err.startswith("reconstruction failed: "), (what, err)
+                for text in expected:
+                    assert text in err, (what, text, err)
+            assert checked >= 2, (what, info["errors"])
+        finally:
+            env.close()
+
+
+def test_depth_server_down_marks_every_object(served):
+    env = make_env(depth="http", depth_kwargs={"url": f"http://127.0.0.1:{_free_port()}", "retries": 0}, num_objects=4)
+    try:
+        _, info = env.reset(seed=1)
+        errs = [e for e in info["errors"] if not e.startswith("not visible")]
+        assert errs and all("depth source 'http' failed: TransportError:" in e for e in errs)
+    finally:
+        env.close()
+
+
+def test_wrong_family_is_named(served):
+    srv = served("depth", "gt")
+    env = make_env(reconstructor="http", reconstructor_kwargs={"url": srv.url}, num_objects=4)
+    try:
+        _, info = env.reset(seed=1)
+        assert any("serves a depth ('gt'), not a reconstructor" in e for e in info["errors"])
+    finally:
+        env.close()
+
+
+def _make_http_env(url):
+    import rotenv as _r  # noqa: F401 - registers the id in the worker
+
+    return gym.make(rotenv.ENV_ID, reconstructor="http", reconstructor_kwargs={"url": url}, num_objects=4, **SMALL)
+
+
+def test_two_vector_env_workers_share_one_server(served):
+    import functools
+
+    srv = served()
+    venv = gym.vector.AsyncVectorEnv([functools.partial(_make_http_env, srv.url)] * 2, context="spawn")
+    try:
+        _, vinfo = venv.reset(seed=[5, 6])
+        acts = np.stack([axis_action("roll", 12), axis_action("yaw", -9)]).astype(np.float32)
+        _, vrew, *_, vinfo = venv.step(acts)
+    finally:
+        venv.close()
+    assert len(srv.clients) == 2  # two processes talked to the one server
+    for w, seed in enumerate((5, 6)):
+        env = make_env(reconstructor="oracle", num_objects=4)
+        try:
+            env.reset(seed=seed)
+            _, r, *_, info = env.step(acts[w])
+        finally:
+            env.close()
+        assert vrew[w] == r
+        np.testing.assert_array_equal(vinfo["icp_c_deg"][w], info["icp_c_deg"])
+        assert list(vinfo["errors"][w]) == list(info["errors"])
+
+
+def test_resume_retries_views_that_failed_in_transit(served, tmp_path):
+    import pandas as pd
+
+    port = _free_port()
+    cfg = _sweep_cfg(reconstructor="http",
+                     reconstructor_kwargs={"url": f"http://127.0.0.1:{port}", "retries": 0})
+    out = tmp_path / "sweep"
+    first = pd.read_parquet(run_sweep(cfg, out, progress=False)["records_parquet"])
+    assert not first["valid"].any() and first["error"].str.contains("TransportError:").any()  # nothing lost
+    journal = [json.loads(x) for x in (out / "records.journal").read_text().splitlines()]
+    assert len(journal) == 5 and all(e.get("retry") for e in journal)
+    srv = served(port=port)  # the server is back
+    second = pd.read_parquet(run_sweep(cfg, out, progress=False)["records_parquet"])
+    ref = pd.read_parquet(run_sweep(_sweep_cfg(reconstructor="oracle"), tmp_path / "local",
+                                    progress=False)["records_parquet"])
+    pd.testing.assert_frame_equal(_metrics(second), _metrics(ref), check_exact=True)
+    assert srv.n_requests == 6
+    third = run_sweep(cfg, out, progress=False)  # all done now: nothing runs again
+    assert srv.n_requests == 6 and len(pd.read_parquet(third["records_parquet"])) == len(ref)
