@@ -111,7 +111,7 @@ def gt_info_entry(mask: np.ndarray, mask_visib: np.ndarray, depth_m: np.ndarray)
 
 def silhouette(vertices_cam: np.ndarray, faces: np.ndarray, K: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """(H, W) bool silhouette of a mesh in the camera frame (metres, z > 0): every projected triangle filled
-    (cv2.fillPoly), occlusion ignored, as BOP's ``mask/`` is. Pixel centres at integer coordinates."""
+    (cv2.fillConvexPoly), occlusion ignored, as BOP's ``mask/`` is. Pixel centres at integer coordinates."""
     import cv2
 
     v = np.asarray(vertices_cam, dtype=np.float64)
@@ -124,7 +124,9 @@ def silhouette(vertices_cam: np.ndarray, faces: np.ndarray, K: np.ndarray, shape
     shift = 4  # 1/16 px sub-pixel vertex precision
     pts = np.round(tris[front] * (1 << shift)).astype(np.int32)
     pts = np.clip(pts, -(1 << 28), 1 << 28)
-    cv2.fillPoly(out, list(pts), 1, lineType=cv2.LINE_8, shift=shift)
+    # one triangle at a time: fillPoly of many polygons at once fills by the even-odd rule (overlaps cancel)
+    for tri in pts:
+        cv2.fillConvexPoly(out, tri, 1, lineType=cv2.LINE_8, shift=shift)
     return out.astype(bool)
 
 
