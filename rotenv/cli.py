@@ -442,6 +442,10 @@ def build_parser() -> argparse.ArgumentParser:
     ls.add_argument("--json", action="store_true", help="machine-readable output")
     ls.set_defaults(func=cmd_list)
 
+    from rotenv.cli_byo import add_parsers  # serve, export, score (bring your own model)
+
+    add_parsers(sub)
+
     b = sub.add_parser("bench", help="step time vs raw render time, GAR ms/object, penetration ms/scene",
                        formatter_class=_HelpFormatter)
     b.add_argument("--steps", type=_positive_int, default=20, help="env steps timed (per view set)")

@@ -204,3 +204,29 @@ def test_missing_results_and_bad_files_are_named(export, tmp_path):
         score_results(csv, export / "views" / "test", tmp_path / "s4", progress=False)
     with pytest.raises(BopFormatError, match="scene_camera.json: missing"):
         read_scene(export / "views" / "models")
+
+
+def test_cli_export_and_score(tmp_path, capsys):
+    from rotenv.cli import main
+
+    views = tmp_path / "views"
+    flags = ["--axes", "pitch", "--step-deg", "20", "--seeds", "7", "--num-objects", "3", "--width", "320",
+             "--height", "240", "--reconstructor", "oracle", "--quiet"]
+    assert main(["export", str(views), "--format", "bop", *flags]) == 0
+    gts = json.loads((views / "test" / "000000" / "scene_gt.json").read_text())
+    assert sorted(gts, key=int) == ["0", "1", "2", "3"]  # reference + pitch -20, 0, +20
+    res = tmp_path / "r.csv"
+    res.write_text("scene_id,im_id,obj_id,score,R,t,time\n" + "".join(
+        f"0,{im},{o['obj_id']},1,{' '.join(map(repr, o['cam_R_m2c']))},{' '.join(map(repr, o['cam_t_m2c']))},-1\n"
+        for im, objs in gts.items() for o in objs))
+    assert main(["score", str(res), "--views", str(views), "--out", str(tmp_path / "s"), "--quiet"]) == 0
+    df = pd.read_parquet(tmp_path / "s" / "records.parquet")
+    assert len(df) == 9 and df.loc[df["valid"], "icp_c_deg"].abs().max() < 1e-6
+    capsys.readouterr()
+    # clear errors: a folder that is not empty, results that do not exist, views that are not an export
+    assert main(["export", str(views), *flags]) == 2
+    assert "is not empty" in capsys.readouterr().err
+    assert main(["score", str(tmp_path / "none.csv"), "--views", str(views)]) == 2
+    assert "none.csv not found" in capsys.readouterr().err
+    assert main(["score", str(res), "--views", str(tmp_path)]) == 2
+    assert "rotenv_export.json: missing" in capsys.readouterr().err

@@ -265,3 +265,34 @@ def test_resume_retries_views_that_failed_in_transit(served, tmp_path):
     assert srv.n_requests == 6
     third = run_sweep(cfg, out, progress=False)  # all done now: nothing runs again
     assert srv.n_requests == 6 and len(pd.read_parquet(third["records_parquet"])) == len(ref)
+
+
+def test_cli_serve_in_a_subprocess(tmp_path):
+    """`rotenv serve` as a user starts it: its own process, a free port, printed; the env talks to it."""
+    import os
+    import subprocess
+    import sys
+
+    from rotenv.cli import main
+
+    assert main(["serve", "reconstructor", "http"]) == 2  # serving the client itself is refused
+    proc = subprocess.Popen([sys.executable, "-m", "rotenv.cli", "serve", "reconstructor", "oracle", "--port", "0"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=dict(os.environ))
+    try:
+        line = proc.stdout.readline()
+        assert "uses_privileged: True" in line, (line, proc.stderr.read() if proc.poll() is not None else "")
+        url = line.split(" at ", 1)[1].split(" ", 1)[0]
+        e1, e2 = make_env(reconstructor="oracle", num_objects=4), make_env(reconstructor="http", num_objects=4,
+                                                                            reconstructor_kwargs={"url": url})
+        try:
+            e1.reset(seed=9), e2.reset(seed=9)
+            *_, i1 = e1.step(axis_action("pitch", 10))
+            *_, i2 = e2.step(axis_action("pitch", 10))
+            _same_info(i1, i2)
+        finally:
+            e1.close(), e2.close()
+        busy = int(url.rsplit(":", 1)[1])
+        assert main(["serve", "reconstructor", "oracle", "--port", str(busy)]) == 2  # the port is taken
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)

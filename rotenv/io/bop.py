@@ -160,7 +160,8 @@ def model_info(vertices_mm: np.ndarray, symmetry: str = "none") -> dict:
 def _load_json(path: Path, what: str):
     if not path.is_file():
         there = sorted(p.name for p in path.parent.iterdir()) if path.parent.is_dir() else []
-        raise BopFormatError(f"{path}: missing ({what}); the folder holds {there[:12] or 'nothing'}")
+        held = ", ".join(there[:8]) + (f", ... ({len(there)} entries)" if len(there) > 8 else "")
+        raise BopFormatError(f"{path}: missing ({what}); the folder holds {held or 'nothing'}")
     try:
         return json.loads(path.read_text())
     except ValueError as e:

@@ -199,11 +199,11 @@ def score_results(results: str | Path, views_dir: str | Path, out_dir: str | Pat
     from rotenv.agents.sweep import SweepConfig, _context, _key, _make_env, _sorted_records, _write_reports
 
     results, views = Path(results), Path(views_dir)
+    table, kind = read_results(results)
     meta = read_export(views)
     out = check_output_dir(out_dir)
     if (out / "records.csv").exists() and not (out / "score.json").exists():
         raise InvalidOutputError(f"{out} holds records that `rotenv score` did not write; use another --out")
-    table, kind = read_results(results)
     models = bop.read_models(views / "models")
     cfg = SweepConfig.from_dict(meta["sweep"], source=str(views / "rotenv_export.json"))
     env_kw = dict(cfg.env_kwargs, reconstructor="oracle", reconstructor_kwargs={})
