@@ -578,7 +578,10 @@ def run_sweep(cfg: SweepConfig, out_dir: str | Path, progress: bool = True, *, m
             key, rows = item
             writer.append(rows)
             # a view whose objects failed in transit (a model server down, a timeout) is run again on resume
-            journal.commit(key, retry=any(is_transport_error(r["error"]) for r in rows))
+            if any(is_transport_error(r["error"]) for r in rows):
+                journal.commit_for_retry(key)
+            else:
+                journal.commit(key)
 
         try:
             run_tasks(run_episode, tasks, on_item, executor=executor, workers=cfg.workers, on_progress=bar.update,

@@ -2,7 +2,8 @@
 
 ``RecordWriter`` appends rows to ``records.csv`` after every step (flushed) and writes
 ``records.parquet`` from it on ``close``. ``Journal`` (``records.journal``) records which steps are complete
-in the CSV, so a rerun of a sweep or a replay resumes without duplicating or tearing rows.
+in the CSV, so a rerun of a sweep or a replay resumes without duplicating or tearing rows; a step journalled
+with :meth:`Journal.commit_for_retry` (it failed in transit) is dropped and run again.
 """
 from __future__ import annotations
 
@@ -269,10 +270,16 @@ class Journal:
                 f.write(json.dumps({"key": list(k), "csv_bytes": size}) + "\n")
         return done
 
-    def commit(self, key: tuple, retry: bool = False) -> None:
-        """Record ``key`` as done; call it after the step's rows are appended to (and flushed into) the CSV.
-        ``retry``: the step's rows are kept for now, but the next :meth:`recover` drops them and reports the
-        step as not done (a model server was unreachable: a resumed run tries again)."""
+    def commit(self, key: tuple) -> None:
+        """Record ``key`` as done; call it after the step's rows are appended to (and flushed into) the CSV."""
+        self._append(key, retry=False)
+
+    def commit_for_retry(self, key: tuple) -> None:
+        """Record ``key`` as run but to be run again: its rows stay in the CSV for now, the next
+        :meth:`recover` drops them and reports the step as not done (a model server was unreachable, say)."""
+        self._append(key, retry=True)
+
+    def _append(self, key: tuple, retry: bool) -> None:
         entry = {"key": list(key), "csv_bytes": self.csv_path.stat().st_size}
         if retry:
             entry["retry"] = True

@@ -223,7 +223,8 @@ def test_search_warm_start_flags_reach_the_config(tmp_path):
         main(["search", "--warm-start", "lhs"])
 
 
-@pytest.mark.parametrize("command", ["sweep", "replay", "search", "study", "demo", "train", "check", "bench", "report"])
+@pytest.mark.parametrize("command", ["sweep", "replay", "search", "study", "demo", "train", "check", "bench", "report",
+                                     "serve", "export", "score"])
 def test_every_option_has_help_and_states_its_default_once(command, capsys):
     import re
 
