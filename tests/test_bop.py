@@ -161,6 +161,7 @@ def test_score_of_an_oracle_csv_equals_the_oracle_sweep(export, oracle_sweep, tm
     a = pd.read_parquet(paths["records_parquet"])
     _compare(a, oracle_sweep)
     assert (a["reconstructor"] == "imported").all()
+    assert json.loads(paths["score"].read_text())["n_unused"] == 0  # every exported image and object was scored
     assert paths["summary"].read_text().startswith("# rotenv sweep") and paths["plot"].exists()
 
 

@@ -296,3 +296,34 @@ def test_cli_serve_in_a_subprocess(tmp_path):
     finally:
         proc.terminate()
         proc.wait(timeout=10)
+
+
+def test_privileged_view_is_sent_only_to_a_server_that_declares_it():
+    """A served geometric baseline (no truth) gets the observation only and gives the in-process records;
+    a served oracle gets the truth as well."""
+    from rotenv.registry import RECONSTRUCTORS
+    from rotenv.remote.server import RotenvServer
+
+    class Recording(RotenvServer):
+        def reconstruct(self, req):
+            self.seen = set(req.arrays) | {f"{m}.ply" for m in req.meshes} | set(req.meta)
+            return super().reconstruct(req)
+
+    for name, privileged in (("geometric", False), ("oracle", True)):
+        srv = Recording(RECONSTRUCTORS.make(name), "reconstructor", name)
+        serve_in_thread(srv)
+        e1 = make_env(reconstructor=name, num_objects=4)
+        e2 = make_env(reconstructor="http", reconstructor_kwargs={"url": srv.url}, num_objects=4)
+        try:
+            _, i1 = e1.reset(seed=8)
+            _, i2 = e2.reset(seed=8)
+            _same_info(i1, i2)
+            *_, i1 = e1.step(axis_action("yaw", -12))
+            *_, i2 = e2.step(axis_action("yaw", -12))
+            _same_info(i1, i2)
+        finally:
+            e1.close(), e2.close()
+            srv.shutdown(), srv.server_close()
+        assert {"rgb", "instance", "K", "points_cam", "valid", "K_used", "indices"} <= srv.seen
+        truth = {"privileged", "truth", "R_cur_ref", "t_cur_ref", "depth_gt_m", "truth0_R", "truth0.ply"}
+        assert (truth <= srv.seen) if privileged else not (truth & srv.seen), (name, srv.seen)

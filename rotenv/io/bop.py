@@ -304,12 +304,13 @@ def read_scene(scene_dir: str | Path, models_dir: str | Path | None = None, *, l
         if key not in gts:
             raise BopFormatError(f"{d / 'scene_gt.json'}: no entry for image {key} (scene_camera.json has one)")
         objs = []
+        im_infos = infos.get(key) or []
         for j, g in enumerate(gts[key]):
             w = f"image {key} object {j}"
             o = BopObject(j, int(_field(g, "obj_id", d / "scene_gt.json", w)),
                           _field(g, "cam_R_m2c", d / "scene_gt.json", w, 9).reshape(3, 3),
                           _field(g, "cam_t_m2c", d / "scene_gt.json", w, 3) / MM_PER_M,
-                          info=(infos.get(key) or [{}] * (j + 1))[j] if j < len(infos.get(key) or []) else {})
+                          info=im_infos[j] if j < len(im_infos) else {})
             if load_images:
                 for sub in ("mask", "mask_visib"):
                     mp = d / sub / f"{im_id:06d}_{j:06d}.png"

@@ -231,6 +231,7 @@ def score_results(results: str | Path, views_dir: str | Path, out_dir: str | Pat
                 env.pipeline.reconstructor = imported  # stage 1 = the imported layouts
             imported.select(sid, 0, vmeta["objects"])
             env.reset(seed=int(s["seed"]))
+            used.update((sid, 0, int(o["obj_id"])) for o in vmeta["objects"])
             _check_reference(env, gt["0"], scene_dir)
             for k, v in enumerate(views_plan, start=1):
                 if vmeta["images"].get(str(k), {}).get("view") != v.label:
@@ -251,7 +252,7 @@ def score_results(results: str | Path, views_dir: str | Path, out_dir: str | Pat
     df.to_parquet(writer.parquet_path, index=False)
     summary, plot = _write_reports(df, out, score_cfg)
     write_json(out / "config.json", score_cfg.to_dict())
-    unused = sorted(set(table) - used - {(k[0], 0, k[2]) for k in table})
+    unused = sorted(set(table) - used)
     write_json(out / "score.json", {"results": str(results.resolve()), "format": kind, "views": str(views.resolve()),
                                     "n_results": len(table), "n_unused": len(unused),
                                     "unused_examples": [list(k) for k in unused[:10]]})

@@ -73,7 +73,7 @@ def get_observation(msg: Message) -> Observation:
     return obs
 
 
-def put_privileged(msg: Message, priv: Privileged, mesh_bytes_cache: dict | None = None) -> None:
+def put_privileged(msg: Message, priv: Privileged) -> None:
     msg.arrays.update(R_cur_ref=priv.R_cur_ref, t_cur_ref=priv.t_cur_ref, gravity_cam=priv.gravity_cam)
     if priv.depth_gt_m is not None:
         msg.arrays["depth_gt_m"] = np.asarray(priv.depth_gt_m)

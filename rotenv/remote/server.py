@@ -22,7 +22,7 @@ from rotenv.observation import uses_privileged
 from rotenv.recon.base import BatchedReconstructor
 from rotenv.remote import codec
 
-#: ``rotenv serve`` families -> (registry family name, endpoint)
+#: ``rotenv serve`` families -> the endpoint their clients POST to
 FAMILIES = {"reconstructor": "/reconstruct", "depth": "/depth"}
 
 
