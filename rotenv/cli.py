@@ -443,6 +443,10 @@ def build_parser() -> argparse.ArgumentParser:
     ls.add_argument("--json", action="store_true", help="machine-readable output")
     ls.set_defaults(func=cmd_list)
 
+    from rotenv.cli_byo import add_parsers  # serve, export, score (bring your own model)
+
+    add_parsers(sub)
+
     b = sub.add_parser("bench", help="step time vs raw render time, per-stage breakdown, homography mode, "
                        "2 workers vs serial; each target with met/MISSED",
                        formatter_class=_HelpFormatter)
