@@ -221,7 +221,7 @@ def run_sweep_benchmark(episodes: int = 2, workers: int = 2, width: int = 640, h
 def format_sweep_benchmark(r: dict) -> str:
     """The sweep benchmark as text: both wall times, the speed-up, a fresh worker's start-up."""
     return "\n".join([
-        f"  sweep of {r['views']} views ({r['episodes']} episodes): serial {r['serial_s']:.1f} s, {r['workers']} "
+        f"  sweep of {r['views']} views ({r['episodes']} episode{'s' if r['episodes'] != 1 else ''}): serial {r['serial_s']:.1f} s, {r['workers']} "
         f"workers {r['workers_s']:.1f} s, x{r['speedup']:.2f}; records equal: {r['records_equal']}",
         f"  a fresh worker's start-up {r['worker_process_total_s']:.2f} s (imports {r['worker_imports_s']:.2f} s, "
         f"env + GL context {r['worker_env_make_s']:.2f} s, first reset {r['worker_first_reset_s']:.2f} s); "
