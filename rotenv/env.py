@@ -88,6 +88,8 @@ class FrankaWristRotationEnv(gym.Env):
             pose_stage_kwargs=dict(pose_stage_kwargs or {}), gar=bool(gar),
             gar_kwargs=dict(gar_kwargs or {})))
         self.visibility = VisibilityConfig(min_pixels=int(min_visible_pixels))
+        # a relative-depth source fitted to the true depth per frame says so in every info (and record)
+        self.depth_aligned_to_truth = str(getattr(self.pipeline.depth_source, "aligned_to_truth", "") or "")
         self.reward_name = reward
         # MDE-side metrics (SC-nIoD, AbsRel, normal error, propagation channels) need a non-ground-truth
         # point map to say anything; by default they run only then (with "gt" they are ~0 by construction)
@@ -196,6 +198,8 @@ class FrankaWristRotationEnv(gym.Env):
         info.update(valid=self._pad(self._ref_visible & np.array([o.ok for o in view.objects]), False),
                     errors=self._errors(view, self._ref_reasons, self._ref_visible),
                     settled=sc.settled, settle_time_s=sc.settle_time_s)
+        if self.depth_aligned_to_truth:
+            info["depth_aligned_to_truth"] = self.depth_aligned_to_truth
         self.last_timings_ms = {"build_and_settle": 1e3 * (t1 - t0), "render": rend_ms, **view.timings_ms}
         if self.record_timings:
             info["timings_ms"] = dict(self.last_timings_ms)
@@ -232,6 +236,8 @@ class FrankaWristRotationEnv(gym.Env):
         info["camera_translation_m"] = self._R_world_cam_ref.T @ (p_wc - self._p_world_cam_ref)
         info["errors"] = self._errors(view, reasons, pair_vis)
         info.update(motion.info)  # the protocol's own keys (robot mode: what the arm achieved)
+        if self.depth_aligned_to_truth:
+            info["depth_aligned_to_truth"] = self.depth_aligned_to_truth
         timings["step_total"] = 1e3 * (time.perf_counter() - t0)
         self.last_timings_ms = timings
         if self.record_timings:

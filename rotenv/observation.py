@@ -34,12 +34,16 @@ class PointMap:
         K_used: (3, 3) float64 intrinsics the points were back-projected with (a monocular model may estimate
             its own).
         is_metric: True when the points are in metres; False for relative (up-to-scale) geometry.
+        aligned_to_truth: ``""``, or the alignment mode (``"scale"``, ``"scale_shift"``,
+            ``"disparity_affine"``) with which a relative prediction was fitted to the *true* depth of this
+            view (:mod:`rotenv.models.align`): such points are metric only thanks to privileged truth.
     """
 
     points_cam: np.ndarray
     valid: np.ndarray
     K_used: np.ndarray
     is_metric: bool = True
+    aligned_to_truth: str = ""
 
     def __post_init__(self) -> None:
         p, v = np.asarray(self.points_cam), np.asarray(self.valid)

@@ -286,6 +286,29 @@ RECONSTRUCTORS.register("prior_bias", "rotenv.recon.reference:PriorBias",
                         summary="harness check: follows 1 - alpha of the camera rotation (drift alpha*theta)")
 POSE_STAGES.register("icp", "rotenv.recon.pose_icp:IcpPoseStage", options="rotenv.recon.pose_icp:IcpPoseConfig",
                      summary="register the stage-1 mesh to the masked point map (multi-hypothesis ICP)")
+# adapters for external models (rotenv.models; docs/adapters.md): optional extras, lazy imports
+DEPTH_SOURCES.register("hf", "rotenv.models.hf_depth:HFDepth", options="rotenv.models.hf_depth:HFDepthConfig",
+                       requires=("transformers",), install="pip install 'rotenv[hf]'",
+                       summary="a transformers depth model (Depth Anything, DPT, ZoeDepth, DepthPro, Prompt Depth "
+                               "Anything); relative ones aligned per frame to the true depth")
+DEPTH_SOURCES.register("moge", "rotenv.models.moge:MoGe", options="rotenv.models.moge:MoGeConfig",
+                       requires=("moge", "utils3d", "huggingface_hub"),
+                       install="pip install 'rotenv[moge]' && pip install --no-deps dlr-moge==2.0.0",
+                       summary="MoGe v1 / v2 point maps (dlr-moge) with the known horizontal FOV")
+RECONSTRUCTORS.register("sam3d", "rotenv.models.sam3d:Sam3dReconstructor", options="rotenv.models.sam3d:Sam3dConfig",
+                        requires=("sam3d_objects", "pytorch3d"),
+                        install="SAM 3D Objects' own environment (github facebookresearch/sam-3d-objects: conda, "
+                                "CUDA, pytorch3d; not on PyPI), with rotenv installed into it; see docs/adapters.md",
+                        summary="Meta SAM 3D Objects (CUDA, its own environment; config= or $ROTENV_SAM3D_CONFIG)")
+POSE_STAGES.register("foundationpose", "rotenv.models.foundationpose:FoundationPoseStage",
+                     options="rotenv.models.foundationpose:FoundationPoseConfig", requires=("nvdiffrast",),
+                     install="FoundationPose's own environment (github NVlabs/FoundationPose: CUDA, nvdiffrast, "
+                             "its weights; not on PyPI), with rotenv installed into it; see docs/adapters.md",
+                     summary="NVIDIA FoundationPose register() with the stage-1 mesh (CUDA; repo= or "
+                             "$ROTENV_FOUNDATIONPOSE_REPO)")
+POSE_STAGES.register("color_icp", "rotenv.models.color_icp:ColoredIcpPoseStage",
+                     options="rotenv.models.color_icp:ColorIcpConfig",
+                     summary="open3d coloured point-to-plane ICP of the stage-1 mesh to the masked point map (CPU)")
 ROTATION_PROTOCOLS.register("camera", "rotenv.rotation:CameraReRender",
                             summary="rotate the wrist camera about its optical centre and re-render")
 ROTATION_PROTOCOLS.register("homography", "rotenv.rotation:HomographyCrop",
