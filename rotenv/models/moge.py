@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -157,9 +158,11 @@ class MoGe:
         fov_x = None
         if self.config.fov == "known":
             fov_x = math.degrees(2.0 * math.atan(0.5 * w / float(observation.K[0, 0])))
-        out = self.model.infer(image=image, fov_x=fov_x, resolution_level=self.config.resolution_level,
-                               num_tokens=self.config.num_tokens, apply_mask=True, force_projection=True,
-                               use_fp16=self.use_fp16)
+        with warnings.catch_warnings():  # MoGe opens a float32 autocast region, which CPU autocast refuses (harmless)
+            warnings.filterwarnings("ignore", message="In CPU autocast, but the target dtype is not supported")
+            out = self.model.infer(image=image, fov_x=fov_x, resolution_level=self.config.resolution_level,
+                                   num_tokens=self.config.num_tokens, apply_mask=True, force_projection=True,
+                                   use_fp16=self.use_fp16)
         return {k: v.detach().float().cpu().numpy() if v.dtype != torch.bool else v.cpu().numpy()
                 for k, v in out.items()}
 
