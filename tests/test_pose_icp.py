@@ -283,12 +283,12 @@ def test_too_few_points_raise_reconstruction_failed() -> None:
 
 
 def test_registry_unknown_name_and_bad_kwargs() -> None:
-    assert POSE_STAGES.names() == ["icp"] and POSE_STAGES.load("icp") is IcpPoseStage
+    assert "icp" in POSE_STAGES.names() and POSE_STAGES.load("icp") is IcpPoseStage
     assert make_pose_stage("icp").name == "icp"
     assert make_pose_stage("icp", top_k=2).config.top_k == 2
     with pytest.raises(UnknownNameError, match="icp") as e:
-        make_pose_stage("foundationpose")
-    assert isinstance(e.value, ValueError) and e.value.known == ["icp"]
+        make_pose_stage("no_such_stage")
+    assert isinstance(e.value, ValueError) and "icp" in e.value.known
     with pytest.raises(InvalidConfigError, match="n_model_points") as e:
         make_pose_stage("icp", n_modle_points=10)
     assert isinstance(e.value, ValueError) and "allowed" in str(e.value)

@@ -25,9 +25,9 @@ def test_built_ins_are_listed_without_importing_them():
 
 
 def test_unknown_names_list_the_known_ones_and_bad_options_the_allowed_ones():
-    with pytest.raises(UnknownNameError, match=r"unknown reconstructor 'sam3d'; known reconstructors: .*geometric.*"
+    with pytest.raises(UnknownNameError, match=r"unknown reconstructor 'sam4d'; known reconstructors: .*geometric.*"
                                                r"oracle.*prior_bias") as e:
-        RECONSTRUCTORS.make("sam3d")
+        RECONSTRUCTORS.make("sam4d")
     assert "rotenv.reconstructors" in str(e.value)  # where a third-party one would register
     with pytest.raises(InvalidConfigError, match=r"unknown keys \['baseline'\].*baseline_m"):
         DEPTH_SOURCES.make("sensor", baseline=0.05)
@@ -59,7 +59,11 @@ def test_listing_covers_every_family_with_options():
     fams = {r["family"] for r in rows}
     assert fams == set(FAMILIES)
     by = {(r["family"], r["name"]): r for r in rows}
-    assert all(r["available"] for r in rows if r["source"] == "rotenv")
+    # every built-in runs here except the adapters of models that live in their own CUDA environments, which
+    # say what they need
+    gpu_only = {("reconstructor", "sam3d"), ("pose stage", "foundationpose")}
+    assert all(r["available"] for r in rows if r["source"] == "rotenv" and (r["family"], r["name"]) not in gpu_only)
+    assert all(not by[k]["available"] and "own environment" in by[k]["reason"] for k in gpu_only)
     assert ("alpha", "0.5") in by[("reconstructor", "prior_bias")]["options"]
     assert "baseline_m" in dict(by[("depth source", "sensor")]["options"])
     assert "top_k" in dict(by[("pose stage", "icp")]["options"])
@@ -151,8 +155,11 @@ def test_an_entry_point_reconstructor_is_found_by_gym_make_and_the_listing(plugi
     assert cli.returncode == 0, cli.stderr
     row = next(line for line in cli.stdout.splitlines() if line.strip().startswith("fake_ep"))
     assert " ok [from rotenv-fake-plugin]" in row
-    # every reconstructor, the plugin's among them, can run here (and only reconstructors are listed)
-    assert "depth source" not in cli.stdout and re.search(r"\b(\d+) of \1 components can run here", cli.stdout)
+    # every reconstructor, the plugin's among them, can run here but sam3d (CUDA, its own environment), and
+    # only reconstructors are listed
+    m = re.search(r"\b(\d+) of (\d+) components can run here", cli.stdout)
+    assert "depth source" not in cli.stdout and m and int(m.group(2)) - int(m.group(1)) == 1
+    assert re.search(r"sam3d +not available", cli.stdout)
 
 
 def test_without_the_package_the_name_is_unknown(plugin_site):
