@@ -185,12 +185,17 @@ def moge_ckpts(tmp_path_factory):
 
 
 def _moge_reference(path, version, obs, fov_x):
-    import torch
+    """MoGe's own output, from its own loader and ``infer`` (keyword arguments, no fp16 on CPU)."""
+    import warnings
     from importlib import import_module
+
+    import torch
 
     m = import_module(f"moge.model.{version}").MoGeModel.from_pretrained(str(path)).eval()
     img = torch.from_numpy(obs.rgb).permute(2, 0, 1).float() / 255
-    return {k: v.numpy() for k, v in m.infer(image=img, fov_x=fov_x, use_fp16=False).items()}
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="In CPU autocast")
+        return {k: v.numpy() for k, v in m.infer(image=img, fov_x=fov_x, use_fp16=False).items()}
 
 
 def test_moge_v2_metric_uses_the_known_fov_and_returns_its_points(moge_ckpts):
