@@ -12,10 +12,12 @@ Aligning reads the view's true depth (:mod:`rotenv.models.align`), so a source t
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from rotenv.errors import InvalidConfigError
-from rotenv.models.align import ALIGN_MODES, align_depth, check_mode
+from rotenv.models.align import ALIGN_MODES, Alignment, align_depth, apply_alignment, check_mode
 from rotenv.observation import Observation, PointMap, Privileged
 
 OUTPUT_KINDS = ("metric_depth", "relative_depth", "relative_disparity")
@@ -64,14 +66,13 @@ def point_map_from_prediction(pred: np.ndarray, output_kind: str, align: str, ob
         raise ValueError(f"{who}: prediction is {pred.shape[1]}x{pred.shape[0]} px, the image "
                          f"{observation.instance.shape[1]}x{observation.instance.shape[0]} px")
     kind = "disparity" if output_kind == "relative_disparity" else "depth"
-    depth, _ = align_depth(pred, true_depth(privileged, who) if align != "none" else pred, align, kind)
+    if align == "none":
+        depth = apply_alignment(pred, Alignment("none"), kind)
+    else:
+        depth, _ = align_depth(pred, true_depth(privileged, who), align, kind)
     pm = PointMap.from_depth(np.nan_to_num(depth, nan=0.0), K_used,
                              is_metric=(align != "none") or output_kind == "metric_depth")
-    if align != "none":
-        from dataclasses import replace
-
-        pm = replace(pm, aligned_to_truth=align)
-    return pm
+    return replace(pm, aligned_to_truth="" if align == "none" else align)
 
 
 __all__ = ["OUTPUT_KINDS", "point_map_from_prediction", "resolve_align", "torch_device", "true_depth"]
