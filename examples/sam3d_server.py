@@ -37,7 +37,8 @@ PyTorch3D camera frame) for a client that wants to redo the conversion (rotenv's
 SAM 3D's output convention (notebook/inference.py ``make_scene`` and ``_fix_gaussian_alignment``):
 ``rotation`` (1, 4) a wxyz quaternion, ``translation`` (1, 3), ``scale`` (1, 3) isotropic, composed with row
 vectors in PyTorch3D's camera frame, ``p = (scale * p_local) @ R(q) + translation``; ``p_local`` is Z-up,
-and the ``glb`` mesh is exported Y-up: ``glb = p_local @ A.T`` with ``A = [[-1, 0, 0], [0, 0, 1], [0, 1, 0]]``.
+and the ``glb`` mesh is exported Y-up by ``to_glb`` (``sam3d_objects/model/backbone/tdfy_dit/utils/postprocessing_utils.py``):
+``glb = p_local @ M`` with ``M = [[1, 0, 0], [0, 0, -1], [0, 1, 0]]`` (row vectors), so ``p_local = glb @ M.T``.
 """
 from __future__ import annotations
 
@@ -55,8 +56,8 @@ from pathlib import Path
 import numpy as np
 
 PROTOCOL = "rotenv-http/1"
-#: SAM 3D's local (Z-up) frame -> its glb's Y-up frame, row vectors: glb = local @ A_LOCAL_TO_GLB.T
-A_LOCAL_TO_GLB = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
+#: SAM 3D's local (Z-up) frame -> its glb's Y-up frame, row vectors as ``to_glb`` writes it: glb = local @ M_LOCAL_TO_GLB
+M_LOCAL_TO_GLB = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 #: PyTorch3D camera <-> OpenCV camera (its own inverse)
 F_P3D_CV = np.diag([-1.0, -1.0, 1.0])
 
@@ -136,7 +137,7 @@ def layout_from_sam3d(output: dict):
         raise ValueError(f"SAM 3D scale {scale.tolist()} is not isotropic")
     s = float(scale[0])
     glb_v, faces = _glb_arrays(output["glb"])
-    local = glb_v @ A_LOCAL_TO_GLB  # A is symmetric and its own inverse: local = glb @ A
+    local = glb_v @ M_LOCAL_TO_GLB.T  # M is a rotation: its inverse is its transpose
     R_q = quat_wxyz_to_matrix(q)
     lo, hi = local.min(axis=0), local.max(axis=0)
     centre, ext = (lo + hi) / 2, float((hi - lo).max())

@@ -186,3 +186,23 @@ def test_sam3d_without_weights_or_cuda_says_what_it_needs(tmp_path, monkeypatch)
         monkeypatch.setenv("ROTENV_SAM3D_CONFIG", str(cfg))
         with pytest.raises(NeedsCudaError, match="CUDA only"):
             Sam3dReconstructor().reconstruct(obs, 0)
+
+
+def test_the_example_server_converts_as_layout_from_sam3d_output(truths):
+    """examples/sam3d_server.py carries its own copy of the conversion (it runs in SAM 3D's environment,
+    without rotenv): on the same SAM 3D outputs both give the same canonical mesh and layout."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "sam3d_server.py"
+    spec = importlib.util.spec_from_file_location("sam3d_server_example_conv", path)
+    example = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(example)
+    for tr in truths:
+        C = np.asarray(tr.canonical_mesh.vertices, dtype=np.float64)
+        out = to_sam3d_output(C, np.asarray(tr.canonical_mesh.faces), tr.R_cam_obj, tr.t_cam_obj, tr.scale_m)
+        mesh, R, t, s = layout_from_sam3d_output(out)
+        canon, faces, R_ex, t_ex, s_ex, _ = example.layout_from_sam3d(out)
+        assert np.array_equal(np.asarray(faces), np.asarray(mesh.faces))
+        assert np.abs(canon - mesh.vertices).max() < 1e-12
+        assert np.abs(R_ex - R).max() < 1e-12 and np.abs(t_ex - t).max() < 1e-12 and abs(s_ex - s) < 1e-12

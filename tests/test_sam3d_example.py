@@ -21,7 +21,7 @@ from rotenv.remote.client import HttpClientConfig, HttpReconstructor
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "sam3d_server.py"
 F = np.diag([-1.0, -1.0, 1.0])        # OpenCV <-> PyTorch3D camera
-A = np.array([[-1.0, 0, 0], [0, 0, 1.0], [0, 1.0, 0]])  # SAM 3D local Z-up -> glb Y-up
+M = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])  # SAM 3D's to_glb: glb = local @ M (row vectors)
 
 
 def _load_example():
@@ -66,7 +66,7 @@ class FakeSam3d:
         return {"rotation": torch.tensor(wxyz[None], dtype=torch.float64),
                 "translation": torch.tensor(t[None], dtype=torch.float64),
                 "scale": torch.tensor(np.full((1, 3), s), dtype=torch.float64),
-                "glb": trimesh.Trimesh(local @ A.T, o.canonical_mesh.faces, process=False)}
+                "glb": trimesh.Trimesh(local @ M, o.canonical_mesh.faces, process=False)}
 
 
 @pytest.fixture
@@ -128,6 +128,6 @@ def test_a_transposed_or_mirrored_convention_is_caught(view):
     np.testing.assert_allclose(R, o.R_cam_obj, atol=1e-9)
     transposed = dict(out, rotation=out["rotation"] * torch.tensor([[1.0, -1, -1, -1]], dtype=torch.float64))
     assert np.abs(mod.layout_from_sam3d(transposed)[2] - o.R_cam_obj).max() > 1e-3
-    zup = dict(out, glb=trimesh.Trimesh(np.asarray(out["glb"].vertices) @ A, out["glb"].faces, process=False))
+    zup = dict(out, glb=trimesh.Trimesh(np.asarray(out["glb"].vertices) @ M.T, out["glb"].faces, process=False))
     assert np.abs(mod.layout_from_sam3d(zup)[2] - o.R_cam_obj).max() > 1e-3 or \
         np.abs(np.asarray(mod.layout_from_sam3d(zup)[0]) - (np.asarray(o.canonical_mesh.vertices))).max() > 1e-3
