@@ -16,7 +16,7 @@ import numpy as np
 
 from rotenv.camera import AXES, action_from_rot
 from rotenv.errors import InvalidActionError, InvalidConfigError, UnknownNameError, as_finite_vector
-from rotenv.evaluation import (GAR_METRICS, MDE_OBJECT_METRICS, OBJECT_METRICS, PER_OBJECT_METRICS, SCENE_METRICS,
+from rotenv.evaluation import (GAR_METRICS, gravity_cue, gravity_error_deg, MDE_OBJECT_METRICS, OBJECT_METRICS, PER_OBJECT_METRICS, SCENE_METRICS,
                                compare_views, scene_depth_errors)
 from rotenv.observation import ObjectTruth, Observation, Privileged
 from rotenv.overlay import draw_layouts
@@ -28,7 +28,8 @@ from rotenv.sim.render import RenderConfig
 from rotenv.sim.scene import Scene, build_scene, load_scene_spec
 from rotenv.views import VisibilityConfig, mask_visibility
 
-GRAVITY_SOURCES = ("gt",)
+#: the gravity cue GAR uses: the truth, or the supporting plane of the view's point map (rotenv.gravity_plane)
+GRAVITY_SOURCES = ("gt", "plane")
 #: reward names: the mean over valid objects of one per-object info term (0 when no object is valid)
 REWARDS = PER_OBJECT_METRICS + GAR_METRICS
 G_WORLD = np.array([0.0, 0.0, -1.0])
@@ -88,6 +89,7 @@ class FrankaWristRotationEnv(gym.Env):
             pose_stage_kwargs=dict(pose_stage_kwargs or {}), gar=bool(gar),
             gar_kwargs=dict(gar_kwargs or {})))
         self.visibility = VisibilityConfig(min_pixels=int(min_visible_pixels))
+        self.gravity = gravity
         self.reward_name = reward
         # MDE-side metrics (SC-nIoD, AbsRel, normal error, propagation channels) need a non-ground-truth
         # point map to say anything; by default they run only then (with "gt" they are ~0 by construction)
@@ -193,6 +195,7 @@ class FrankaWristRotationEnv(gym.Env):
         self._ref_pen_cache: dict = {}
         self._last_overlay = None
         info = self._layout_info(view)
+        info["gravity_err_deg"] = self._gravity_err_deg
         info.update(valid=self._pad(self._ref_visible & np.array([o.ok for o in view.objects]), False),
                     errors=self._errors(view, self._ref_reasons, self._ref_visible),
                     settled=sc.settled, settle_time_s=sc.settle_time_s)
@@ -219,6 +222,7 @@ class FrankaWristRotationEnv(gym.Env):
         valid = m.pop("valid")
         info: dict[str, Any] = self._layout_info(view)
         info["valid"] = valid
+        info["gravity_err_deg"] = self._gravity_err_deg
         info.update({k: m[k] for k in OBJECT_METRICS + SCENE_METRICS
                      if self.mde_metrics or k not in MDE_OBJECT_METRICS})
         if self.mde_metrics:
@@ -316,8 +320,9 @@ class FrankaWristRotationEnv(gym.Env):
         depth_gt.setflags(write=False)  # the evaluation compares with it: no component may change it
         privileged = Privileged(truth=self._last_truth, R_cur_ref=motion.R_cur_ref, t_cur_ref=motion.t_cur_ref,
                                 gravity_cam=g, depth_gt_m=depth_gt)
-        view = self.pipeline.run(observation, privileged, g, self._view_rng(action_rad),
+        view = self.pipeline.run(observation, privileged, gravity_cue(self.gravity, g), self._view_rng(action_rad),
                                  only=visible & self._ref_visible)
+        self._gravity_err_deg = gravity_error_deg(view.gravity_cam, g)
         self._last_rgb = frame.rgb
         obs = {"rgb": frame.rgb, "depth": view.depth_m.astype(np.float32, copy=False),
                "segmentation": frame.instance, "intrinsics": self.intrinsics.K.astype(np.float32),

@@ -40,6 +40,9 @@ MDE_SCENE_METRICS = ("abs_rel", "abs_rel_ref", "abs_rel_delta", "normal_err_deg"
 #: its ground-truth-depth floor (two discrete samplings of one surface) grows as the clouds thin out
 SC_NIOD_ALIGN_POINTS = 2000
 OBJECT_METRICS = PER_OBJECT_METRICS + GAR_METRICS + ACCURACY_METRICS + CANONICAL_METRICS + MDE_OBJECT_METRICS
+#: per view: the angle (deg) between the gravity cue GAR used and the true gravity (0 for gravity="gt"; NaN
+#: when the truth is unknown or the estimate failed)
+VIEW_METRICS = ("gravity_err_deg",)
 SCENE_METRICS = ("pen_rate", "pen_rate_ref", "pen_rate_delta", "gar_pen_rate", "gar_pen_rate_ref", "gar_pen_rate_delta")
 
 
@@ -65,6 +68,28 @@ def _mde_pair(out: dict, i: int, a, b, R_cur_ref, t_cur_ref, L_layout: float) ->
     for c in CHANNELS:
         out[f"mde_{c}"][i] = mde_ch[c]
         out[f"lay_{c}"][i] = lay_ch[c]
+
+
+def gravity_cue(source: str, g_true_cam: np.ndarray | None, g_measured_cam: np.ndarray | None = None, config=None):
+    """What GAR gets as gravity for ``source``: ``gt`` the true (3,) vector, ``imu`` the measured one,
+    ``plane`` an estimator of the view's supporting plane (:mod:`rotenv.gravity_plane`; the pipeline calls it
+    with the observation once its point map exists). A missing vector raises ``ValueError``."""
+    if source == "plane":
+        from rotenv.gravity_plane import PlaneGravityConfig, observation_plane_gravity
+
+        cfg = PlaneGravityConfig() if config is None else config
+        return lambda obs: observation_plane_gravity(obs, cfg)
+    g = {"gt": g_true_cam, "imu": g_measured_cam}[source]
+    if g is None:
+        raise ValueError(f"gravity={source!r}: this view has no {'true' if source == 'gt' else 'measured'} gravity")
+    return np.asarray(g, dtype=np.float64)
+
+
+def gravity_error_deg(g_used: np.ndarray | None, g_true: np.ndarray | None) -> float:
+    """Angle (deg) between the gravity cue GAR used and the true gravity; NaN when either is unknown."""
+    if g_used is None or g_true is None or not (np.isfinite(g_used).all() and np.isfinite(g_true).all()):
+        return float("nan")
+    return float(so3.vector_angle_deg(g_used, g_true))
 
 
 def tilt_error_deg(R_pred: np.ndarray, R_true: np.ndarray) -> float:

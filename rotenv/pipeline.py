@@ -89,6 +89,9 @@ class ViewResult:
     point_map: PointMap
     objects: list[ObjectResult]
     timings_ms: dict
+    #: (3,) the gravity cue GAR used (camera frame); NaN where an estimate failed (GAR was then skipped)
+    gravity_cam: np.ndarray | None = None
+    gravity_error: str = ""
 
     @property
     def depth_m(self) -> np.ndarray:
@@ -156,11 +159,13 @@ class Pipeline:
                 res[i] = e
         return res
 
-    def run(self, observation: Observation, privileged: Privileged, gravity_cam: np.ndarray,
+    def run(self, observation: Observation, privileged: Privileged, gravity_cam,
             rng: np.random.Generator, only: np.ndarray | None = None) -> ViewResult:
         """Reconstruct (and refine) every object of ``observation``, or those with ``only[i]`` True (the rest
         are skipped). ``observation`` carries the camera's depth channel; ``gravity_cam`` (3,) is the gravity
-        cue GAR uses (camera frame); ``rng`` the view's generator for the point-map source."""
+        cue GAR uses (camera frame), or a function of the observation with its point map that estimates it
+        (``gravity="plane"``; if it raises, GAR is skipped for the view and the reason kept in
+        ``ViewResult.gravity_error``); ``rng`` the view's generator for the point-map source."""
         t0 = time.perf_counter()
         n = observation.n_objects
         todo = [i for i in range(n) if only is None or only[i]]
@@ -172,6 +177,13 @@ class Pipeline:
             point_map = PointMap(np.zeros((h, w, 3), np.float32), np.zeros((h, w), bool), observation.K)
             failed = f"depth source {self.config.depth!r} failed: {type(e).__name__}: {e}"
         obs = observation.with_point_map(point_map)
+        gravity_error = ""
+        if callable(gravity_cam):
+            try:
+                gravity_cam = np.asarray(gravity_cam(obs), dtype=np.float64)
+            except Exception as e:  # no estimate: GAR is skipped for this view, the layouts still count
+                gravity_cam, gravity_error = np.full(3, np.nan), f"{type(e).__name__}: {e}"
+        gravity_cam = np.asarray(gravity_cam, dtype=np.float64)
         t1 = time.perf_counter()
         stage1 = ({i: RuntimeError(failed) for i in todo} if failed else self._stage1(obs, todo, privileged))
         results: list[ObjectResult] = []
@@ -200,7 +212,7 @@ class Pipeline:
             seg = obs.object_points(i)
             res = ObjectResult(recon, canonical_points=pts, canonical_hull=hull, segment_points=seg,
                                observed_points=subsample(seg, self.config.n_observed_points, seed=i))
-            if self.config.gar:
+            if self.config.gar and np.isfinite(gravity_cam).all():
                 tg = time.perf_counter()
                 if len(res.observed_points) >= 10:
                     res.gar_R = refine_rotation(recon.R, recon.t, recon.s, res.canonical_points,
@@ -212,7 +224,7 @@ class Pipeline:
         t2 = time.perf_counter()
         return ViewResult(point_map, results, timings_ms={
             "depth": 1e3 * (t1 - t0), "reconstruct": 1e3 * (t2 - t1 - t_gar - t_pose),
-            "pose_stage": 1e3 * t_pose, "gar": 1e3 * t_gar})
+            "pose_stage": 1e3 * t_pose, "gar": 1e3 * t_gar}, gravity_cam=gravity_cam, gravity_error=gravity_error)
 
     def close(self) -> None:
         """Close every component that has a ``close()`` (models, worker processes, GPU memory), once; a

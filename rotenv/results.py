@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 from rotenv.errors import InvalidConfigError, InvalidOutputError, RotenvInputError
-from rotenv.evaluation import MDE_SCENE_METRICS, OBJECT_METRICS, SCENE_METRICS
+from rotenv.evaluation import MDE_SCENE_METRICS, OBJECT_METRICS, SCENE_METRICS, VIEW_METRICS
 
 METRIC_COLUMNS = OBJECT_METRICS + SCENE_METRICS + MDE_SCENE_METRICS
 
@@ -36,7 +36,7 @@ def rows_from_info(info: dict, context: dict) -> list[dict]:
         for k in OBJECT_METRICS:
             if k in info:
                 row[k] = float(info[k][i])
-        for k in SCENE_METRICS + MDE_SCENE_METRICS:
+        for k in SCENE_METRICS + MDE_SCENE_METRICS + VIEW_METRICS:
             if k in info:
                 row[k] = float(info[k])
         row["step_ms"] = float(info.get("timings_ms", {}).get("step_total", np.nan))

@@ -1,0 +1,366 @@
+"""The study's protocol on recorded frames: :class:`RecordedFrameCrop` (a rotation protocol over a frame folder)
+and :class:`FrameRotationEnv` (a Gymnasium env with the Franka env's action, observation and info keys).
+
+Each episode is one frame of a frame folder (``docs/frames.md``), its reference view. A camera rotation ``a``
+is synthesised as the study's constant-FOV homography crop of that frame (:func:`rotenv.homography.warp_view`,
+arXiv 2606.22987 Eqs. 2-4): the frame's own pinhole intrinsics are the source, the target crop is the paper's
+56.9 deg camera scaled to ``width`` (or ``homography_kwargs``' ``target_hfov_deg`` / ``target``). The optical
+centre does not move, so ``t_cur_ref = 0``. The consistency metrics (ICP-C, drifts, PenRate, GAR) need only
+the masks and the known rotation; accuracy metrics (``tilt_err_deg``) are added where the frame has every
+object's pose, the gravity error where it has the camera's pose in a world of known gravity; otherwise NaN.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from rotenv.camera import AXES, Intrinsics, action_from_rot, rot_from_action
+from rotenv.errors import InvalidActionError, InvalidConfigError, UnknownNameError, as_finite_vector
+from rotenv.evaluation import (GAR_METRICS, MDE_OBJECT_METRICS, OBJECT_METRICS, PER_OBJECT_METRICS, SCENE_METRICS,
+                               compare_views, gravity_cue, gravity_error_deg, scene_depth_errors)
+from rotenv.homography import (HOMOGRAPHY_KWARGS, HomographyConfig, _intrinsics_from_mapping, paper_target,
+                               target_from_hfov, warp_view)
+from rotenv.io.frames import FrameData, FrameFolder, read_frame_folder
+from rotenv.observation import ObjectTruth, Observation, Privileged
+from rotenv.overlay import draw_layouts
+from rotenv.pipeline import Pipeline, PipelineConfig, ViewResult
+from rotenv.rotation import CameraMotion
+from rotenv.sim.render import Frame
+from rotenv.views import VisibilityConfig, mask_visibility
+
+#: gravity cues on frames: the truth (camera pose + the folder's gravity_world), the frame's measured
+#: gravity_cam ("imu"), or the supporting plane of the view's point map
+FRAME_GRAVITY_SOURCES = ("gt", "imu", "plane")
+REWARDS = PER_OBJECT_METRICS + GAR_METRICS
+_TARGET_KWARGS = ("target_hfov_deg", "target")
+
+
+def target_intrinsics(homography_kwargs: dict | None, width: int, height: int) -> Intrinsics:
+    """The target crop: the paper's camera at ``width`` x ``height`` or ``homography_kwargs``' target."""
+    kw = dict(homography_kwargs or {})
+    unknown = sorted(set(kw) - set(_TARGET_KWARGS))
+    if unknown:
+        hint = " (the source is each frame's own camera)" if "source" in unknown else ""
+        allowed = "; ".join(f"{k!r}: {HOMOGRAPHY_KWARGS[k]}" for k in _TARGET_KWARGS)
+        raise InvalidConfigError(f"homography_kwargs: unknown keys {unknown}{hint}; allowed keys on frames: {allowed}")
+    if len(kw) > 1:
+        raise InvalidConfigError(f"homography_kwargs: give either 'target' or 'target_hfov_deg', not both: {kw!r}")
+    if "target" in kw:
+        return _intrinsics_from_mapping(kw["target"], "target", int(width), int(height))
+    if "target_hfov_deg" in kw:
+        return target_from_hfov(kw["target_hfov_deg"], int(width), int(height))
+    return paper_target(int(width), int(height))
+
+
+class RecordedFrameCrop:
+    """``frames``: the rotation protocol of recorded frames (the fourth implementation, next to ``camera``,
+    ``homography`` and ``robot``): ``reset(frame)`` takes a :class:`~rotenv.io.frames.FrameData` instead of a
+    simulated scene; ``apply(a)`` returns the pure rotation ``R_cur_ref = Rot(a)^T``; ``observe()`` the
+    homography crop of the frame and its valid pixels."""
+
+    name = "frames"
+
+    def __init__(self, target: Intrinsics) -> None:
+        self.intrinsics = target
+        self.frame: FrameData | None = None
+        self.homography_config: HomographyConfig | None = None
+        self._R_cur_ref = np.eye(3)
+
+    def reset(self, frame: FrameData, arm_qpos=None) -> CameraMotion:
+        K = np.asarray(frame.K, dtype=np.float64)
+        h, w = frame.depth_m.shape
+        src = Intrinsics(float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), int(w), int(h))
+        try:
+            self.homography_config = HomographyConfig(source=src, target=self.intrinsics)
+        except InvalidConfigError as e:
+            raise InvalidConfigError(f"frame {frame.frame_id!r}: {e}; choose a narrower target crop with "
+                                     "homography_kwargs={'target_hfov_deg': ...}") from None
+        self.frame = frame
+        self._src = Frame(rgb=frame.rgb, depth_m=frame.depth_m.astype(np.float32, copy=False),
+                          instance=frame.instance.astype(np.int32, copy=False))
+        self._R_cur_ref = np.eye(3)
+        return self._motion(np.eye(3))
+
+    def _motion(self, R_cur_ref: np.ndarray) -> CameraMotion:
+        T = self.frame.T_world_cam
+        R_wc0 = np.eye(3) if T is None else np.asarray(T[:3, :3])
+        p_wc0 = np.zeros(3) if T is None else np.asarray(T[:3, 3])
+        return CameraMotion(R_wc0 @ R_cur_ref.T, p_wc0.copy(), R_cur_ref, np.zeros(3))
+
+    def apply(self, action: np.ndarray) -> CameraMotion:
+        self._R_cur_ref = rot_from_action(action).T
+        return self._motion(self._R_cur_ref)
+
+    def observe(self) -> tuple[Frame, np.ndarray]:
+        t = self.intrinsics
+        return warp_view(self._src, self.homography_config.source, t, self._R_cur_ref, (t.width, t.height))
+
+    def close(self) -> None:
+        self.frame = None
+
+
+class FrameRotationEnv(gym.Env):
+    """The Franka env's protocol on a frame folder: each episode is one frame (``reset(options={"frame": i})``;
+    without it, the frames in order); the action (roll, pitch, yaw) in radians rotates the camera virtually.
+
+    Same action space, observation keys and info keys as :class:`rotenv.env.FrankaWristRotationEnv` with
+    ``rotation_mode="homography"``; ``obs["gravity"]`` is the gravity cue GAR used (0 where none could be
+    estimated); ``info`` adds ``gravity_err_deg``, ``frame_id`` and ``frame_index``. ``gravity``: one of
+    :data:`FRAME_GRAVITY_SOURCES`; ``plane_kwargs``: :class:`rotenv.gravity_plane.PlaneGravityConfig` fields.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, frames: str | Path, depth: str = "gt", depth_kwargs: dict | None = None,
+                 reconstructor: str = "geometric", reconstructor_kwargs: dict | None = None,
+                 pose_stage: str | None = None, pose_stage_kwargs: dict | None = None, gar: bool = True,
+                 gar_kwargs: dict | None = None, gravity: str = "gt", plane_kwargs: dict | None = None,
+                 width: int = 640, height: int = 480,
+                 max_rotation_deg: tuple[float, float, float] = (30.0, 20.0, 20.0), reward: str = "icp_c_deg",
+                 min_visible_pixels: int = 150, record_timings: bool = False, mde_metrics: bool | None = None,
+                 homography_kwargs: dict | None = None, render_mode: str | None = None) -> None:
+        from rotenv.errors import config_from_kwargs
+        from rotenv.gravity_plane import PlaneGravityConfig
+
+        if gravity not in FRAME_GRAVITY_SOURCES:
+            raise UnknownNameError("gravity source", gravity, FRAME_GRAVITY_SOURCES)
+        if reward not in REWARDS:
+            raise UnknownNameError("reward", reward, REWARDS)
+        if render_mode not in (None, "rgb_array"):
+            raise UnknownNameError("render_mode", str(render_mode), ["rgb_array"])
+        max_rot = np.asarray(max_rotation_deg, dtype=np.float64)
+        if max_rot.shape != (3,) or not np.all((max_rot > 0) & (max_rot <= 90)):
+            raise InvalidConfigError(f"max_rotation_deg must be 3 values in (0, 90] for {AXES}, got {max_rotation_deg}")
+        self.folder: FrameFolder = read_frame_folder(frames)
+        self.frames_dir = Path(frames)
+        self.gravity = gravity
+        self.plane_config = config_from_kwargs(PlaneGravityConfig, dict(plane_kwargs or {}), "plane_kwargs")
+        self.pipeline = Pipeline(PipelineConfig(
+            reconstructor=reconstructor, reconstructor_kwargs=dict(reconstructor_kwargs or {}), depth=depth,
+            depth_kwargs=dict(depth_kwargs or {}), pose_stage=pose_stage,
+            pose_stage_kwargs=dict(pose_stage_kwargs or {}), gar=bool(gar), gar_kwargs=dict(gar_kwargs or {})))
+        self.visibility = VisibilityConfig(min_pixels=int(min_visible_pixels))
+        self.reward_name = reward
+        self.mde_metrics = (depth != "gt") if mde_metrics is None else bool(mde_metrics)
+        self.record_timings = bool(record_timings)
+        self.last_timings_ms: dict = {}
+        self.render_mode = render_mode
+        self.max_rotation_rad = np.radians(max_rot)
+        self.n_slots = max(1, self.folder.max_objects)
+        self.protocol = RecordedFrameCrop(target_intrinsics(homography_kwargs, width, height))
+        self.intrinsics = self.protocol.intrinsics
+        self.action_space = gym.spaces.Box(-self.max_rotation_rad.astype(np.float32),
+                                           self.max_rotation_rad.astype(np.float32), dtype=np.float32)
+        w, h = self.intrinsics.width, self.intrinsics.height
+        self.observation_space = gym.spaces.Dict({
+            "rgb": gym.spaces.Box(0, 255, (h, w, 3), np.uint8),
+            "depth": gym.spaces.Box(0.0, 100.0, (h, w), np.float32),
+            "segmentation": gym.spaces.Box(0, self.n_slots, (h, w), np.int32),
+            "intrinsics": gym.spaces.Box(0.0, 1e5, (3, 3), np.float32),
+            "gravity": gym.spaces.Box(-1.0, 1.0, (3,), np.float32),
+        })
+        self._frame: FrameData | None = None
+        self._next = 0
+        self._last_rgb = None
+        self._last_overlay = None
+
+    def _require_reset(self) -> None:
+        if self._frame is None:
+            raise RuntimeError("call reset() before using the env")
+
+    # -- episode
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        t0 = time.perf_counter()
+        k = (options or {}).get("frame", self._next)
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 0 <= k < len(self.folder):
+            raise InvalidConfigError(f"options['frame'] = {k!r}: expected a frame index in 0..{len(self.folder) - 1} "
+                                     f"of {self.frames_dir}")
+        self._index = int(k)
+        self._next = (self._index + 1) % len(self.folder)
+        self._frame = fr = self.folder.load(self._index)
+        self._g_true_ref = self.folder.true_gravity_cam(self._index)
+        if self.gravity == "gt" and self._g_true_ref is None:
+            raise InvalidConfigError(f"gravity='gt' needs the true gravity, but frame {fr.frame_id!r} of "
+                                     f"{self.frames_dir} has no T_world_cam or the folder no gravity_world; use "
+                                     "gravity='plane' (or 'imu' where the frames carry gravity_cam)")
+        if self.gravity == "imu" and fr.gravity_cam is None:
+            raise InvalidConfigError(f"gravity='imu' needs the frame's gravity_cam, which frame {fr.frame_id!r} of "
+                                     f"{self.frames_dir} does not have; use gravity='plane'")
+        self._truth_ref = self._truth(fr)
+        self.protocol.reset(fr)
+        self._noise_seed = int(self.np_random.integers(2**63 - 1))
+        t1 = time.perf_counter()
+        self._ref_visible = np.ones(len(fr.objects), dtype=bool)
+        obs, view, frame, self._ref_visible, self._ref_reasons, rend_ms = self._observe(np.eye(3), np.zeros(3))
+        self._ref_view: ViewResult = view
+        self._ref_scene_err = (scene_depth_errors(view.point_map, frame.depth_m, self.intrinsics.K)
+                               if self.mde_metrics else (np.nan, np.nan))
+        self._ref_pen_cache: dict = {}
+        self._last_overlay = None
+        info = self._layout_info(view)
+        info["gravity_err_deg"] = self._gravity_err_deg
+        info.update(valid=self._pad(self._ref_visible & np.array([o.ok for o in view.objects], dtype=bool), False),
+                    errors=self._errors(view, self._ref_reasons, self._ref_visible), settled=True,
+                    settle_time_s=0.0, frame_id=fr.frame_id, frame_index=self._index)
+        self.last_timings_ms = {"load": 1e3 * (t1 - t0), "render": rend_ms, **view.timings_ms}
+        if self.record_timings:
+            info["timings_ms"] = dict(self.last_timings_ms)
+        return obs, info
+
+    def step(self, action):
+        self._require_reset()
+        t0 = time.perf_counter()
+        a = self._check_action(action)
+        motion = self.protocol.apply(a)
+        R_cur_ref, t_cur_ref = motion.R_cur_ref, motion.t_cur_ref
+        obs, view, frame, vis_cur, reasons_cur, rend_ms = self._observe(R_cur_ref, a)
+        pair_vis = self._ref_visible & vis_cur
+        reasons = [r0 or (f"rotated view: {r1}" if r1 else "") for r0, r1 in zip(self._ref_reasons, reasons_cur)]
+        m = compare_views(self._ref_view, view, pair_vis, R_cur_ref, t_cur_ref, self.n_slots,
+                          truth_cur=self._last_truth, ref_pen_cache=self._ref_pen_cache, mde=self.mde_metrics)
+        timings = {"render": rend_ms, **view.timings_ms, **m.pop("_timings_ms")}
+        valid = m.pop("valid")
+        info: dict[str, Any] = self._layout_info(view)
+        info["valid"] = valid
+        info["gravity_err_deg"] = self._gravity_err_deg
+        info.update({k: m[k] for k in OBJECT_METRICS + SCENE_METRICS
+                     if self.mde_metrics or k not in MDE_OBJECT_METRICS})
+        if self.mde_metrics:
+            err = scene_depth_errors(view.point_map, frame.depth_m, self.intrinsics.K)
+            ref = self._ref_scene_err
+            info.update(abs_rel=err[0], abs_rel_ref=ref[0], abs_rel_delta=err[0] - ref[0], normal_err_deg=err[1],
+                        normal_err_ref_deg=ref[1], normal_err_delta_deg=err[1] - ref[1])
+        info["camera_rotation_rad"] = action_from_rot(R_cur_ref.T).astype(np.float64)
+        info["camera_translation_m"] = np.zeros(3)
+        info["errors"] = self._errors(view, reasons, pair_vis)
+        info["frame_id"], info["frame_index"] = self._frame.frame_id, self._index
+        timings["step_total"] = 1e3 * (time.perf_counter() - t0)
+        self.last_timings_ms = timings
+        if self.record_timings:
+            info["timings_ms"] = dict(timings)
+        self._last_overlay = {"ref": self._ref_view, "cur": view, "R_cur_ref": R_cur_ref, "t_cur_ref": t_cur_ref,
+                              "valid": valid}
+        return obs, self.reward_from_info(info, self.reward_name), False, False, info
+
+    @staticmethod
+    def reward_from_info(info: dict, name: str = "icp_c_deg") -> float:
+        """The documented reward: mean of ``info[name]`` over valid objects, 0 when none is valid."""
+        v = np.asarray(info[name], dtype=np.float64)[np.asarray(info["valid"], dtype=bool)]
+        v = v[np.isfinite(v)]
+        return float(v.mean()) if len(v) else 0.0
+
+    def render(self):
+        if self.render_mode != "rgb_array" or self._last_rgb is None:
+            return None
+        if self._last_overlay is None:
+            return draw_layouts(self._last_rgb, self.intrinsics.K, None, self._ref_view, np.eye(3), np.zeros(3),
+                                self._ref_visible)
+        o = self._last_overlay
+        return draw_layouts(self._last_rgb, self.intrinsics.K, o["ref"], o["cur"], o["R_cur_ref"], o["t_cur_ref"],
+                            o["valid"])
+
+    def close(self) -> None:
+        self.protocol.close()
+        self.pipeline.close()
+
+    # -- helpers
+    def _check_action(self, action) -> np.ndarray:
+        a = as_finite_vector(action, 3, "action", "(roll, pitch, yaw) in radians")
+        lim = self.max_rotation_rad
+        if np.any(np.abs(a) > lim + 1e-6):
+            raise InvalidActionError(
+                f"action {np.degrees(a).round(3).tolist()} deg is outside the bounds +-{np.degrees(lim).round(3).tolist()} "
+                f"deg for {AXES}; widen max_rotation_deg to allow it")
+        return a
+
+    @staticmethod
+    def _truth(fr: FrameData) -> tuple[ObjectTruth, ...]:
+        """Per object, its truth in the reference camera frame; () unless every object has a pose."""
+        if not fr.objects or not all(o.has_pose for o in fr.objects):
+            return ()
+        out = []
+        for o in fr.objects:
+            mesh = None
+            if o.mesh_path is not None:
+                import trimesh
+
+                mesh = trimesh.load(o.mesh_path, force="mesh", process=False)
+            out.append(ObjectTruth(o.name, o.kind, o.symmetry, mesh, float(o.scale_m or np.nan),
+                                   np.asarray(o.R_cam_obj), np.asarray(o.t_cam_obj_m)))
+        return tuple(out)
+
+    def _view_rng(self, action_rad: np.ndarray) -> np.random.Generator:
+        bits = np.frombuffer((np.asarray(action_rad, dtype=np.float64) + 0.0).tobytes(), dtype=np.uint32)
+        return np.random.default_rng([self._noise_seed, *bits.tolist()])
+
+    def _observe(self, R_cur_ref: np.ndarray, action_rad: np.ndarray):
+        t0 = time.perf_counter()
+        frame, valid_px = self.protocol.observe()
+        rend_ms = 1e3 * (time.perf_counter() - t0)
+        fr = self._frame
+        n = len(fr.objects)
+        visible, reasons = mask_visibility(frame.instance, n, self.visibility, valid_px)
+        g_true = None if self._g_true_ref is None else R_cur_ref @ self._g_true_ref
+        g_meas = None if fr.gravity_cam is None else R_cur_ref @ fr.gravity_cam
+        self._last_truth = tuple(ObjectTruth(o.name, o.kind, o.symmetry, o.canonical_mesh, o.scale_m,
+                                             R_cur_ref @ o.R_cam_obj, R_cur_ref @ o.t_cam_obj)
+                                 for o in self._truth_ref)
+        depth = frame.depth_m.view()
+        depth.setflags(write=False)  # the camera's depth: the evaluation compares with it
+        observation = Observation(rgb=frame.rgb, instance=frame.instance, K=self.intrinsics.K, n_objects=n,
+                                  depth_m=depth)
+        privileged = Privileged(truth=self._last_truth, R_cur_ref=R_cur_ref, t_cur_ref=np.zeros(3),
+                                gravity_cam=g_true if g_true is not None else g_meas, depth_gt_m=depth)
+        cue = gravity_cue(self.gravity, g_true, g_meas, self.plane_config)
+        view = self.pipeline.run(observation, privileged, cue, self._view_rng(action_rad),
+                                 only=visible & self._ref_visible)
+        self._gravity_err_deg = gravity_error_deg(view.gravity_cam, g_true)
+        self._last_rgb = frame.rgb
+        g_obs = view.gravity_cam if np.isfinite(view.gravity_cam).all() else np.zeros(3)
+        obs = {"rgb": frame.rgb, "depth": view.depth_m.astype(np.float32, copy=False),
+               "segmentation": frame.instance, "intrinsics": self.intrinsics.K.astype(np.float32),
+               "gravity": g_obs.astype(np.float32)}
+        return obs, view, frame, visible, reasons, rend_ms
+
+    def _pad(self, x: np.ndarray, fill) -> np.ndarray:
+        out = np.full((self.n_slots,) + x.shape[1:], fill, dtype=x.dtype)
+        out[: len(x)] = x
+        return out
+
+    def _layout_info(self, view: ViewResult) -> dict:
+        n = self.n_slots
+        R, t, s, G = np.full((n, 3, 3), np.nan), np.full((n, 3), np.nan), np.full(n, np.nan), np.full((n, 3, 3), np.nan)
+        for i, o in enumerate(view.objects):
+            if o.ok:
+                R[i], t[i], s[i] = o.recon.R, o.recon.t, o.recon.s
+                if o.gar_R is not None:
+                    G[i] = o.gar_R
+        objs = self._frame.objects
+        col = lambda f: self._pad(np.array([f(o) for o in objs] or [""], dtype=object)[: len(objs)], "")  # noqa: E731
+        return {"object_names": col(lambda o: o.name), "object_kinds": col(lambda o: o.kind),
+                "object_symmetry": col(lambda o: o.symmetry), "layout_R": R, "layout_t": t, "layout_s": s, "gar_R": G}
+
+    def _errors(self, view: ViewResult, vis_reasons: list[str], visible: np.ndarray) -> list[str]:
+        errs = []
+        for i in range(self.n_slots):
+            if i >= len(view.objects):
+                errs.append("no object in this slot")
+                continue
+            o = view.objects[i]
+            if not visible[i]:
+                errs.append(f"not visible: {vis_reasons[i]}")
+            elif not o.ok:
+                errs.append(f"reconstruction failed: {o.error}")
+            elif not self._ref_view.objects[i].ok:
+                errs.append(f"reference reconstruction failed: {self._ref_view.objects[i].error}")
+            else:
+                errs.append("")
+        return errs
+
+
+__all__ = ["FRAME_GRAVITY_SOURCES", "FrameRotationEnv", "RecordedFrameCrop", "target_intrinsics"]

@@ -1,0 +1,78 @@
+"""Gravity without ground truth: the supporting plane of the point map (``gravity="plane"``).
+
+The objects stand on a table; the largest plane among the *background* points (instance id 0) is that
+table. open3d's RANSAC (``PointCloud.segment_plane``) finds it, a least-squares refit on its inliers
+(the smallest principal axis) refines the normal, the normal is oriented towards the camera (the camera
+looks down at the table from above it), and gravity is minus that normal: the unit "down" direction in the
+camera frame, the sign convention of the env's ``obs["gravity"]`` (``docs/conventions.md``).
+
+A view with too few background points, or whose plane holds too few inliers, has no estimate
+(:class:`PlaneGravityError`); the pipeline then skips GAR for the view (its GAR metrics are NaN).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from rotenv.errors import import_open3d
+from rotenv.observation import Observation
+
+
+class PlaneGravityError(ValueError):
+    """No supporting plane could be found in the view."""
+
+
+@dataclass(frozen=True)
+class PlaneGravityConfig:
+    """RANSAC plane fit on the background points.
+
+    ``max_points``: background points used (a seeded subsample); ``distance_m``: RANSAC inlier distance;
+    ``iterations``: RANSAC iterations; ``min_inliers``: fewest inliers for an estimate; ``seed``: the
+    subsample's and open3d's RANSAC seed (the estimate is deterministic per view)."""
+
+    max_points: int = 20000
+    distance_m: float = 0.005
+    iterations: int = 300
+    min_inliers: int = 500
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not (self.max_points >= 3 and self.distance_m > 0 and self.iterations >= 1 and self.min_inliers >= 3):
+            raise ValueError(f"PlaneGravityConfig needs max_points >= 3, distance_m > 0, iterations >= 1, "
+                             f"min_inliers >= 3; got {self}")
+
+
+def plane_gravity(points_cam: np.ndarray, config: PlaneGravityConfig = PlaneGravityConfig()) -> np.ndarray:
+    """(3,) unit gravity in the camera frame from background points ``points_cam`` (N, 3) metres."""
+    o3d = import_open3d("gravity='plane'")
+    P = np.asarray(points_cam, dtype=np.float64)
+    if len(P) < config.min_inliers:
+        raise PlaneGravityError(f"only {len(P)} background points with depth (need >= {config.min_inliers})")
+    if len(P) > config.max_points:
+        idx = np.random.default_rng(config.seed).choice(len(P), config.max_points, replace=False)
+        P = P[np.sort(idx)]
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(P))
+    o3d.utility.random.seed(config.seed)
+    _, inliers = pcd.segment_plane(distance_threshold=config.distance_m, ransac_n=3,
+                                   num_iterations=config.iterations)
+    if len(inliers) < config.min_inliers:
+        raise PlaneGravityError(f"the largest plane has {len(inliers)} inliers (need >= {config.min_inliers})")
+    Q = P[np.asarray(inliers)]
+    c = Q.mean(axis=0)
+    n = np.linalg.svd(Q - c, full_matrices=False)[2][2]  # least-squares normal of the inliers
+    if n @ (-c) < 0:  # towards the camera (at the origin)
+        n = -n
+    return -n / np.linalg.norm(n)
+
+
+def observation_plane_gravity(observation: Observation, config: PlaneGravityConfig = PlaneGravityConfig()) -> np.ndarray:
+    """:func:`plane_gravity` of the observation's point map over its background pixels (instance id 0)."""
+    pm = observation.point_map
+    if pm is None:
+        raise ValueError("gravity='plane' needs the view's point map (the point-map source runs first)")
+    bg = pm.valid & (observation.instance == 0)
+    return plane_gravity(pm.points_cam[bg], config)
+
+
+__all__ = ["PlaneGravityConfig", "PlaneGravityError", "observation_plane_gravity", "plane_gravity"]
