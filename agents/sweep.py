@@ -83,11 +83,15 @@ class EpisodeTask:
     views: tuple[View, ...]
 
 
-def _env_kwarg_names() -> list[str]:
-    from rotenv.env import FrankaWristRotationEnv
+def _env_kwarg_names(frames: bool = False) -> list[str]:
+    """The env settings a sweep passes on: the Franka env's, or the frame env's for ``frames=...`` sweeps."""
+    if frames:
+        from rotenv.frames_env import FrameRotationEnv as env_cls
+    else:
+        from rotenv.env import FrankaWristRotationEnv as env_cls
 
-    names = [p for p in inspect.signature(FrankaWristRotationEnv.__init__).parameters if p != "self"]
-    return [n for n in names if n not in _ENV_KWARGS_OWNED]
+    names = [p for p in inspect.signature(env_cls.__init__).parameters if p != "self"]
+    return [n for n in names if n not in _ENV_KWARGS_OWNED + ("frames",)]
 
 
 def _num(x, what: str) -> float:
@@ -130,6 +134,9 @@ class SweepConfig:
     * ``seeds``: explicit episode seeds; or ``episodes`` (default 2) seeds ``seed, seed+1, ...``.
       Episode ``i`` of a scene uses seed ``seeds[i]``.
     * ``env_kwargs``: keyword arguments of the env (reconstructor, depth, gar, width, ...).
+    * ``frames``: a frame folder (``docs/frames.md``) to sweep instead of simulated scenes: episode ``i`` is
+      frame ``seeds[i]`` (default: every frame), the env is :class:`rotenv.frames_env.FrameRotationEnv` and
+      ``env_kwargs`` are its settings; ``scenes`` is the folder.
     * ``workers`` / ``executor`` (``auto``: ``serial`` for 1 worker, else ``process``; or ``ray``) /
       ``ray_address``: how it runs; not part of the sweep's identity (a sweep may be resumed with others).
     """
@@ -146,9 +153,17 @@ class SweepConfig:
     workers: int = 1
     executor: str = "auto"
     ray_address: str | None = None
+    frames: str | None = None
 
     def __post_init__(self) -> None:
         put = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731 (frozen)
+        if self.frames is not None:
+            if not isinstance(self.frames, (str, Path)):
+                raise InvalidConfigError(f"frames must be the path of a frame folder, got {self.frames!r}")
+            put("frames", str(self.frames))
+            if self.scenes is not None and tuple(self.scenes) != (self.frames,):
+                raise InvalidConfigError(f"a frames sweep runs the frame folder {self.frames}; scenes "
+                                         f"{list(self.scenes)} cannot be given as well")
         axes = tuple(str(a) for a in _seq(self.axes, "axes"))
         bad = [a for a in axes if a not in AXES]
         if bad:
@@ -185,7 +200,7 @@ class SweepConfig:
         if not isinstance(self.env_kwargs, Mapping):
             raise InvalidConfigError(f"env_kwargs must be a mapping, got {self.env_kwargs!r}")
         kw = dict(self.env_kwargs)
-        allowed = _env_kwarg_names()
+        allowed = _env_kwarg_names(self.frames is not None)
         unknown = sorted(set(kw) - set(allowed))
         if unknown:
             hint = " (max_rotation_deg is a top-level sweep setting)" if "max_rotation_deg" in unknown else ""
@@ -271,12 +286,18 @@ class SweepConfig:
     # -- the plan
     @property
     def scene_list(self) -> tuple[str, ...]:
+        if self.frames is not None:
+            return (self.frames,)
         return self.scenes if self.scenes is not None else (str(self.env_kwargs.get("scene", "tabletop")),)
 
     @property
     def seed_list(self) -> tuple[int, ...]:
         if self.seeds is not None:
             return self.seeds
+        if self.frames is not None and self.episodes is None:  # every frame of the folder
+            from rotenv.io.frames import read_frame_folder
+
+            return tuple(range(self.seed, len(read_frame_folder(self.frames))))
         return tuple(self.seed + i for i in range(2 if self.episodes is None else self.episodes))
 
     @property
@@ -336,6 +357,8 @@ class SweepConfig:
         d = json.loads(json.dumps(asdict(self), default=list))
         d["env"] = {k: v for k, v in d.pop("env_kwargs").items() if k != "scene"}
         d["scenes"] = list(self.scene_list)
+        if self.frames is not None:
+            d.pop("scenes")
         return {k: v for k, v in d.items() if v is not None}
 
     def identity(self) -> dict:
@@ -373,7 +396,8 @@ class SweepConfig:
         allowed = cls.allowed_keys()
         unknown = sorted(set(data) - set(allowed))
         if unknown:
-            hint = " (env settings go in the [env] table)" if set(unknown) & set(_env_kwarg_names()) else ""
+            hint = (" (env settings go in the [env] table)"
+                if set(unknown) & set(_env_kwarg_names(data.get("frames") is not None)) else "")
             raise InvalidConfigError(f"{source}: unknown key(s) {', '.join(map(repr, unknown))}{hint}; allowed: "
                                      f"{', '.join(allowed)}")
         env = data.pop("env", None) or {}
@@ -429,7 +453,7 @@ def _context(cfg: SweepConfig, scene: str, episode: int, seed: int, view: View) 
             "angle_deg": float(view.angle_deg), "roll_deg": r, "pitch_deg": p, "yaw_deg": y,
             "reconstructor": kw.get("reconstructor", "geometric"),
             "reconstructor_kwargs": json.dumps(kw.get("reconstructor_kwargs", {}) or {}, sort_keys=True),
-            "depth": kw.get("depth", "gt"), "gar": bool(kw.get("gar", True)),
+            "depth": kw.get("depth", "gt"), "gar": bool(kw.get("gar", True)), "gravity": kw.get("gravity", "gt"),
             "pose_stage": str(kw.get("pose_stage") or "")}
 
 
@@ -446,6 +470,10 @@ def _make_env(cfg: SweepConfig, scene: str):
     import rotenv
 
     kw = {k: v for k, v in cfg.env_kwargs.items() if k != "scene"}
+    if cfg.frames is not None:
+        from rotenv.frames_env import FrameRotationEnv
+
+        return FrameRotationEnv(cfg.frames, max_rotation_deg=cfg.max_rotation_deg, record_timings=True, **kw)
     return gym.make(rotenv.ENV_ID, scene=scene, max_rotation_deg=cfg.max_rotation_deg, record_timings=True,
                     **kw).unwrapped
 
@@ -458,7 +486,8 @@ def run_episode(task: EpisodeTask, emit: Callable, envs: dict | None = None) -> 
     env = envs.get(ek)
     if env is None:
         env = envs[ek] = _make_env(cfg, task.scene)
-    env.reset(seed=task.seed)
+    # a frames sweep: episode seed k is frame k of the folder
+    env.reset(seed=task.seed, options={"frame": task.seed} if cfg.frames is not None else None)
     for v in task.views:
         _, _, _, _, info = env.step(np.radians(np.asarray(v.rpy_deg, dtype=np.float64)))
         rows = rows_from_info(info, _context(cfg, task.scene, task.episode, task.seed, v))

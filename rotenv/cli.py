@@ -129,6 +129,8 @@ def _add_pipeline_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--gar", action=argparse.BooleanOptionalAction, default=True,
                    help="run Gravity-Aware Refinement")
     g.add_argument("--gar-kwargs", type=_json_dict, default={}, metavar="JSON", help="options for GAR")
+    g.add_argument("--gravity", default="gt", help="gravity cue for GAR: gt, plane (supporting plane of the point map); "
+                   "on frames also imu (the frames' own gravity)")
     g.add_argument("--width", type=int, default=640, help="image width (px)")
     g.add_argument("--height", type=int, default=480, help="image height (px)")
     g.add_argument("--render-profile", default="fast", choices=["fast", "quality"], help="MuJoCo render settings")
@@ -143,6 +145,8 @@ def _env_kwargs(a: argparse.Namespace) -> dict:
         kw["pose_stage_kwargs"] = a.pose_stage_kwargs
     if a.num_objects is not None:
         kw["num_objects"] = a.num_objects
+    if getattr(a, "gravity", "gt") != "gt":
+        kw["gravity"] = a.gravity
     return kw
 
 
@@ -165,9 +169,13 @@ _SWEEP_KEYS = ("axes", "step_deg", "episodes", "seed", "workers", "executor", "r
 def cmd_sweep(a: argparse.Namespace) -> int:
     from rotenv.agents.sweep import SweepConfig, run_sweep
 
-    given = _given_dests(a.argv) if a.config else set()
+    given = _given_dests(a.argv) if (a.config or a.frames) else set()
     seeds = list(a.seeds) if a.seeds else None
-    if a.config:
+    if a.frames:
+        from rotenv.frames_cli import frames_sweep_config
+
+        cfg = frames_sweep_config(a, _env_kwargs(a), seeds, given)
+    elif a.config:
         # the file is the base; a flag overrides it only when it was typed on the command line
         over: dict = {k: getattr(a, k) for k in _SWEEP_KEYS if k in given}
         env_given = {k: v for k, v in _env_kwargs(a).items() if k in given and k != "scene"}
@@ -338,8 +346,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--ray-address", default=None, help="Ray cluster address (default: a local Ray instance)")
     s.add_argument("--max-views", type=_positive_int, default=None, help="stop after this many views, rerun to resume "
                    "(default: no limit)")
+    s.add_argument("--frames", default=None, metavar="DIR", help="sweep a frame folder (docs/frames.md) instead of "
+                   "simulated scenes: one episode per frame (--seeds picks frames by index)")
     _add_pipeline_args(s)
     s.set_defaults(func=cmd_sweep)
+    from rotenv.frames_cli import add_frames_parser
+
+    add_frames_parser(sub, _HelpFormatter, _seed_list, _positive_int)
 
     r = sub.add_parser("report", help="study-style tables (I-III, PDE triple) and figures from sweep folders",
                        formatter_class=_HelpFormatter)
