@@ -1,0 +1,74 @@
+"""``rotenv frames import SOURCE DIR``: convert a recording into a frame folder, its kind detected or given.
+
+Kinds (each a lazy ``module:function``, imported only when used):
+
+* ``adt`` -- an Aria Digital Twin sequence folder (:mod:`rotenv.io.adt`, needs projectaria-tools);
+* ``realsense`` -- a RealSense ``.bag`` / ``.db3`` recording plus a mask folder (:mod:`rotenv.io.realsense`,
+  needs pyrealsense2).
+
+Any other source plugs in the same way: produce :class:`rotenv.io.frames.FrameData` per image (rgb, depth in
+metres, instance mask, K, object poses) and pass them to :func:`rotenv.io.frames.write_frame_folder`
+(:func:`import_frame_data` does exactly that).
+"""
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+
+from rotenv.errors import UnknownNameError
+from rotenv.io.frames import FrameData, FrameFolderError, write_frame_folder
+
+IMPORT_KINDS = ("adt", "realsense")
+#: files whose presence marks an ADT sequence folder (projectaria_tools AriaDigitalTwinDataFileNames.h)
+_ADT_MARKERS = ("metadata.json", "gt-metadata.json", "video.vrs", "aria_trajectory.csv", "3d_bounding_box.csv",
+                "scene_objects.csv", "depth_images.vrs", "segmentations.vrs")
+
+
+def detect_kind(source: str | Path) -> str:
+    """``realsense`` for a ``.bag`` / ``.db3`` file, ``adt`` for a folder with ADT's files; else an error."""
+    p = Path(source)
+    if p.is_file() and p.suffix.lower() in (".bag", ".db3"):
+        return "realsense"
+    if p.is_dir():
+        names = {q.name for q in p.iterdir()}
+        if len(names & set(_ADT_MARKERS)) >= 2:
+            return "adt"
+        raise FrameFolderError(f"{p}: a folder, but not an ADT sequence (fewer than two of {list(_ADT_MARKERS)} in it); "
+                               f"give --kind ({', '.join(IMPORT_KINDS)})")
+    if not p.exists():
+        raise FrameFolderError(f"{p}: source not found")
+    raise FrameFolderError(f"{p}: cannot tell the source kind from {p.suffix!r}; give --kind ({', '.join(IMPORT_KINDS)})")
+
+
+def import_frames(source: str | Path, out_dir: str | Path, kind: str | None = None, masks: str | Path | None = None,
+                  stride: int = 1, max_frames: int | None = None, options: Mapping | None = None) -> tuple[Path, str, int]:
+    """Convert ``source`` into the frame folder ``out_dir``; returns (index path, kind, number of frames).
+    ``options``: further fields of the kind's import config (:class:`rotenv.io.adt.AdtImportConfig`,
+    :class:`rotenv.io.realsense.RealSenseImportConfig`)."""
+    from rotenv.errors import config_from_kwargs
+
+    kind = detect_kind(source) if kind is None else kind
+    if kind not in IMPORT_KINDS:
+        raise UnknownNameError("frame source kind", kind, IMPORT_KINDS)
+    kw = {"stride": int(stride), "max_frames": max_frames, **dict(options or {})}
+    if kind == "adt":
+        from rotenv.io.adt import AdtImportConfig, import_adt
+
+        if masks is not None:
+            raise FrameFolderError("--masks is for RealSense recordings; ADT has its own instance segmentation")
+        path, n = import_adt(source, out_dir, config_from_kwargs(AdtImportConfig, kw, "ADT import options"))
+    else:
+        from rotenv.io.realsense import RealSenseImportConfig, import_realsense
+
+        path, n = import_realsense(source, out_dir, masks,
+                                   config_from_kwargs(RealSenseImportConfig, kw, "RealSense import options"))
+    return path, kind, n
+
+
+def import_frame_data(frames: Iterable[FrameData], out_dir: str | Path, *, source: Mapping | None = None,
+                      gravity_world=None, depth_format: str = "png") -> Path:
+    """The interface for other readers (e.g. BOP scenes): per-image :class:`FrameData` -> a frame folder."""
+    return write_frame_folder(out_dir, frames, depth_format=depth_format, gravity_world=gravity_world, source=source)
+
+
+__all__ = ["IMPORT_KINDS", "detect_kind", "import_frame_data", "import_frames"]
