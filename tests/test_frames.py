@@ -1,0 +1,323 @@
+"""Frame folders and the protocol on recorded frames.
+
+* Round trip: the env's homography-mode reference renders written as a frame folder and swept with
+  ``frames=`` give the env's own homography-mode records on the same scenes (every object, every metric).
+* Plane gravity (``gravity="plane"``) on rendered frames stays within a bound over seeded scenes and the
+  action box, with true and with ``sensor`` depth.
+* Readers: an ADT provider stand-in (``tests/adt_standin.py``) and a RealSense recording written by
+  pyrealsense2's own recorder import to the expected frame folder contents; malformed sources and folders
+  raise errors naming the file and the field.
+"""
+from __future__ import annotations
+
+import itertools
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rotenv import so3
+from rotenv.camera import backproject, project, rot_from_action
+from rotenv.frames_env import FrameRotationEnv
+from rotenv.io.frames import FrameData, FrameFolderError, FrameObject, read_frame_folder, write_frame_folder
+from rotenv.io.sim_frames import write_sim_frames
+
+SEEDS = (0, 1)
+#: metric columns of the records compared in the round trip
+GAR_COLS = ("gar_icp_c_deg", "gar_rot_err_deg", "gar_tilt_err_deg")
+#: measured: layout and penetration metrics agree to < 1e-12 (deg / unitless). GAR's iterative refinement
+#: stops at its optimiser's tolerance, so the 1e-16 difference between the env's gravity (from MuJoCo's camera
+#: matrix) and the frames' (the reference gravity turned by R_a) moves it by up to 1.2e-3 deg (a mug in a flat
+#: basin of the GAR loss, seed 0, pitch -20); the bound is a few times that
+TOL, TOL_GAR = 1e-9, 5e-3
+#: plane gravity: measured max 0.006 deg (gt depth) and 0.07 deg (sensor depth) at 320x240 over seeds 0-1
+PLANE_BOUND_DEG = 0.5
+
+
+@pytest.fixture(scope="module")
+def sim_frames_640(tmp_path_factory) -> Path:
+    """The env's reference renders (homography mode, default 640x480) of SEEDS as a frame folder."""
+    d = tmp_path_factory.mktemp("frames") / "sim640"
+    write_sim_frames(d, SEEDS)
+    return d
+
+
+@pytest.fixture(scope="module")
+def sim_frames_small(tmp_path_factory) -> Path:
+    d = tmp_path_factory.mktemp("frames") / "sim320"
+    write_sim_frames(d, (0, 1, 2, 3), width=320, height=240)
+    return d
+
+
+def test_round_trip_sweep_matches_env_homography(sim_frames_640, tmp_path):
+    """``sweep --frames`` of the written references == the env's homography sweep (same plan, seeds, defaults)."""
+    from rotenv.agents.sweep import SweepConfig, run_sweep
+    from rotenv.results import load_records
+
+    plan = dict(axes=("roll", "pitch", "yaw"), step_deg=20.0, grid=({"views": [[30, -20, 20], [-20, 15, -20]]},))
+    env_cfg = SweepConfig(**plan, seeds=SEEDS, env_kwargs={"rotation_mode": "homography"})
+    fr_cfg = SweepConfig(**plan, frames=str(sim_frames_640))
+    a = load_records(run_sweep(env_cfg, tmp_path / "env", progress=False)["records_csv"])
+    b = load_records(run_sweep(fr_cfg, tmp_path / "frames", progress=False)["records_csv"])
+    assert set(b["scene"]) == {str(sim_frames_640)} and set(b["seed"]) == set(SEEDS)
+    key = ["episode", "axis", "view", "object"]
+    m = a.merge(b, on=key, suffixes=("_env", "_fr"), validate="one_to_one")
+    assert len(m) == len(a) == len(b) and len(a) >= 2 * 11 * 4
+    assert (m["valid_env"] == m["valid_fr"]).all() and m["valid_env"].sum() > len(m) // 2
+    compared = 0
+    for col in [c for c in a.columns if c.endswith(("_deg", "_drift")) or c.startswith(("pen_rate", "gar_pen"))]:
+        x, y = m[f"{col}_env"].to_numpy(float), m[f"{col}_fr"].to_numpy(float)
+        assert (np.isnan(x) == np.isnan(y)).all(), col
+        if np.isfinite(x).any():
+            tol = TOL_GAR if col in GAR_COLS else TOL
+            assert np.nanmax(np.abs(x - y)) <= tol, (col, np.nanmax(np.abs(x - y)))
+            compared += 1
+    assert compared >= 12
+    # the frames carry every object's pose: the accuracy metric is there, as in the env
+    assert np.isfinite(m.loc[m["valid_fr"], "tilt_err_deg_fr"]).all()
+
+
+def _box_views() -> list[np.ndarray]:
+    """The corners of the action box, the six axis extremes and the reference view (radians)."""
+    corners = [np.radians(v) for v in itertools.product((-30, 30), (-20, 20), (-20, 20))]
+    axes = [np.radians(v) for v in ((30, 0, 0), (-30, 0, 0), (0, 20, 0), (0, -20, 0), (0, 0, 20), (0, 0, -20))]
+    return corners + axes + [np.zeros(3)]
+
+
+def test_plane_gravity_bound_over_scenes_and_action_box(sim_frames_small):
+    table = {}
+    for depth in ("gt", "sensor"):
+        env = FrameRotationEnv(sim_frames_small, width=320, height=240, gravity="plane", depth=depth, gar=True)
+        errs = []
+        for k in range(len(env.folder)):
+            obs, info = env.reset(seed=k, options={"frame": k})
+            errs.append(info["gravity_err_deg"])
+            for a in _box_views():
+                obs, _, _, _, info = env.step(a)
+                errs.append(info["gravity_err_deg"])
+                # obs["gravity"] is the estimate GAR used; its angle to the truth is the reported error
+                g_true = rot_from_action(a).T @ env.folder.true_gravity_cam(k)
+                assert so3.vector_angle_deg(obs["gravity"].astype(float), g_true) == pytest.approx(
+                    info["gravity_err_deg"], abs=1e-3)
+        env.close()
+        e = np.array(errs)
+        table[depth] = (e.mean(), e.max())
+        assert np.isfinite(e).all() and e.max() < PLANE_BOUND_DEG, (depth, e.max())
+    print("plane gravity error (deg): " + ", ".join(f"{d}: mean {m:.4f} max {x:.4f}" for d, (m, x) in table.items()))
+
+
+def test_franka_env_plane_gravity(sim_frames_small):
+    from helpers import make_env
+
+    env = make_env(gravity="plane")
+    _, info = env.reset(seed=3)
+    _, _, _, _, info2 = env.step(np.radians([20.0, -10.0, 10.0]))
+    assert 0 <= info["gravity_err_deg"] < PLANE_BOUND_DEG and 0 <= info2["gravity_err_deg"] < PLANE_BOUND_DEG
+    env.close()
+    gt = make_env()
+    _, info = gt.reset(seed=3)
+    assert info["gravity_err_deg"] == 0.0
+    gt.close()
+
+
+def test_frames_without_truth_give_consistency_metrics_only(sim_frames_small, tmp_path):
+    """Strip the poses and gravity: layouts and GAR (plane) still scored, accuracy and gravity error NaN."""
+    F = read_frame_folder(sim_frames_small)
+    frames = [F.load(0)]
+    bare = [FrameData(f.rgb, f.depth_m, f.instance, f.K, tuple(FrameObject(o.name, o.kind) for o in f.objects))
+            for f in frames]
+    write_frame_folder(tmp_path / "bare", bare)
+    with pytest.raises(ValueError, match="gravity='gt' needs the true gravity"):
+        FrameRotationEnv(tmp_path / "bare", width=320, height=240).reset()
+    env = FrameRotationEnv(tmp_path / "bare", width=320, height=240, gravity="plane")
+    env.reset()
+    _, _, _, _, info = env.step(np.radians([10.0, 0.0, 0.0]))
+    v = info["valid"]
+    assert v.sum() >= 2 and np.isfinite(info["icp_c_deg"][v]).all() and np.isfinite(info["gar_icp_c_deg"][v]).all()
+    assert np.isnan(info["tilt_err_deg"]).all() and np.isnan(info["gravity_err_deg"])
+    # the 16-bit mm depth PNG round trip: within half a millimetre of the float depth
+    back = read_frame_folder(tmp_path / "bare").load(0)
+    assert np.abs(back.depth_m - frames[0].depth_m).max() <= 0.0005 + 1e-6
+    assert (back.instance == frames[0].instance).all() and (back.rgb == frames[0].rgb).all()
+
+
+# -- readers
+def test_adt_standin_imports_to_expected_frames(tmp_path):
+    pytest.importorskip("projectaria_tools")
+    from adt_standin import AdtProviderStandIn, OBJ_IDS
+
+    from rotenv.gravity_plane import plane_gravity
+    from rotenv.io.adt import AdtImportConfig, import_adt
+
+    src = AdtProviderStandIn()
+    _, n = import_adt(src, tmp_path / "adt", AdtImportConfig(size_px=64, focal_px=36.0, min_pixels=10))
+    F = read_frame_folder(tmp_path / "adt")
+    assert n == len(F) == 2 and np.allclose(F.gravity_world, [0, 0, -1])
+    for i, t in enumerate(src.stamps):
+        fr = F.load(i)
+        assert fr.frame_id == str(t) and fr.rgb.shape == (64, 64, 3)
+        # upright pinhole: f = 36 px, principal point (W - 1) / 2 (projectaria's linear camera), rotated
+        assert np.allclose(fr.K, [[36, 0, 31.5], [0, 36, 31.5], [0, 0, 1]])
+        assert {o.name for o in fr.objects} <= {f"box_{k}" for k in OBJ_IDS} and len(fr.objects) >= 1
+        g = F.true_gravity_cam(i)
+        assert np.allclose(g, fr.gravity_cam)
+        # the camera pose and K together: the table imported as background is perpendicular to gravity
+        pts = backproject(fr.depth_m, fr.K)
+        assert so3.vector_angle_deg(plane_gravity(pts[(fr.instance == 0) & (fr.depth_m > 0)]), g) < 0.2
+        # the upright image shows the scene's "down" towards image bottom (+y) more than top
+        assert g[1] > -0.2
+        for k, o in enumerate(fr.objects):
+            # the boxes stand on the table: canonical +Z (the instance's up vector) is against gravity
+            assert so3.vector_angle_deg(o.R_cam_obj[:, 2], -g) < 1e-6
+            vv, uu = np.nonzero(fr.instance == k + 1)
+            uv = project(o.t_cam_obj_m[None], fr.K)[0]
+            assert np.hypot(uv[0] - uu.mean(), uv[1] - vv.mean()) < 2.0  # box centre projects into its mask
+            R_so, base, size = src.object_pose_scene(int(o.name.split("_")[1]))
+            assert o.scale_m == pytest.approx(size.max())
+            X_scene = fr.T_world_cam[:3, :3] @ o.t_cam_obj_m + fr.T_world_cam[:3, 3]
+            assert np.allclose(X_scene, base + R_so @ np.array([0, size[1] / 2, 0]), atol=1e-9)
+
+
+@pytest.mark.parametrize("break_, field", [("segmentation_size", "segmentation image"),
+                                          ("pose_invalid", "Aria 3D pose")])
+def test_adt_malformed_source_names_the_field(tmp_path, break_, field):
+    pytest.importorskip("projectaria_tools")
+    from adt_standin import AdtProviderStandIn
+
+    from rotenv.io.adt import AdtImportConfig, import_adt
+
+    with pytest.raises(FrameFolderError, match=field) as e:
+        import_adt(AdtProviderStandIn(break_), tmp_path / "bad", AdtImportConfig(size_px=64, focal_px=36.0))
+    assert "1000000000" in str(e.value)  # the timestamp
+    assert not (tmp_path / "bad" / "frames.json").exists()
+
+
+def _record_realsense(path: Path, frames: list[tuple[np.ndarray, np.ndarray]], fx: float = 50.0) -> None:
+    """A recording written by librealsense's own recorder from a software device (no camera needed):
+    a depth (z16, 1 mm) and a colour (rgb8) stream with the same intrinsics, identity extrinsics."""
+    import time
+
+    import pyrealsense2 as rs
+
+    h, w = frames[0][0].shape
+    dev = rs.software_device()
+    s = dev.add_sensor("Stereo")
+    intr = rs.intrinsics()
+    intr.width, intr.height, intr.fx, intr.fy, intr.ppx, intr.ppy = w, h, fx, fx, (w - 1) / 2, (h - 1) / 2
+    intr.model, intr.coeffs = rs.distortion.none, [0.0] * 5
+    profiles = []
+    for uid, (kind, fmt, bpp) in enumerate(((rs.stream.depth, rs.format.z16, 2), (rs.stream.color, rs.format.rgb8, 3))):
+        vs = rs.video_stream()
+        vs.type, vs.index, vs.uid, vs.width, vs.height, vs.fps, vs.bpp, vs.fmt, vs.intrinsics = (
+            kind, 0, uid, w, h, 30, bpp, fmt, intr)
+        profiles.append(s.add_video_stream(vs))
+    ext = rs.extrinsics()
+    ext.rotation, ext.translation = [1, 0, 0, 0, 1, 0, 0, 0, 1], [0, 0, 0]
+    profiles[0].register_extrinsics_to(profiles[1], ext)
+    s.add_read_only_option(rs.option.depth_units, 0.001)
+    dev.create_matcher(rs.matchers.default)
+    rec = rs.recorder(str(path), dev)
+    s.open(profiles)
+    s.start(rs.frame_queue())
+    for i, (depth_mm, rgb) in enumerate(frames):
+        for prof, img, bpp in ((profiles[0], depth_mm, 2), (profiles[1], rgb, 3)):
+            f = rs.software_video_frame()
+            f.pixels, f.bpp, f.stride, f.timestamp = np.ascontiguousarray(img), bpp, bpp * w, i * 33.3
+            f.domain, f.frame_number, f.profile = rs.timestamp_domain.hardware_clock, i, prof.as_video_stream_profile()
+            if bpp == 2:
+                f.depth_units = 0.001
+            s.on_video_frame(f)
+        time.sleep(0.05)
+    s.stop()
+    s.close()
+    del rec  # the recorder writes the file when it goes away
+
+
+def test_realsense_recording_imports_to_expected_frames(tmp_path):
+    pytest.importorskip("pyrealsense2")
+    from rotenv.io.frame_import import detect_kind, import_frames
+
+    h, w = 48, 64
+    rng = np.random.default_rng(0)
+    frames, masks = [], tmp_path / "masks"
+    masks.mkdir()
+    import cv2
+
+    for i in range(3):
+        depth_mm = np.full((h, w), 600 + 10 * i, np.uint16)
+        rgb = rng.integers(0, 255, (h, w, 3), dtype=np.uint8)
+        frames.append((depth_mm, rgb))
+        m = np.zeros((h, w), np.uint16)
+        m[10:20, 10 + i:25 + i] = 1
+        m[30:40, 40:50] = 2
+        cv2.imwrite(str(masks / f"{i:06d}.png"), m)
+    bag = tmp_path / "rec.db3"
+    _record_realsense(bag, frames)
+    assert detect_kind(bag) == "realsense"
+    _, kind, n = import_frames(bag, tmp_path / "rs", masks=masks)
+    F = read_frame_folder(tmp_path / "rs")
+    assert kind == "realsense" and n == len(F) == 3 and not F.has_object_poses and F.gravity_world is None
+    for i in range(3):
+        fr = F.load(i)
+        assert fr.frame_id == f"{i:06d}"
+        assert np.allclose(fr.K, [[50, 0, 31.5], [0, 50, 23.5], [0, 0, 1]])  # the colour stream profile's
+        assert (fr.rgb == frames[i][1]).all()
+        mask = cv2.imread(str(masks / f"{i:06d}.png"), cv2.IMREAD_UNCHANGED)
+        assert (fr.instance == mask).all() and [o.name for o in fr.objects] == ["object_1", "object_2"]
+        # depth aligned onto colour (identical cameras): the recorded mm wherever align filled the pixel
+        ok = fr.depth_m > 0
+        assert ok.mean() > 0.8 and np.allclose(fr.depth_m[ok], (600 + 10 * i) / 1000.0, atol=1e-6)
+
+
+def test_realsense_errors_name_file_and_field(tmp_path):
+    pytest.importorskip("pyrealsense2")
+    from rotenv.io.frame_import import import_frames
+
+    bag = tmp_path / "rec.db3"
+    _record_realsense(bag, [(np.full((48, 64), 600, np.uint16), np.zeros((48, 64, 3), np.uint8))])
+    with pytest.raises(FrameFolderError, match="--masks"):
+        import_frames(bag, tmp_path / "a")
+    (tmp_path / "m").mkdir()
+    import cv2
+
+    cv2.imwrite(str(tmp_path / "m" / "000000.png"), np.zeros((10, 10), np.uint16))
+    with pytest.raises(FrameFolderError, match=r"000000\.png: mask is 10x10 px, the aligned frame 64x48"):
+        import_frames(bag, tmp_path / "b", masks=tmp_path / "m")
+    junk = tmp_path / "junk.bag"
+    junk.write_bytes(b"not a recording")
+    with pytest.raises(FrameFolderError, match="junk.bag"):
+        import_frames(junk, tmp_path / "c", masks=tmp_path / "m")
+
+
+def test_malformed_frame_folder_names_file_and_field(sim_frames_small, tmp_path):
+    d = tmp_path / "f"
+    shutil.copytree(sim_frames_small, d)
+    index = d / "frames.json"
+    good = json.loads(index.read_text())
+
+    def broken(edit) -> str:
+        j = json.loads(json.dumps(good))
+        edit(j)
+        index.write_text(json.dumps(j))
+        with pytest.raises(FrameFolderError) as e:
+            F = read_frame_folder(d)
+            F.load(1)
+        return str(e.value)
+
+    msg = broken(lambda j: j["frames"][1]["objects"][0].__setitem__("R_cam_obj", [[1, 0, 0], [0, 1, 0], [0, 0, 2]]))
+    assert "frames.json frames[1].objects[0].R_cam_obj: not a rotation" in msg
+    msg = broken(lambda j: j["frames"][1].pop("mask"))
+    assert "frames[1]: missing field 'mask'" in msg
+    msg = broken(lambda j: j["frames"][1]["intrinsics"].__setitem__("width", 100))
+    assert "frames[1]" in msg and ".rgb: image is" in msg and "say 100x" in msg
+    msg = broken(lambda j: j.__setitem__("version", 7))
+    assert "frames.json.version" in msg
+    msg = broken(lambda j: j["frames"][1].__setitem__("depth", "depth/missing.npy"))
+    assert "frames[1]" in msg and ".depth: file" in msg and "missing.npy not found" in msg
+    index.write_text(json.dumps(good))
+    (d / good["frames"][1]["mask"]).unlink()
+    shutil.copyfile(d / good["frames"][0]["rgb"], d / good["frames"][1]["mask"])
+    with pytest.raises(FrameFolderError, match=r"frames\[1\].*\.mask"):
+        read_frame_folder(d).load(1)
