@@ -171,6 +171,10 @@ def cmd_sweep(a: argparse.Namespace) -> int:
 
     given = _given_dests(a.argv) if (a.config or a.frames) else set()
     seeds = list(a.seeds) if a.seeds else None
+    if a.homography_kwargs is not None and not a.frames:
+        from rotenv.errors import InvalidConfigError
+
+        raise InvalidConfigError("--homography-kwargs applies to --frames sweeps (a frame is the source of the crops)")
     if a.frames:
         from rotenv.frames_cli import frames_sweep_config
 
@@ -348,6 +352,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default: no limit)")
     s.add_argument("--frames", default=None, metavar="DIR", help="sweep a frame folder (docs/frames.md) instead of "
                    "simulated scenes: one episode per frame (--seeds picks frames by index)")
+    s.add_argument("--homography-kwargs", type=_json_dict, default=None, metavar="JSON", help="with --frames: the "
+                   "target crop, e.g. '{\"target_hfov_deg\": 40}' (default: the study's 56.9 deg)")
     _add_pipeline_args(s)
     s.set_defaults(func=cmd_sweep)
     from rotenv.frames_cli import add_frames_parser

@@ -62,6 +62,8 @@ def frames_sweep_config(a: argparse.Namespace, env_kw: dict, seeds, given: set):
     if a.config:
         raise InvalidConfigError("--frames and --config: put frames = \"DIR\" in the config file instead")
     kw = {k: v for k, v in env_kw.items() if k not in _SIM_ONLY}
+    if a.homography_kwargs:
+        kw["homography_kwargs"] = dict(a.homography_kwargs)
     run_kw = {"workers": a.workers, "executor": a.executor or "auto"}
     if a.ray_address:
         run_kw["ray_address"] = a.ray_address

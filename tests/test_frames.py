@@ -321,3 +321,47 @@ def test_malformed_frame_folder_names_file_and_field(sim_frames_small, tmp_path)
     shutil.copyfile(d / good["frames"][0]["rgb"], d / good["frames"][1]["mask"])
     with pytest.raises(FrameFolderError, match=r"frames\[1\].*\.mask"):
         read_frame_folder(d).load(1)
+
+
+def test_adt_frames_through_the_env_with_imu_gravity(tmp_path):
+    """ADT frames (stand-in) carry the trajectory's gravity: gravity="imu" uses it, turned with each view."""
+    pytest.importorskip("projectaria_tools")
+    from adt_standin import AdtProviderStandIn
+
+    from rotenv.io.adt import AdtImportConfig, import_adt
+
+    import_adt(AdtProviderStandIn(), tmp_path / "adt", AdtImportConfig(size_px=64, focal_px=36.0, min_pixels=10))
+    env = FrameRotationEnv(tmp_path / "adt", width=64, height=48, gravity="imu", min_visible_pixels=10)
+    obs, info = env.reset(options={"frame": 1})
+    assert info["frame_index"] == 1 and info["gravity_err_deg"] < 1e-9
+    a = np.radians([10.0, -5.0, 5.0])
+    obs, _, _, _, info = env.step(a)
+    g = rot_from_action(a).T @ env.folder.true_gravity_cam(1)
+    assert np.allclose(obs["gravity"], g, atol=1e-6) and info["gravity_err_deg"] < 1e-6
+    assert info["valid"].any() and np.isfinite(info["tilt_err_deg"][info["valid"]]).all()
+    F = read_frame_folder(tmp_path / "adt").load(0)
+    write_frame_folder(tmp_path / "bare", [FrameData(F.rgb, F.depth_m, F.instance, F.K, F.objects)])
+    with pytest.raises(ValueError, match="gravity='imu' needs the frame's gravity_cam"):
+        FrameRotationEnv(tmp_path / "bare", width=64, height=48, gravity="imu").reset()
+
+
+def test_cli_write_sim_and_sweep_frames(tmp_path, capsys):
+    from rotenv.cli import main
+
+    d = tmp_path / "f"
+    assert main(["frames", "write-sim", str(d), "--seeds", "4", "--width", "320", "--height", "240"]) == 0
+    assert main(["sweep", "--frames", str(d), "--axes", "yaw", "--step-deg", "20", "--width", "320", "--height",
+                 "240", "--gravity", "plane", "--quiet", "--out", str(tmp_path / "sw")]) == 0
+    import pandas as pd
+
+    df = pd.read_csv(tmp_path / "sw" / "records.csv")
+    assert set(df["view"]) == {"roll=+0,pitch=+0,yaw=-20", "roll=+0,pitch=+0,yaw=+0", "roll=+0,pitch=+0,yaw=+20"}
+    assert (df["gravity"] == "plane").all() and df["gravity_err_deg"].max() < PLANE_BOUND_DEG
+    assert set(df["seed"]) == {0} and df["valid"].any()
+    capsys.readouterr()
+    assert main(["frames", "import", str(tmp_path / "nothing"), str(tmp_path / "x")]) == 2
+    assert "source not found" in capsys.readouterr().err
+    assert main(["frames", "import", str(d), str(tmp_path / "x"), "--kind", "bop"]) == 2
+    assert "unknown frame source kind 'bop'" in capsys.readouterr().err
+    assert main(["sweep", "--frames", str(tmp_path / "nothing"), "--quiet", "--out", str(tmp_path / "s2")]) == 2
+    assert "frames.json" in capsys.readouterr().err

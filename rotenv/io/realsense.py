@@ -1,4 +1,4 @@
-"""RealSense recordings (``.bag``, or librealsense >= 2.56's rosbag2 ``.db3``) -> frame folders, through
+"""RealSense recordings (``.bag``, or the rosbag2 ``.db3`` that librealsense 2.59's recorder writes) -> frame folders, through
 ``pyrealsense2`` (``pip install 'rotenv[realsense]'``), with instance masks from a mask folder.
 
 librealsense's own playback reads the recording (``rs.config.enable_device_from_file(path,
