@@ -105,7 +105,7 @@ class RecordedFrameCrop:
 
 class FrameRotationEnv(gym.Env):
     """The Franka env's protocol on a frame folder: each episode is one frame (``reset(options={"frame": i})``;
-    without it, the frames in order); the action (roll, pitch, yaw) in radians rotates the camera virtually.
+    without it, a frame drawn with the env's seeded generator); the action (roll, pitch, yaw) in radians rotates the camera virtually.
 
     Same action space, observation keys and info keys as :class:`rotenv.env.FrankaWristRotationEnv` with
     ``rotation_mode="homography"``; ``obs["gravity"]`` is the gravity cue GAR used (0 where none could be
@@ -164,7 +164,6 @@ class FrameRotationEnv(gym.Env):
             "gravity": gym.spaces.Box(-1.0, 1.0, (3,), np.float32),
         })
         self._frame: FrameData | None = None
-        self._next = 0
         self._last_rgb = None
         self._last_overlay = None
 
@@ -176,12 +175,13 @@ class FrameRotationEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         t0 = time.perf_counter()
-        k = (options or {}).get("frame", self._next)
+        k = (options or {}).get("frame")
+        if k is None:  # a frame drawn with the seeded generator, as the Franka env draws its scene
+            k = int(self.np_random.integers(len(self.folder)))
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 0 <= k < len(self.folder):
             raise InvalidConfigError(f"options['frame'] = {k!r}: expected a frame index in 0..{len(self.folder) - 1} "
                                      f"of {self.frames_dir}")
         self._index = int(k)
-        self._next = (self._index + 1) % len(self.folder)
         self._frame = fr = self.folder.load(self._index)
         self._g_true_ref = self.folder.true_gravity_cam(self._index)
         if self.gravity == "gt" and self._g_true_ref is None:

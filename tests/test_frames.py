@@ -22,7 +22,9 @@ from rotenv import so3
 from rotenv.camera import backproject, project, rot_from_action
 from rotenv.frames_env import FrameRotationEnv
 from rotenv.io.frames import FrameData, FrameFolderError, FrameObject, read_frame_folder, write_frame_folder
+from rotenv.io.realsense import RealSenseImportConfig
 from rotenv.io.sim_frames import write_sim_frames
+from rotenv.frames_cli import frames_sweep_config
 
 SEEDS = (0, 1)
 #: metric columns of the records compared in the round trip
@@ -235,7 +237,8 @@ def _record_realsense(path: Path, frames: list[tuple[np.ndarray, np.ndarray]], f
     del rec  # the recorder writes the file when it goes away
 
 
-def test_realsense_recording_imports_to_expected_frames(tmp_path):
+@pytest.mark.parametrize("align_to", ["color", "depth"])
+def test_realsense_recording_imports_to_expected_frames(tmp_path, align_to):
     pytest.importorskip("pyrealsense2")
     from rotenv.io.frame_import import detect_kind, import_frames
 
@@ -256,19 +259,24 @@ def test_realsense_recording_imports_to_expected_frames(tmp_path):
     bag = tmp_path / "rec.db3"
     _record_realsense(bag, frames)
     assert detect_kind(bag) == "realsense"
-    _, kind, n = import_frames(bag, tmp_path / "rs", masks=masks)
+    _, kind, n = import_frames(bag, tmp_path / "rs", masks=masks, options={"align_to": align_to})
     F = read_frame_folder(tmp_path / "rs")
     assert kind == "realsense" and n == len(F) == 3 and not F.has_object_poses and F.gravity_world is None
     for i in range(3):
         fr = F.load(i)
         assert fr.frame_id == f"{i:06d}"
         assert np.allclose(fr.K, [[50, 0, 31.5], [0, 50, 23.5], [0, 0, 1]])  # the colour stream profile's
-        assert (fr.rgb == frames[i][1]).all()
         mask = cv2.imread(str(masks / f"{i:06d}.png"), cv2.IMREAD_UNCHANGED)
         assert (fr.instance == mask).all() and [o.name for o in fr.objects] == ["object_1", "object_2"]
-        # depth aligned onto colour (identical cameras): the recorded mm wherever align filled the pixel
-        ok = fr.depth_m > 0
-        assert ok.mean() > 0.8 and np.allclose(fr.depth_m[ok], (600 + 10 * i) / 1000.0, atol=1e-6)
+        z = (600 + 10 * i) / 1000.0
+        if align_to == "color":  # colour as recorded; depth resampled onto it (identical cameras)
+            assert (fr.rgb == frames[i][1]).all()
+            ok = fr.depth_m > 0
+            assert ok.mean() > 0.8 and np.allclose(fr.depth_m[ok], z, atol=1e-6)
+        else:  # depth as recorded; colour resampled onto it by librealsense (nearest pixel: measured 94 % of
+            # the pixels exactly the recorded colour, the rest a neighbour's where the reprojection rounds over)
+            assert np.allclose(fr.depth_m, z, atol=1e-6)
+            assert (fr.rgb == frames[i][1]).all(axis=2).mean() > 0.85
 
 
 def test_realsense_errors_name_file_and_field(tmp_path):
@@ -279,6 +287,8 @@ def test_realsense_errors_name_file_and_field(tmp_path):
     _record_realsense(bag, [(np.full((48, 64), 600, np.uint16), np.zeros((48, 64, 3), np.uint8))])
     with pytest.raises(FrameFolderError, match="--masks"):
         import_frames(bag, tmp_path / "a")
+    with pytest.raises(ValueError, match="align_to must be 'color' or 'depth', got 'ir'"):
+        RealSenseImportConfig(align_to="ir")
     (tmp_path / "m").mkdir()
     import cv2
 
@@ -365,3 +375,21 @@ def test_cli_write_sim_and_sweep_frames(tmp_path, capsys):
     assert "unknown frame source kind 'bop'" in capsys.readouterr().err
     assert main(["sweep", "--frames", str(tmp_path / "nothing"), "--quiet", "--out", str(tmp_path / "s2")]) == 2
     assert "frames.json" in capsys.readouterr().err
+    assert main(["sweep", "--homography-kwargs", '{"target_hfov_deg": 40}', "--quiet", "--out", str(tmp_path / "s3")]) == 2
+    assert "--homography-kwargs applies to --frames sweeps" in capsys.readouterr().err
+    assert frames_sweep_config.__module__ == "rotenv.frames_cli"
+
+
+def test_frame_env_passes_gymnasium_check_env(sim_frames_small, monkeypatch):
+    """As for the Franka env (docs/env.md, "check_env and NaN"): gymnasium compares infos without equal_nan,
+    and NaN is "not computed"; with that one comparison NaN-aware the whole checker passes."""
+    import gymnasium.utils.env_checker as checker
+    from test_env_contract import _nan_aware_equivalence
+
+    monkeypatch.setattr(checker, "data_equivalence", _nan_aware_equivalence)
+    env = FrameRotationEnv(sim_frames_small, width=320, height=240, gar=False)
+    checker.check_env(env, skip_render_check=True)
+    o1, i1 = env.reset(seed=5)
+    o2, i2 = env.reset(seed=5)
+    assert i1["frame_index"] == i2["frame_index"] and (o1["rgb"] == o2["rgb"]).all()
+    env.close()
