@@ -393,3 +393,35 @@ def test_frame_env_passes_gymnasium_check_env(sim_frames_small, monkeypatch):
     o2, i2 = env.reset(seed=5)
     assert i1["frame_index"] == i2["frame_index"] and (o1["rgb"] == o2["rgb"]).all()
     env.close()
+
+
+def test_bop_image_arrays_give_the_same_frame(sim_frames_small, tmp_path):
+    """The frames side of a BOP import: a rendered frame re-expressed as a BOP image (model frames offset from
+    the canonical one, world -> camera pose, visible masks) comes back as the same frame."""
+    import trimesh
+
+    from rotenv.io.bop_frames import BopImageObject, frame_from_bop_image
+    from rotenv.io.frame_import import import_frame_data
+
+    F = read_frame_folder(sim_frames_small)
+    fr = F.load(2)
+    objs = []
+    for k, o in enumerate(fr.objects):
+        C = np.asarray(trimesh.load(o.mesh_path, force="mesh", process=False).vertices)
+        offset = np.array([0.01, -0.02, 0.005]) * (k + 1)  # the model's origin is not the box centre
+        V = o.scale_m * C + offset
+        objs.append(BopImageObject(k + 1, fr.instance == k + 1, o.R_cam_obj, o.t_cam_obj_m - o.R_cam_obj @ offset, V))
+    T_cw = np.linalg.inv(fr.T_world_cam)
+    bop = frame_from_bop_image(fr.rgb, fr.depth_m, fr.K, objs, T_cw[:3, :3], T_cw[:3, 3], frame_id="000002")
+    import_frame_data([bop], tmp_path / "bop", gravity_world=[0, 0, -1], depth_format="npy")
+    back = read_frame_folder(tmp_path / "bop")
+    b = back.load(0)
+    assert (b.rgb == fr.rgb).all() and (b.instance == fr.instance).all() and (b.depth_m == fr.depth_m).all()
+    assert np.allclose(b.K, fr.K) and np.allclose(back.true_gravity_cam(0), F.true_gravity_cam(2), atol=1e-12)
+    for o, p in zip(b.objects, fr.objects):
+        # the canonical frame: box centre of the model, largest extent (the sim meshes are canonical: extent 1)
+        assert np.allclose(o.t_cam_obj_m, p.t_cam_obj_m, atol=1e-7) and np.allclose(o.R_cam_obj, p.R_cam_obj)
+        assert o.scale_m == pytest.approx(p.scale_m, rel=1e-6)
+    with pytest.raises(FrameFolderError, match="obj_id 1\\): mask_visib is 10x10 px"):
+        frame_from_bop_image(fr.rgb, fr.depth_m, fr.K, [BopImageObject(1, np.zeros((10, 10), bool), np.eye(3),
+                                                                       np.zeros(3))], frame_id="x")
