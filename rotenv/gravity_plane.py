@@ -1,8 +1,8 @@
 """Gravity without ground truth: the supporting plane of the point map (``gravity="plane"``).
 
 The objects stand on a table; the largest plane among the *background* points (instance id 0) is that
-table. open3d's RANSAC (``PointCloud.segment_plane``) finds it, a least-squares refit on its inliers
-(the smallest principal axis) refines the normal, the normal is oriented towards the camera (the camera
+table. open3d's RANSAC (``PointCloud.segment_plane``) finds it, least-squares refits (the smallest principal
+axis of the inliers, re-selected by distance to the refit plane until they no longer change) refine the normal, the normal is oriented towards the camera (the camera
 looks down at the table from above it), and gravity is minus that normal: the unit "down" direction in the
 camera frame, the sign convention of the env's ``obs["gravity"]`` (``docs/conventions.md``).
 
@@ -58,9 +58,18 @@ def plane_gravity(points_cam: np.ndarray, config: PlaneGravityConfig = PlaneGrav
                                    num_iterations=config.iterations)
     if len(inliers) < config.min_inliers:
         raise PlaneGravityError(f"the largest plane has {len(inliers)} inliers (need >= {config.min_inliers})")
-    Q = P[np.asarray(inliers)]
-    c = Q.mean(axis=0)
-    n = np.linalg.svd(Q - c, full_matrices=False)[2][2]  # least-squares normal of the inliers
+    # Least-squares refits, re-selecting the inliers by distance to the refit plane until the set is stable:
+    # the result then no longer depends on which of many near-equal RANSAC planes open3d's parallel search
+    # returned (on noisy depth it varies run to run), so a view's estimate is reproducible.
+    sel = np.zeros(len(P), dtype=bool)
+    sel[np.asarray(inliers)] = True
+    for _ in range(20):
+        c = P[sel].mean(axis=0)
+        n = np.linalg.svd(P[sel] - c, full_matrices=False)[2][2]
+        new = np.abs((P - c) @ n) < config.distance_m
+        if (new == sel).all() or new.sum() < config.min_inliers:
+            break
+        sel = new
     if n @ (-c) < 0:  # towards the camera (at the origin)
         n = -n
     return -n / np.linalg.norm(n)

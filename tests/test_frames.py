@@ -34,7 +34,8 @@ GAR_COLS = ("gar_icp_c_deg", "gar_rot_err_deg", "gar_tilt_err_deg")
 #: matrix) and the frames' (the reference gravity turned by R_a) moves it by up to 1.2e-3 deg (a mug in a flat
 #: basin of the GAR loss, seed 0, pitch -20); the bound is a few times that
 TOL, TOL_GAR = 1e-9, 5e-3
-#: plane gravity: measured max 0.006 deg (gt depth) and 0.07 deg (sensor depth) at 320x240 over seeds 0-1
+#: plane gravity: measured max 0.019 deg (gt depth) and 0.024 deg (sensor depth) at 320x240 over 4 seeded
+#: scenes and 15 views each (the action box's corners, the axis extremes, the reference)
 PLANE_BOUND_DEG = 0.5
 
 
@@ -103,6 +104,10 @@ def test_plane_gravity_bound_over_scenes_and_action_box(sim_frames_small):
                 g_true = rot_from_action(a).T @ env.folder.true_gravity_cam(k)
                 assert so3.vector_angle_deg(obs["gravity"].astype(float), g_true) == pytest.approx(
                     info["gravity_err_deg"], abs=1e-3)
+        if depth == "sensor":  # reproducible: the same seed and view give the same estimate
+            env.reset(seed=1, options={"frame": 1})
+            again = [env.step(a)[4]["gravity_err_deg"] for a in _box_views()]
+            assert again == errs[len(_box_views()) + 2: 2 * len(_box_views()) + 2]
         env.close()
         e = np.array(errs)
         table[depth] = (e.mean(), e.max())
