@@ -430,3 +430,20 @@ def test_bop_image_arrays_give_the_same_frame(sim_frames_small, tmp_path):
     with pytest.raises(FrameFolderError, match="obj_id 1\\): mask_visib is 10x10 px"):
         frame_from_bop_image(fr.rgb, fr.depth_m, fr.K, [BopImageObject(1, np.zeros((10, 10), bool), np.eye(3),
                                                                        np.zeros(3))], frame_id="x")
+
+
+def test_malformed_adt_folder_is_one_clear_error(tmp_path, capsys):
+    """A folder that looks like an ADT sequence but whose metadata lacks a key: projectaria-tools' own reader
+    says which, and the CLI prints it as one line naming the folder."""
+    pytest.importorskip("projectaria_tools")
+    from rotenv.cli import main
+    from rotenv.io.frame_import import detect_kind
+
+    seq = tmp_path / "seq"
+    seq.mkdir()
+    (seq / "metadata.json").write_text("{}")
+    (seq / "aria_trajectory.csv").write_text("")
+    assert detect_kind(seq) == "adt"
+    assert main(["frames", "import", str(seq), str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert f"{seq}: projectaria-tools cannot read this ADT sequence" in err and "'scene'" in err

@@ -88,10 +88,13 @@ def open_adt_provider(sequence: str | Path, device_num: int = 0):
     seq = Path(sequence)
     if not seq.is_dir():
         raise FrameFolderError(f"{seq}: not an ADT sequence folder")
-    paths = adt.AriaDigitalTwinDataPathsProvider(str(seq)).get_datapaths_by_device_num(device_num)
-    if paths is None:
-        raise FrameFolderError(f"{seq}: projectaria-tools found no data paths for device {device_num}")
-    return adt.AriaDigitalTwinDataProvider(paths)
+    try:  # projectaria-tools reports a malformed sequence as a RuntimeError naming the file and key
+        paths = adt.AriaDigitalTwinDataPathsProvider(str(seq)).get_datapaths_by_device_num(device_num)
+        if paths is None:
+            raise FrameFolderError(f"{seq}: projectaria-tools found no data paths for device {device_num}")
+        return adt.AriaDigitalTwinDataProvider(paths)
+    except RuntimeError as e:
+        raise FrameFolderError(f"{seq}: projectaria-tools cannot read this ADT sequence: {e}") from None
 
 
 def _valid(with_dt, what: str, t_ns: int, max_dt_ns: int, where: str):
