@@ -144,6 +144,12 @@ def test_frames_without_truth_give_consistency_metrics_only(sim_frames_small, tm
     v = info["valid"]
     assert v.sum() >= 2 and np.isfinite(info["icp_c_deg"][v]).all() and np.isfinite(info["gar_icp_c_deg"][v]).all()
     assert np.isnan(info["tilt_err_deg"]).all() and np.isnan(info["gravity_err_deg"])
+    # a source camera narrower than the target crop is refused with the way out
+    narrow = [FrameData(f.rgb, f.depth_m, f.instance, f.K * np.array([[4, 1, 1], [1, 4, 1], [1, 1, 1]]), f.objects)
+              for f in bare]
+    write_frame_folder(tmp_path / "narrow", narrow)
+    with pytest.raises(ValueError, match="must exceed the target's.*target_hfov_deg"):
+        FrameRotationEnv(tmp_path / "narrow", width=320, height=240, gravity="plane").reset()
     # the 16-bit mm depth PNG round trip: within half a millimetre of the float depth
     back = read_frame_folder(tmp_path / "bare").load(0)
     assert np.abs(back.depth_m - frames[0].depth_m).max() <= 0.0005 + 1e-6
