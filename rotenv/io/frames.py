@@ -379,14 +379,12 @@ def _obj_json(o: FrameObject, mesh: str | None) -> dict:
 
 def write_frame_folder(root: str | os.PathLike, frames: Iterable[FrameData], *, depth_format: str = "png",
                        gravity_world: Sequence[float] | None = None, source: Mapping | None = None,
-                       meshes: Mapping[str, object] | None = None,
                        depth_unit_m: float = DEFAULT_DEPTH_UNIT_M) -> Path:
     """Write ``frames`` into a new frame folder ``root``; returns the index path.
 
     ``depth_format``: ``png`` (16-bit, ``depth_unit_m`` per count, rounded; depth beyond 65535 counts reads 0)
-    or ``npy`` (float32 metres, exact). ``meshes``: object name -> a ``trimesh.Trimesh`` (canonical frame) or a
-    mesh file path, written to ``meshes/<name>.obj`` (or copied) and referenced by every object of that name.
-    ``gravity_world``: the world's gravity direction for ``T_world_cam`` (e.g. (0, 0, -1)). ``source``: free
+    or ``npy`` (float32 metres, exact). Objects' ``mesh_path`` is written as given (a path relative to the
+    folder; put the mesh files there first). ``gravity_world``: the world's gravity direction for ``T_world_cam`` (e.g. (0, 0, -1)). ``source``: free
     JSON-able provenance."""
     if depth_format not in DEPTH_FORMATS:
         raise FrameFolderError(f"depth_format must be one of {list(DEPTH_FORMATS)}, got {depth_format!r}")
@@ -394,18 +392,6 @@ def write_frame_folder(root: str | os.PathLike, frames: Iterable[FrameData], *, 
     if (root / INDEX_FILE).exists():
         raise FrameFolderError(f"{root} already holds a frame folder ({INDEX_FILE}); choose a new folder")
     root.mkdir(parents=True, exist_ok=True)
-    mesh_paths: dict[str, str] = {}
-    for name, mesh in (meshes or {}).items():
-        rel = f"meshes/{_safe(name)}.obj"
-        (root / "meshes").mkdir(exist_ok=True)
-        if isinstance(mesh, (str, os.PathLike)):
-            import shutil
-
-            rel = f"meshes/{_safe(name)}{Path(mesh).suffix}"
-            shutil.copyfile(mesh, root / rel)
-        else:
-            mesh.export(root / rel)
-        mesh_paths[name] = rel
     entries = []
     for i, fr in enumerate(frames):
         fid = fr.frame_id or f"{i:06d}"
@@ -429,7 +415,7 @@ def write_frame_folder(root: str | os.PathLike, frames: Iterable[FrameData], *, 
             _write_png(root / depth_rel, np.where(counts <= 65535, counts, 0).astype(np.uint16))
         e: dict = {"id": fid, "rgb": rgb_rel, "depth": depth_rel, "mask": mask_rel,
                    "intrinsics": intrinsics_dict(fr.K, w, h),
-                   "objects": [_obj_json(o, mesh_paths.get(o.name, o.mesh_path)) for o in fr.objects]}
+                   "objects": [_obj_json(o, o.mesh_path) for o in fr.objects]}
         if fr.T_world_cam is not None:
             e["T_world_cam"] = np.asarray(fr.T_world_cam, dtype=np.float64).tolist()
         if fr.gravity_cam is not None:
