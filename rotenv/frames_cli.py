@@ -25,11 +25,11 @@ def add_frames_parser(sub, formatter_class, seed_list, positive_int) -> None:
     w.add_argument("--height", type=positive_int, default=480, help="target crop height")
     w.add_argument("--depth-format", default="npy", choices=["npy", "png"], help="float32 metres or 16-bit mm")
     w.set_defaults(func=cmd_frames_write_sim)
-    i = fs.add_parser("import", help="convert a recording (ADT sequence folder, RealSense .bag/.db3) into a frame folder",
+    i = fs.add_parser("import", help="convert a recording (ADT sequence folder, RealSense .bag/.db3, BOP scene folder) into a frame folder",
                       formatter_class=formatter_class)
-    i.add_argument("source", help="ADT sequence folder or a RealSense recording (.bag / .db3)")
+    i.add_argument("source", help="ADT sequence folder, RealSense recording (.bag / .db3) or BOP scene folder")
     i.add_argument("dir", help="new frame folder")
-    i.add_argument("--kind", default=None, help="source kind (default: detected): adt, realsense")
+    i.add_argument("--kind", default=None, help="source kind (default: detected): adt, realsense, bop")
     i.add_argument("--masks", default=None, help="RealSense: folder of 16-bit instance PNGs, one per colour frame "
                    "(<frame number>.png or in frame order)")
     i.add_argument("--stride", type=positive_int, default=1, help="keep every n-th frame")

@@ -382,8 +382,8 @@ def test_cli_write_sim_and_sweep_frames(tmp_path, capsys):
     capsys.readouterr()
     assert main(["frames", "import", str(tmp_path / "nothing"), str(tmp_path / "x")]) == 2
     assert "source not found" in capsys.readouterr().err
-    assert main(["frames", "import", str(d), str(tmp_path / "x"), "--kind", "bop"]) == 2
-    assert "unknown frame source kind 'bop'" in capsys.readouterr().err
+    assert main(["frames", "import", str(d), str(tmp_path / "x"), "--kind", "xyz"]) == 2
+    assert "unknown frame source kind 'xyz'" in capsys.readouterr().err
     assert main(["sweep", "--frames", str(tmp_path / "nothing"), "--quiet", "--out", str(tmp_path / "s2")]) == 2
     assert "frames.json" in capsys.readouterr().err
     assert main(["sweep", "--homography-kwargs", '{"target_hfov_deg": 40}', "--quiet", "--out", str(tmp_path / "s3")]) == 2
@@ -453,3 +453,37 @@ def test_malformed_adt_folder_is_one_clear_error(tmp_path, capsys):
     assert main(["frames", "import", str(seq), str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err
     assert f"{seq}: projectaria-tools cannot read this ADT sequence" in err and "'scene'" in err
+
+
+def test_bop_scene_from_rotenv_export_imports_to_the_env_views(tmp_path):
+    """``rotenv export``'s BOP scene (rotenv.io.bop_export) read back through rotenv.io.bop and imported: each
+    image is a frame with the env's own RGB, masks, depth (BOP's 0.1 mm), object poses and gravity."""
+    pytest.importorskip("rotenv.io.bop")
+    from helpers import make_env
+
+    from rotenv.agents.sweep import SweepConfig
+    from rotenv.io.bop_export import export_bop
+    from rotenv.io.frame_import import detect_kind, import_frames
+
+    cfg = SweepConfig(axes=("roll",), step_deg=30, seeds=(0,), env_kwargs={"width": 320, "height": 240})
+    export_bop(cfg, tmp_path / "views", progress=False)
+    scene = tmp_path / "views" / "test" / "000000"
+    assert detect_kind(scene) == "bop"
+    _, kind, n = import_frames(scene, tmp_path / "fr")
+    F = read_frame_folder(tmp_path / "fr")
+    assert kind == "bop" and n == len(F) == 1 + len(cfg.views()) and np.allclose(F.gravity_world, [0, 0, -1])
+    env = make_env()
+    obs, _ = env.reset(seed=0)
+    for i, view in enumerate([None] + cfg.views()):
+        if view is not None:
+            obs, *_ = env.step(np.radians(view.rpy_deg))
+        fr = F.load(i)
+        assert (fr.rgb == obs["rgb"]).all() and (fr.instance == obs["segmentation"]).all()
+        assert np.allclose(fr.K, obs["intrinsics"], atol=1e-4)
+        assert np.abs(fr.depth_m - obs["depth"]).max() <= 0.5e-4 + 1e-6  # BOP depth: 0.1 mm counts
+        assert np.allclose(F.true_gravity_cam(i), obs["gravity"], atol=1e-6)
+        for o, t in zip(fr.objects, env.last_truth):
+            assert np.allclose(o.R_cam_obj, t.R_cam_obj, atol=1e-6)
+            assert np.allclose(o.t_cam_obj_m, t.t_cam_obj, atol=1e-6)  # t in BOP's mm: 1e-6 m after rounding
+            assert o.scale_m == pytest.approx(t.scale_m, rel=1e-6)
+    env.close()

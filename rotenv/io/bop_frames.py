@@ -13,10 +13,11 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
-from rotenv.io.frames import FrameData, FrameFolderError, FrameObject
+from rotenv.io.frames import FrameData, FrameFolderError, FrameObject, write_frame_folder
 
 
 @dataclass(frozen=True)
@@ -72,4 +73,55 @@ def frame_from_bop_image(rgb: np.ndarray, depth_m: np.ndarray, K: np.ndarray, ob
         f"BOP image {frame_id!r}")
 
 
-__all__ = ["BopImageObject", "canonical_from_model", "frame_from_bop_image"]
+@dataclass(frozen=True)
+class BopImportConfig:
+    """``stride`` / ``max_frames``: which images of the scene; ``models_dir``: the dataset's ``models/`` (default:
+    ``<scene>/../../models`` when it exists); ``gravity_world``: the world's gravity for ``cam_R_w2c`` (default:
+    ``(0, 0, -1)`` for a ``rotenv export`` dataset, whose world is the simulator's, else unknown)."""
+
+    stride: int = 1
+    max_frames: int | None = None
+    models_dir: str | None = None
+    gravity_world: tuple[float, float, float] | None = None
+
+    def __post_init__(self) -> None:
+        if self.stride < 1 or (self.max_frames is not None and self.max_frames < 1):
+            raise ValueError(f"stride and max_frames must be >= 1, got {self.stride}, {self.max_frames}")
+
+
+def import_bop(scene_dir: str | Path, out_dir: str | Path, config: BopImportConfig = BopImportConfig()) -> tuple[Path, int]:
+    """Convert a BOP scene folder (read by :func:`rotenv.io.bop.read_scene`) into the frame folder ``out_dir``:
+    one frame per image, objects from ``scene_gt.json`` with their ``mask_visib`` masks and the models'
+    canonical frames."""
+    from rotenv.io.bop import read_scene
+
+    d = Path(scene_dir)
+    models = Path(config.models_dir) if config.models_dir else d.parent.parent / "models"
+    scene = read_scene(d, models if models.is_dir() else None)
+    g = config.gravity_world
+    if g is None and (d.parent.parent / "rotenv_export.json").is_file():
+        g = (0.0, 0.0, -1.0)  # rotenv export: the simulator's world
+    images = scene.images[:: config.stride][: config.max_frames]
+    frames, verts = [], {}
+    for im in images:
+        if im.depth_m is None:
+            raise FrameFolderError(f"{d / 'depth'}: image {im.im_id} has no depth image (rotenv's frames need depth)")
+        objs = []
+        for o in im.objects:
+            if o.mask_visib is None:
+                raise FrameFolderError(f"{d / 'mask_visib'}: no {im.im_id:06d}_{o.gt_idx:06d}.png (the visible mask "
+                                       f"of obj_id {o.obj_id})")
+            if o.obj_id not in verts:
+                model = scene.models.get(o.obj_id)
+                verts[o.obj_id] = None if model is None else np.asarray(model.mesh_m().vertices)
+            objs.append(BopImageObject(o.obj_id, o.mask_visib, o.R_m2c, o.t_m2c_m, verts[o.obj_id]))
+        frames.append(frame_from_bop_image(im.rgb, im.depth_m, im.K, objs, im.R_w2c, im.t_w2c_m,
+                                           frame_id=f"{im.im_id:06d}"))
+    if not frames:
+        raise FrameFolderError(f"{d}: the BOP scene holds no image")
+    path = write_frame_folder(out_dir, frames, depth_format="npy", gravity_world=g,
+                              source={"kind": "bop", "scene": str(d), "models": str(models) if models.is_dir() else None})
+    return path, len(frames)
+
+
+__all__ = ["BopImageObject", "BopImportConfig", "canonical_from_model", "frame_from_bop_image", "import_bop"]

@@ -4,7 +4,9 @@ Kinds (each a lazy ``module:function``, imported only when used):
 
 * ``adt`` -- an Aria Digital Twin sequence folder (:mod:`rotenv.io.adt`, needs projectaria-tools);
 * ``realsense`` -- a RealSense ``.bag`` / ``.db3`` recording plus a mask folder (:mod:`rotenv.io.realsense`,
-  needs pyrealsense2).
+  needs pyrealsense2);
+* ``bop`` -- a BOP scene folder (``scene_camera.json``, ``scene_gt.json``, ``rgb/``, ``depth/``, ``mask_visib/``;
+  :mod:`rotenv.io.bop_frames` over :func:`rotenv.io.bop.read_scene`).
 
 Any other source plugs in the same way: produce :class:`rotenv.io.frames.FrameData` per image (rgb, depth in
 metres, instance mask, K, object poses) and pass them to :func:`rotenv.io.frames.write_frame_folder`
@@ -18,19 +20,22 @@ from pathlib import Path
 from rotenv.errors import UnknownNameError
 from rotenv.io.frames import FrameData, FrameFolderError, write_frame_folder
 
-IMPORT_KINDS = ("adt", "realsense")
+IMPORT_KINDS = ("adt", "realsense", "bop")
 #: files whose presence marks an ADT sequence folder (projectaria_tools AriaDigitalTwinDataFileNames.h)
 _ADT_MARKERS = ("metadata.json", "gt-metadata.json", "video.vrs", "aria_trajectory.csv", "3d_bounding_box.csv",
                 "scene_objects.csv", "depth_images.vrs", "segmentations.vrs")
 
 
 def detect_kind(source: str | Path) -> str:
-    """``realsense`` for a ``.bag`` / ``.db3`` file, ``adt`` for a folder with ADT's files; else an error."""
+    """``realsense`` for a ``.bag`` / ``.db3`` file, ``bop`` for a BOP scene folder, ``adt`` for a folder with
+    ADT's files; else an error."""
     p = Path(source)
     if p.is_file() and p.suffix.lower() in (".bag", ".db3"):
         return "realsense"
     if p.is_dir():
         names = {q.name for q in p.iterdir()}
+        if {"scene_camera.json", "scene_gt.json"} <= names:
+            return "bop"
         if len(names & set(_ADT_MARKERS)) >= 2:
             return "adt"
         raise FrameFolderError(f"{p}: a folder, but not an ADT sequence (fewer than two of {list(_ADT_MARKERS)} in it); "
@@ -44,7 +49,7 @@ def import_frames(source: str | Path, out_dir: str | Path, kind: str | None = No
                   stride: int = 1, max_frames: int | None = None, options: Mapping | None = None) -> tuple[Path, str, int]:
     """Convert ``source`` into the frame folder ``out_dir``; returns (index path, kind, number of frames).
     ``options``: further fields of the kind's import config (:class:`rotenv.io.adt.AdtImportConfig`,
-    :class:`rotenv.io.realsense.RealSenseImportConfig`)."""
+    :class:`rotenv.io.realsense.RealSenseImportConfig`, :class:`rotenv.io.bop_frames.BopImportConfig`)."""
     from rotenv.errors import config_from_kwargs
 
     kind = detect_kind(source) if kind is None else kind
@@ -57,6 +62,12 @@ def import_frames(source: str | Path, out_dir: str | Path, kind: str | None = No
         if masks is not None:
             raise FrameFolderError("--masks is for RealSense recordings; ADT has its own instance segmentation")
         path, n = import_adt(source, out_dir, config_from_kwargs(AdtImportConfig, kw, "ADT import options"))
+    elif kind == "bop":
+        from rotenv.io.bop_frames import BopImportConfig, import_bop
+
+        if masks is not None:
+            raise FrameFolderError("--masks is for RealSense recordings; a BOP scene has its mask_visib/ masks")
+        path, n = import_bop(source, out_dir, config_from_kwargs(BopImportConfig, kw, "BOP import options"))
     else:
         from rotenv.io.realsense import RealSenseImportConfig, import_realsense
 
