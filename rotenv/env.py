@@ -16,8 +16,8 @@ import numpy as np
 
 from rotenv.camera import AXES, action_from_rot
 from rotenv.errors import InvalidActionError, InvalidConfigError, UnknownNameError, as_finite_vector
-from rotenv.evaluation import (GAR_METRICS, gravity_cue, gravity_error_deg, MDE_OBJECT_METRICS, OBJECT_METRICS, PER_OBJECT_METRICS, SCENE_METRICS,
-                               compare_views, scene_depth_errors)
+from rotenv.evaluation import (GAR_METRICS, MDE_OBJECT_METRICS, OBJECT_METRICS, PER_OBJECT_METRICS, SCENE_METRICS,
+                               compare_views, gravity_cue, gravity_error_deg, scene_depth_errors)
 from rotenv.observation import ObjectTruth, Observation, Privileged
 from rotenv.overlay import draw_layouts
 from rotenv.pipeline import Pipeline, PipelineConfig, ViewResult
