@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from rotenv.errors import InvalidConfigError, InvalidOutputError, RotenvInputError
-from rotenv.evaluation import MDE_SCENE_METRICS, OBJECT_METRICS, SCENE_METRICS
+from rotenv.evaluation import MDE_SCENE_METRICS, OBJECT_METRICS, SCENE_METRICS, VIEW_METRICS
 
 if TYPE_CHECKING:  # pandas loads on first use: a sweep worker only appends CSV rows
     import pandas as pd
@@ -40,7 +40,7 @@ def rows_from_info(info: dict, context: dict) -> list[dict]:
         for k in OBJECT_METRICS:
             if k in info:
                 row[k] = float(info[k][i])
-        for k in SCENE_METRICS + MDE_SCENE_METRICS:
+        for k in SCENE_METRICS + MDE_SCENE_METRICS + VIEW_METRICS:
             if k in info:
                 row[k] = float(info[k])
         if "depth_aligned_to_truth" in info:  # the depth was fitted to the true depth (privileged) per frame
