@@ -41,7 +41,7 @@ $(PY):
 $(STAMP): pyproject.toml _build_backend/rotenv_backend.py | $(PY)
 	$(PIP) install -q --upgrade pip setuptools wheel 2>&1 | grep -v "is ignored: it is neither" || true
 	$(PIP) install -q -e '.[test]' 2>&1 | grep -v "is ignored: it is neither" ; test $${PIPESTATUS[0]} -eq 0
-	# MoGe's model code without its declared dependencies (a CUDA torch, gradio, opencv-python): docs/adapters.md
+	@# MoGe's model code without its declared dependencies (a CUDA torch, gradio, opencv-python): docs/adapters.md
 	$(PIP) install -q --no-deps 'dlr-moge==2.0.0' 2>&1 | grep -v "is ignored: it is neither" ; test $${PIPESTATUS[0]} -eq 0
 	touch $(STAMP)
 

@@ -166,8 +166,32 @@ _WARM_STARTS = ("sobol", "grid")
 _SWEEP_KEYS = ("axes", "step_deg", "episodes", "seed", "workers", "executor", "ray_address")
 
 
+def sweep_config_from_args(a: argparse.Namespace, keys: tuple[str, ...], given: set[str], seeds: list | None,
+                           run_kw: dict | None = None):
+    """The :class:`SweepConfig` of a sweep-like command (``sweep``, ``export``): the ``--config`` file as the
+    base with only the typed flags (``given``; ``keys`` and the pipeline flags) overriding it, or the flags
+    alone; ``run_kw`` (workers, executor) where the command runs episodes itself."""
+    from rotenv.agents.sweep import SweepConfig
+
+    if a.config:
+        # the file is the base; a flag overrides it only when it was typed on the command line
+        over: dict = {k: getattr(a, k) for k in keys if k in given}
+        env_given = {k: v for k, v in _env_kwargs(a).items() if k in given and k != "scene"}
+        if env_given:
+            over["env"] = env_given
+        if "scene" in given:
+            over["scenes"] = a.scene.split(",")
+        if seeds:
+            over["seeds"] = seeds
+        return SweepConfig.from_file(a.config, overrides=over)
+    env_kw = _env_kwargs(a)
+    scenes = env_kw.pop("scene").split(",")
+    extra = {"seeds": seeds} if seeds else {"episodes": a.episodes, "seed": a.seed}
+    return SweepConfig(axes=a.axes, step_deg=a.step_deg, env_kwargs=env_kw, scenes=scenes, **extra, **(run_kw or {}))
+
+
 def cmd_sweep(a: argparse.Namespace) -> int:
-    from rotenv.agents.sweep import SweepConfig, run_sweep
+    from rotenv.agents.sweep import run_sweep
 
     given = _given_dests(a.argv) if (a.config or a.frames) else set()
     seeds = list(a.seeds) if a.seeds else None
@@ -179,25 +203,11 @@ def cmd_sweep(a: argparse.Namespace) -> int:
         from rotenv.frames_cli import frames_sweep_config
 
         cfg = frames_sweep_config(a, _env_kwargs(a), seeds, given)
-    elif a.config:
-        # the file is the base; a flag overrides it only when it was typed on the command line
-        over: dict = {k: getattr(a, k) for k in _SWEEP_KEYS if k in given}
-        env_given = {k: v for k, v in _env_kwargs(a).items() if k in given and k != "scene"}
-        if env_given:
-            over["env"] = env_given
-        if "scene" in given:
-            over["scenes"] = a.scene.split(",")
-        if seeds:
-            over["seeds"] = seeds
-        cfg = SweepConfig.from_file(a.config, overrides=over)
     else:
         run_kw = {"workers": a.workers, "executor": a.executor or "auto"}
         if a.ray_address:
             run_kw["ray_address"] = a.ray_address
-        env_kw = _env_kwargs(a)
-        scenes = env_kw.pop("scene").split(",")
-        extra = {"seeds": seeds} if seeds else {"episodes": a.episodes, "seed": a.seed}
-        cfg = SweepConfig(axes=a.axes, step_deg=a.step_deg, env_kwargs=env_kw, scenes=scenes, **extra, **run_kw)
+        cfg = sweep_config_from_args(a, _SWEEP_KEYS, given, seeds, run_kw)
     paths = run_sweep(cfg, a.out, progress=not a.quiet, max_views=a.max_views)
     _print_outputs(f"rotenv sweep wrote {a.out}/:", paths, paths["summary"])
     return 0

@@ -36,25 +36,10 @@ def cmd_serve(a: argparse.Namespace) -> int:
 
 
 def _export_config(a: argparse.Namespace):
-    from rotenv.agents.sweep import SweepConfig
-    from rotenv.cli import _env_kwargs, _given_dests
+    from rotenv.cli import _given_dests, sweep_config_from_args
 
-    seeds = list(a.seeds) if a.seeds else None
-    if a.config:
-        given = _given_dests(a.argv)
-        over: dict = {k: getattr(a, k) for k in _EXPORT_KEYS if k in given}
-        env_given = {k: v for k, v in _env_kwargs(a).items() if k in given and k != "scene"}
-        if env_given:
-            over["env"] = env_given
-        if "scene" in given:
-            over["scenes"] = a.scene.split(",")
-        if seeds:
-            over["seeds"] = seeds
-        return SweepConfig.from_file(a.config, overrides=over)
-    env_kw = _env_kwargs(a)
-    scenes = env_kw.pop("scene").split(",")
-    extra = {"seeds": seeds} if seeds else {"episodes": a.episodes, "seed": a.seed}
-    return SweepConfig(axes=a.axes, step_deg=a.step_deg, env_kwargs=env_kw, scenes=scenes, **extra)
+    return sweep_config_from_args(a, _EXPORT_KEYS, _given_dests(a.argv) if a.config else set(),
+                                  list(a.seeds) if a.seeds else None)
 
 
 def cmd_export(a: argparse.Namespace) -> int:

@@ -16,10 +16,9 @@ import numpy as np
 
 from rotenv.camera import AXES, action_from_rot
 from rotenv.errors import InvalidActionError, InvalidConfigError, UnknownNameError, as_finite_vector
-from rotenv.evaluation import (GAR_METRICS, MDE_OBJECT_METRICS, OBJECT_METRICS, PER_OBJECT_METRICS, SCENE_METRICS,
-                               compare_views, gravity_cue, gravity_error_deg, scene_depth_errors)
+from rotenv import view_pair as vp
+from rotenv.evaluation import GAR_METRICS, PER_OBJECT_METRICS, gravity_cue, gravity_error_deg, scene_depth_errors
 from rotenv.observation import ObjectTruth, Observation, Privileged
-from rotenv.overlay import draw_layouts
 from rotenv.pipeline import Pipeline, PipelineConfig, ViewResult
 from rotenv.registry import ROTATION_PROTOCOLS
 from rotenv.rotation import CONTROLS, CameraMotion, RotationProtocol
@@ -198,8 +197,8 @@ class FrankaWristRotationEnv(gym.Env):
         self._last_overlay = None
         info = self._layout_info(view)
         info["gravity_err_deg"] = self._gravity_err_deg
-        info.update(valid=self._pad(self._ref_visible & np.array([o.ok for o in view.objects]), False),
-                    errors=self._errors(view, self._ref_reasons, self._ref_visible),
+        info.update(valid=vp.pad(self._ref_visible & np.array([o.ok for o in view.objects]), self.n_slots, False),
+                    errors=vp.object_errors(view, view, self._ref_reasons, self._ref_visible, self.n_slots),
                     settled=sc.settled, settle_time_s=sc.settle_time_s)
         if self.depth_aligned_to_truth:
             info["depth_aligned_to_truth"] = self.depth_aligned_to_truth
@@ -219,26 +218,18 @@ class FrankaWristRotationEnv(gym.Env):
         R_cur_ref, t_cur_ref = motion.R_cur_ref, motion.t_cur_ref
         obs, view, frame, vis_cur, reasons_cur, rend_ms = self._observe(motion, a)
         pair_vis = self._ref_visible & vis_cur
-        reasons = [r0 or (f"rotated view: {r1}" if r1 else "") for r0, r1 in zip(self._ref_reasons, reasons_cur)]
-        m = compare_views(self._ref_view, view, pair_vis, R_cur_ref, t_cur_ref, self.n_slots,
-                          truth_cur=self._last_truth, ref_pen_cache=self._ref_pen_cache, mde=self.mde_metrics)
-        timings = {"render": rend_ms, **view.timings_ms, **m.pop("_timings_ms")}
-        valid = m.pop("valid")
+        valid, metrics, m_timings = vp.pair_metrics(
+            self._ref_view, view, pair_vis, R_cur_ref, t_cur_ref, self.n_slots, self._last_truth,
+            self._ref_pen_cache, self.mde_metrics, frame.depth_m, self.intrinsics.K, self._ref_scene_err)
+        timings = {"render": rend_ms, **view.timings_ms, **m_timings}
         info: dict[str, Any] = self._layout_info(view)
         info["valid"] = valid
         info["gravity_err_deg"] = self._gravity_err_deg
-        info.update({k: m[k] for k in OBJECT_METRICS + SCENE_METRICS
-                     if self.mde_metrics or k not in MDE_OBJECT_METRICS})
-        if self.mde_metrics:
-            tm = time.perf_counter()
-            err = scene_depth_errors(view.point_map, frame.depth_m, self.intrinsics.K)
-            ref = self._ref_scene_err
-            info.update(abs_rel=err[0], abs_rel_ref=ref[0], abs_rel_delta=err[0] - ref[0], normal_err_deg=err[1],
-                        normal_err_ref_deg=ref[1], normal_err_delta_deg=err[1] - ref[1])
-            timings["mde_scene"] = 1e3 * (time.perf_counter() - tm)
+        info.update(metrics)
         info["camera_rotation_rad"] = action_from_rot(self._R_world_cam_ref.T @ R_wc).astype(np.float64)
         info["camera_translation_m"] = self._R_world_cam_ref.T @ (p_wc - self._p_world_cam_ref)
-        info["errors"] = self._errors(view, reasons, pair_vis)
+        info["errors"] = vp.object_errors(view, self._ref_view, vp.pair_reasons(self._ref_reasons, reasons_cur),
+                                          pair_vis, self.n_slots)
         info.update(motion.info)  # the protocol's own keys (robot mode: what the arm achieved)
         if self.depth_aligned_to_truth:
             info["depth_aligned_to_truth"] = self.depth_aligned_to_truth
@@ -246,27 +237,18 @@ class FrankaWristRotationEnv(gym.Env):
         self.last_timings_ms = timings
         if self.record_timings:
             info["timings_ms"] = dict(timings)
-        reward = self.reward_from_info(info, self.reward_name)
+        reward = vp.reward_from_info(info, self.reward_name)
         self._last_overlay = {"ref": self._ref_view, "cur": view, "R_cur_ref": R_cur_ref, "t_cur_ref": t_cur_ref,
                               "valid": valid}
         return obs, reward, False, False, info
 
-    @staticmethod
-    def reward_from_info(info: dict, name: str = "icp_c_deg") -> float:
-        """The documented reward: mean of ``info[name]`` over valid objects, 0 when none is valid."""
-        v = np.asarray(info[name], dtype=np.float64)[np.asarray(info["valid"], dtype=bool)]
-        v = v[np.isfinite(v)]
-        return float(v.mean()) if len(v) else 0.0
+    #: the documented reward: mean of ``info[name]`` over valid objects, 0 when none is valid
+    reward_from_info = staticmethod(vp.reward_from_info)
 
     def render(self):
-        if self.render_mode != "rgb_array" or self._last_rgb is None:
+        if self.render_mode != "rgb_array":
             return None
-        if self._last_overlay is None:
-            return draw_layouts(self._last_rgb, self.intrinsics.K, None, self._ref_view, np.eye(3), np.zeros(3),
-                                self._ref_visible)
-        o = self._last_overlay
-        return draw_layouts(self._last_rgb, self.intrinsics.K, o["ref"], o["cur"], o["R_cur_ref"], o["t_cur_ref"],
-                            o["valid"])
+        return vp.overlay_frame(self._last_rgb, self.intrinsics.K, self._ref_view, self._last_overlay, self._ref_visible)
 
     def close(self) -> None:
         """Release the renderers and every pipeline component that has a ``close()`` (models, processes)."""
@@ -287,13 +269,7 @@ class FrankaWristRotationEnv(gym.Env):
     def _check_action(self, action) -> np.ndarray:
         if self.control == "joints":
             return self._check_joints(action)
-        a = as_finite_vector(action, 3, "action", "(roll, pitch, yaw) in radians")
-        lim = self.max_rotation_rad
-        if np.any(np.abs(a) > lim + 1e-6):
-            raise InvalidActionError(
-                f"action {np.degrees(a).round(3).tolist()} deg is outside the bounds +-{np.degrees(lim).round(3).tolist()} "
-                f"deg for {AXES}; widen max_rotation_deg to allow it")
-        return a
+        return vp.check_rotation_action(action, self.max_rotation_rad)
 
     def _truth(self, R_wc: np.ndarray, p_wc: np.ndarray) -> tuple[ObjectTruth, ...]:
         """Every object's ground truth in the camera frame of pose (R_wc, p_wc)."""
@@ -304,10 +280,6 @@ class FrankaWristRotationEnv(gym.Env):
             out.append(ObjectTruth(a.name, a.kind, a.symmetry, a.canonical_mesh, a.scale_m,
                                    R_wc.T @ R_wo, R_wc.T @ (p_wo - p_wc)))
         return tuple(out)
-
-    def _view_rng(self, action_rad: np.ndarray) -> np.random.Generator:
-        bits = np.frombuffer((np.asarray(action_rad, dtype=np.float64) + 0.0).tobytes(), dtype=np.uint32)  # -0 -> +0
-        return np.random.default_rng([self._noise_seed, *bits.tolist()])
 
     def _observe(self, motion: CameraMotion, action_rad: np.ndarray):
         """Observe the view, apply the visibility filter, reconstruct the objects that can count in the pair
@@ -326,8 +298,8 @@ class FrankaWristRotationEnv(gym.Env):
         depth_gt.setflags(write=False)  # the evaluation compares with it: no component may change it
         privileged = Privileged(truth=self._last_truth, R_cur_ref=motion.R_cur_ref, t_cur_ref=motion.t_cur_ref,
                                 gravity_cam=g, depth_gt_m=depth_gt)
-        view = self.pipeline.run(observation, privileged, gravity_cue(self.gravity, g), self._view_rng(action_rad),
-                                 only=visible & self._ref_visible)
+        view = self.pipeline.run(observation, privileged, gravity_cue(self.gravity, g),
+                                 vp.view_rng(self._noise_seed, action_rad), only=visible & self._ref_visible)
         self._gravity_err_deg = gravity_error_deg(view.gravity_cam, g)
         self._last_rgb = frame.rgb
         obs = {"rgb": frame.rgb, "depth": view.depth_m.astype(np.float32, copy=False),
@@ -335,46 +307,7 @@ class FrankaWristRotationEnv(gym.Env):
                "gravity": g.astype(np.float32)}
         return obs, view, frame, visible, reasons, rend_ms
 
-    def _names(self) -> np.ndarray:
-        names = np.array([""] * self.n_slots, dtype=object)
-        names[: len(self._scene.objects)] = [a.name for a in self._scene.objects]
-        return names
-
-    def _pad(self, x: np.ndarray, fill) -> np.ndarray:
-        out = np.full((self.n_slots,) + x.shape[1:], fill, dtype=x.dtype)
-        out[: len(x)] = x
-        return out
-
     def _layout_info(self, view: ViewResult) -> dict:
-        n = self.n_slots
-        R = np.full((n, 3, 3), np.nan)
-        t = np.full((n, 3), np.nan)
-        s = np.full(n, np.nan)
-        G = np.full((n, 3, 3), np.nan)
-        for i, o in enumerate(view.objects):
-            if o.ok:
-                R[i], t[i], s[i] = o.recon.R, o.recon.t, o.recon.s
-                if o.gar_R is not None:
-                    G[i] = o.gar_R
-        kinds = np.array([""] * n, dtype=object)
-        sym = np.array([""] * n, dtype=object)
-        kinds[: len(self._scene.objects)] = [a.kind for a in self._scene.objects]
-        sym[: len(self._scene.objects)] = [a.symmetry for a in self._scene.objects]
-        return {"object_names": self._names(), "object_kinds": kinds, "object_symmetry": sym, "layout_R": R, "layout_t": t, "layout_s": s, "gar_R": G}
-
-    def _errors(self, view: ViewResult, vis_reasons: list[str], visible: np.ndarray) -> list[str]:
-        errs = []
-        for i in range(self.n_slots):
-            if i >= len(view.objects):
-                errs.append("no object in this slot")
-                continue
-            o = view.objects[i]
-            if not visible[i]:
-                errs.append(f"not visible: {vis_reasons[i]}")
-            elif not o.ok:
-                errs.append(f"reconstruction failed: {o.error}")
-            elif not self._ref_view.objects[i].ok:
-                errs.append(f"reference reconstruction failed: {self._ref_view.objects[i].error}")
-            else:
-                errs.append("")
-        return errs
+        objs = self._scene.objects
+        return vp.layout_info(view, self.n_slots, [a.name for a in objs], [a.kind for a in objs],
+                              [a.symmetry for a in objs])

@@ -19,14 +19,13 @@ import gymnasium as gym
 import numpy as np
 
 from rotenv.camera import AXES, Intrinsics, action_from_rot, rot_from_action
-from rotenv.errors import InvalidActionError, InvalidConfigError, UnknownNameError, as_finite_vector
-from rotenv.evaluation import (GAR_METRICS, MDE_OBJECT_METRICS, OBJECT_METRICS, PER_OBJECT_METRICS, SCENE_METRICS,
-                               compare_views, gravity_cue, gravity_error_deg, scene_depth_errors)
+from rotenv import view_pair as vp
+from rotenv.errors import InvalidConfigError, UnknownNameError
+from rotenv.evaluation import GAR_METRICS, PER_OBJECT_METRICS, gravity_cue, gravity_error_deg, scene_depth_errors
 from rotenv.homography import (HOMOGRAPHY_KWARGS, HomographyConfig, _intrinsics_from_mapping, paper_target,
                                target_from_hfov, warp_view)
 from rotenv.io.frames import FrameData, FrameFolder, read_frame_folder
 from rotenv.observation import ObjectTruth, Observation, Privileged
-from rotenv.overlay import draw_layouts
 from rotenv.pipeline import Pipeline, PipelineConfig, ViewResult
 from rotenv.rotation import CameraMotion
 from rotenv.sim.render import Frame
@@ -204,8 +203,9 @@ class FrameRotationEnv(gym.Env):
         self._last_overlay = None
         info = self._layout_info(view)
         info["gravity_err_deg"] = self._gravity_err_deg
-        info.update(valid=self._pad(self._ref_visible & np.array([o.ok for o in view.objects], dtype=bool), False),
-                    errors=self._errors(view, self._ref_reasons, self._ref_visible), settled=True,
+        info.update(valid=vp.pad(self._ref_visible & np.array([o.ok for o in view.objects], dtype=bool), self.n_slots,
+                                 False),
+                    errors=vp.object_errors(view, view, self._ref_reasons, self._ref_visible, self.n_slots), settled=True,
                     settle_time_s=0.0, frame_id=fr.frame_id, frame_index=self._index)
         self.last_timings_ms = {"load": 1e3 * (t1 - t0), "render": rend_ms, **view.timings_ms}
         if self.record_timings:
@@ -220,24 +220,18 @@ class FrameRotationEnv(gym.Env):
         R_cur_ref, t_cur_ref = motion.R_cur_ref, motion.t_cur_ref
         obs, view, frame, vis_cur, reasons_cur, rend_ms = self._observe(R_cur_ref, a)
         pair_vis = self._ref_visible & vis_cur
-        reasons = [r0 or (f"rotated view: {r1}" if r1 else "") for r0, r1 in zip(self._ref_reasons, reasons_cur)]
-        m = compare_views(self._ref_view, view, pair_vis, R_cur_ref, t_cur_ref, self.n_slots,
-                          truth_cur=self._last_truth, ref_pen_cache=self._ref_pen_cache, mde=self.mde_metrics)
-        timings = {"render": rend_ms, **view.timings_ms, **m.pop("_timings_ms")}
-        valid = m.pop("valid")
+        valid, metrics, m_timings = vp.pair_metrics(
+            self._ref_view, view, pair_vis, R_cur_ref, t_cur_ref, self.n_slots, self._last_truth,
+            self._ref_pen_cache, self.mde_metrics, frame.depth_m, self.intrinsics.K, self._ref_scene_err)
+        timings = {"render": rend_ms, **view.timings_ms, **m_timings}
         info: dict[str, Any] = self._layout_info(view)
         info["valid"] = valid
         info["gravity_err_deg"] = self._gravity_err_deg
-        info.update({k: m[k] for k in OBJECT_METRICS + SCENE_METRICS
-                     if self.mde_metrics or k not in MDE_OBJECT_METRICS})
-        if self.mde_metrics:
-            err = scene_depth_errors(view.point_map, frame.depth_m, self.intrinsics.K)
-            ref = self._ref_scene_err
-            info.update(abs_rel=err[0], abs_rel_ref=ref[0], abs_rel_delta=err[0] - ref[0], normal_err_deg=err[1],
-                        normal_err_ref_deg=ref[1], normal_err_delta_deg=err[1] - ref[1])
+        info.update(metrics)
         info["camera_rotation_rad"] = action_from_rot(R_cur_ref.T).astype(np.float64)
         info["camera_translation_m"] = np.zeros(3)
-        info["errors"] = self._errors(view, reasons, pair_vis)
+        info["errors"] = vp.object_errors(view, self._ref_view, vp.pair_reasons(self._ref_reasons, reasons_cur),
+                                          pair_vis, self.n_slots)
         info["frame_id"], info["frame_index"] = self._frame.frame_id, self._index
         timings["step_total"] = 1e3 * (time.perf_counter() - t0)
         self.last_timings_ms = timings
@@ -245,24 +239,15 @@ class FrameRotationEnv(gym.Env):
             info["timings_ms"] = dict(timings)
         self._last_overlay = {"ref": self._ref_view, "cur": view, "R_cur_ref": R_cur_ref, "t_cur_ref": t_cur_ref,
                               "valid": valid}
-        return obs, self.reward_from_info(info, self.reward_name), False, False, info
+        return obs, vp.reward_from_info(info, self.reward_name), False, False, info
 
-    @staticmethod
-    def reward_from_info(info: dict, name: str = "icp_c_deg") -> float:
-        """The documented reward: mean of ``info[name]`` over valid objects, 0 when none is valid."""
-        v = np.asarray(info[name], dtype=np.float64)[np.asarray(info["valid"], dtype=bool)]
-        v = v[np.isfinite(v)]
-        return float(v.mean()) if len(v) else 0.0
+    #: the documented reward: mean of ``info[name]`` over valid objects, 0 when none is valid
+    reward_from_info = staticmethod(vp.reward_from_info)
 
     def render(self):
-        if self.render_mode != "rgb_array" or self._last_rgb is None:
+        if self.render_mode != "rgb_array":
             return None
-        if self._last_overlay is None:
-            return draw_layouts(self._last_rgb, self.intrinsics.K, None, self._ref_view, np.eye(3), np.zeros(3),
-                                self._ref_visible)
-        o = self._last_overlay
-        return draw_layouts(self._last_rgb, self.intrinsics.K, o["ref"], o["cur"], o["R_cur_ref"], o["t_cur_ref"],
-                            o["valid"])
+        return vp.overlay_frame(self._last_rgb, self.intrinsics.K, self._ref_view, self._last_overlay, self._ref_visible)
 
     def close(self) -> None:
         self.protocol.close()
@@ -270,13 +255,7 @@ class FrameRotationEnv(gym.Env):
 
     # -- helpers
     def _check_action(self, action) -> np.ndarray:
-        a = as_finite_vector(action, 3, "action", "(roll, pitch, yaw) in radians")
-        lim = self.max_rotation_rad
-        if np.any(np.abs(a) > lim + 1e-6):
-            raise InvalidActionError(
-                f"action {np.degrees(a).round(3).tolist()} deg is outside the bounds +-{np.degrees(lim).round(3).tolist()} "
-                f"deg for {AXES}; widen max_rotation_deg to allow it")
-        return a
+        return vp.check_rotation_action(action, self.max_rotation_rad)
 
     @staticmethod
     def _truth(fr: FrameData) -> tuple[ObjectTruth, ...]:
@@ -293,10 +272,6 @@ class FrameRotationEnv(gym.Env):
             out.append(ObjectTruth(o.name, o.kind, o.symmetry, mesh, float(o.scale_m or np.nan),
                                    np.asarray(o.R_cam_obj), np.asarray(o.t_cam_obj_m)))
         return tuple(out)
-
-    def _view_rng(self, action_rad: np.ndarray) -> np.random.Generator:
-        bits = np.frombuffer((np.asarray(action_rad, dtype=np.float64) + 0.0).tobytes(), dtype=np.uint32)
-        return np.random.default_rng([self._noise_seed, *bits.tolist()])
 
     def _observe(self, R_cur_ref: np.ndarray, action_rad: np.ndarray):
         t0 = time.perf_counter()
@@ -317,7 +292,7 @@ class FrameRotationEnv(gym.Env):
         privileged = Privileged(truth=self._last_truth, R_cur_ref=R_cur_ref, t_cur_ref=np.zeros(3),
                                 gravity_cam=g_true if g_true is not None else g_meas, depth_gt_m=depth)
         cue = gravity_cue(self.gravity, g_true, g_meas, self.plane_config)
-        view = self.pipeline.run(observation, privileged, cue, self._view_rng(action_rad),
+        view = self.pipeline.run(observation, privileged, cue, vp.view_rng(self._noise_seed, action_rad),
                                  only=visible & self._ref_visible)
         self._gravity_err_deg = gravity_error_deg(view.gravity_cam, g_true)
         self._last_rgb = frame.rgb
@@ -327,40 +302,10 @@ class FrameRotationEnv(gym.Env):
                "gravity": g_obs.astype(np.float32)}
         return obs, view, frame, visible, reasons, rend_ms
 
-    def _pad(self, x: np.ndarray, fill) -> np.ndarray:
-        out = np.full((self.n_slots,) + x.shape[1:], fill, dtype=x.dtype)
-        out[: len(x)] = x
-        return out
-
     def _layout_info(self, view: ViewResult) -> dict:
-        n = self.n_slots
-        R, t, s, G = np.full((n, 3, 3), np.nan), np.full((n, 3), np.nan), np.full(n, np.nan), np.full((n, 3, 3), np.nan)
-        for i, o in enumerate(view.objects):
-            if o.ok:
-                R[i], t[i], s[i] = o.recon.R, o.recon.t, o.recon.s
-                if o.gar_R is not None:
-                    G[i] = o.gar_R
         objs = self._frame.objects
-        col = lambda f: self._pad(np.array([f(o) for o in objs] or [""], dtype=object)[: len(objs)], "")  # noqa: E731
-        return {"object_names": col(lambda o: o.name), "object_kinds": col(lambda o: o.kind),
-                "object_symmetry": col(lambda o: o.symmetry), "layout_R": R, "layout_t": t, "layout_s": s, "gar_R": G}
-
-    def _errors(self, view: ViewResult, vis_reasons: list[str], visible: np.ndarray) -> list[str]:
-        errs = []
-        for i in range(self.n_slots):
-            if i >= len(view.objects):
-                errs.append("no object in this slot")
-                continue
-            o = view.objects[i]
-            if not visible[i]:
-                errs.append(f"not visible: {vis_reasons[i]}")
-            elif not o.ok:
-                errs.append(f"reconstruction failed: {o.error}")
-            elif not self._ref_view.objects[i].ok:
-                errs.append(f"reference reconstruction failed: {self._ref_view.objects[i].error}")
-            else:
-                errs.append("")
-        return errs
+        return vp.layout_info(view, self.n_slots, [o.name for o in objs], [o.kind for o in objs],
+                              [o.symmetry for o in objs])
 
 
 __all__ = ["FRAME_GRAVITY_SOURCES", "FrameRotationEnv", "RecordedFrameCrop", "target_intrinsics"]

@@ -245,18 +245,7 @@ class Journal:
             last = [body[-1][i] for i in idx]
             while body and [body[-1][i] for i in idx] == last:
                 body.pop()
-        tmp = self.csv_path.with_suffix(".csv.tmp")
-        with tmp.open("w", newline="") as f:
-            w = csv.writer(f)
-            w.writerow(header)
-            w.writerows(body)
-        os.replace(tmp, self.csv_path)
-        done = {self.key_fn(*(r[i] for i in idx)) for r in body}
-        size = self.csv_path.stat().st_size
-        with self.path.open("w") as f:
-            for k in sorted(done):
-                f.write(json.dumps({"key": list(k), "csv_bytes": size}) + "\n")
-        return done
+        return self._rewrite(header, body, idx)
 
     def _drop(self, keys: set[tuple]) -> set[tuple]:
         """Remove the rows of steps ``keys`` from the CSV and rewrite the journal with the others; the keys
@@ -266,6 +255,11 @@ class Journal:
         header, body = rows[0], rows[1:]
         idx = [header.index(c) for c in self.key_columns]
         body = [r for r in body if self.key_fn(*(r[i] for i in idx)) not in keys]
+        return self._rewrite(header, body, idx)
+
+    def _rewrite(self, header: list[str], body: list[list[str]], idx: list[int]) -> set[tuple]:
+        """Write ``body`` (rows under ``header``; key columns at ``idx``) as the CSV, atomically, and a journal
+        that lists every key in it as done; the keys."""
         tmp = self.csv_path.with_suffix(".csv.tmp")
         with tmp.open("w", newline="") as f:
             w = csv.writer(f)

@@ -92,3 +92,33 @@ def test_byo_subcommands_parse() -> None:
     assert a.command == "export" and callable(a.func)
     a = p.parse_args(["score", "results.csv", "--views", "views_dir"])
     assert a.command == "score" and callable(a.func)
+
+
+# ------------------------------------------------------------------------------------------- rotenv.view_pair
+def test_view_rng_is_a_function_of_episode_and_action_bits() -> None:
+    from rotenv import view_pair
+
+    a = np.radians([5.0, 0.0, -2.0])
+    assert np.array_equal(view_pair.view_rng(7, a).normal(size=4), view_pair.view_rng(7, a.copy()).normal(size=4))
+    # -0.0 and +0.0 are the same view; another action or episode draws other noise
+    assert np.array_equal(view_pair.view_rng(7, np.array([-0.0, 0.0, 0.0])).normal(size=3),
+                          view_pair.view_rng(7, np.zeros(3)).normal(size=3))
+    assert not np.array_equal(view_pair.view_rng(7, a).normal(size=4), view_pair.view_rng(8, a).normal(size=4))
+
+
+def test_reward_is_the_mean_over_valid_finite_objects() -> None:
+    from rotenv import view_pair
+
+    info = {"icp_c_deg": np.array([1.0, 3.0, 100.0, np.nan]), "valid": np.array([True, True, False, True])}
+    assert view_pair.reward_from_info(info) == 2.0  # (1 + 3) / 2: the invalid 100 and the NaN are left out
+    assert view_pair.reward_from_info({"icp_c_deg": np.array([5.0]), "valid": np.array([False])}) == 0.0
+
+
+def test_rotation_action_bounds_name_what_was_given() -> None:
+    from rotenv import view_pair
+    from rotenv.errors import InvalidActionError
+
+    lim = np.radians([30.0, 20.0, 20.0])
+    assert np.array_equal(view_pair.check_rotation_action([0.1, -0.2, 0.3], lim), np.array([0.1, -0.2, 0.3]))
+    with pytest.raises(InvalidActionError, match=r"outside the bounds.*max_rotation_deg"):
+        view_pair.check_rotation_action(np.radians([0.0, 25.0, 0.0]), lim)

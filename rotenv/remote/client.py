@@ -152,6 +152,17 @@ class _Client:
         """What the served component declares (asks the server on first use)."""
         return bool(self.server_info().get("uses_privileged", False))
 
+    def _message(self, meta: dict, observation: Observation, privileged: Privileged | None) -> wire.Message:
+        """A request: ``meta``, the observation, and the privileged view when the served component reads it."""
+        msg = wire.Message(meta)
+        codec.put_observation(msg, observation)
+        if self.uses_privileged:
+            if privileged is None:
+                raise ValueError(f"the server at {self.config.url} reads the privileged view, which this "
+                                 "caller did not give")
+            codec.put_privileged(msg, privileged)
+        return msg
+
     def _post(self, msg: wire.Message) -> wire.Message:
         body, ctype = self._request(self.endpoint, wire.encode(msg))
         try:
@@ -178,13 +189,7 @@ class HttpReconstructor(_Client):
 
     def reconstruct_view(self, observation: Observation, indices: Sequence[int],
                          privileged: Privileged | None = None) -> dict[int, object]:
-        msg = wire.Message({"indices": [int(i) for i in indices]})
-        codec.put_observation(msg, observation)
-        if self.uses_privileged:
-            if privileged is None:
-                raise ValueError(f"the server at {self.config.url} reads the privileged view, which this "
-                                 "caller did not give")
-            codec.put_privileged(msg, privileged)
+        msg = self._message({"indices": [int(i) for i in indices]}, observation, privileged)
         resp = self._post(msg)
         objs = resp.meta.get("objects")
         if not isinstance(objs, dict):
@@ -231,13 +236,7 @@ class HttpDepth(_Client):
 
     def __call__(self, observation: Observation, rng: np.random.Generator,
                  privileged: Privileged | None = None) -> PointMap:
-        msg = wire.Message({"rng_state": codec.rng_state(rng)})
-        codec.put_observation(msg, observation)
-        if self.uses_privileged:
-            if privileged is None:
-                raise ValueError(f"the server at {self.config.url} reads the privileged view, which this "
-                                 "caller did not give")
-            codec.put_privileged(msg, privileged)
+        msg = self._message({"rng_state": codec.rng_state(rng)}, observation, privileged)
         resp = self._post(msg)
         if "error" in resp.meta:
             raise RemoteError(f"the served depth source failed: {resp.meta['error']}")
