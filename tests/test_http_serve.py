@@ -120,8 +120,9 @@ class _NaN:
         return ObjectRecon(trimesh.creation.box(), R, np.zeros(3), 0.1)
 
 
-def _raw_server(status: int, body: bytes, ctype: str = "application/zip"):
-    """A server that says it is a rotenv reconstructor and then answers every POST with (status, body)."""
+def _raw_server(status: int, body: bytes, ctype: str = "application/zip", claim_length: int | None = None):
+    """A server that says it is a rotenv reconstructor and then answers every POST with (status, body);
+    ``claim_length``: the Content-Length it announces (more than it sends: the answer is cut off)."""
     info = json.dumps({"protocol": wire.PROTOCOL, "family": "reconstructor", "name": "raw",
                        "uses_privileged": False}).encode()
 
@@ -129,10 +130,10 @@ def _raw_server(status: int, body: bytes, ctype: str = "application/zip"):
         def log_message(self, *a):
             pass
 
-        def _send(self, code, b, ct):
+        def _send(self, code, b, ct, length=None):
             self.send_response(code)
             self.send_header("Content-Type", ct)
-            self.send_header("Content-Length", str(len(b)))
+            self.send_header("Content-Length", str(len(b) if length is None else length))
             self.end_headers()
             self.wfile.write(b)
 
@@ -141,7 +142,7 @@ def _raw_server(status: int, body: bytes, ctype: str = "application/zip"):
 
         def do_POST(self):
             self.rfile.read(int(self.headers["Content-Length"]))
-            self._send(status, body, ctype)
+            self._send(status, body, ctype, claim_length)
 
     srv = ThreadingHTTPServer(("127.0.0.1", 0), H)
     threading.Thread(target=srv.serve_forever, daemon=True).start()
@@ -162,6 +163,7 @@ def _fault_cases(served):
     e500 = _raw_server(500, b'{"error": "CUDA out of memory"}', "application/json")
     bad_json = _raw_server(200, _zip_with_meta("{not json"))
     not_zip = _raw_server(200, b"<html>proxy error</html>", "text/html")
+    cut = _raw_server(200, b"PK\x03\x04 the first bytes only", claim_length=4096)  # server died mid-answer
     yield "server down", {"url": dead, "retries": 1, "retry_wait_s": 0.05}, ["TransportError:", "unreachable"]
     yield "timeout", {"url": slow.url, "timeout_s": 0.3, "retries": 0}, ["TransportError:", "timeout_s=0.3"]
     yield "HTTP 500", {"url": f"http://127.0.0.1:{e500.server_address[1]}", "retries": 1, "retry_wait_s": 0.05}, \
@@ -170,8 +172,10 @@ def _fault_cases(served):
         ["TransportError:", "malformed response", "meta.json is not valid JSON"]
     yield "not an archive", {"url": f"http://127.0.0.1:{not_zip.server_address[1]}"}, \
         ["TransportError:", "malformed response", "proxy error"]
+    yield "cut off mid-answer", {"url": f"http://127.0.0.1:{cut.server_address[1]}", "retries": 0}, \
+        ["TransportError:", "IncompleteRead"]
     yield "NaN arrays", {"url": nan.url}, ["ReconstructionFailed:", "NaN"]
-    for s in (e500, bad_json, not_zip):
+    for s in (e500, bad_json, not_zip, cut):
         s.shutdown()
         s.server_close()
 
@@ -194,6 +198,39 @@ def test_every_fault_is_survived_with_its_reason(served):
             assert checked >= 2, (what, info["errors"])
         finally:
             env.close()
+
+
+class _AlignedDepth:
+    """A depth source that says it aligns to the true depth (as hf / moge do for relative models)."""
+
+    name = "aligned"
+    uses_privileged = True
+    aligned_to_truth = "scale_shift"
+
+    def __call__(self, obs, rng, privileged=None):
+        from dataclasses import replace
+
+        from rotenv.observation import PointMap
+
+        return replace(PointMap.from_depth(privileged.depth_gt_m, obs.K), aligned_to_truth=self.aligned_to_truth)
+
+
+def test_a_served_aligned_depth_source_is_recorded_as_aligned(served):
+    """The alignment to the true depth reads privileged truth, so the records must say so, served or not."""
+    srv = served("depth", component=_AlignedDepth(), name="aligned")
+    env = make_env(depth="http", depth_kwargs={"url": srv.url}, num_objects=3)
+    try:
+        _, info = env.reset(seed=0)
+        assert info["depth_aligned_to_truth"] == "scale_shift"
+        _, _, *_, info = env.step(axis_action("roll", 6))
+        assert info["depth_aligned_to_truth"] == "scale_shift"
+        assert env._last_overlay["cur"].point_map.aligned_to_truth == "scale_shift"  # it travelled with the map
+        from rotenv.results import rows_from_info
+
+        rows = rows_from_info(info, {"scene": "s", "episode": 0, "axis": "roll", "view": "6"})
+        assert rows and all(r["depth_aligned_to_truth"] == "scale_shift" for r in rows)
+    finally:
+        env.close()
 
 
 def test_depth_server_down_marks_every_object(served):

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from rotenv.errors import InvalidOutputError
+from rotenv.errors import InvalidConfigError, InvalidOutputError
 from rotenv.io import bop
 from rotenv.results import check_output_dir
 
@@ -29,15 +29,6 @@ EXPORT_FILE = "rotenv_export.json"
 VIEWS_FILE = "rotenv_views.json"
 FORMAT = "rotenv-bop-export/1"
 SPLIT = "test"
-
-
-def _camera_pose(env) -> tuple[np.ndarray, np.ndarray]:
-    """(R_world_cam, p_world_cam) of the last observed view, from an object's world pose and its pose in
-    the camera (objects do not move between the views of an episode)."""
-    o = env.last_truth[0]
-    R_wo, p_wo = env.scene.object_pose_world(0)
-    R_wc = R_wo @ o.R_cam_obj.T
-    return R_wc, p_wo - R_wc @ o.t_cam_obj
 
 
 def _write_image(d: Path, im_id: int, obs: dict, env, obj_ids: list[int], cams: dict, gts: dict,
@@ -62,6 +53,16 @@ def _write_image(d: Path, im_id: int, obs: dict, env, obj_ids: list[int], cams: 
     return R_wc, p_wc
 
 
+def _camera_pose(env) -> tuple[np.ndarray, np.ndarray]:
+    """(R_world_cam, p_world_cam) of the last observed view, from an object's world pose and its pose in
+    the camera (objects do not move between the views of an episode). Not the simulated camera's pose
+    (:func:`rotenv.rotation.camera_pose`): in homography mode the views are crops, and the camera stays put."""
+    o = env.last_truth[0]
+    R_wo, p_wo = env.scene.object_pose_world(0)
+    R_wc = R_wo @ o.R_cam_obj.T
+    return R_wc, p_wo - R_wc @ o.t_cam_obj
+
+
 def export_bop(cfg, out_dir: str | Path, progress: bool = True) -> dict:
     """Write every episode of sweep ``cfg`` (:class:`rotenv.agents.sweep.SweepConfig`) as a BOP scene into
     ``out_dir`` (a new or empty folder); returns the paths written."""
@@ -71,6 +72,10 @@ def export_bop(cfg, out_dir: str | Path, progress: bool = True) -> dict:
 
     from rotenv.agents.sweep import _make_env
 
+    if cfg.frames is not None:
+        raise InvalidConfigError(f"rotenv export writes simulated sweeps as BOP scenes; this sweep reads the frame "
+                                 f"folder {cfg.frames} (its frames are already recordings: import them with "
+                                 "`rotenv frames import` or score them with `rotenv sweep --frames`)")
     out = check_output_dir(out_dir, "DIR")
     if out.exists() and any(out.iterdir()):
         raise InvalidOutputError(f"{out} is not empty; `rotenv export` writes a new BOP dataset into a new or "

@@ -15,8 +15,9 @@ RESULTS is either
   with ``x_cam = s_m * R @ c + t_m`` for a canonical mesh point ``c`` (OpenCV camera frame, metres; rotenv's
   convention: canonical mesh bbox-centred, +Z up, inside [-0.5, 0.5]^3); ``mesh`` is relative to the JSON.
 
-Scoring replays the exported sweep (same scenes, seeds, views, depth source, GAR and pose-stage settings,
-from ``rotenv_export.json``) with the imported layouts as stage 1, so the records come from the very code
+Scoring replays the exported sweep (same scenes, seeds, views, depth source and GAR settings, from
+``rotenv_export.json``; the sweep's pose stage, if it had one, is not run: a method's layouts are scored as
+given) with the imported layouts as stage 1, so the records come from the very code
 a sweep runs (evaluation, GAR, record and summary writers). An object without a result for an image is
 invalid with the reason ``reconstruction failed: ReconstructionFailed: no result for ...``. The replayed
 reference poses are checked against the exported ``scene_gt.json`` (they must agree to 0.01 mm).
@@ -206,6 +207,8 @@ def score_results(results: str | Path, views_dir: str | Path, out_dir: str | Pat
         raise InvalidOutputError(f"{out} holds records that `rotenv score` did not write; use another --out")
     models = bop.read_models(views / "models")
     cfg = SweepConfig.from_dict(meta["sweep"], source=str(views / "rotenv_export.json"))
+    # a method's layouts are scored as given: the exported sweep's pose stage does not refine them
+    cfg = replace(cfg, env_kwargs={k: v for k, v in cfg.env_kwargs.items() if k not in ("pose_stage", "pose_stage_kwargs")})
     env_kw = dict(cfg.env_kwargs, reconstructor="oracle", reconstructor_kwargs={})
     run_cfg = replace(cfg, env_kwargs=env_kw)
     label = {"results": results.name, "format": kind}

@@ -106,9 +106,9 @@ class FoundationPoseStage:
     def _estimator(self, mesh_m: trimesh.Trimesh, key) -> Any:
         if self._factory is None:
             self._factory = self._real_factory()
-        if self._est is None or key != self._mesh_key:
+        if self._est is None or self._mesh_key is None or key[0] is not self._mesh_key[0] or key[1] != self._mesh_key[1]:
             self._est = self._factory(mesh_m)
-            self._mesh_key = key
+            self._mesh_key = key  # holds the mesh itself: an id could be reused by another mesh once it is freed
         return self._est
 
     def refine(self, observation: Observation, i: int, stage1: ObjectRecon) -> ObjectRecon:
@@ -121,7 +121,7 @@ class FoundationPoseStage:
         s = float(stage1.s)
         mesh_m = stage1.canonical_mesh.copy()
         mesh_m.apply_scale(s)
-        est = self._estimator(mesh_m, (id(stage1.canonical_mesh), s))
+        est = self._estimator(mesh_m, (stage1.canonical_mesh, s))
         T = est.register(K=np.asarray(pm.K_used, dtype=np.float64), rgb=np.asarray(observation.rgb),
                          depth=np.asarray(observation.depth_m, dtype=np.float32), ob_mask=mask,
                          iteration=self.config.iteration)

@@ -74,7 +74,7 @@ def quaternion_wxyz_to_matrix(q_wxyz: np.ndarray) -> np.ndarray:
     n = np.linalg.norm(q)
     if not (np.isfinite(n) and n > 0):
         raise ReconstructionFailed(f"SAM 3D rotation {q.tolist()} is not a quaternion")
-    return Rotation.from_quat(q / n, scalar_first=True).as_matrix()
+    return Rotation.from_quat(np.roll(q / n, -1)).as_matrix()  # scipy's order is scalar last (x, y, z, w)
 
 
 def pointmap_for_sam3d(point_map: PointMap) -> np.ndarray:

@@ -14,6 +14,7 @@ in-process model's NaN would.
 """
 from __future__ import annotations
 
+import http.client
 import json
 import os
 import socket
@@ -118,7 +119,7 @@ class _Client:
                 elif last:
                     raise TransportError(f"server {cfg.url} unreachable ({reason}; {attempt + 1} attempt(s)); is "
                                          f"`rotenv serve` running there?") from None
-            except (ConnectionError, OSError) as e:  # reset mid-answer, broken pipe
+            except (ConnectionError, OSError, http.client.HTTPException) as e:  # reset or cut mid-answer, bad status line
                 if last:
                     raise TransportError(f"connection to {url} failed: {type(e).__name__}: {e}") from None
             time.sleep(wait)
@@ -233,6 +234,16 @@ class HttpDepth(_Client):
     name = "http"
     family = "depth"
     endpoint = "/depth"
+
+    @property
+    def aligned_to_truth(self) -> str:
+        """What the served source declares: the alignment it fits to the true depth per frame ("" for none),
+        so that info and the records say so as for an in-process source; "" while the server cannot be
+        reached (its point maps carry the flag too)."""
+        try:
+            return str(self.server_info().get("aligned_to_truth", "") or "")
+        except TransportError:
+            return ""
 
     def __call__(self, observation: Observation, rng: np.random.Generator,
                  privileged: Privileged | None = None) -> PointMap:

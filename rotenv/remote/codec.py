@@ -121,6 +121,7 @@ def put_recons(msg: Message, results: dict[int, object]) -> None:
 def put_point_map(msg: Message, pm: PointMap) -> None:
     msg.arrays.update(points_cam=pm.points_cam, valid=pm.valid, K_used=pm.K_used)
     msg.meta["is_metric"] = bool(pm.is_metric)
+    msg.meta["aligned_to_truth"] = str(pm.aligned_to_truth or "")
 
 
 def get_point_map(msg: Message, shape: tuple[int, int]) -> PointMap:
@@ -129,7 +130,8 @@ def get_point_map(msg: Message, shape: tuple[int, int]) -> PointMap:
     if valid.dtype != bool:
         raise WireFormatError(f"array 'valid' must be bool, got {valid.dtype}")
     return PointMap(msg.array("points_cam", (h, w, 3)).astype(np.float32, copy=False), valid,
-                    msg.array("K_used", (3, 3), np.float64), bool(msg.meta.get("is_metric", True)))
+                    msg.array("K_used", (3, 3), np.float64), bool(msg.meta.get("is_metric", True)),
+                    aligned_to_truth=str(msg.meta.get("aligned_to_truth", "") or ""))
 
 
 def rng_state(rng: np.random.Generator) -> dict:

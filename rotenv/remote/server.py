@@ -79,7 +79,8 @@ class RotenvServer(ThreadingHTTPServer):
     def info(self) -> dict:
         return {"protocol": wire.PROTOCOL, "family": self.family, "name": self.name, "options": self.options,
                 "uses_privileged": uses_privileged(self.component),
-                "batched": isinstance(self.component, BatchedReconstructor)}
+                "batched": isinstance(self.component, BatchedReconstructor),
+                "aligned_to_truth": str(getattr(self.component, "aligned_to_truth", "") or "")}
 
     # -- the two calls
     def reconstruct(self, req: wire.Message) -> wire.Message:
