@@ -554,6 +554,14 @@ def _checked_envs(cfg: SweepConfig, executor: str) -> dict:
     try:
         for sc in cfg.scene_list:
             env = _make_env(cfg, sc)
+            if cfg.frames is not None:  # a frames sweep: every seed must be a frame of the folder, checked now
+                n = len(env.folder)
+                bad = [k for k in cfg.seed_list if not 0 <= k < n]
+                if bad:
+                    env.close()
+                    raise InvalidConfigError(f"frames sweep: seed(s) {bad[:5]} are not frames of {cfg.frames}, "
+                                             f"which has {n} (frame indices 0..{n - 1}); check --seeds / "
+                                             "--episodes / --seed")
             if executor == "serial":
                 envs[(sc, json.dumps(cfg.env_kwargs, sort_keys=True, default=str), cfg.max_rotation_deg)] = env
             else:

@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 
 from rotenv.camera import AXES, action_from_rot
-from rotenv.errors import InvalidActionError, InvalidConfigError, UnknownNameError, as_finite_vector
+from rotenv.errors import InvalidActionError, InvalidConfigError, UnknownNameError, as_finite_vector, import_open3d
 from rotenv import view_pair as vp
 from rotenv.evaluation import GAR_METRICS, PER_OBJECT_METRICS, gravity_cue, gravity_error_deg, scene_depth_errors
 from rotenv.observation import ObjectTruth, Observation, Privileged
@@ -89,6 +89,8 @@ class FrankaWristRotationEnv(gym.Env):
             gar_kwargs=dict(gar_kwargs or {})))
         self.visibility = VisibilityConfig(min_pixels=int(min_visible_pixels))
         self.gravity = gravity
+        if gravity == "plane":  # the estimate needs open3d: say so now, not as a NaN in every view
+            import_open3d("gravity='plane' (its RANSAC plane fit)")
         # a relative-depth source fitted to the true depth per frame says so in every info (and record)
         self.depth_aligned_to_truth = str(getattr(self.pipeline.depth_source, "aligned_to_truth", "") or "")
         self.reward_name = reward
@@ -197,6 +199,7 @@ class FrankaWristRotationEnv(gym.Env):
         self._last_overlay = None
         info = self._layout_info(view)
         info["gravity_err_deg"] = self._gravity_err_deg
+        info["gravity_error"] = view.gravity_error  # why the cue could not be had ("" when it could)
         info.update(valid=vp.pad(self._ref_visible & np.array([o.ok for o in view.objects]), self.n_slots, False),
                     errors=vp.object_errors(view, view, self._ref_reasons, self._ref_visible, self.n_slots),
                     settled=sc.settled, settle_time_s=sc.settle_time_s)
@@ -225,6 +228,7 @@ class FrankaWristRotationEnv(gym.Env):
         info: dict[str, Any] = self._layout_info(view)
         info["valid"] = valid
         info["gravity_err_deg"] = self._gravity_err_deg
+        info["gravity_error"] = view.gravity_error  # why the cue could not be had ("" when it could)
         info.update(metrics)
         info["camera_rotation_rad"] = action_from_rot(self._R_world_cam_ref.T @ R_wc).astype(np.float64)
         info["camera_translation_m"] = self._R_world_cam_ref.T @ (p_wc - self._p_world_cam_ref)

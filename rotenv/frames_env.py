@@ -20,7 +20,7 @@ import numpy as np
 
 from rotenv.camera import AXES, Intrinsics, action_from_rot, rot_from_action
 from rotenv import view_pair as vp
-from rotenv.errors import InvalidConfigError, UnknownNameError
+from rotenv.errors import InvalidConfigError, UnknownNameError, import_open3d
 from rotenv.evaluation import GAR_METRICS, PER_OBJECT_METRICS, gravity_cue, gravity_error_deg, scene_depth_errors
 from rotenv.homography import (HOMOGRAPHY_KWARGS, HomographyConfig, _intrinsics_from_mapping, paper_target,
                                target_from_hfov, warp_view)
@@ -136,13 +136,29 @@ class FrameRotationEnv(gym.Env):
             raise InvalidConfigError(f"max_rotation_deg must be 3 values in (0, 90] for {AXES}, got {max_rotation_deg}")
         self.folder: FrameFolder = read_frame_folder(frames)
         self.frames_dir = Path(frames)
+        # every frame must carry what the gravity source needs: refused here, not in the middle of a sweep
+        for i, e in enumerate(self.folder.entries):
+            if gravity == "gt" and self.folder.true_gravity_cam(i) is None:
+                raise InvalidConfigError(f"gravity='gt' needs the true gravity, but frame {e.frame_id!r} of {frames} "
+                                         "has no T_world_cam or the folder no gravity_world; use gravity='plane' "
+                                         "(or 'imu' where the frames carry gravity_cam)")
+            if gravity == "imu" and e.gravity_cam is None:
+                raise InvalidConfigError(f"gravity='imu' needs each frame's gravity_cam, which frame {e.frame_id!r} "
+                                         f"of {frames} does not have; use gravity='plane'")
+        if reward.startswith("gar_") and not gar:
+            raise InvalidConfigError(f"reward={reward!r} is a GAR metric, but gar=False computes none (the reward "
+                                     f"would always be 0); turn GAR on or use reward={reward[4:]!r}")
         self.gravity = gravity
+        if gravity == "plane":  # the estimate needs open3d: say so now, not as a NaN in every view
+            import_open3d("gravity='plane' (its RANSAC plane fit)")
         self.plane_config = config_from_kwargs(PlaneGravityConfig, dict(plane_kwargs or {}), "plane_kwargs")
         self.pipeline = Pipeline(PipelineConfig(
             reconstructor=reconstructor, reconstructor_kwargs=dict(reconstructor_kwargs or {}), depth=depth,
             depth_kwargs=dict(depth_kwargs or {}), pose_stage=pose_stage,
             pose_stage_kwargs=dict(pose_stage_kwargs or {}), gar=bool(gar), gar_kwargs=dict(gar_kwargs or {})))
         self.visibility = VisibilityConfig(min_pixels=int(min_visible_pixels))
+        # a relative-depth source fitted to the recorded depth per frame says so in every info (and record)
+        self.depth_aligned_to_truth = str(getattr(self.pipeline.depth_source, "aligned_to_truth", "") or "")
         self.reward_name = reward
         self.mde_metrics = (depth != "gt") if mde_metrics is None else bool(mde_metrics)
         self.record_timings = bool(record_timings)
@@ -203,10 +219,13 @@ class FrameRotationEnv(gym.Env):
         self._last_overlay = None
         info = self._layout_info(view)
         info["gravity_err_deg"] = self._gravity_err_deg
+        info["gravity_error"] = view.gravity_error  # why the cue could not be had ("" when it could)
         info.update(valid=vp.pad(self._ref_visible & np.array([o.ok for o in view.objects], dtype=bool), self.n_slots,
                                  False),
                     errors=vp.object_errors(view, view, self._ref_reasons, self._ref_visible, self.n_slots), settled=True,
                     settle_time_s=0.0, frame_id=fr.frame_id, frame_index=self._index)
+        if self.depth_aligned_to_truth:
+            info["depth_aligned_to_truth"] = self.depth_aligned_to_truth
         self.last_timings_ms = {"load": 1e3 * (t1 - t0), "render": rend_ms, **view.timings_ms}
         if self.record_timings:
             info["timings_ms"] = dict(self.last_timings_ms)
@@ -227,12 +246,15 @@ class FrameRotationEnv(gym.Env):
         info: dict[str, Any] = self._layout_info(view)
         info["valid"] = valid
         info["gravity_err_deg"] = self._gravity_err_deg
+        info["gravity_error"] = view.gravity_error  # why the cue could not be had ("" when it could)
         info.update(metrics)
         info["camera_rotation_rad"] = action_from_rot(R_cur_ref.T).astype(np.float64)
         info["camera_translation_m"] = np.zeros(3)
         info["errors"] = vp.object_errors(view, self._ref_view, vp.pair_reasons(self._ref_reasons, reasons_cur),
                                           pair_vis, self.n_slots)
         info["frame_id"], info["frame_index"] = self._frame.frame_id, self._index
+        if self.depth_aligned_to_truth:
+            info["depth_aligned_to_truth"] = self.depth_aligned_to_truth
         timings["step_total"] = 1e3 * (time.perf_counter() - t0)
         self.last_timings_ms = timings
         if self.record_timings:
@@ -289,8 +311,9 @@ class FrameRotationEnv(gym.Env):
         depth.setflags(write=False)  # the camera's depth: the evaluation compares with it
         observation = Observation(rgb=frame.rgb, instance=frame.instance, K=self.intrinsics.K, n_objects=n,
                                   depth_m=depth)
+        # the true gravity only (NaN where the frame has none): a measured one is an observation, not truth
         privileged = Privileged(truth=self._last_truth, R_cur_ref=R_cur_ref, t_cur_ref=np.zeros(3),
-                                gravity_cam=g_true if g_true is not None else g_meas, depth_gt_m=depth)
+                                gravity_cam=g_true if g_true is not None else np.full(3, np.nan), depth_gt_m=depth)
         cue = gravity_cue(self.gravity, g_true, g_meas, self.plane_config)
         view = self.pipeline.run(observation, privileged, cue, vp.view_rng(self._noise_seed, action_rad),
                                  only=visible & self._ref_visible)

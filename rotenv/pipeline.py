@@ -181,7 +181,7 @@ class Pipeline:
         if callable(gravity_cam):
             try:
                 gravity_cam = np.asarray(gravity_cam(obs), dtype=np.float64)
-            except Exception as e:  # no estimate: GAR is skipped for this view, the layouts still count
+            except (ValueError, RuntimeError) as e:  # no estimate (PlaneGravityError, open3d on degenerate input): GAR is skipped, the layouts count
                 gravity_cam, gravity_error = np.full(3, np.nan), f"{type(e).__name__}: {e}"
         gravity_cam = np.asarray(gravity_cam, dtype=np.float64)
         t1 = time.perf_counter()

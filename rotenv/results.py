@@ -43,6 +43,8 @@ def rows_from_info(info: dict, context: dict) -> list[dict]:
         for k in SCENE_METRICS + MDE_SCENE_METRICS + VIEW_METRICS:
             if k in info:
                 row[k] = float(info[k])
+        if "gravity_error" in info:  # why the view has no gravity cue ("" when it has one)
+            row["gravity_error"] = str(info["gravity_error"])
         if "depth_aligned_to_truth" in info:  # the depth was fitted to the true depth (privileged) per frame
             row["depth_aligned_to_truth"] = str(info["depth_aligned_to_truth"])
         row["step_ms"] = float(info.get("timings_ms", {}).get("step_total", np.nan))

@@ -61,19 +61,27 @@ def se3(R: np.ndarray, t: np.ndarray):
 
 
 class AdtProviderStandIn:
-    """Two timestamps; ``break_`` = {"segmentation_size", "pose_invalid"} makes a malformed source."""
+    """Two timestamps; ``break_`` = {"segmentation_size", "pose_invalid"} makes a malformed source,
+    "pose_invalid_first" one whose first timestamp has no valid pose (a gap, skipped)."""
 
     def __init__(self, break_: str | None = None) -> None:
         self.break_ = break_
         self.T_device_cam = se3(Rotation.from_euler("xyz", [3, -2, 1], degrees=True).as_matrix(), np.array([0.01, 0.0, 0.0]))
         self.raw = calibration.get_linear_camera_calibration(RAW_SIZE, RAW_SIZE, RAW_F, "camera-rgb", self.T_device_cam)
         self.stamps = [1_000_000_000, 1_050_000_000]
-        # camera (raw image axes) looking down at the table at z = 0 from 0.6 m, tilted by 35 deg, and turned
-        # about its optical axis per frame
+        # an upright camera looking down at the table at z = 0 from 0.6 m, tilted by 35 deg, turned about its
+        # optical axis per frame; the raw sensor is mounted sideways, as Aria's RGB camera is (raw image = the
+        # upright one turned by 90 deg: upright = raw @ R_UPRIGHT_RAW^T, so the importer must turn it back)
+        # written here, not imported from rotenv.io.adt: the raw image's +x is the upright image's down
+        # (Aria's RGB camera; projectaria's rotate_camera_calib_cw90deg turns it upright)
+        R_UPRIGHT_RAW = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+
         self.R_scene_cam = {}
+        self.R_scene_cam_upright = {}
         for k, t in enumerate(self.stamps):
             R = (Rotation.from_euler("x", 180 + 35, degrees=True) * Rotation.from_euler("z", 20 * k, degrees=True))
-            self.R_scene_cam[t] = R.as_matrix()
+            self.R_scene_cam_upright[t] = R.as_matrix()
+            self.R_scene_cam[t] = R.as_matrix() @ R_UPRIGHT_RAW
         self.p_scene_cam = np.array([0.0, -0.42, 0.6])
         self.boxes = {7001: (np.array([0.02, 0.0, 0.0]), np.array([0.06, 0.04, 0.10]), 30.0),
                       7002: (np.array([-0.07, -0.03, 0.0]), np.array([0.05, 0.05, 0.05]), -50.0)}
@@ -153,7 +161,8 @@ class AdtProviderStandIn:
         T_dc = self.T_device_cam.to_matrix()
         T_sd = T_sc @ np.linalg.inv(T_dc)
         pose = SimpleNamespace(transform_scene_device=sophus.SE3.from_matrix(T_sd), gravity_world=G_SCENE.copy())
-        return WithDt(pose, valid=self.break_ != "pose_invalid")
+        invalid = self.break_ == "pose_invalid" or (self.break_ == "pose_invalid_first" and t == self.stamps[0])
+        return WithDt(pose, valid=not invalid)
 
     def get_object_3d_boundingboxes_by_timestamp_ns(self, t):
         out = {}

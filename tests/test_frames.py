@@ -36,7 +36,7 @@ GAR_COLS = ("gar_icp_c_deg", "gar_rot_err_deg", "gar_tilt_err_deg")
 TOL, TOL_GAR = 1e-9, 5e-3
 #: plane gravity: measured max 0.019 deg (gt depth) and 0.024 deg (sensor depth) at 320x240 over 4 seeded
 #: scenes and 15 views each (the action box's corners, the axis extremes, the reference)
-PLANE_BOUND_DEG = 0.5
+PLANE_BOUND_DEG = 0.1
 
 
 @pytest.fixture(scope="module")
@@ -179,8 +179,11 @@ def test_adt_standin_imports_to_expected_frames(tmp_path):
         # the camera pose and K together: the table imported as background is perpendicular to gravity
         pts = backproject(fr.depth_m, fr.K)
         assert so3.vector_angle_deg(plane_gravity(pts[(fr.instance == 0) & (fr.depth_m > 0)]), g) < 0.2
-        # the upright image shows the scene's "down" towards image bottom (+y) more than top
-        assert g[1] > -0.2
+        # the raw sensor is sideways: the imported image is turned upright, the scene's down towards image
+        # bottom (+y), as the upright camera of the stand-in sees it (a turn the wrong way puts it at the top)
+        g_upright = src.R_scene_cam_upright[t].T @ np.array([0.0, 0.0, -1.0])
+        assert g[1] > 0.5 and abs(g[0]) < 0.2
+        assert np.allclose(g, g_upright, atol=1e-9)
         for k, o in enumerate(fr.objects):
             # the boxes stand on the table: canonical +Z (the instance's up vector) is against gravity
             assert so3.vector_angle_deg(o.R_cam_obj[:, 2], -g) < 1e-6
@@ -205,6 +208,20 @@ def test_adt_malformed_source_names_the_field(tmp_path, break_, field):
         import_adt(AdtProviderStandIn(break_), tmp_path / "bad", AdtImportConfig(size_px=64, focal_px=36.0))
     assert "1000000000" in str(e.value)  # the timestamp
     assert not (tmp_path / "bad" / "frames.json").exists()
+
+
+def test_adt_timestamp_without_a_valid_pose_is_skipped_not_fatal(tmp_path):
+    pytest.importorskip("projectaria_tools")
+    from adt_standin import AdtProviderStandIn
+
+    from rotenv.io.adt import AdtImportConfig, import_adt
+
+    src = AdtProviderStandIn("pose_invalid_first")
+    _, n = import_adt(src, tmp_path / "adt", AdtImportConfig(size_px=64, focal_px=36.0, min_pixels=10))
+    F = read_frame_folder(tmp_path / "adt")
+    assert n == len(F) == 1 and F.load(0).frame_id == str(src.stamps[1])
+    skipped = json.loads((tmp_path / "adt" / "frames.json").read_text())["source"]["skipped"]
+    assert skipped["Aria 3D pose"]["count"] == 1 and str(src.stamps[0]) in skipped["Aria 3D pose"]["first"]
 
 
 def _record_realsense(path: Path, frames: list[tuple[np.ndarray, np.ndarray]], fx: float = 50.0) -> None:
@@ -362,7 +379,7 @@ def test_adt_frames_through_the_env_with_imu_gravity(tmp_path):
     assert info["valid"].any() and np.isfinite(info["tilt_err_deg"][info["valid"]]).all()
     F = read_frame_folder(tmp_path / "adt").load(0)
     write_frame_folder(tmp_path / "bare", [FrameData(F.rgb, F.depth_m, F.instance, F.K, F.objects)])
-    with pytest.raises(ValueError, match="gravity='imu' needs the frame's gravity_cam"):
+    with pytest.raises(ValueError, match="gravity='imu' needs each frame's gravity_cam"):
         FrameRotationEnv(tmp_path / "bare", width=64, height=48, gravity="imu").reset()
 
 
@@ -487,3 +504,35 @@ def test_bop_scene_from_rotenv_export_imports_to_the_env_views(tmp_path):
             assert np.allclose(o.t_cam_obj_m, t.t_cam_obj, atol=1e-6)  # t in BOP's mm: 1e-6 m after rounding
             assert o.scale_m == pytest.approx(t.scale_m, rel=1e-6)
     env.close()
+
+
+def test_frame_folder_refusals_and_a_failed_plane_estimate(sim_frames_small, tmp_path):
+    """Frame ids that would share a file are refused; a view whose plane estimate fails keeps its layouts,
+    skips GAR and says why in info and the records; a frames sweep's seeds must be frames of the folder."""
+    from dataclasses import replace
+
+    from rotenv.agents.sweep import SweepConfig, run_sweep
+    from rotenv.errors import InvalidConfigError
+    from rotenv.results import rows_from_info
+
+    f = read_frame_folder(sim_frames_small).load(0)
+    with pytest.raises(FrameFolderError, match="already took"):
+        write_frame_folder(tmp_path / "dup", [replace(f, frame_id="a/b"), replace(f, frame_id="a_b")])
+    # no background pixel left: the supporting plane cannot be estimated
+    no_bg = replace(f, instance=np.where(f.instance > 0, f.instance, 1).astype(np.int32))
+    write_frame_folder(tmp_path / "nobg", [no_bg])
+    env = FrameRotationEnv(tmp_path / "nobg", width=320, height=240, gravity="plane")
+    try:
+        _, info = env.reset()
+        assert info["gravity_error"] and np.isnan(info["gravity_err_deg"]), info["gravity_error"]
+        _, _, _, _, info = env.step(np.radians([5.0, 0.0, 0.0]))
+        assert info["gravity_error"] and np.isnan(info["gar_icp_c_deg"]).all()
+        rows = rows_from_info(info, {"scene": "s", "episode": 0, "axis": "roll", "view": "5"})
+        assert rows and all(r["gravity_error"] == info["gravity_error"] for r in rows)
+    finally:
+        env.close()
+    cfg = SweepConfig(frames=str(sim_frames_small), seeds=(0, 99), step_deg=10.0, axes=("roll",),
+                      env_kwargs={"width": 320, "height": 240})
+    with pytest.raises(InvalidConfigError, match=r"seed\(s\) \[99\] are not frames of"):
+        run_sweep(cfg, tmp_path / "sweep", progress=False)
+    assert not (tmp_path / "sweep").exists()

@@ -16,8 +16,8 @@ The calls and data layout follow facebookresearch/projectaria_tools
 * ``get_instance_info_by_id(id)``: ``name``, ``category``, ``motion_type`` (``STATIC`` / ``DYNAMIC``),
   ``canonical_pose.up_vector`` (the object's up in its own frame);
 * ``get_aria_camera_calibration(sid)`` (the RGB fisheye) and ``calibration.get_linear_camera_calibration(w, h,
-  f, label, T_device_camera)``; ``distort_by_calibration`` / ``distort_depth_by_calibration`` /
-  ``distort_label_by_calibration`` resample the images onto that pinhole.
+  f, label, T_device_camera)``; ``distort_by_calibration`` resamples the RGB image onto that pinhole and
+  ``distort_label_by_calibration`` (nearest neighbour) the segmentation and the depth.
 
 Each kept timestamp becomes one frame: rectified to a pinhole of ``size_px`` square pixels with focal
 ``focal_px`` (default: the study's ADT source camera, f = 610.94 px at 1408 px, 98.1 deg), optionally turned
@@ -30,6 +30,8 @@ frame of ``docs/conventions.md`` (origin at the box centre, +Z = the instance's 
 box extent).
 """
 from __future__ import annotations
+
+import itertools
 
 from dataclasses import dataclass
 from pathlib import Path
@@ -97,11 +99,19 @@ def open_adt_provider(sequence: str | Path, device_num: int = 0):
         raise FrameFolderError(f"{seq}: projectaria-tools cannot read this ADT sequence: {e}") from None
 
 
+class _InvalidAt(FrameFolderError):
+    """One timestamp's data is missing or too far away (the frame is skipped, not the import)."""
+
+    def __init__(self, what: str, message: str) -> None:
+        super().__init__(message)
+        self.what = what
+
+
 def _valid(with_dt, what: str, t_ns: int, max_dt_ns: int, where: str):
     if not with_dt.is_valid():
-        raise FrameFolderError(f"{where}: {what} at timestamp {t_ns} ns is not valid")
+        raise _InvalidAt(what, f"{where}: {what} at timestamp {t_ns} ns is not valid")
     if abs(int(with_dt.dt_ns())) > max_dt_ns:
-        raise FrameFolderError(f"{where}: {what} at timestamp {t_ns} ns is {int(with_dt.dt_ns())} ns away "
+        raise _InvalidAt(what, f"{where}: {what} at timestamp {t_ns} ns is {int(with_dt.dt_ns())} ns away "
                                f"(max_dt_ns = {max_dt_ns})")
     return with_dt.data()
 
@@ -117,9 +127,12 @@ def _canonical_from_up(up_obj: np.ndarray) -> np.ndarray:
     return np.stack([x, np.cross(z, x), z], axis=1)
 
 
-def adt_frames(provider, config: AdtImportConfig = AdtImportConfig(), where: str = "ADT sequence"):
-    """Yield one :class:`FrameData` per kept RGB timestamp of ``provider`` (an ``AriaDigitalTwinDataProvider``
-    or an object with the same calls); the gravity of the first pose is returned by :func:`import_adt`."""
+def adt_frames(provider, config: AdtImportConfig = AdtImportConfig(), where: str = "ADT sequence",
+               skipped: dict | None = None):
+    """Yield ``(FrameData, gravity_world)`` per kept RGB timestamp of ``provider`` (an
+    ``AriaDigitalTwinDataProvider`` or an object with the same calls). A timestamp whose image, pose or boxes
+    are not valid or lie more than ``max_dt_ns`` away is skipped (ADT has such gaps): ``skipped`` (a dict, if
+    given) counts the reasons and keeps the first message of each."""
     calibration, StreamId, adt = _import_aria()
     sid = StreamId(RGB_STREAM)
     raw = provider.get_aria_camera_calibration(sid)
@@ -144,13 +157,20 @@ def adt_frames(provider, config: AdtImportConfig = AdtImportConfig(), where: str
         t = int(t)
         if t < provider.get_start_time_ns() or t > provider.get_end_time_ns():
             continue  # outside the ground truth's time span (as the ADT tutorials skip it)
-        rgb = _valid(provider.get_aria_image_by_timestamp_ns(t, sid), "RGB image", t, config.max_dt_ns, where)
-        depth = _valid(provider.get_depth_image_by_timestamp_ns(t, sid), "depth image", t, config.max_dt_ns, where)
-        seg = _valid(provider.get_segmentation_image_by_timestamp_ns(t, sid), "segmentation image", t,
-                     config.max_dt_ns, where)
-        pose = _valid(provider.get_aria_3d_pose_by_timestamp_ns(t), "Aria 3D pose", t, config.max_dt_ns, where)
-        boxes = _valid(provider.get_object_3d_boundingboxes_by_timestamp_ns(t), "object 3D boxes", t,
-                       config.max_dt_ns, where)
+        try:
+            rgb = _valid(provider.get_aria_image_by_timestamp_ns(t, sid), "RGB image", t, config.max_dt_ns, where)
+            depth = _valid(provider.get_depth_image_by_timestamp_ns(t, sid), "depth image", t, config.max_dt_ns,
+                           where)
+            seg = _valid(provider.get_segmentation_image_by_timestamp_ns(t, sid), "segmentation image", t,
+                         config.max_dt_ns, where)
+            pose = _valid(provider.get_aria_3d_pose_by_timestamp_ns(t), "Aria 3D pose", t, config.max_dt_ns, where)
+            boxes = _valid(provider.get_object_3d_boundingboxes_by_timestamp_ns(t), "object 3D boxes", t,
+                           config.max_dt_ns, where)
+        except _InvalidAt as e:
+            if skipped is not None:
+                entry = skipped.setdefault(e.what, {"count": 0, "first": str(e)})
+                entry["count"] += 1
+            continue
         rgb_np = np.asarray(rgb.to_numpy_array())
         if rgb_np.ndim != 3 or rgb_np.shape[2] != 3 or rgb_np.dtype != np.uint8:
             raise FrameFolderError(f"{where}: RGB image at {t} ns must be (H, W, 3) uint8, got {rgb_np.shape} "
@@ -162,7 +182,9 @@ def adt_frames(provider, config: AdtImportConfig = AdtImportConfig(), where: str
                 raise FrameFolderError(f"{where}: {name} at {t} ns is {img.shape[1]}x{img.shape[0]} px, the RGB "
                                        f"image {rgb_np.shape[1]}x{rgb_np.shape[0]} px")
         rgb_r = turn(np.asarray(calibration.distort_by_calibration(rgb_np, pin, raw)))
-        depth_mm = turn(np.asarray(calibration.distort_depth_by_calibration(d_np.astype(np.uint16), pin, raw)))
+        # depth resampled by nearest neighbour, as the labels (distort_depth_by_calibration interpolates
+        # bilinearly, which blends object and background depths along every silhouette)
+        depth_mm = turn(np.asarray(calibration.distort_label_by_calibration(d_np.astype(np.uint64), pin, raw)))
         labels = turn(np.asarray(calibration.distort_label_by_calibration(s_np.astype(np.uint64), pin, raw)))
         T_sc = (pose.transform_scene_device @ T_dc).to_matrix()
         T_sc = np.asarray(T_sc, dtype=np.float64).reshape(4, 4)
@@ -201,17 +223,27 @@ def import_adt(source, out_dir: str | Path, config: AdtImportConfig = AdtImportC
     """Convert an ADT sequence folder (or an open provider) into the frame folder ``out_dir``; returns the
     index path and the number of frames."""
     provider = open_adt_provider(source) if isinstance(source, (str, Path)) else source
-    where = str(source) if isinstance(source, (str, Path)) else "ADT provider"
-    frames, g_world = [], None
-    for fr, g in adt_frames(provider, config, where):
-        frames.append(fr)
-        g_world = g if g_world is None else g_world
-    if not frames:
-        raise FrameFolderError(f"{where}: no RGB frame lies in the ground truth's time span")
-    path = write_frame_folder(out_dir, frames, depth_format="png", gravity_world=list(g_world / np.linalg.norm(g_world)),
-                              source={"kind": "adt", "sequence": where, "stream": RGB_STREAM,
-                                      "config": {k: getattr(config, k) for k in config.__dataclass_fields__}})
-    return path, len(frames)
+    where = str(source) if isinstance(source, (str, Path)) else "ADT sequence"
+    skipped: dict = {}
+    frames = adt_frames(provider, config, where, skipped)
+    first = next(frames, None)  # the first kept frame gives the world's gravity; the rest stream to disk
+    if first is None:
+        why = "; ".join(f"{k}: {v['count']} timestamp(s), e.g. {v['first']}" for k, v in skipped.items())
+        raise FrameFolderError(f"{where}: no RGB frame with valid data lies in the ground truth's time span"
+                               + (f" ({why})" if why else ""))
+    g_world = first[1]
+    n = [0]
+
+    def stream():
+        for fr, _ in itertools.chain([first], frames):
+            n[0] += 1
+            yield fr
+
+    source_info = {"kind": "adt", "sequence": where, "stream": RGB_STREAM, "skipped": skipped,
+                   "config": {k: getattr(config, k) for k in config.__dataclass_fields__}}
+    path = write_frame_folder(out_dir, stream(), depth_format="png",
+                              gravity_world=list(g_world / np.linalg.norm(g_world)), source=source_info)
+    return path, n[0]
 
 
 __all__ = ["AdtImportConfig", "adt_frames", "import_adt", "open_adt_provider"]

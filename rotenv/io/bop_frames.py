@@ -1,4 +1,5 @@
-"""BOP images -> frames: the frames side of a BOP scene import, as plain arrays (no BOP reader needed here).
+"""BOP images -> frames: :func:`frame_from_bop_image` converts one image's arrays, :func:`import_bop` a whole
+scene read with :func:`rotenv.io.bop.read_scene`.
 
 A BOP scene reader yields per image: the RGB, the depth in metres, ``K``, and per annotated object its
 ``obj_id``, its visible mask (``mask_visib/``), its pose ``cam_R_m2c`` / ``cam_t_m2c`` (model -> camera; BOP

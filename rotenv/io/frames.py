@@ -393,10 +393,16 @@ def write_frame_folder(root: str | os.PathLike, frames: Iterable[FrameData], *, 
         raise FrameFolderError(f"{root} already holds a frame folder ({INDEX_FILE}); choose a new folder")
     root.mkdir(parents=True, exist_ok=True)
     entries = []
+    stems: dict[str, str] = {}  # file stem -> the frame id that took it
     for i, fr in enumerate(frames):
         fid = fr.frame_id or f"{i:06d}"
         fr.check(f"frame {i} ({fid!r})")
         stem = _safe(fid)
+        if stem in stems:
+            raise FrameFolderError(f"frame {i}: its id {fid!r} gives the file name {stem!r}, which frame id "
+                                   f"{stems[stem]!r} already took; frame ids must be unique (and stay unique "
+                                   "with characters other than letters, digits, '-', '_' and '.' replaced)")
+        stems[stem] = fid
         h, w = fr.depth_m.shape
         rgb_rel, mask_rel = f"rgb/{stem}.png", f"mask/{stem}.png"
         _write_png(root / rgb_rel, np.ascontiguousarray(np.asarray(fr.rgb)[..., ::-1]))

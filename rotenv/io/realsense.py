@@ -16,6 +16,8 @@ no object poses and no gravity (a D435 has no IMU): sweep it with ``gravity="pla
 """
 from __future__ import annotations
 
+import itertools
+
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -155,12 +157,20 @@ def import_realsense(path: str | Path, out_dir: str | Path, masks: str | Path | 
     if masks is None:
         raise FrameFolderError(f"{path}: a RealSense recording carries no instance masks; give the mask folder "
                                "(--masks DIR: one instance PNG per frame, see docs/frames.md)")
-    frames = list(realsense_frames(path, masks, config))
-    if not frames:
+    frames = realsense_frames(path, masks, config)
+    first = next(frames, None)  # frames stream to disk: a long recording never sits in memory
+    if first is None:
         raise FrameFolderError(f"{path}: the recording holds no colour + depth frame set")
-    index = write_frame_folder(out_dir, frames, depth_format="png", source={
+    n = [0]
+
+    def stream():
+        for fr in itertools.chain([first], frames):
+            n[0] += 1
+            yield fr
+
+    index = write_frame_folder(out_dir, stream(), depth_format="png", source={
         "kind": "realsense", "recording": str(path), "masks": str(masks), "align_to": config.align_to})
-    return index, len(frames)
+    return index, n[0]
 
 
 __all__ = ["RECORDING_SUFFIXES", "RealSenseImportConfig", "import_realsense", "realsense_frames"]
