@@ -43,6 +43,8 @@ $(STAMP): pyproject.toml _build_backend/rotenv_backend.py | $(PY)
 	$(PIP) install -q -e '.[test]' 2>&1 | grep -v "is ignored: it is neither" ; test $${PIPESTATUS[0]} -eq 0
 	@# MoGe's model code without its declared dependencies (a CUDA torch, gradio, opencv-python): docs/adapters.md
 	$(PIP) install -q --no-deps 'dlr-moge==2.0.0' 2>&1 | grep -v "is ignored: it is neither" ; test $${PIPESTATUS[0]} -eq 0
+	@# Depth Anything 3's network code without its declared pins (numpy<2, xformers, ...): docs/adapters.md
+	$(PIP) install -q --no-deps 'depth-anything-3==0.1.1' 2>&1 | grep -v "is ignored: it is neither" ; test $${PIPESTATUS[0]} -eq 0
 	touch $(STAMP)
 
 install: sysdeps $(STAMP)

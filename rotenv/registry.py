@@ -301,6 +301,10 @@ DEPTH_SOURCES.register("moge", "rotenv.models.moge:MoGe", options="rotenv.models
                        requires=("moge", "utils3d", "huggingface_hub"),
                        install="pip install 'rotenv[moge]' && pip install --no-deps dlr-moge==2.0.0",
                        summary="MoGe v1 / v2 point maps (dlr-moge) with the known horizontal FOV")
+DEPTH_SOURCES.register("da3", "rotenv.models.da3:DA3Depth", options="rotenv.models.da3:DA3Config",
+                       requires=("depth_anything_3", "addict", "omegaconf", "einops", "safetensors", "huggingface_hub"),
+                       install="pip install 'rotenv[da3]' && pip install --no-deps depth-anything-3==0.1.1",
+                       summary="Depth Anything 3's bare network, one view; relative presets aligned per frame")
 RECONSTRUCTORS.register("sam3d", "rotenv.models.sam3d:Sam3dReconstructor", options="rotenv.models.sam3d:Sam3dConfig",
                         requires=("sam3d_objects", "pytorch3d"),
                         install="SAM 3D Objects' own environment (github facebookresearch/sam-3d-objects: conda, "

@@ -126,3 +126,25 @@ def moge(path: Path, version: str = "v2", metric: bool = True, seed: int = 0) ->
     path.parent.mkdir(parents=True, exist_ok=True)
     torch.save({"model_config": cfg, "model": m.state_dict()}, path)
     return path
+
+
+def da3(folder: Path, model_name: str = "da3-small", seed: int = 0) -> Path:
+    """A Depth Anything 3 preset (the smallest, ``da3-small``: ViT-S/14, DualDPT head) with random weights, saved
+    as ``DepthAnything3.save_pretrained`` writes it (``PyTorchModelHubMixin``, depth_anything_3/api.py):
+    ``config.json`` with the preset name and ``model.safetensors`` with the network's weights under ``model.``."""
+    import json
+
+    import torch
+    from safetensors.torch import save_model
+
+    from depth_anything_3.cfg import create_object, load_config
+    from depth_anything_3.registry import MODEL_REGISTRY
+
+    torch.manual_seed(seed)
+    net = create_object(load_config(MODEL_REGISTRY[model_name]))
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "config.json").write_text(json.dumps({"model_name": model_name}))
+    holder = torch.nn.Module()  # DepthAnything3 (an nn.Module) holds the network as .model
+    holder.model = net
+    save_model(holder, str(folder / "model.safetensors"))  # what the mixin's save_pretrained calls
+    return folder
