@@ -22,8 +22,8 @@ from rotenv.camera import AXES, Intrinsics, action_from_rot, rot_from_action
 from rotenv import view_pair as vp
 from rotenv.errors import InvalidConfigError, UnknownNameError, import_open3d
 from rotenv.evaluation import GAR_METRICS, PER_OBJECT_METRICS, gravity_cue, gravity_error_deg, scene_depth_errors
-from rotenv.homography import (HOMOGRAPHY_KWARGS, HomographyConfig, _intrinsics_from_mapping, paper_target,
-                               target_from_hfov, warp_view)
+from rotenv.homography import HOMOGRAPHY_KWARGS, HomographyConfig, warp_view
+from rotenv.homography import config_from_kwargs as homography_config_from_kwargs
 from rotenv.io.frames import FrameData, FrameFolder, read_frame_folder
 from rotenv.observation import ObjectTruth, Observation, Privileged
 from rotenv.pipeline import Pipeline, PipelineConfig, ViewResult
@@ -39,20 +39,14 @@ _TARGET_KWARGS = ("target_hfov_deg", "target")
 
 
 def target_intrinsics(homography_kwargs: dict | None, width: int, height: int) -> Intrinsics:
-    """The target crop: the paper's camera at ``width`` x ``height`` or ``homography_kwargs``' target."""
+    """The target crop: the paper's camera at ``width`` x ``height`` or ``homography_kwargs``' target (checked
+    as the Franka env's homography mode checks it); a ``source`` is refused: each frame's own camera is it."""
     kw = dict(homography_kwargs or {})
-    unknown = sorted(set(kw) - set(_TARGET_KWARGS))
-    if unknown:
-        hint = " (the source is each frame's own camera)" if "source" in unknown else ""
+    if "source" in kw:
         allowed = "; ".join(f"{k!r}: {HOMOGRAPHY_KWARGS[k]}" for k in _TARGET_KWARGS)
-        raise InvalidConfigError(f"homography_kwargs: unknown keys {unknown}{hint}; allowed keys on frames: {allowed}")
-    if len(kw) > 1:
-        raise InvalidConfigError(f"homography_kwargs: give either 'target' or 'target_hfov_deg', not both: {kw!r}")
-    if "target" in kw:
-        return _intrinsics_from_mapping(kw["target"], "target", int(width), int(height))
-    if "target_hfov_deg" in kw:
-        return target_from_hfov(kw["target_hfov_deg"], int(width), int(height))
-    return paper_target(int(width), int(height))
+        raise InvalidConfigError(f"homography_kwargs: 'source' does not apply to frames (the source is each frame's "
+                                 f"own camera); allowed keys on frames: {allowed}")
+    return homography_config_from_kwargs(kw, width, height).target
 
 
 class RecordedFrameCrop:

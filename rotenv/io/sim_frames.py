@@ -44,13 +44,12 @@ def write_sim_frames(out_dir: str | Path, seeds: Sequence[int], scene: str = "ta
             T[:3, :3], T[:3, 3] = R_wc, p_wc
             objs = []
             fid = f"seed{int(seed):06d}"
-            for i, a in enumerate(sc.objects):
-                R_wo, p_wo = sc.object_pose_world(i)
+            # the truth in the reference camera (the source render's camera: the crops only change intrinsics)
+            for i, (a, tr) in enumerate(zip(sc.objects, env.last_truth)):
                 rel = f"meshes/{fid}_{i}_{a.name}.obj"
                 (out / "meshes").mkdir(parents=True, exist_ok=True)
                 a.canonical_mesh.export(out / rel)
-                objs.append(FrameObject(a.name, a.kind, a.symmetry, R_wc.T @ R_wo, R_wc.T @ (p_wo - p_wc),
-                                        float(a.scale_m), rel))
+                objs.append(FrameObject(a.name, a.kind, a.symmetry, tr.R_cam_obj, tr.t_cam_obj, float(a.scale_m), rel))
             frames.append(FrameData(rgb=src.rgb.copy(), depth_m=src.depth_m.copy(), instance=src.instance.copy(),
                                     K=K_s.K, objects=tuple(objs), T_world_cam=T, frame_id=fid,
                                     extra={"seed": int(seed)}))
