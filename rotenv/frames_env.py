@@ -211,15 +211,11 @@ class FrameRotationEnv(gym.Env):
                                if self.mde_metrics else (np.nan, np.nan))
         self._ref_pen_cache: dict = {}
         self._last_overlay = None
-        info = self._layout_info(view)
-        info["gravity_err_deg"] = self._gravity_err_deg
-        info["gravity_error"] = view.gravity_error  # why the cue could not be had ("" when it could)
-        info.update(valid=vp.pad(self._ref_visible & np.array([o.ok for o in view.objects], dtype=bool), self.n_slots,
-                                 False),
-                    errors=vp.object_errors(view, view, self._ref_reasons, self._ref_visible, self.n_slots), settled=True,
-                    settle_time_s=0.0, frame_id=fr.frame_id, frame_index=self._index)
-        if self.depth_aligned_to_truth:
-            info["depth_aligned_to_truth"] = self.depth_aligned_to_truth
+        valid = vp.pad(self._ref_visible & np.array([o.ok for o in view.objects], dtype=bool), self.n_slots, False)
+        errors = vp.object_errors(view, view, self._ref_reasons, self._ref_visible, self.n_slots)
+        info = vp.view_info(view, self._layout_info(view), valid, errors, self._gravity_err_deg,
+                            self.depth_aligned_to_truth)
+        info.update(settled=True, settle_time_s=0.0, frame_id=fr.frame_id, frame_index=self._index)
         self.last_timings_ms = {"load": 1e3 * (t1 - t0), "render": rend_ms, **view.timings_ms}
         if self.record_timings:
             info["timings_ms"] = dict(self.last_timings_ms)
@@ -237,18 +233,14 @@ class FrameRotationEnv(gym.Env):
             self._ref_view, view, pair_vis, R_cur_ref, t_cur_ref, self.n_slots, self._last_truth,
             self._ref_pen_cache, self.mde_metrics, frame.depth_m, self.intrinsics.K, self._ref_scene_err)
         timings = {"render": rend_ms, **view.timings_ms, **m_timings}
-        info: dict[str, Any] = self._layout_info(view)
-        info["valid"] = valid
-        info["gravity_err_deg"] = self._gravity_err_deg
-        info["gravity_error"] = view.gravity_error  # why the cue could not be had ("" when it could)
+        errors = vp.object_errors(view, self._ref_view, vp.pair_reasons(self._ref_reasons, reasons_cur),
+                                  pair_vis, self.n_slots)
+        info: dict[str, Any] = vp.view_info(view, self._layout_info(view), valid, errors, self._gravity_err_deg,
+                                            self.depth_aligned_to_truth)
         info.update(metrics)
         info["camera_rotation_rad"] = action_from_rot(R_cur_ref.T).astype(np.float64)
         info["camera_translation_m"] = np.zeros(3)
-        info["errors"] = vp.object_errors(view, self._ref_view, vp.pair_reasons(self._ref_reasons, reasons_cur),
-                                          pair_vis, self.n_slots)
         info["frame_id"], info["frame_index"] = self._frame.frame_id, self._index
-        if self.depth_aligned_to_truth:
-            info["depth_aligned_to_truth"] = self.depth_aligned_to_truth
         timings["step_total"] = 1e3 * (time.perf_counter() - t0)
         self.last_timings_ms = timings
         if self.record_timings:

@@ -100,6 +100,18 @@ def object_errors(view: ViewResult, ref_view: ViewResult, vis_reasons: Sequence[
     return errs
 
 
+def view_info(view: ViewResult, layout: dict, valid: np.ndarray, errors: list[str], gravity_err_deg: float,
+              depth_aligned_to_truth: str = "") -> dict:
+    """The ``info`` keys every view has, reference or rotated: the layouts (``layout``, from
+    :func:`layout_info`), ``valid``, ``errors``, the gravity cue's error (deg) and why it is missing, and
+    ``depth_aligned_to_truth`` when the depth source fits the true depth per frame."""
+    info = dict(layout)
+    info.update(valid=valid, gravity_err_deg=gravity_err_deg, gravity_error=view.gravity_error, errors=errors)
+    if depth_aligned_to_truth:
+        info["depth_aligned_to_truth"] = depth_aligned_to_truth
+    return info
+
+
 def pair_metrics(ref_view: ViewResult, view: ViewResult, pair_visible: np.ndarray, R_cur_ref: np.ndarray,
                  t_cur_ref: np.ndarray, n_slots: int, truth_cur: tuple[ObjectTruth, ...], ref_pen_cache: dict,
                  mde: bool, depth_gt_m: np.ndarray, K: np.ndarray,
@@ -137,4 +149,4 @@ def overlay_frame(rgb: np.ndarray | None, K: np.ndarray, ref_view: ViewResult, l
 
 
 __all__ = ["check_rotation_action", "layout_info", "object_errors", "overlay_frame", "pad", "pair_metrics",
-           "pair_reasons", "reward_from_info", "view_rng"]
+           "pair_reasons", "reward_from_info", "view_info", "view_rng"]
