@@ -32,8 +32,8 @@ from rotenv.errors import InvalidConfigError
 
 EXECUTORS = ("serial", "process", "ray")
 #: thread pools a worker would otherwise size to the whole machine: Mesa llvmpipe's rasteriser threads,
-#: OpenMP (torch, open3d) and the BLAS libraries. N workers each sized to all cores oversubscribe the
-#: machine N times; on 2 cores that made 2 workers slower than 1 (benchmarks/bench_sweep.py).
+#: OpenMP (torch, open3d, pykdtree's queries in GAR) and the BLAS libraries. N workers each sized to all
+#: cores oversubscribe the machine N times; on 2 cores that made 2 workers slower than 1 (benchmarks/bench_sweep.py).
 THREAD_VARS = ("LP_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 _TICKS: Any = None  # the progress queue of a process-pool worker
@@ -62,8 +62,8 @@ def _set_worker_env() -> None:
 
 
 def _cap_open3d_threads() -> None:
-    """open3d's parallel loops (TBB: its KD-tree search, used by GAR) ignore the variables above; give them
-    the same cap through open3d's own setting, if a cap is set and open3d is installed."""
+    """open3d's parallel loops (its ICP in the layout metrics, its plane fit) may not follow the variables
+    above; give them the same cap through open3d's own setting, if a cap is set and open3d is installed."""
     n = os.environ.get("OMP_NUM_THREADS")
     if not (n and n.isdigit() and int(n) >= 1):
         return

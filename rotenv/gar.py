@@ -25,7 +25,7 @@ deliberately:
 Solver (no autograd), in :func:`refine_rotation`:
 
 1. Subsample with a fixed seed: up to ``n_tree_points`` of ``s C`` and of ``Y - t`` go into two KD-trees
-   (open3d's nearest-neighbour search),
+   (pykdtree),
    built once (a rotation preserves distances, so data->model neighbours are found by rotating ``Y - t``
    into the canonical axes instead of rebuilding a tree on the moving model); ``n_points`` of each are the
    query points whose nearest-neighbour distances are averaged.
@@ -44,7 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rotenv import so3
-from rotenv.errors import InvalidConfigError, import_open3d
+from rotenv.errors import InvalidConfigError
 from rotenv.metrics.pointcloud import bbox_diagonal, chamfer_distance, subsample
 
 __all__ = ["GARConfig", "GARResult", "gar_loss", "refine_rotation"]
@@ -60,25 +60,23 @@ _GROW, _SHRINK, _ALPHA_MAX = 2.0, 0.25, 16.0
 _RHO_GROW, _RHO_SHRINK = 0.9, 0.3
 #: Largest rotation (radians) of one step; guards directions the data barely constrains (symmetric shapes).
 _MAX_STEP_RAD = 0.5
+_EYE3 = np.eye(3)
 
 
 class _NearestNeighbours:
-    """Exact 1-nearest-neighbour queries into a fixed (n, 3) float64 cloud, by open3d's KD-tree search
-    (``open3d.core.nns``, nanoflann). On GAR's sizes (~500 queries into 500-1500 points) it gives the same
-    neighbours as scipy's ``cKDTree`` (distances to rounding) in ~0.8x its time on one thread and ~0.5x
-    on two (open3d's thread pool, capped by ``open3d.utility.set_max_threads``); building costs ~0.1 ms
-    more, paid once per object against ~10 queries."""
+    """Exact 1-nearest-neighbour queries into a fixed (n, 3) float64 cloud, by pykdtree's KD-tree (OpenMP
+    queries over ``OMP_NUM_THREADS`` threads). On GAR's sizes (512 queries into 500-1500 points) it gives the
+    same neighbours and distances as open3d's nanoflann search (``open3d.core.nns``, used before) at about
+    the same query time, and builds its tree ~4x faster (0.12 against 0.48 ms for 1500 points here)."""
 
     def __init__(self, points: np.ndarray) -> None:
-        self._o3d = o3d = import_open3d("GAR (its nearest-neighbour search)")
-        self._nns = o3d.core.nns.NearestNeighborSearch(o3d.core.Tensor(np.ascontiguousarray(points, np.float64)))
-        if not self._nns.knn_index():
-            raise RuntimeError("open3d could not build its KD-tree index")
+        from pykdtree.kdtree import KDTree
+
+        self._tree = KDTree(np.ascontiguousarray(points, np.float64), leafsize=32)  # 32: fastest here (16-64 tried)
 
     def query(self, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(distances (m,), indices (m,) int32) of each query row's nearest point."""
-        idx, d2 = self._nns.knn_search(self._o3d.core.Tensor(np.ascontiguousarray(queries, np.float64)), 1)
-        return np.sqrt(d2.numpy().ravel()), idx.numpy().ravel()
+        """(distances (m,), indices (m,)) of each query row's nearest point."""
+        return self._tree.query(np.ascontiguousarray(queries, np.float64), k=1)
 
 
 @dataclass(frozen=True)
@@ -300,11 +298,11 @@ class _Problem:
         H = (q * a[:, None]).T @ q
         if self.lam > 0:
             u = R[:, 2]
-            Jg = np.outer(u, self.g) - float(u @ self.g) * np.eye(3)
+            Jg = np.outer(u, self.g) - float(u @ self.g) * _EYE3
             grad = grad + (2.0 * self.lam) * (Jg.T @ _cross(u[None], self.g[None])[0])
             H = H + (2.0 * self.lam) * (Jg.T @ Jg)
         # a tiny ridge keeps H invertible for degenerate clouds (all points on one line through t)
-        return grad, H + (1e-9 * max(float(np.trace(H)), 1e-300)) * np.eye(3)
+        return grad, H + (1e-9 * max(float(np.trace(H)), 1e-300)) * _EYE3
 
 
 def _minimise(prob: _Problem, R: np.ndarray, cfg: GARConfig) -> tuple[np.ndarray, float, float, int]:

@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import dataclasses
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -316,28 +318,42 @@ def test_value_errors(name, value, text):
         refine_rotation(**kw)
 
 
+def _nn_case(n_data: int, n_query: int) -> tuple[np.ndarray, np.ndarray]:
+    """Clustered, planar-ish clouds like object segments, and queries around them."""
+    rng = np.random.default_rng(n_data)
+    data = rng.normal(size=(n_data, 3)) * [0.05, 0.03, 0.004] + [0.1, -0.2, 0.6]
+    return data, rng.normal(size=(n_query, 3)) * 0.05 + [0.1, -0.2, 0.6]
+
+
 @pytest.mark.parametrize("n_data, n_query", [(500, 512), (1500, 500), (37, 5)])
 def test_nearest_neighbours_match_brute_force(n_data, n_query):
-    """GAR's open3d nearest-neighbour search against a brute-force distance matrix and scipy's cKDTree
-    (clustered, planar-ish clouds like object segments), on one thread and on all."""
-    import open3d
+    """GAR's nearest-neighbour search (pykdtree) against a brute-force distance matrix and scipy's cKDTree."""
     from scipy.spatial import cKDTree
 
     from rotenv.gar import _NearestNeighbours
 
-    rng = np.random.default_rng(n_data)
-    data = rng.normal(size=(n_data, 3)) * [0.05, 0.03, 0.004] + [0.1, -0.2, 0.6]
-    queries = rng.normal(size=(n_query, 3)) * 0.05 + [0.1, -0.2, 0.6]
+    data, queries = _nn_case(n_data, n_query)
     full = np.linalg.norm(queries[:, None, :] - data[None, :, :], axis=2)
-    threads = open3d.utility.get_max_threads()
-    try:
-        for n in (1, threads):
-            open3d.utility.set_max_threads(n)
-            d, i = _NearestNeighbours(data).query(queries)
-            np.testing.assert_array_equal(i, full.argmin(axis=1))
-            np.testing.assert_allclose(d, full.min(axis=1), rtol=1e-12, atol=1e-15)
-            d_ck, i_ck = cKDTree(data).query(queries)
-            np.testing.assert_array_equal(i, i_ck)
-            np.testing.assert_allclose(d, d_ck, rtol=1e-12, atol=1e-15)
-    finally:
-        open3d.utility.set_max_threads(threads)
+    d, i = _NearestNeighbours(data).query(queries)
+    np.testing.assert_array_equal(i, full.argmin(axis=1))
+    np.testing.assert_allclose(d, full.min(axis=1), rtol=1e-12, atol=1e-15)
+    d_ck, i_ck = cKDTree(data).query(queries)
+    np.testing.assert_array_equal(i, i_ck)
+    np.testing.assert_allclose(d, d_ck, rtol=1e-12, atol=1e-15)
+
+
+def test_nearest_neighbours_same_on_one_thread():
+    """pykdtree splits its queries over OpenMP threads (OMP_NUM_THREADS, read at start-up, as a sweep's
+    workers set it): a process on one thread finds the same neighbours and bit-identical distances."""
+    import subprocess
+    import sys
+
+    from rotenv.gar import _NearestNeighbours
+
+    code = ("import sys, numpy as np; sys.path.insert(0, sys.argv[1]); from test_gar import _nn_case; "
+            "from rotenv.gar import _NearestNeighbours; d, i = _NearestNeighbours(_nn_case(1500, 500)[0])"
+            ".query(_nn_case(1500, 500)[1]); sys.stdout.write(np.hstack([d, i]).tobytes().hex())")
+    out = subprocess.run([sys.executable, "-c", code, str(Path(__file__).parent)], capture_output=True, text=True,
+                         check=True, env={**os.environ, "OMP_NUM_THREADS": "1"}).stdout
+    d, i = _NearestNeighbours(_nn_case(1500, 500)[0]).query(_nn_case(1500, 500)[1])
+    np.testing.assert_array_equal(np.frombuffer(bytes.fromhex(out)), np.hstack([d, i]))

@@ -182,6 +182,25 @@ def test_transformed_hull_equals_hull_of_transformed_mesh() -> None:
     np.testing.assert_allclose(pairwise_penetration([hull, other]), pairwise_penetration([moved, other]))
 
 
+def test_chained_transformed_hull_takes_tables_and_diameter_from_its_source() -> None:
+    """A placed hull builds its edge tables and diameter lazily from the hull it came from; placing a placed
+    hull again (two scales, two rotations) must still give the qhull hull's diameter and penetration depth."""
+    rng = np.random.default_rng(9)
+    canon = trimesh.creation.icosphere(subdivisions=1, radius=0.5)
+    canon.apply_scale([1.0, 0.6, 0.3])
+    other = _box((0.2, 0.3, 0.2), (0.2, 0.05, 0.0))
+    (R1, R2), (t1, t2), (s1, s2) = Rotation.random(2, random_state=3).as_matrix(), rng.normal(size=(2, 3)) * 0.02, (0.8, 0.5)
+    moved = canon.copy()
+    moved.apply_transform(np.diag([s1 * s2] * 3 + [1.0]))
+    moved = _rigid(moved, R2 @ R1, s2 * R2 @ t1 + t2)
+    ref = convex_hull3(moved)
+    hull = convex_hull3(canon).transformed(R1, t1, s1).transformed(R2, t2, s2)
+    assert hull.diameter_m == pytest.approx(ref.diameter_m, rel=1e-12)
+    d = penetration_depth_m(ref, other)
+    assert d > 0
+    assert penetration_depth_m(hull, other) == pytest.approx(d, abs=1e-12)
+
+
 def test_invalid_input_raises() -> None:
     with pytest.raises(ValueError):
         convex_hull3(np.zeros((3, 3)))

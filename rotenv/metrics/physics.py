@@ -60,6 +60,7 @@ _PRUNE_DIRS = np.vstack(
 )
 # Directions scored per block (bounds the (V, K) temporary arrays).
 _BLOCK = 2048
+_EYE3 = np.eye(3)
 
 
 @dataclass(frozen=True)
@@ -109,6 +110,7 @@ class ConvexHull3:
         neighbors: np.ndarray,
         tables: _EdgeTables | None = None,
         diameter_m: float | None = None,
+        source: "tuple[ConvexHull3, float] | None" = None,
     ) -> None:
         self.vertices = vertices
         self.faces = faces
@@ -119,10 +121,14 @@ class ConvexHull3:
         self._neighbors = neighbors
         self._tables = tables
         self._diameter_m = diameter_m
+        self._source = source  # (hull, scale) this one was transformed from: its tables and diameter, lazily
 
     def _get_tables(self) -> _EdgeTables:
         if self._tables is None:
-            self._tables = _edge_tables(self.faces, self.normals, self._neighbors, len(self.vertices))
+            if self._source is not None:  # the same topology as the hull it was transformed from
+                self._tables = self._source[0]._get_tables()
+            else:
+                self._tables = _edge_tables(self.faces, self.normals, self._neighbors, len(self.vertices))
         return self._tables
 
     @property
@@ -140,18 +146,22 @@ class ConvexHull3:
     @property
     def diameter_m(self) -> float:
         if self._diameter_m is None:
-            self._diameter_m = float(np.sqrt(pdist(self.vertices, "sqeuclidean").max()))
+            if self._source is not None:  # distances scale with s under a rigid motion
+                self._diameter_m = self._source[1] * self._source[0].diameter_m
+            else:
+                self._diameter_m = float(np.sqrt(pdist(self.vertices, "sqeuclidean").max()))
         return self._diameter_m
 
     def transformed(self, R: np.ndarray, t: np.ndarray, s: float = 1.0) -> "ConvexHull3":
         """The hull of the points ``s * R @ x + t`` (R (3, 3) a rotation, t (3,) metres, s > 0), no qhull.
 
         For a layout ``(R, t, s)`` this turns the hull of a canonical mesh into its camera-space hull, so a
-        canonical mesh's hull can be built once and reused for every view.
+        canonical mesh's hull can be built once and reused for every view. The edge tables and the diameter
+        are taken from this hull when first needed (only penetrating pairs need them).
         """
         R = np.asarray(R, dtype=np.float64)
         t = np.asarray(t, dtype=np.float64).reshape(3)
-        if R.shape != (3, 3) or not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) <= 0:
+        if R.shape != (3, 3) or not (np.abs(R.T @ R - _EYE3) <= 1e-6 + 1e-5 * _EYE3).all() or np.linalg.det(R) <= 0:
             raise ValueError(f"R must be a (3, 3) rotation matrix, got {R.tolist()}")
         if not (np.isfinite(s) and s > 0) or not np.all(np.isfinite(t)):
             raise ValueError(f"need a finite t and a positive scale, got t={t.tolist()}, s={s}")
@@ -162,8 +172,9 @@ class ConvexHull3:
             normals=normals,
             offsets=s * self.offsets + normals @ t,
             neighbors=self._neighbors,
-            tables=self._get_tables(),
-            diameter_m=s * self.diameter_m,
+            tables=self._tables,
+            diameter_m=None if self._diameter_m is None else s * self._diameter_m,
+            source=(self, float(s)),
         )
 
 
