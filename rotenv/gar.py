@@ -42,6 +42,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from pykdtree.kdtree import KDTree
 
 from rotenv import so3
 from rotenv.errors import InvalidConfigError
@@ -70,8 +71,6 @@ class _NearestNeighbours:
     the same query time, and builds its tree ~4x faster (0.12 against 0.48 ms for 1500 points here)."""
 
     def __init__(self, points: np.ndarray) -> None:
-        from pykdtree.kdtree import KDTree
-
         self._tree = KDTree(np.ascontiguousarray(points, np.float64), leafsize=32)  # 32: fastest here (16-64 tried)
 
     def query(self, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

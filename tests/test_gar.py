@@ -344,7 +344,8 @@ def test_nearest_neighbours_match_brute_force(n_data, n_query):
 
 def test_nearest_neighbours_same_on_one_thread():
     """pykdtree splits its queries over OpenMP threads (OMP_NUM_THREADS, read at start-up, as a sweep's
-    workers set it): a process on one thread finds the same neighbours and bit-identical distances."""
+    workers set it): processes on one and on two threads find the same neighbours and bit-identical
+    distances as this one."""
     import subprocess
     import sys
 
@@ -353,7 +354,8 @@ def test_nearest_neighbours_same_on_one_thread():
     code = ("import sys, numpy as np; sys.path.insert(0, sys.argv[1]); from test_gar import _nn_case; "
             "from rotenv.gar import _NearestNeighbours; d, i = _NearestNeighbours(_nn_case(1500, 500)[0])"
             ".query(_nn_case(1500, 500)[1]); sys.stdout.write(np.hstack([d, i]).tobytes().hex())")
-    out = subprocess.run([sys.executable, "-c", code, str(Path(__file__).parent)], capture_output=True, text=True,
-                         check=True, env={**os.environ, "OMP_NUM_THREADS": "1"}).stdout
     d, i = _NearestNeighbours(_nn_case(1500, 500)[0]).query(_nn_case(1500, 500)[1])
-    np.testing.assert_array_equal(np.frombuffer(bytes.fromhex(out)), np.hstack([d, i]))
+    for threads in ("1", "2"):
+        out = subprocess.run([sys.executable, "-c", code, str(Path(__file__).parent)], capture_output=True,
+                             text=True, check=True, env={**os.environ, "OMP_NUM_THREADS": threads}).stdout
+        np.testing.assert_array_equal(np.frombuffer(bytes.fromhex(out)), np.hstack([d, i]), err_msg=threads)

@@ -108,8 +108,6 @@ class ConvexHull3:
         normals: np.ndarray,
         offsets: np.ndarray,
         neighbors: np.ndarray,
-        tables: _EdgeTables | None = None,
-        diameter_m: float | None = None,
         source: "tuple[ConvexHull3, float] | None" = None,
     ) -> None:
         self.vertices = vertices
@@ -119,8 +117,8 @@ class ConvexHull3:
         self.lo = vertices.min(axis=0)
         self.hi = vertices.max(axis=0)
         self._neighbors = neighbors
-        self._tables = tables
-        self._diameter_m = diameter_m
+        self._tables: _EdgeTables | None = None
+        self._diameter_m: float | None = None
         self._source = source  # (hull, scale) this one was transformed from: its tables and diameter, lazily
 
     def _get_tables(self) -> _EdgeTables:
@@ -161,7 +159,7 @@ class ConvexHull3:
         """
         R = np.asarray(R, dtype=np.float64)
         t = np.asarray(t, dtype=np.float64).reshape(3)
-        if R.shape != (3, 3) or not (np.abs(R.T @ R - _EYE3) <= 1e-6 + 1e-5 * _EYE3).all() or np.linalg.det(R) <= 0:
+        if R.shape != (3, 3) or not np.allclose(R.T @ R, _EYE3, atol=1e-6) or np.linalg.det(R) <= 0:
             raise ValueError(f"R must be a (3, 3) rotation matrix, got {R.tolist()}")
         if not (np.isfinite(s) and s > 0) or not np.all(np.isfinite(t)):
             raise ValueError(f"need a finite t and a positive scale, got t={t.tolist()}, s={s}")
@@ -172,8 +170,6 @@ class ConvexHull3:
             normals=normals,
             offsets=s * self.offsets + normals @ t,
             neighbors=self._neighbors,
-            tables=self._tables,
-            diameter_m=None if self._diameter_m is None else s * self._diameter_m,
             source=(self, float(s)),
         )
 
