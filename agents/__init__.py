@@ -2,5 +2,5 @@
 recorded Franka trajectories (``replay``) and the study's pipeline comparison (``study``).
 
 Installed as ``rotenv.agents``; they use only rotenv's public API (``gymnasium.make`` on the registered id,
-``rotenv.results``, ``rotenv.report``), as any user's code would.
+``rotenv.io.records``, ``rotenv.reporting.report``), as any user's code would.
 """

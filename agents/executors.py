@@ -6,7 +6,7 @@ finished unit (a view of the episode) and returns nothing. The parent gets every
 
 * ``serial``: ``on_item`` is called as each view finishes (a kill loses at most the view in flight).
 * ``process``: ``concurrent.futures.ProcessPoolExecutor`` with the ``spawn`` start method; each worker is
-  a fresh interpreter (its own MuJoCo GL context, on the parent's backend: ``rotenv.gl_backend``). A
+  a fresh interpreter (its own MuJoCo GL context, on the parent's backend: ``rotenv.sim.gl_backend``). A
   worker sends one progress tick per finished view through a queue; an episode's items reach ``on_item``
   when the whole episode is done (a kill loses the episodes in flight, never part of one).
 * Parallel workers cap their thread pools (llvmpipe, OpenMP, BLAS) at their share of the cores, see
@@ -27,7 +27,7 @@ import queue as queue_mod
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from rotenv import gl_backend
+from rotenv.sim import gl_backend
 from rotenv.errors import InvalidConfigError
 
 EXECUTORS = ("serial", "process", "ray")
@@ -49,7 +49,7 @@ def available_cores() -> int:
 
 def worker_env(workers: int) -> dict[str, str]:
     """Environment for each of ``workers`` parallel workers: this process's GL backend
-    (:func:`rotenv.gl_backend.gl_environ`), and every thread pool capped at this machine's cores divided
+    (:func:`rotenv.sim.gl_backend.gl_environ`), and every thread pool capped at this machine's cores divided
     among the workers (at least 1). A variable the caller has set wins."""
     threads = str(max(1, available_cores() // max(1, int(workers))))
     wanted = {**gl_backend.gl_environ(), **{k: threads for k in THREAD_VARS}}

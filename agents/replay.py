@@ -27,12 +27,13 @@ import pandas as pd
 from tqdm.auto import tqdm
 
 import rotenv
-from rotenv import assets, so3
+from rotenv import so3
+from rotenv.sim import assets
 from rotenv.camera import AXES, rot_from_action
 from rotenv.errors import InvalidConfigError
-from rotenv.report import layout_table, save_figure
-from rotenv.results import Journal, RecordWriter, check_output_dir, rows_from_info, write_json
-from rotenv.trajectory import Trajectory, load_trajectory, subsample
+from rotenv.reporting.report import layout_table, save_figure
+from rotenv.io.records import Journal, RecordWriter, check_output_dir, rows_from_info, write_json
+from rotenv.io.trajectory import Trajectory, load_trajectory, subsample
 
 SAMPLE_RELPATH = ("panda", "trajectories", "wrist_rotation_sweep.csv")
 KEY_COLUMNS = ("frame",)
@@ -117,7 +118,7 @@ def run_replay(path: str | Path | None = None, out_dir: str | Path | None = None
     """Replay a trajectory file (default: the shipped sample) and measure drift frame by frame.
 
     Args:
-        path: CSV / NPZ / LeRobot Parquet trajectory (see :mod:`rotenv.trajectory` for the schemas).
+        path: CSV / NPZ / LeRobot Parquet trajectory (see :mod:`rotenv.io.trajectory` for the schemas).
         out_dir: folder for records, ``drift.png`` and ``summary.md``; ``None`` writes nothing (records are
             still returned). A rerun into it with the same configuration resumes: ``records.journal``
             lists the frames whose rows are complete in ``records.csv`` (as a sweep's journal does).

@@ -80,7 +80,7 @@ from tqdm.auto import tqdm
 
 import rotenv
 from rotenv.errors import InvalidActionError, InvalidConfigError, UnknownNameError
-from rotenv.results import METRIC_COLUMNS, check_output_dir, write_json
+from rotenv.io.records import METRIC_COLUMNS, check_output_dir, write_json
 
 AXES = ("roll", "pitch", "yaw")
 #: metric names ``SearchConfig.metric`` accepts: the env reward, then every per-object and scene info term

@@ -10,7 +10,7 @@ Pipelines, each one-stage and two-stage (the ``icp`` pose stage):
 
 GAR runs in every sweep, so each pipeline also yields its ``-GAR`` variant. MDE-side metrics are on
 everywhere, so Table I shows the ground-truth floor next to the sensor model and the depth network. The
-report adds the findings table (:mod:`rotenv.findings`) and the upright- vs augmented-training comparison.
+report adds the findings table (:mod:`rotenv.reporting.findings`) and the upright- vs augmented-training comparison.
 """
 from __future__ import annotations
 
@@ -22,8 +22,8 @@ from pathlib import Path
 from rotenv.agents.sweep import SweepConfig, run_sweep
 from rotenv.camera import AXES
 from rotenv.errors import InvalidConfigError, UnknownNameError
-from rotenv.report import write_study_report
-from rotenv.results import check_output_dir, load_records
+from rotenv.reporting.report import write_study_report
+from rotenv.io.records import check_output_dir, load_records
 
 #: (reconstructor, its kwargs, the depth sources it runs on)
 PIPELINE_FAMILIES = (("geometric", {}, ("gt", "sensor")), ("prior_bias", {"alpha": 0.5}, ("gt", "sensor")),

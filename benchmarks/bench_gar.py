@@ -1,4 +1,4 @@
-"""Benchmark of Gravity-Aware Refinement: rotenv.gar.refine_rotation against a naive dense autograd loop.
+"""Benchmark of Gravity-Aware Refinement: rotenv.pipeline.gar.refine_rotation against a naive dense autograd loop.
 
 Run ``python benchmarks/bench_gar.py`` (``--help`` for options). Objects: asymmetric boxes with an
 off-centre bump, ~2000 canonical points each, observed as a partial (camera-facing) noisy view of ~2000
@@ -16,12 +16,12 @@ import numpy as np
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from rotenv.gar import GARConfig, gar_loss, refine_rotation
+from rotenv.pipeline.gar import GARConfig, gar_loss, refine_rotation
 from rotenv.metrics.pointcloud import sample_surface
 
 
 def _make_objects(n_objects: int, n_canonical: int, n_observed: int, seed: int) -> list[dict]:
-    """Objects as dicts of R0, t, s, C, Y, g (see rotenv.gar.refine_rotation for shapes and frames)."""
+    """Objects as dicts of R0, t, s, C, Y, g (see rotenv.pipeline.gar.refine_rotation for shapes and frames)."""
     rng = np.random.default_rng(seed)
     objects = []
     for k in range(n_objects):

@@ -18,7 +18,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--reps", type=int, default=10, help="timed repetitions per view")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's setting)")
     a = p.parse_args(argv)
-    from rotenv.bench import run_learned_benchmark
+    from rotenv.agents.bench import run_learned_benchmark
 
     run_learned_benchmark(seeds=tuple(int(s) for s in a.seeds.split(",")), reps=a.reps, threads=a.threads)
     return 0

@@ -5,7 +5,7 @@ runs the same measurement (``--sweep-episodes``).
 """
 import sys
 
-from rotenv.bench import run_sweep_benchmark
+from rotenv.agents.bench import run_sweep_benchmark
 
 if __name__ == "__main__":
     run_sweep_benchmark(episodes=int(sys.argv[1]) if len(sys.argv) > 1 else 2)

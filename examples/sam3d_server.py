@@ -3,7 +3,7 @@
 Runs inside SAM 3D's own environment (conda, CUDA, pytorch3d) and does NOT import rotenv: that environment
 pins its own torch / pytorch3d / kaolin stack, and rotenv's dependencies (MuJoCo, Gymnasium, open3d, ...)
 have no business there. The protocol is small enough to speak with numpy and the standard library; this
-file carries its own copy of the wire format (rotenv/io/wire.py) and of the layout conversion.
+file carries its own copy of the wire format (rotenv/remote/wire.py) and of the layout conversion.
 
 Set-up (SAM 3D Objects' doc/setup.md, github facebookresearch/sam-3d-objects)::
 
@@ -32,7 +32,7 @@ What comes back per object (``meta.objects[str(i)]``): rotenv's layout, converte
 ``obj{i}.ply`` with ``x_cam = s R c + t`` in OpenCV's camera frame, canonical +Z up, bbox-centred, largest
 extent 1; and SAM 3D's raw layout under ``"sam3d"`` (``rotation_wxyz``, ``translation``, ``scale``,
 PyTorch3D camera frame) for a client that wants to redo the conversion (rotenv's
-``rotenv.models.sam3d.layout_from_sam3d_output`` takes the same fields).
+``rotenv.recon.sam3d.layout_from_sam3d_output`` takes the same fields).
 
 SAM 3D's output convention (notebook/inference.py ``make_scene`` and ``_fix_gaussian_alignment``):
 ``rotation`` (1, 4) a wxyz quaternion, ``translation`` (1, 3), ``scale`` (1, 3) isotropic, composed with row
@@ -62,7 +62,7 @@ M_LOCAL_TO_GLB = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 F_P3D_CV = np.diag([-1.0, -1.0, 1.0])
 
 
-# -- the wire format: a ZIP of meta.json, NAME.npy arrays and NAME.ply meshes (rotenv/io/wire.py)
+# -- the wire format: a ZIP of meta.json, NAME.npy arrays and NAME.ply meshes (rotenv/remote/wire.py)
 def read_message(data: bytes) -> tuple[dict, dict]:
     with zipfile.ZipFile(io.BytesIO(data)) as z:
         meta = json.loads(z.read("meta.json").decode("utf-8"))

@@ -1,10 +1,13 @@
 """rotenv: stress-test single-view 3D reconstruction under robot wrist-camera rotation.
 
-Importing rotenv registers ``rotenv/FrankaWristRotation-v0`` with Gymnasium, and, where ``MUJOCO_GL`` is
-unset and there is no display, picks a headless OpenGL backend for MuJoCo (EGL, else OSMesa) before any
-rotenv module imports MuJoCo: see :mod:`rotenv.gl_backend`.
+Importing rotenv registers two Gymnasium ids, both a :class:`~rotenv.envs.rotation_env.RotationEnv`:
+``rotenv/FrankaWristRotation-v0`` (a simulated Franka scene, :func:`rotenv.envs.franka.make_franka_env`) and
+``rotenv/RecordedFrames-v0`` (a folder of recorded RGB-D frames, ``frames=DIR``,
+:func:`rotenv.envs.frames.make_frames_env`). Where ``MUJOCO_GL`` is unset and there is no display, it first picks
+a headless OpenGL backend for MuJoCo (EGL, else OSMesa) before any rotenv module imports MuJoCo: see
+:mod:`rotenv.sim.gl_backend`. The layers and where a new component goes: ``docs/architecture.md``.
 """
-from rotenv import gl_backend as _gl_backend
+from rotenv.sim import gl_backend as _gl_backend
 
 _gl_backend.configure()  # first: MuJoCo reads MUJOCO_GL once, when it is imported
 
@@ -12,6 +15,9 @@ from gymnasium.envs.registration import register, registry  # noqa: E402
 
 __version__ = "0.1.0"
 ENV_ID = "rotenv/FrankaWristRotation-v0"
+FRAMES_ENV_ID = "rotenv/RecordedFrames-v0"
 
 if ENV_ID not in registry:
-    register(id=ENV_ID, entry_point="rotenv.env:FrankaWristRotationEnv", max_episode_steps=200)
+    register(id=ENV_ID, entry_point="rotenv.envs.franka:make_franka_env", max_episode_steps=200)
+if FRAMES_ENV_ID not in registry:
+    register(id=FRAMES_ENV_ID, entry_point="rotenv.envs.frames:make_frames_env", max_episode_steps=200)

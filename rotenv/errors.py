@@ -1,23 +1,50 @@
-"""User-facing errors: every one is a ``ValueError`` that says what was given, what was expected and
-what exists."""
+"""rotenv's errors: one root, :class:`RotenvError`, and the families a user catches.
+
+* :class:`RotenvInputError` (also a ``ValueError``): bad input from the user, which says what was given, what
+  was expected and what exists; the CLI prints it as one line and exits with status 2. Its subclasses name the
+  kind of input: :class:`InvalidConfigError` (a setting or option; :class:`UnknownNameError` for a name that is
+  not registered), :class:`InvalidActionError`, :class:`InvalidSceneError`, :class:`InvalidOutputError`, and
+  the file-format errors of :mod:`rotenv.io`.
+* :class:`MissingDependencyError` (also an ``ImportError``): an optional dependency, a model's weights
+  (:class:`MissingWeightsError`) or hardware (:class:`NeedsCudaError`) that is not here; says what to install.
+* :class:`TransportError`: a served component could not be reached or did not answer in the wire format.
+* :class:`ModelError` (also a ``RuntimeError``): a component failed on its input (the object, or the view's
+  gravity cue, becomes invalid; the episode goes on): :class:`ReconstructionFailed`, :class:`RemoteError`.
+* :class:`ResetNeeded`: an env used before ``reset()``.
+
+Every rotenv exception pickles, whatever its constructor takes (sweep workers send them to the parent).
+"""
 from __future__ import annotations
 
-import dataclasses
-import types
-import typing
-from collections.abc import Iterable, Mapping
-from typing import TypeVar
-
-import numpy as np
-
-_C = TypeVar("_C")
+from collections.abc import Iterable
 
 
-class RotenvInputError(ValueError):
+def _rebuild(cls: type, args: tuple, state: dict) -> BaseException:
+    err = cls.__new__(cls)
+    err.args = args
+    err.__dict__.update(state)
+    return err
+
+
+class RotenvError(Exception):
+    """The root of every error rotenv raises."""
+
+    def __reduce__(self):
+        # BaseException pickles as cls(*args), which fails for subclasses whose __init__ takes other arguments
+        return _rebuild, (type(self), self.args, dict(self.__dict__))
+
+
+class RotenvInputError(RotenvError, ValueError):
     """Bad input from the user (a ValueError subclass, so ``except ValueError`` catches it)."""
 
 
-class UnknownNameError(RotenvInputError):
+class InvalidConfigError(RotenvInputError):
+    """A setting or a component's option that cannot be used."""
+
+
+class UnknownNameError(InvalidConfigError):
+    """A name that is not registered (a component, a scene, a reward, ...); lists the known ones."""
+
     def __init__(self, family: str, given: str, known: Iterable[str], hint: str = "") -> None:
         known = sorted(known)
         msg = f"unknown {family} {given!r}; known {family}s: {', '.join(known) if known else '(none)'}"
@@ -28,189 +55,50 @@ class UnknownNameError(RotenvInputError):
 
 
 class InvalidActionError(RotenvInputError):
-    pass
+    """An action (or a joint vector) that is not finite, has the wrong shape or lies outside the bounds."""
 
 
 class InvalidSceneError(RotenvInputError):
-    pass
-
-
-class InvalidConfigError(RotenvInputError):
-    pass
-
-
-def as_finite_vector(x, n: int, what: str, expected: str) -> np.ndarray:
-    """``x`` as a finite float64 (n,) array, else :class:`InvalidActionError` saying what was given and what
-    was expected (``expected`` e.g. "(roll, pitch, yaw) in radians")."""
-    try:
-        a = np.asarray(x, dtype=np.float64)
-    except (TypeError, ValueError) as e:
-        raise InvalidActionError(f"{what} {x!r} is not numeric; expected {n} floats: {expected}") from e
-    if a.shape != (n,):
-        raise InvalidActionError(f"{what} has shape {a.shape}; expected ({n},) = {expected}")
-    if not np.isfinite(a).all():
-        raise InvalidActionError(f"{what} {a.tolist()} contains NaN or inf; expected finite values: {expected}")
-    return a
+    """A scene or object-set definition that cannot be built."""
 
 
 class InvalidOutputError(RotenvInputError):
     """An output path that cannot be used (a file where a folder is expected, an input folder, ...)."""
 
 
-def _type_name(hint) -> str:
-    """``hint`` in words, for messages: ``float`` -> "a number (float)", ``int | None`` -> "an integer (int)
-    or None", ``tuple[float, float, float]`` -> "a list of 3 numbers (float)"."""
-    origin, args = typing.get_origin(hint), typing.get_args(hint)
-    if origin in (typing.Union, types.UnionType):
-        parts = [_type_name(a) for a in args if a is not type(None)]
-        return " or ".join(parts) + (" or None" if type(None) in args else "")
-    if origin is typing.Literal:
-        return "one of " + ", ".join(repr(a) for a in args)
-    if origin in (tuple, list) or hint in (tuple, list):
-        if origin is tuple and args and args[-1] is not Ellipsis and len(set(args)) == 1:
-            return f"a list of {len(args)} {_plural(args[0])}"
-        if args:
-            return f"a list of {_plural(args[0])}"
-        return "a list"
-    return _NAMES.get(hint, getattr(hint, "__name__", str(hint)))
+class MissingDependencyError(RotenvInputError, ImportError):
+    """A registered component whose optional dependencies are not installed; says what to pip install (an
+    ImportError, and a user-input error: the CLI prints it as one line)."""
 
 
-_NAMES = {float: "a number (float)", int: "an integer (int)", bool: "true or false (bool)", str: "a string (str)",
-          dict: "an object (dict)"}
-_PLURALS = {float: "numbers (float)", int: "integers (int)", bool: "booleans (bool)", str: "strings (str)"}
+class MissingWeightsError(MissingDependencyError):
+    """A model's weights (a hub id not in the local cache, a checkpoint path that does not exist); the message
+    names the model id, the extra to install and the path or environment variable expected."""
 
 
-def _plural(hint) -> str:
-    return _PLURALS.get(hint, _type_name(hint))
+class NeedsCudaError(MissingDependencyError):
+    """A model that runs on CUDA only, asked for on a machine without it."""
 
 
-def _is_int(v) -> bool:
-    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
+class TransportError(RotenvError, RuntimeError):
+    """A served component could not be reached or did not answer with a valid ``rotenv-http/1`` message (a
+    resumed sweep runs such views again)."""
 
 
-def _value_matches(value, hint, default=dataclasses.MISSING) -> bool | None:
-    """Whether ``value`` fits the annotation ``hint``; None when the annotation is not one this checks
-    (the dataclass's own validation then decides). ``default`` (the field's default) gives the length and
-    element types of a bare ``tuple`` / ``list`` annotation."""
-    origin, args = typing.get_origin(hint), typing.get_args(hint)
-    if hint is typing.Any:
-        return None
-    if origin in (typing.Union, types.UnionType):
-        if value is None:
-            return type(None) in args
-        results = [_value_matches(value, a) for a in args if a is not type(None)]
-        if any(r is True for r in results):
-            return True
-        return False if all(r is False for r in results) else None
-    if hint is type(None):
-        return value is None
-    if origin is typing.Literal:
-        return value in args
-    if hint is float:
-        return _is_int(value) or (isinstance(value, (float, np.floating)))
-    if hint is int:
-        return _is_int(value)
-    if hint is bool:
-        return isinstance(value, (bool, np.bool_))
-    if hint is str:
-        return isinstance(value, str)
-    if hint is dict or origin is dict:
-        return isinstance(value, Mapping)
-    if origin in (tuple, list) or hint in (tuple, list):
-        if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, (tuple, list, np.ndarray)):
-            # a variadic sequence of strings also takes one string (one element), as its dataclasses do
-            return isinstance(value, str) and origin is tuple and args[-1:] == (Ellipsis,) and args[0] is str
-        items = list(value)
-        if origin is tuple and args and args[-1] is not Ellipsis:  # fixed length: tuple[float, float, float]
-            return len(items) == len(args) and all(_value_matches(x, a) is not False for x, a in zip(items, args))
-        if args:  # tuple[X, ...] / list[X]: any length
-            return all(_value_matches(x, args[0]) is not False for x in items)
-        if isinstance(default, (tuple, list)):  # bare tuple: the default tells the length and element types
-            return len(items) == len(default) and all(
-                _value_matches(x, type(d)) is not False for x, d in zip(items, default))
-        return True
-    return None
+class ModelError(RotenvError, RuntimeError):
+    """A component failed on its input; the object (or the view's gravity cue) becomes invalid with the reason."""
 
 
-def _hint_text(hint, default) -> str:
-    text = _type_name(hint)
-    if (hint in (tuple, list)) and isinstance(default, (tuple, list)):
-        kinds = {type(d) for d in default}
-        text = f"a list of {len(default)} " + (_plural(kinds.pop()) if len(kinds) == 1 else "values")
-    return text
+class ReconstructionFailed(ModelError):
+    """A reconstructor could not produce a usable result for one object (the object becomes invalid)."""
 
 
-def _describe(value) -> str:
-    return f"{value!r} ({type(value).__name__})"
+class RemoteError(ModelError):
+    """The served component itself failed (its exception, as the server reports it)."""
 
 
-def _annotation(hint) -> str:
-    """``float``, ``int | None``, ``tuple[float, float, float]``: an annotation as it is written."""
-    if isinstance(hint, type) and not typing.get_args(hint):
-        return hint.__name__
-    return str(hint).replace("typing.", "").replace("NoneType", "None")
-
-
-def _field_default(f: dataclasses.Field):
-    if f.default is not dataclasses.MISSING:
-        return f.default
-    if f.default_factory is not dataclasses.MISSING:
-        return f.default_factory()
-    return dataclasses.MISSING
-
-
-def _fields_text(cls, names: list[str], hints: Mapping) -> str:
-    """``alpha (float, default 0.5), seed (int, default 0)``: the allowed keys with their types and defaults."""
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    parts = []
-    for n in names:
-        default = _field_default(fields[n])
-        bits = ([_annotation(hints[n])] if n in hints else []) + (
-            [f"default {default!r}"] if default is not dataclasses.MISSING else [])
-        parts.append(f"{n} ({', '.join(bits)})" if bits else n)
-    return ", ".join(parts)
-
-
-def config_from_kwargs(cls: type[_C], kwargs: Mapping, what: str, exclude: Iterable[str] = ()) -> _C:
-    """``cls(**kwargs)`` for a config dataclass, else :class:`InvalidConfigError` naming ``what`` (e.g.
-    "gar_kwargs"), what was given and the allowed keys: unknown keys, wrong types and values that the
-    dataclass rejects all end up here. ``exclude``: fields that are not settings (e.g. ``name``).
-
-    Each given value is checked against its field's annotation (``typing.get_type_hints``, so string
-    annotations work) before the dataclass sees it: a ``float`` field takes an int or a float (not a str or
-    a bool), an ``int`` field an int only, a ``bool`` field a bool, a ``str`` field a str, ``tuple[float,
-    float, float]`` a list or tuple of 3 numbers, ``tuple[X, ...]`` one of any length, a bare ``tuple`` one
-    as long as the field's default, ``X | None`` also None. Annotations it does not know are left to the
-    dataclass's own validation."""
-    allowed = sorted(f.name for f in dataclasses.fields(cls) if f.name not in set(exclude))
-    try:
-        hints = typing.get_type_hints(cls)
-    except Exception:  # noqa: BLE001  (an annotation that does not resolve: check no types)
-        hints = {}
-    if not isinstance(kwargs, Mapping):
-        raise InvalidConfigError(f"{what}: expected an object of settings like {{\"{allowed[0] if allowed else 'key'}\": "
-                                 f"...}}, got {_describe(kwargs)}; allowed keys ({cls.__name__}): "
-                                 f"{_fields_text(cls, allowed, hints)}")
-    unknown = sorted(set(kwargs) - set(allowed))
-    if unknown:
-        raise InvalidConfigError(f"{what}: unknown keys {unknown}; allowed keys ({cls.__name__}): "
-                                 f"{_fields_text(cls, allowed, hints)}")
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    for name, value in kwargs.items():
-        if name not in hints:
-            continue
-        default = _field_default(fields[name])
-        if _value_matches(value, hints[name], default) is False:
-            raise InvalidConfigError(f"{what}: {name}: expected {_hint_text(hints[name], default)}, got "
-                                     f"{_describe(value)}; allowed keys ({cls.__name__}): "
-                                     f"{_fields_text(cls, allowed, hints)}")
-    try:
-        return cls(**kwargs)
-    except InvalidConfigError as e:
-        raise InvalidConfigError(f"{what}: {e}") from None
-    except (TypeError, ValueError) as e:
-        raise InvalidConfigError(f"{what} {dict(kwargs)!r}: {e}; allowed keys ({cls.__name__}): "
-                                 f"{_fields_text(cls, allowed, hints)}") from e
+class ResetNeeded(RotenvError, RuntimeError):
+    """An env was used before ``reset()``."""
 
 
 def import_open3d(needed_by: str):
@@ -219,6 +107,6 @@ def import_open3d(needed_by: str):
     try:
         import open3d
     except (ImportError, OSError) as e:  # OSError: libusb-1.0.so.0 missing
-        raise ImportError(f"{needed_by} needs open3d: pip install open3d; on Debian it also needs the system "
+        raise MissingDependencyError(f"{needed_by} needs open3d: pip install open3d; on Debian it also needs the system "
                           f"library libusb-1.0-0 (apt-get install libusb-1.0-0). ({e})") from e
     return open3d

@@ -36,7 +36,7 @@ class PointMap:
         is_metric: True when the points are in metres; False for relative (up-to-scale) geometry.
         aligned_to_truth: ``""``, or the alignment mode (``"scale"``, ``"scale_shift"``,
             ``"disparity_affine"``) with which a relative prediction was fitted to the *true* depth of this
-            view (:mod:`rotenv.models.align`): such points are metric only thanks to privileged truth.
+            view (:mod:`rotenv.depth.align`): such points are metric only thanks to privileged truth.
     """
 
     points_cam: np.ndarray
@@ -82,6 +82,8 @@ class Observation:
             None; in simulation the rendered depth is truth (:attr:`Privileged.depth_gt_m`). What
             reconstructors and pose stages see: the point map's z.
         point_map: the point-map source's :class:`PointMap`, or None before it has run.
+        measured_gravity_cam: (3,) float64 unit gravity the camera measured itself (a recording's IMU), in this view's
+            camera frame, or None (the simulator's truth is :attr:`Privileged.gravity_cam`).
     """
 
     rgb: np.ndarray
@@ -90,6 +92,7 @@ class Observation:
     n_objects: int
     depth_m: np.ndarray | None = None
     point_map: PointMap | None = field(default=None, repr=False)
+    measured_gravity_cam: np.ndarray | None = None
 
     def with_point_map(self, point_map: PointMap) -> "Observation":
         """This view as the stages after the point-map source see it: ``point_map`` set and ``depth_m`` its z."""

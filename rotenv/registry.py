@@ -1,19 +1,27 @@
-"""One registry for every plugin family: depth sources, reconstructors, pose stages, rotation protocols.
+"""One registry for every plugin family: depth sources, reconstructors, pose stages, rotation protocols and
+gravity cues.
 
 A family maps names to *lazy* factories (``"module:attr"`` strings, imported on first use, as trimesh's
-engines), so listing the components imports none of them. A factory is a class or function called with the
-component's keyword options; a frozen dataclass factory has its options validated by
-:func:`rotenv.errors.config_from_kwargs`. Unknown names raise :class:`~rotenv.errors.UnknownNameError` listing
-the known ones; a component whose optional dependencies do not import raises an ``ImportError`` with the
-pip command that brings them.
-
-Third-party packages register components without editing rotenv through Python entry points, one group per
-family (:data:`ENTRY_POINT_GROUPS`), e.g. in the package's ``pyproject.toml``::
+engines). Every component, rotenv's own included, comes from one of two places: the entry points installed
+packages declare, one group per family (:data:`ENTRY_POINT_GROUPS`; rotenv declares its built-ins in its own
+``pyproject.toml`` the same way), or :meth:`Registry.register` in a running process::
 
     [project.entry-points."rotenv.reconstructors"]
     my_model = "my_package.rotenv_adapter:MyReconstructor"
 
-``rotenv list`` prints every component, its options and whether it can run here (:func:`describe_all`).
+What a component is, is read from its factory (a class or a function), one way for all:
+
+* ``options``: a frozen dataclass whose fields are the component's options (a factory that is itself a
+  dataclass is its own; otherwise they are the factory's keyword parameters);
+* ``summary`` (default: the docstring's first sentence), ``requires`` (modules that must be importable,
+  checked without importing them) and ``install`` (what brings them) for ``rotenv list``.
+
+:meth:`Registry.make` is the one construction path: the user's options are checked against the options
+dataclass (:func:`rotenv.config.config_from_kwargs`: names, types, values), then the factory is called as
+``factory(**options, **context)``; ``context`` is what the caller supplies to every component of the family
+(rotation protocols get ``render`` and ``control``). Unknown names raise
+:class:`~rotenv.errors.UnknownNameError` listing the known ones; a component whose optional dependencies do not
+import raises :class:`~rotenv.errors.MissingDependencyError` with the command that brings them.
 """
 from __future__ import annotations
 
@@ -23,12 +31,14 @@ import importlib.metadata
 import importlib.util
 import inspect
 import textwrap
+import typing
 import warnings
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from rotenv.errors import InvalidConfigError, RotenvInputError, UnknownNameError, config_from_kwargs
+from rotenv.config import config_from_kwargs
+from rotenv.errors import InvalidConfigError, MissingDependencyError, UnknownNameError
 
 #: entry-point group of each family
 ENTRY_POINT_GROUPS = {
@@ -36,38 +46,25 @@ ENTRY_POINT_GROUPS = {
     "reconstructor": "rotenv.reconstructors",
     "pose stage": "rotenv.pose_stages",
     "rotation protocol": "rotenv.rotation_protocols",
+    "gravity cue": "rotenv.gravity_cues",
 }
-
-
-class MissingDependencyError(RotenvInputError, ImportError):
-    """A registered component whose optional dependencies are not installed; says what to pip install (an
-    ImportError, and a user-input error: the CLI prints it as one line)."""
+#: the distribution whose entry points are rotenv's own built-ins
+ROTENV_DIST = "rotenv"
 
 
 @dataclass(frozen=True)
 class Entry:
-    """One registered component.
-
-    Attributes:
-        name: the name users pass (``depth="sensor"``).
-        target: the factory, or ``"module:attr"`` naming it (imported on first use).
-        summary: one line for ``rotenv list`` (default: the factory docstring's first line, once loaded).
-        requires: modules that must be importable for the component to run (checked without importing).
-        install: what brings them, e.g. ``"pip install 'rotenv[moge]'"``.
-        options: a config dataclass (or ``"module:attr"``) whose fields are the component's options; the
-            factory is then called with the validated config as its first argument. A mapping
-            ``{option: description}`` only lists options the factory validates itself. Default: the options
-            are the factory's own dataclass fields, or its keyword parameters.
-        source: ``"rotenv"`` for built-ins, else the distribution that registered it.
-    """
+    """One registered component: the name users pass (``depth="sensor"``), the factory or ``"module:attr"``
+    naming it (imported on first use), where it came from (``"rotenv"`` for the built-ins, else the
+    distribution that declared it, or ``"user"`` for an in-process registration), and metadata given at
+    registration that overrides the factory's own (``summary``, ``requires``, ``install``)."""
 
     name: str
     target: str | Callable[..., Any]
+    source: str = ROTENV_DIST
     summary: str = ""
     requires: tuple[str, ...] = ()
     install: str = ""
-    options: str | type | None = None
-    source: str = "rotenv"
 
 
 def _resolve(target: str | Callable | type) -> Any:
@@ -90,64 +87,69 @@ def _summary(factory) -> str:
     return para if end < 0 else para[: end + 1]
 
 
-def _option_rows(obj) -> list[tuple[str, str | None]]:
-    """(name, default) of a config dataclass's fields, or of a callable's keyword parameters (default None:
-    an option without a stated default)."""
-    if obj is None:
-        return []
-    if isinstance(obj, Mapping):  # {option: description}, options a factory validates itself
-        return [(k, None) for k in obj]
-    if dataclasses.is_dataclass(obj):
-        rows = []
-        for f in dataclasses.fields(obj):
-            if f.name == "name" or not f.init:
-                continue
-            if f.default is not dataclasses.MISSING:
-                rows.append((f.name, repr(f.default)))
-            elif f.default_factory is not dataclasses.MISSING:
-                rows.append((f.name, repr(f.default_factory())))
-            else:
-                rows.append((f.name, "required"))
-        return rows
+def _signature_options(factory, context: tuple[str, ...]) -> tuple[type, bool]:
+    """A frozen dataclass of ``factory``'s keyword parameters (its annotations and defaults; context parameters
+    left out), and whether it also takes ``**kwargs`` (then options are passed on unchecked)."""
     try:
-        params = inspect.signature(obj).parameters.values()
+        sig = inspect.signature(factory)
     except (TypeError, ValueError):
-        return []
-    return [(p.name, "required" if p.default is p.empty else repr(p.default)) for p in params
-            if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY) and p.name not in ("self", "name")]
+        return dataclasses.make_dataclass("Options", [], frozen=True), True
+    target = factory.__init__ if inspect.isclass(factory) else factory
+    try:
+        hints = typing.get_type_hints(target)
+    except Exception:  # noqa: BLE001 - an annotation that does not resolve: check no types
+        hints = {}
+    fields, var_kw = [], False
+    for p in sig.parameters.values():
+        if p.kind is p.VAR_KEYWORD:
+            var_kw = True
+        if p.kind not in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY) or p.name in ("self",) + context:
+            continue
+        hint = hints.get(p.name, Any)
+        fields.append((p.name, hint) if p.default is p.empty else (p.name, hint, dataclasses.field(default=p.default)))
+    fields.sort(key=lambda f: len(f) == 3)  # parameters without a default first, as a dataclass needs
+    name = f"{getattr(factory, '__name__', 'factory')}Options"
+    return dataclasses.make_dataclass(name, fields, frozen=True), var_kw
 
 
 class Registry:
-    """Names -> lazy factories of one plugin family (``family`` e.g. ``"reconstructor"``), plus the
-    components installed packages declare under the entry-point group ``group``."""
+    """Names -> lazy factories of one plugin family (``family`` e.g. ``"reconstructor"``): the components
+    installed packages declare under the entry-point group ``group``, and in-process registrations.
+    ``context``: the keyword arguments the caller of :meth:`make` supplies to every component of the family."""
 
-    def __init__(self, family: str, group: str | None = None) -> None:
+    def __init__(self, family: str, group: str | None = None, context: tuple[str, ...] = ()) -> None:
         self.family = family
         self.group = group
+        self.context = tuple(context)
         self._entries: dict[str, Entry] = {}
         self._scanned = group is None
 
     # -- registration
     def register(self, name: str, target: str | Callable[..., Any], *, summary: str = "",
-                 requires: tuple[str, ...] = (), install: str = "", options: str | type | None = None,
-                 source: str = "rotenv", overwrite: bool = True) -> None:
-        """Add (or, with ``overwrite``, replace) component ``name``. ``target`` is the factory or
-        ``"module:attr"``; see :class:`Entry` for the rest."""
+                 requires: tuple[str, ...] = (), install: str = "", source: str = "user",
+                 overwrite: bool = True) -> None:
+        """Add (or, with ``overwrite``, replace) component ``name`` in this process. ``target`` is the factory or
+        ``"module:attr"``; ``summary``, ``requires`` and ``install`` override the factory's own (:class:`Entry`).
+        Spawned sweep workers see only entry points and what they register themselves."""
         if not isinstance(name, str) or not name:
             raise InvalidConfigError(f"a {self.family} name must be a non-empty string, got {name!r}")
+        self._scan_entry_points()
         if not overwrite and name in self._entries:
             raise InvalidConfigError(f"{self.family} {name!r} is registered already (by {self._entries[name].source})")
-        self._entries[name] = Entry(name, target, summary, tuple(requires), install, options, source)
+        self._entries[name] = Entry(name, target, source, summary, tuple(requires), install)
 
     def unregister(self, name: str) -> None:
         self._entries.pop(name, None)
 
     def _scan_entry_points(self) -> None:
-        """Add the components installed packages declare (once; :meth:`rescan` looks again)."""
+        """Add the components installed packages declare (once; :meth:`rescan` looks again). rotenv's own keep
+        their names; another package's entry of a name taken already is ignored with a warning."""
         if self._scanned:
             return
         self._scanned = True
-        for ep in importlib.metadata.entry_points(group=self.group):
+        eps = sorted(importlib.metadata.entry_points(group=self.group),
+                     key=lambda ep: getattr(getattr(ep, "dist", None), "name", "") != ROTENV_DIST)
+        for ep in eps:
             dist = getattr(ep, "dist", None)
             source = getattr(dist, "name", None) or "an installed package"
             if ep.name in self._entries:
@@ -181,13 +183,37 @@ class Registry:
         self._scan_entry_points()
         if not isinstance(name, str) or name not in self._entries:
             hint = f"third-party {self.family}s register under the entry-point group {self.group!r}" if self.group else ""
+            if self.group and not self._entries:
+                hint = (f"no {self.family} is registered at all: rotenv declares its built-ins as entry points of "
+                        "its installed distribution, so install it (pip install -e .) instead of importing it from a "
+                        "folder")
             raise UnknownNameError(self.family, str(name), self._entries, hint)
         return self._entries[name]
 
-    def missing(self, name: str) -> list[str]:
-        """The required modules of ``name`` that are not importable here (found without importing them)."""
+    def _import(self, name: str):
+        e = self.entry(name)
+        try:
+            return _resolve(e.target)
+        except ImportError as err:
+            how = e.install or (f"pip install the package that provides {e.target!r}" if e.source != ROTENV_DIST else "")
+            raise MissingDependencyError(f"{self.family} {name!r} could not be imported from {e.target!r} ({err})"
+                                         + (f": {how}" if how else "")) from err
+        except AttributeError as err:
+            raise MissingDependencyError(f"{self.family} {name!r}: {e.target!r} does not exist ({err})") from err
+
+    def info(self, name: str) -> dict:
+        """``{summary, requires, install, options}`` of ``name``: the registration's, else the factory's."""
+        e = self.entry(name)
+        factory = self._import(name)
+        return {"summary": e.summary or getattr(factory, "summary", "") or _summary(factory),
+                "requires": e.requires or tuple(getattr(factory, "requires", ()) or ()),
+                "install": e.install or str(getattr(factory, "install", "") or ""),
+                "options": self.options(name)}
+
+    @staticmethod
+    def _absent(modules) -> list[str]:
         out = []
-        for mod in self.entry(name).requires:
+        for mod in modules:
             try:
                 found = importlib.util.find_spec(mod) is not None
             except (ImportError, ValueError):
@@ -196,48 +222,65 @@ class Registry:
                 out.append(mod)
         return out
 
+    def missing(self, name: str) -> list[str]:
+        """The required modules of ``name`` that are not importable here (found without importing them; the
+        factory's own ``requires`` are read from its module, which must import without them)."""
+        e = self.entry(name)
+        if e.requires:
+            return self._absent(e.requires)
+        return self._absent(getattr(self._import(name), "requires", ()) or ())
+
     def load(self, name: str) -> Callable[..., Any]:
         """The factory of ``name``, imported now. Raises :class:`MissingDependencyError` naming the pip
         command when its optional dependencies are missing or its module fails to import."""
         e = self.entry(name)
-        missing = self.missing(name)
-        how = e.install or (f"pip install the package that provides {e.target!r}" if e.source != "rotenv" else "")
+        missing = self._absent(e.requires)
+        factory = None
+        if not missing:
+            factory = self._import(name)
+            missing = self._absent(getattr(factory, "requires", ()) or ())
         if missing:
+            how = e.install or str(getattr(factory, "install", "") or "")
             raise MissingDependencyError(f"{self.family} {name!r} needs {', '.join(missing)}, which "
                                          f"{'is' if len(missing) == 1 else 'are'} not installed"
                                          + (f": {how}" if how else ""))
-        try:
-            return _resolve(e.target)
-        except ImportError as err:
-            raise MissingDependencyError(f"{self.family} {name!r} could not be imported from {e.target!r} ({err})"
-                                         + (f": {how}" if how else "")) from err
-        except AttributeError as err:
-            raise MissingDependencyError(f"{self.family} {name!r}: {e.target!r} does not exist ({err})") from err
+        return factory
+
+    def options(self, name: str) -> type:
+        """The options dataclass of ``name`` (the factory's ``options``, the factory itself when it is a
+        dataclass, or one made from its keyword parameters)."""
+        factory = self._import(name)
+        declared = getattr(factory, "options", None)
+        if dataclasses.is_dataclass(declared) and isinstance(declared, type):
+            return declared
+        if dataclasses.is_dataclass(factory) and isinstance(factory, type):
+            return factory
+        return _signature_options(factory, self.context)[0]
 
     def make(self, name: str, /, context: Mapping[str, Any] | None = None, **options) -> Any:
-        """Build component ``name`` with its keyword ``options`` (what the user chose); bad options raise
-        :class:`~rotenv.errors.InvalidConfigError` naming the allowed ones. ``context``: keyword arguments the
-        caller supplies to every component of the family (rotation protocols get ``render`` and ``control``)."""
+        """Build component ``name`` with its keyword ``options`` (what the user chose): checked against its
+        options dataclass, then ``factory(**options, **context)``. Bad options raise
+        :class:`~rotenv.errors.InvalidConfigError` naming the allowed ones."""
         factory = self.load(name)
         ctx = dict(context or {})
+        if set(ctx) != set(self.context):
+            raise TypeError(f"{self.family}s are built with the context {list(self.context)}, got {sorted(ctx)}")
         what = f"{self.family} {name!r} options"
-        opts = self.entry(name).options
-        opts = _resolve(opts) if opts is not None else None
-        if dataclasses.is_dataclass(factory) and not ctx:
-            return config_from_kwargs(factory, options, what, exclude=("name",))
-        if dataclasses.is_dataclass(opts):  # the options are a config dataclass: the factory gets it validated
-            return factory(config_from_kwargs(opts, options, what), **ctx)
-        try:  # options the factory does not take are the user's mistake; errors inside it are the factory's
-            inspect.signature(factory).bind(**options, **ctx)
-        except TypeError as err:
-            allowed = [k for k, _ in _option_rows(opts if opts is not None else factory) if k not in ctx]
-            raise InvalidConfigError(f"{what} {options}: {err}; allowed options: {allowed}") from None
-        except ValueError:  # no signature to check (a builtin): let the call tell
-            pass
+        schema = self.options(name)
+        open_ended = (schema is not getattr(factory, "options", None) and not dataclasses.is_dataclass(factory)
+                      and _signature_options(factory, self.context)[1])
+        known = {f.name for f in dataclasses.fields(schema)}
+        checked = {k: v for k, v in options.items() if k in known} if open_ended else options
+        config = config_from_kwargs(schema, checked, what, exclude=("name",))
+        kwargs = {k: getattr(config, k) for k in checked}
+        if open_ended:
+            kwargs.update({k: v for k, v in options.items() if k not in known})
         try:
-            return factory(**options, **ctx)
+            return factory(**kwargs, **ctx)
         except InvalidConfigError as err:
             raise InvalidConfigError(f"{what}: {err}") from None
+        except MissingDependencyError:
+            raise
         except ValueError as err:  # a factory's own check of an option's value
             raise InvalidConfigError(f"{what} {options}: {err}") from err
 
@@ -249,83 +292,45 @@ class Registry:
         row = {"name": name, "family": self.family, "summary": e.summary, "options": [], "available": True,
                "reason": "", "source": e.source}
         try:
-            factory = self.load(name)
+            self.load(name)
+            meta = self.info(name)
         except MissingDependencyError as err:
             row.update(available=False, reason=str(err))
+            if not row["summary"]:
+                try:
+                    row["summary"] = self.info(name)["summary"]
+                except Exception:  # noqa: BLE001 - a module that does not import has no summary to show
+                    pass
             return row
         except Exception as err:  # a broken third-party module must not break the listing
             row.update(available=False, reason=f"{type(err).__name__}: {err}")
             return row
-        opts = _resolve(e.options) if e.options is not None else factory
-        row["options"] = [(k, v) for k, v in _option_rows(opts) if k not in ("render", "control")]
-        row["summary"] = row["summary"] or _summary(factory)
+        row["options"] = _option_rows(meta["options"])
+        row["summary"] = meta["summary"]
         return row
+
+
+def _option_rows(schema: type) -> list[tuple[str, str]]:
+    """(name, default) of an options dataclass's fields (``"required"`` for a field without a default)."""
+    rows = []
+    for f in dataclasses.fields(schema):
+        if f.name == "name" or not f.init:
+            continue
+        if f.default is not dataclasses.MISSING:
+            rows.append((f.name, repr(f.default)))
+        elif f.default_factory is not dataclasses.MISSING:
+            rows.append((f.name, repr(f.default_factory())))
+        else:
+            rows.append((f.name, "required"))
+    return rows
 
 
 DEPTH_SOURCES = Registry("depth source", ENTRY_POINT_GROUPS["depth source"])
 RECONSTRUCTORS = Registry("reconstructor", ENTRY_POINT_GROUPS["reconstructor"])
 POSE_STAGES = Registry("pose stage", ENTRY_POINT_GROUPS["pose stage"])
-ROTATION_PROTOCOLS = Registry("rotation protocol", ENTRY_POINT_GROUPS["rotation protocol"])
-FAMILIES = {r.family: r for r in (DEPTH_SOURCES, RECONSTRUCTORS, POSE_STAGES, ROTATION_PROTOCOLS)}
-
-# built-ins (lazy: nothing below is imported until used)
-DEPTH_SOURCES.register("gt", "rotenv.depth:GroundTruthDepth",
-                       summary="the camera's depth as is (in simulation: the rendered depth, a perfect sensor)")
-DEPTH_SOURCES.register("sensor", "rotenv.depth:SensorDepth", options="rotenv.depth.sensor:SensorNoiseConfig",
-                       summary="D435-like depth noise, edge dropout, 1 mm quantisation (seeded per view)")
-DEPTH_SOURCES.register("learned", "rotenv.learned.depth_net:LearnedDepth",
-                       summary="monocular metric depth from the RGB and K (small U-Net trained on upright views)")
-RECONSTRUCTORS.register("geometric", "rotenv.recon.geometric:Geometric",
-                        summary="baseline from the point map alone: oriented box, up = a fixed image direction")
-RECONSTRUCTORS.register("learned", "rotenv.learned.recon_net:LearnedReconstructor",
-                        summary="PointNet over the masked points + RGB: label, 6D rotation, offset, extents; "
-                                "template mesh (trained on upright views)")
-RECONSTRUCTORS.register("oracle", "rotenv.recon.reference:Oracle",
-                        summary="harness check: the simulator's mesh and pose (zero drift; reads the truth)")
-RECONSTRUCTORS.register("prior_bias", "rotenv.recon.reference:PriorBias",
-                        summary="harness check: follows 1 - alpha of the camera rotation (drift alpha*theta)")
-POSE_STAGES.register("icp", "rotenv.recon.pose_icp:IcpPoseStage", options="rotenv.recon.pose_icp:IcpPoseConfig",
-                     summary="register the stage-1 mesh to the masked point map (multi-hypothesis ICP)")
-# clients of `rotenv serve` (a model in another process or environment; docs/http.md)
-DEPTH_SOURCES.register("http", "rotenv.remote.client:HttpDepth", options="rotenv.remote.client:HttpClientConfig",
-                       summary="a depth source served by `rotenv serve depth NAME` (url, timeout_s, retries)")
-RECONSTRUCTORS.register("http", "rotenv.remote.client:HttpReconstructor",
-                        options="rotenv.remote.client:HttpClientConfig",
-                        summary="a reconstructor served by `rotenv serve reconstructor NAME` (one request per view)")
-# adapters for external models (rotenv.models; docs/adapters.md): optional extras, lazy imports
-DEPTH_SOURCES.register("hf", "rotenv.models.hf_depth:HFDepth", options="rotenv.models.hf_depth:HFDepthConfig",
-                       requires=("transformers",), install="pip install 'rotenv[hf]'",
-                       summary="a transformers depth model (Depth Anything, DPT, ZoeDepth, DepthPro, Prompt Depth "
-                               "Anything); relative ones aligned per frame to the true depth")
-DEPTH_SOURCES.register("moge", "rotenv.models.moge:MoGe", options="rotenv.models.moge:MoGeConfig",
-                       requires=("moge", "utils3d", "huggingface_hub"),
-                       install="pip install 'rotenv[moge]' && pip install --no-deps dlr-moge==2.0.0",
-                       summary="MoGe v1 / v2 point maps (dlr-moge) with the known horizontal FOV")
-DEPTH_SOURCES.register("da3", "rotenv.models.da3:DA3Depth", options="rotenv.models.da3:DA3Config",
-                       requires=("depth_anything_3", "addict", "omegaconf", "einops", "safetensors", "huggingface_hub"),
-                       install="pip install 'rotenv[da3]' && pip install --no-deps depth-anything-3==0.1.1",
-                       summary="Depth Anything 3's bare network, one view; relative presets aligned per frame")
-RECONSTRUCTORS.register("sam3d", "rotenv.models.sam3d:Sam3dReconstructor", options="rotenv.models.sam3d:Sam3dConfig",
-                        requires=("sam3d_objects", "pytorch3d"),
-                        install="SAM 3D Objects' own environment (github facebookresearch/sam-3d-objects: conda, "
-                                "CUDA, pytorch3d; not on PyPI), with rotenv installed into it; see docs/adapters.md",
-                        summary="Meta SAM 3D Objects (CUDA, its own environment; config= or $ROTENV_SAM3D_CONFIG)")
-POSE_STAGES.register("foundationpose", "rotenv.models.foundationpose:FoundationPoseStage",
-                     options="rotenv.models.foundationpose:FoundationPoseConfig", requires=("nvdiffrast",),
-                     install="FoundationPose's own environment (github NVlabs/FoundationPose: CUDA, nvdiffrast, "
-                             "its weights; not on PyPI), with rotenv installed into it; see docs/adapters.md",
-                     summary="NVIDIA FoundationPose register() with the stage-1 mesh (CUDA; repo= or "
-                             "$ROTENV_FOUNDATIONPOSE_REPO)")
-POSE_STAGES.register("color_icp", "rotenv.models.color_icp:ColoredIcpPoseStage",
-                     options="rotenv.models.color_icp:ColorIcpConfig",
-                     summary="open3d coloured point-to-plane ICP of the stage-1 mesh to the masked point map (CPU)")
-ROTATION_PROTOCOLS.register("camera", "rotenv.rotation:CameraReRender",
-                            summary="rotate the wrist camera about its optical centre and re-render")
-ROTATION_PROTOCOLS.register("homography", "rotenv.rotation:HomographyCrop",
-                            options="rotenv.homography:HOMOGRAPHY_KWARGS",
-                            summary="the study's constant-FOV crops of one wide-FOV reference render")
-ROTATION_PROTOCOLS.register("robot", "rotenv.rotation:RobotMotion", options="rotenv.robot_motion:RobotMotionConfig",
-                            summary="the arm reaches the view (IK, servos, physics); metrics use the achieved pose")
+ROTATION_PROTOCOLS = Registry("rotation protocol", ENTRY_POINT_GROUPS["rotation protocol"], context=("render", "control"))
+GRAVITY_CUES = Registry("gravity cue", ENTRY_POINT_GROUPS["gravity cue"])
+FAMILIES = {r.family: r for r in (DEPTH_SOURCES, RECONSTRUCTORS, POSE_STAGES, ROTATION_PROTOCOLS, GRAVITY_CUES)}
 
 
 def describe_all() -> list[dict]:
@@ -343,16 +348,16 @@ def format_listing(rows: list[dict]) -> str:
             group = ENTRY_POINT_GROUPS.get(family, "")
             lines += ["" if lines else "", f"{family}s (entry-point group {group}):"]
         status = "ok" if r["available"] else "not available"
-        src = "" if r["source"] == "rotenv" else f" [from {r['source']}]"
+        src = "" if r["source"] == ROTENV_DIST else f" [from {r['source']}]"
         lines.append(f"  {r['name']:<14s} {status}{src}  {r['summary']}")
         if not r["available"]:
             lines.append(f"  {'':<14s} {r['reason']}")
         if r["options"]:
-            opts = ", ".join(k if v is None else f"{k}={v}" for k, v in r["options"])
+            opts = ", ".join(f"{k}={v}" for k, v in r["options"])
             lines += textwrap.wrap(f"options: {opts}", width=110, initial_indent=" " * 17,
                                    subsequent_indent=" " * 26, break_on_hyphens=False)
     return "\n".join(lines).lstrip("\n")
 
 
-__all__ = ["DEPTH_SOURCES", "ENTRY_POINT_GROUPS", "Entry", "FAMILIES", "MissingDependencyError", "POSE_STAGES",
-           "RECONSTRUCTORS", "ROTATION_PROTOCOLS", "Registry", "describe_all", "format_listing"]
+__all__ = ["DEPTH_SOURCES", "ENTRY_POINT_GROUPS", "Entry", "FAMILIES", "GRAVITY_CUES", "POSE_STAGES",
+           "RECONSTRUCTORS", "ROTATION_PROTOCOLS", "ROTENV_DIST", "Registry", "describe_all", "format_listing"]

@@ -51,7 +51,7 @@ AMPLITUDES_DEG = (20.0, 15.0, 15.0)
 
 
 def default_output() -> Path:
-    from rotenv import assets
+    from rotenv.sim import assets
 
     return assets.robots_dir() / "panda" / "trajectories" / SAMPLE_NAME
 

@@ -73,8 +73,8 @@ DEFAULT_TESTS = (
     "tests/test_direct_modules.py",
 )
 
-_ENV = "rotenv/env.py"
-_EVAL = "rotenv/evaluation.py"
+_ENV = "rotenv/envs/franka.py"
+_EVAL = "rotenv/evaluation/pair.py"
 _LAYOUT = "rotenv/metrics/layout.py"
 _PHYS = "rotenv/metrics/physics.py"
 _CAM = "rotenv/camera.py"
@@ -127,15 +127,15 @@ FAULTS: tuple[Fault, ...] = (
           ("tests/test_physics.py", "tests/test_info_terms.py", "tests/test_direct_modules.py")),
     # --- further faults judged important ----------------------------------------------------------------------
     Fault("homography_H_transposed", "the crop homography uses R_a instead of R_a^T (H = K_s R_a K_t^-1)",
-          (Edit("rotenv/homography.py", "return _K(K_s) @ np.asarray(R_a, dtype=np.float64).T @ np.linalg.inv(_K(K_t))",
+          (Edit("rotenv/protocols/crop.py", "return _K(K_s) @ np.asarray(R_a, dtype=np.float64).T @ np.linalg.inv(_K(K_t))",
                 "return _K(K_s) @ np.asarray(R_a, dtype=np.float64) @ np.linalg.inv(_K(K_t))"),),
           ("tests/test_homography.py", "tests/test_homography_env.py")),
     Fault("visibility_border_off_by_one", "the truncation band is border_px wide instead of border_px + 1",
-          (Edit("rotenv/views.py", "edge[: b + 1, :] = edge[-(b + 1) :, :] = True", "edge[: b, :] = edge[-b :, :] = True"),
-           Edit("rotenv/views.py", "edge[:, : b + 1] = edge[:, -(b + 1) :] = True", "edge[:, : b] = edge[:, -b :] = True")),
+          (Edit("rotenv/evaluation/visibility.py", "edge[: b + 1, :] = edge[-(b + 1) :, :] = True", "edge[: b, :] = edge[-b :, :] = True"),
+           Edit("rotenv/evaluation/visibility.py", "edge[:, : b + 1] = edge[:, -(b + 1) :] = True", "edge[:, : b] = edge[:, -b :] = True")),
           ("tests/test_views.py",)),
     Fault("gar_gravity_dropped", "GAR's optimiser runs with lambda_grav = 0 whatever its config",
-          (Edit("rotenv/gar.py", "self.g, self.lam, self.diag = g, float(cfg.lambda_grav), diag",
+          (Edit("rotenv/pipeline/gar.py", "self.g, self.lam, self.diag = g, float(cfg.lambda_grav), diag",
                 "self.g, self.lam, self.diag = g, 0.0, diag"),),
           ("tests/test_gar.py",)),
     Fault("geometric_x_sign", "geometric's canonical X points to image left (sign test flipped)",
@@ -169,7 +169,7 @@ FAULTS: tuple[Fault, ...] = (
                 "return np.random.default_rng()"),),
           ("tests/test_sweep_scale.py", "tests/test_env_contract.py")),
     Fault("overlay_reference_not_carried", "the overlay draws the reference layout with R_a^T instead of R_a",
-          (Edit("rotenv/overlay.py", "_corners(ref.objects[i]) @ R_cur_ref.T + t_cur_ref",
+          (Edit("rotenv/envs/overlay.py", "_corners(ref.objects[i]) @ R_cur_ref.T + t_cur_ref",
                 "_corners(ref.objects[i]) @ R_cur_ref + t_cur_ref"),),
           ("tests/test_record_video.py", "tests/test_direct_modules.py")),
     Fault("chamfer_squared", "the Chamfer distance averages squared distances",

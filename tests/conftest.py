@@ -2,7 +2,7 @@
 every import mode through pyproject's ``pythonpath = ["tests"]``."""
 import os
 
-from rotenv import gl_backend
+from rotenv.sim import gl_backend
 
 # The suite renders headless whatever the caller's MUJOCO_GL (glfw, unset, a stray PYOPENGL_PLATFORM):
 # set before anything imports MuJoCo, and inherited by the subprocesses the tests start.

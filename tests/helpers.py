@@ -15,13 +15,13 @@ import numpy as np
 import rotenv  # registers the env id
 
 if TYPE_CHECKING:
-    from rotenv.env import FrankaWristRotationEnv
+    from rotenv.envs.rotation_env import RotationEnv
 
 #: a small test resolution (pixels)
 SMALL = dict(width=320, height=240)
 
 
-def make_env(**kw) -> FrankaWristRotationEnv:
+def make_env(**kw) -> RotationEnv:
     """An unwrapped env at the small test resolution (no TimeLimit wrapper in the way)."""
     return gym.make(rotenv.ENV_ID, **{**SMALL, **kw}).unwrapped
 

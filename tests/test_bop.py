@@ -14,8 +14,8 @@ from helpers import SMALL
 
 from rotenv.agents.sweep import SweepConfig, run_sweep
 from rotenv.io.bop import BopFormatError, read_scene
-from rotenv.io.bop_export import export_bop
-from rotenv.io.bop_score import ResultsFormatError, score_results
+from rotenv.agents.bop_export import export_bop
+from rotenv.agents.bop_score import ResultsFormatError, score_results
 
 # measured on this export (seed 4, 4 objects, 6 images), worst object of all: 0.9967 of the projected
 # model points in `mask` (points on the outline rounded to the pixel beside it), 0.984 of the points the
@@ -208,7 +208,7 @@ def test_missing_results_and_bad_files_are_named(export, tmp_path):
 
 
 def test_cli_export_and_score(tmp_path, capsys):
-    from rotenv.cli import main
+    from rotenv.cli.main import main
 
     views = tmp_path / "views"
     flags = ["--axes", "pitch", "--step-deg", "20", "--seeds", "7", "--num-objects", "3", "--width", "320",

@@ -9,7 +9,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from rotenv.cli import main
+from rotenv.cli.main import main
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -81,7 +81,7 @@ def test_wheel_ships_robots_scenes_and_agents(tmp_path):
     whl = next(wheel_dir.glob("rotenv-*.whl"))
     names = set(zipfile.ZipFile(whl).namelist())
     for f in ("rotenv/robots/panda/panda.xml", "rotenv/scenes/tabletop/scene.json",
-              "rotenv/scenes/tabletop/objects.json", "rotenv/agents/sweep.py", "rotenv/env.py",
+              "rotenv/scenes/tabletop/objects.json", "rotenv/agents/sweep.py", "rotenv/envs/franka.py",
               "rotenv/learned/weights/SHA256SUMS", "rotenv/learned/weights/depth_upright/model.safetensors",
               "rotenv/learned/weights/recon_upright/model.safetensors",
               "rotenv/learned/weights/recon_augmented/model_card.md"):
@@ -91,7 +91,7 @@ def test_wheel_ships_robots_scenes_and_agents(tmp_path):
     r = subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(site), str(whl)],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
-    code = ("import rotenv, rotenv.assets as a, rotenv.agents.sweep; "
+    code = ("import rotenv, rotenv.sim.assets as a, rotenv.agents.sweep; "
             "from rotenv.sim.scene import load_scene_spec; s = load_scene_spec('tabletop'); "
             "from rotenv.learned.weights import load_weights; "
             "[load_weights(f, w) for f, w in (('depth', 'upright'), ('recon', 'upright'), ('recon', 'augmented'))]; "
@@ -125,7 +125,7 @@ def test_editable_install_wins_over_the_clone_seen_from_its_parent_folder(tmp_pa
     """From the folder that holds the clone (a folder named rotenv without __init__.py), `import rotenv`
     is the installed package, not an empty namespace package, and gym.make finds the env."""
     (tmp_path / "rotenv").symlink_to(REPO, target_is_directory=True)
-    code = ("import rotenv, gymnasium as gym, rotenv.agents.sweep, rotenv.assets as a; gym.make(rotenv.ENV_ID); "
+    code = ("import rotenv, gymnasium as gym, rotenv.agents.sweep, rotenv.sim.assets as a; gym.make(rotenv.ENV_ID); "
             "print(rotenv.__file__); print(a.robots_dir()); print(*rotenv.__path__)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
@@ -205,10 +205,10 @@ def test_search_warm_start_flags_reach_the_config(tmp_path):
     """--warm-start and --no-warm-start-corners are SearchConfig's warm_start / warm_start_corners."""
     import json
 
-    from rotenv import cli
+    from rotenv.cli import main as cli
     from rotenv.agents.search import WARM_STARTS
 
-    assert cli._WARM_STARTS == WARM_STARTS
+    assert cli.WARM_STARTS == WARM_STARTS
     small = ["--width", "160", "--height", "120", "--num-objects", "4", "--quiet", "--budget", "10",
              "--landscape-grid", "0", "--reconstructor", "prior_bias", "--no-gar"]
     for flags, want in ((["--warm-start", "grid"], ("grid", True)), (["--no-warm-start-corners"], ("sobol", False)),

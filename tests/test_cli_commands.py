@@ -1,4 +1,4 @@
-"""In-process tests of ``rotenv study``, ``rotenv check protocol`` and ``rotenv bench`` (``rotenv.cli.main``).
+"""In-process tests of ``rotenv study``, ``rotenv check protocol`` and ``rotenv bench`` (``rotenv.cli.main.main``).
 
 Expected values are written out here (pipeline names, the protocol's angle grid) or recomputed from the
 written files, not taken from the code under test. No wall-clock time is asserted."""
@@ -13,8 +13,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rotenv.cli import main
-from rotenv.results import load_records
+from rotenv.cli.main import main
+from rotenv.io.records import load_records
 
 # ------------------------------------------------------------------------------------------------- study
 STUDY_ARGS = ["--episodes", "1", "--step-deg", "30", "--width", "160", "--height", "120", "--num-objects", "4"]
@@ -123,7 +123,7 @@ def test_study_pde_and_propagation_tables(study) -> None:
 
 
 # ------------------------------------------------------------------------------------------------- check
-#: the protocol's angle grid per axis (rotenv.protocol_check.DEFAULT_ANGLES_DEG)
+#: the protocol's angle grid per axis (rotenv.protocols.check.DEFAULT_ANGLES_DEG)
 PROTOCOL_ANGLES = {"roll": (-30, -15, 15, 30), "pitch": (-20, -10, 10, 20), "yaw": (-20, -10, 10, 20)}
 PROTOCOL_COLS = ("seed", "axis", "angle_deg", "n_pixels", "valid_fraction", "seg_agreement",
                  "seg_agreement_objects", "n_object_pixels", "rgb_psnr_db", "depth_err_median_m", "depth_err_p95_m",
@@ -146,7 +146,7 @@ def _sections(text: str) -> dict[str, list[str]]:
 
 def test_check_protocol_default_resolution(tmp_path, capsys) -> None:
     """640x480 (the resolution the protocol's 1 mm bound is stated for), one seed: 12 views, ~2 s here."""
-    from rotenv import protocol_check as pc
+    from rotenv.protocols import check as pc
 
     rc = main(["check", "protocol", "--seeds", "0", "--out", str(tmp_path)])
     text = capsys.readouterr().out
@@ -182,7 +182,7 @@ def test_check_protocol_default_resolution(tmp_path, capsys) -> None:
 
 def test_check_protocol_exit_code_1_when_a_view_fails(tmp_path, capsys, monkeypatch) -> None:
     """An unreachable PSNR threshold: every view fails, the verdict says so and the exit code is 1."""
-    from rotenv import protocol_check as pc
+    from rotenv.protocols import check as pc
 
     monkeypatch.setattr(pc, "RGB_PSNR_MIN_DB", 1e3)
     rc = main(["check", "protocol", "--seeds", "0", "--out", str(tmp_path)])
@@ -224,7 +224,7 @@ def test_bench_prints_finite_ratio_and_gar_lines(capsys) -> None:
             # ratios of two positive durations are > 0; GAR ms per object >= 0
             assert all(math.isfinite(v) and v > lo for v in vals), ln
     # every target is printed once with a finite measured value and a verdict that matches it
-    from rotenv.bench import STEP_TARGETS, SWEEP_TARGET
+    from rotenv.agents.bench import STEP_TARGETS, SWEEP_TARGET
 
     for label, _, op, goal in STEP_TARGETS + (SWEEP_TARGET,):
         hits = [ln for ln in lines if ln.strip().startswith(label) and "goal" in ln]

@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from rotenv.cli import main
+from rotenv.cli.main import main
 
 pytest.importorskip("torch")
 

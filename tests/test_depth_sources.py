@@ -4,7 +4,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from rotenv.depth import make_depth_source
+from rotenv.registry import DEPTH_SOURCES
 from rotenv.observation import Observation, PointMap, Privileged, uses_privileged
 from rotenv.depth.sensor import SensorNoiseConfig, d435_sensor_depth
 
@@ -24,7 +24,7 @@ def test_gt_source_back_projects_the_camera_depth_with_its_intrinsics():
     d = np.random.default_rng(0).uniform(0.3, 1, (10, 12)).astype(np.float32)
     d[2, 3] = 0.0  # no reading
     obs, priv = _view(d, K_TEST)
-    pm = make_depth_source("gt")(obs, np.random.default_rng(0), privileged=priv)
+    pm = DEPTH_SOURCES.make("gt")(obs, np.random.default_rng(0), privileged=priv)
     assert isinstance(pm, PointMap) and pm.is_metric
     np.testing.assert_array_equal(pm.K_used, K_TEST)
     np.testing.assert_array_equal(pm.depth_m, d)
@@ -38,7 +38,7 @@ def test_gt_source_back_projects_the_camera_depth_with_its_intrinsics():
 def test_sensor_source_is_the_noise_model_on_the_camera_depth():
     d = np.random.default_rng(1).uniform(0.3, 1, (30, 40)).astype(np.float32)
     obs, priv = _view(d, K_TEST)
-    pm = make_depth_source("sensor")(obs, np.random.default_rng(5), privileged=priv)
+    pm = DEPTH_SOURCES.make("sensor")(obs, np.random.default_rng(5), privileged=priv)
     np.testing.assert_array_equal(pm.depth_m, d435_sensor_depth(d, np.random.default_rng(5), SensorNoiseConfig()))
     np.testing.assert_array_equal(pm.valid, pm.depth_m > 0)
 
@@ -46,7 +46,7 @@ def test_sensor_source_is_the_noise_model_on_the_camera_depth():
 def test_gt_and_sensor_declare_that_they_read_the_true_depth():
     obs, priv = _view(np.ones((4, 4), np.float32), K_TEST)
     for name in ("gt", "sensor"):
-        src = make_depth_source(name)
+        src = DEPTH_SOURCES.make(name)
         assert uses_privileged(src)
         with pytest.raises(ValueError, match="true depth"):
             src(obs, np.random.default_rng(0), privileged=replace(priv, depth_gt_m=None))
@@ -79,6 +79,6 @@ def test_sensor_quantises_drops_edges_and_is_seeded():
 
 def test_sensor_rejects_bad_kwargs_with_the_allowed_list():
     with pytest.raises(ValueError, match="baseline_m"):
-        make_depth_source("sensor", baseline=0.05)
+        DEPTH_SOURCES.make("sensor", baseline=0.05)
     with pytest.raises(ValueError, match="edge_dropout_prob"):
-        make_depth_source("sensor", edge_dropout_prob=2.0)
+        DEPTH_SOURCES.make("sensor", edge_dropout_prob=2.0)

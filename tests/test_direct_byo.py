@@ -1,7 +1,7 @@
 """Direct tests of the bring-your-own-model modules the suite otherwise reaches only through the registry,
 the HTTP server or the CLI: the wire codec (rotenv.remote.codec), the depth adapters' shared helpers
-(rotenv.models.depth_base), their option classes (rotenv.models.hf_depth, rotenv.models.moge) and the CLI
-parsers of serve / export / score (rotenv.cli_byo)."""
+(rotenv.depth.adapter), their option classes (rotenv.depth.hf, rotenv.depth.moge) and the CLI
+parsers of serve / export / score (rotenv.cli.byo)."""
 from __future__ import annotations
 
 import argparse
@@ -9,10 +9,10 @@ import argparse
 import numpy as np
 import pytest
 
-from rotenv import cli_byo
+from rotenv.cli import byo as cli_byo
 from rotenv.errors import InvalidConfigError
-from rotenv.io.wire import Message, decode, encode
-from rotenv.models import depth_base, hf_depth, moge
+from rotenv.remote.wire import Message, decode, encode
+from rotenv.depth import adapter as depth_base, hf as hf_depth, moge
 from rotenv.observation import Observation, PointMap, Privileged
 from rotenv.remote import codec
 
@@ -70,7 +70,7 @@ def test_resolve_align_follows_the_prediction_kind() -> None:
 
 def test_true_depth_is_refused_without_ground_truth() -> None:
     with pytest.raises(ValueError, match="align='none'"):
-        depth_base.true_depth(None, "depth='hf'")
+        depth_base.true_depth(None, "depth='hf'", "aligns its prediction to", "use align='none'")
     with pytest.raises(InvalidConfigError, match="not a torch device"):
         depth_base.torch_device("not-a-device", "depth='hf'")
 
@@ -94,9 +94,10 @@ def test_byo_subcommands_parse() -> None:
     assert a.command == "score" and callable(a.func)
 
 
-# ------------------------------------------------------------------------------------------- rotenv.view_pair
+# ------------------------------------------------------------------------------------------- rotenv.evaluation.view_pair
 def test_view_rng_is_a_function_of_episode_and_action_bits() -> None:
-    from rotenv import view_pair
+    from rotenv.envs import rotation_env as view_pair, source as view_source
+    from rotenv.evaluation import evaluator
 
     a = np.radians([5.0, 0.0, -2.0])
     assert np.array_equal(view_pair.view_rng(7, a).normal(size=4), view_pair.view_rng(7, a.copy()).normal(size=4))
@@ -107,18 +108,20 @@ def test_view_rng_is_a_function_of_episode_and_action_bits() -> None:
 
 
 def test_reward_is_the_mean_over_valid_finite_objects() -> None:
-    from rotenv import view_pair
+    from rotenv.envs import rotation_env as view_pair, source as view_source
+    from rotenv.evaluation import evaluator
 
     info = {"icp_c_deg": np.array([1.0, 3.0, 100.0, np.nan]), "valid": np.array([True, True, False, True])}
-    assert view_pair.reward_from_info(info) == 2.0  # (1 + 3) / 2: the invalid 100 and the NaN are left out
-    assert view_pair.reward_from_info({"icp_c_deg": np.array([5.0]), "valid": np.array([False])}) == 0.0
+    assert evaluator.reward_from_info(info) == 2.0  # (1 + 3) / 2: the invalid 100 and the NaN are left out
+    assert evaluator.reward_from_info({"icp_c_deg": np.array([5.0]), "valid": np.array([False])}) == 0.0
 
 
 def test_rotation_action_bounds_name_what_was_given() -> None:
-    from rotenv import view_pair
+    from rotenv.envs import rotation_env as view_pair, source as view_source
+    from rotenv.evaluation import evaluator
     from rotenv.errors import InvalidActionError
 
     lim = np.radians([30.0, 20.0, 20.0])
-    assert np.array_equal(view_pair.check_rotation_action([0.1, -0.2, 0.3], lim), np.array([0.1, -0.2, 0.3]))
+    assert np.array_equal(view_source.check_rotation_action([0.1, -0.2, 0.3], lim), np.array([0.1, -0.2, 0.3]))
     with pytest.raises(InvalidActionError, match=r"outside the bounds.*max_rotation_deg"):
-        view_pair.check_rotation_action(np.radians([0.0, 25.0, 0.0]), lim)
+        view_source.check_rotation_action(np.radians([0.0, 25.0, 0.0]), lim)

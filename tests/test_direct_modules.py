@@ -10,12 +10,17 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from rotenv import assets, evaluation, overlay, pipeline
+from rotenv.envs import overlay
+from rotenv.evaluation import pair as evaluation
+from rotenv.pipeline import pipeline
+from rotenv.sim import assets
 from rotenv.metrics.physics import convex_hull3
 from rotenv.observation import Observation, ObjectTruth, PointMap, Privileged
 from rotenv.recon.base import ObjectRecon
@@ -34,7 +39,7 @@ def _angle_deg(u: np.ndarray, v: np.ndarray) -> float:
     return float(np.degrees(np.arctan2(np.linalg.norm(np.cross(u, v)), u @ v)))
 
 
-# ------------------------------------------------------------------------------------------- rotenv.evaluation
+# ------------------------------------------------------------------------------------------- rotenv.evaluation.pair
 
 #: canonical box of unequal extents (no symmetry of revolution), inside [-0.5, 0.5]^3
 _BOX = trimesh.creation.box(extents=(1.0, 0.6, 0.3))
@@ -154,7 +159,7 @@ def test_scene_depth_errors_analytic():
     assert rel < 1e-6
 
 
-# --------------------------------------------------------------------------------------------- rotenv.pipeline
+# --------------------------------------------------------------------------------------------- rotenv.pipeline.pipeline
 
 _K = np.array([[50.0, 0.0, 31.5], [0.0, 50.0, 23.5], [0.0, 0.0, 1.0]])
 _UP = np.array([0.0, -0.5, -np.sqrt(3.0) / 2.0])  # geometric's default up prior (camera frame)
@@ -180,7 +185,7 @@ def test_pipeline_geometric_on_a_planar_patch():
     rectangle, s = its width (29 pixel steps at 1 m); the too-small object fails with its reason."""
     obs, priv = _patch_scene()
     p = pipeline.Pipeline(pipeline.PipelineConfig(reconstructor="geometric", gar=False))
-    view = p.run(obs, priv, -_UP, np.random.default_rng(0))
+    view = p.run(obs, priv, np.random.default_rng(0))
     a, b = view.objects
     assert a.ok and not b.ok and "valid points in the mask" in b.error
     x_px = (np.arange(10, 40) - 31.5) / 50.0
@@ -207,10 +212,10 @@ def test_pipeline_only_mask_and_a_failing_depth_source():
     source fail, and every object carries the source's reason instead of the episode raising."""
     obs, priv = _patch_scene()
     p = pipeline.Pipeline(pipeline.PipelineConfig(reconstructor="geometric", gar=True))
-    view = p.run(obs, priv, -_UP, np.random.default_rng(0), only=np.array([False, True]))
+    view = p.run(obs, priv, np.random.default_rng(0), only=np.array([False, True]))
     assert view.objects[0].error.startswith("skipped") and not view.objects[1].ok
     no_depth = Privileged(truth=(), R_cur_ref=np.eye(3), t_cur_ref=np.zeros(3), gravity_cam=-_UP)
-    view = p.run(obs, no_depth, -_UP, np.random.default_rng(0))
+    view = p.run(obs, no_depth, np.random.default_rng(0))
     assert all(not o.ok and "depth source 'gt' failed" in o.error for o in view.objects)
     assert not view.point_map.valid.any()
     p.close()
@@ -223,7 +228,7 @@ def test_pipeline_gar_returns_a_rotation_that_honours_gravity():
     g = _rot((1.0, 0.0, 0.0), 10.0) @ -_UP  # gravity 10 deg away from the up prior
     p = pipeline.Pipeline(pipeline.PipelineConfig(reconstructor="geometric", gar=True,
                                                   gar_kwargs={"lambda_grav": 100.0}))
-    R = p.run(obs, priv, g, np.random.default_rng(0)).objects[0].gar_R
+    R = p.run(obs, replace(priv, gravity_cam=g), np.random.default_rng(0)).objects[0].gar_R
     np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-9)
     assert np.linalg.det(R) == pytest.approx(1.0, abs=1e-9)
     assert min(_angle_deg(R[:, 2], g), _angle_deg(R[:, 2], -g)) < 0.5
@@ -260,7 +265,7 @@ def test_prior_bias_lags_alpha_of_the_camera_rotation(alpha):
     assert np.degrees(err) == pytest.approx(alpha * 12.0, abs=1e-9)
 
 
-# ---------------------------------------------------------------------------------------------- rotenv.overlay
+# ---------------------------------------------------------------------------------------------- rotenv.envs.overlay
 
 def test_draw_layouts_draws_the_boxes_where_the_layouts_project():
     """The red outline's corners are the projected corners of the current layout (computed here with the
@@ -305,7 +310,7 @@ def test_draw_layouts_draws_the_boxes_where_the_layouts_project():
     assert np.array_equal(failed, before)
 
 
-# ----------------------------------------------------------------------------------------------- rotenv.assets
+# ----------------------------------------------------------------------------------------------- rotenv.sim.assets
 
 def test_assets_find_the_data_folders():
     """robots_dir / scenes_dir are the repository's robots/ and scenes/ (editable install) or the installed
@@ -357,12 +362,12 @@ def test_every_module_is_imported_by_a_test_file():
     assert not missing, f"modules no test file imports: {missing}"
 
 
-# ------------------------------------------------------------------------------------- rotenv.bench, agents.study
+# ------------------------------------------------------------------------------------- rotenv.agents.bench, agents.study
 
 def test_bench_views_cover_the_bounds_in_5_degree_steps():
     """'sweep': every single-axis view at multiples of 5 deg inside the bounds (0 excluded), thinned evenly to
     ``steps``; 'all-visible': seeded small rotations within +-5 deg on each axis."""
-    from rotenv import bench
+    from rotenv.agents import bench
 
     views = np.degrees(bench.bench_views("sweep", 1000, (30.0, 20.0, 20.0), seed=0))
     assert len(views) == 12 + 8 + 8  # roll +-30, pitch and yaw +-20, in 5 deg steps without 0

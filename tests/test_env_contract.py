@@ -5,9 +5,10 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import rotenv
-from rotenv.env import FrankaWristRotationEnv
+from rotenv.envs.rotation_env import RotationEnv
 from rotenv.errors import RotenvInputError
-from rotenv.recon import ObjectRecon, register_reconstructor, RECONSTRUCTORS
+from rotenv.recon.base import ObjectRecon
+from rotenv.registry import RECONSTRUCTORS
 
 from helpers import SMALL, axis_action, make_env
 
@@ -78,7 +79,7 @@ def test_registered_with_time_limit_and_json_kwargs():
     assert spec.max_episode_steps is not None
     env = gym.make(rotenv.ENV_ID, **SMALL, num_objects=4, reconstructor="prior_bias",
                    reconstructor_kwargs={"alpha": 0.5})
-    assert isinstance(env.unwrapped, FrankaWristRotationEnv)
+    assert isinstance(env.unwrapped, RotationEnv)
     env.close()
 
 
@@ -226,7 +227,7 @@ class _Flaky:
 
 
 def test_failing_reconstructor_marks_objects_invalid_and_goes_on():
-    register_reconstructor("flaky", _Flaky)
+    RECONSTRUCTORS.register("flaky", _Flaky, source="user")
     try:
         env = make_env(reconstructor="flaky", num_objects=5)
         env.reset(seed=1)

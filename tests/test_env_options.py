@@ -8,7 +8,7 @@ import pytest
 from gymnasium.wrappers import TimeLimit
 
 import rotenv
-from rotenv.env import REWARDS
+from rotenv.envs.settings import REWARDS
 from helpers import SMALL, axis_action, make_env
 
 #: docs/env.md: the eight allowed reward names
@@ -60,7 +60,7 @@ def test_num_objects_range_draws_counts_in_range():
         counts = []
         for seed in range(6):
             obs, info = env.reset(seed=seed)
-            n = len(env.scene.objects)
+            n = len(env.source.scene.objects)
             counts.append(n)
             assert len(info["object_names"]) == len(info["valid"]) == info["layout_R"].shape[0] == 3
             assert [bool(s) for s in info["object_names"]] == [True] * n + [False] * (3 - n)

@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rotenv.findings import FINDINGS_COLUMNS, findings_table, training_comparison
+from rotenv.reporting.findings import FINDINGS_COLUMNS, findings_table, training_comparison
 
 ANGLES = (-20.0, -10.0, 0.0, 10.0, 20.0)
 

@@ -20,11 +20,11 @@ import pytest
 
 from rotenv import so3
 from rotenv.camera import backproject, project, rot_from_action
-from rotenv.frames_env import FrameRotationEnv
+from rotenv.envs.frames import make_frames_env
 from rotenv.io.frames import FrameData, FrameFolderError, FrameObject, read_frame_folder, write_frame_folder
 from rotenv.io.realsense import RealSenseImportConfig
-from rotenv.io.sim_frames import write_sim_frames
-from rotenv.frames_cli import frames_sweep_config
+from rotenv.agents.sim_frames import write_sim_frames
+from rotenv.cli.frames import frames_sweep_config
 
 SEEDS = (0, 1)
 #: metric columns of the records compared in the round trip
@@ -57,7 +57,7 @@ def sim_frames_small(tmp_path_factory) -> Path:
 def test_round_trip_sweep_matches_env_homography(sim_frames_640, tmp_path):
     """``sweep --frames`` of the written references == the env's homography sweep (same plan, seeds, defaults)."""
     from rotenv.agents.sweep import SweepConfig, run_sweep
-    from rotenv.results import load_records
+    from rotenv.io.records import load_records
 
     plan = dict(axes=("roll", "pitch", "yaw"), step_deg=20.0, grid=({"views": [[30, -20, 20], [-20, 15, -20]]},))
     env_cfg = SweepConfig(**plan, seeds=SEEDS, env_kwargs={"rotation_mode": "homography"})
@@ -92,16 +92,16 @@ def _box_views() -> list[np.ndarray]:
 def test_plane_gravity_bound_over_scenes_and_action_box(sim_frames_small):
     table = {}
     for depth in ("gt", "sensor"):
-        env = FrameRotationEnv(sim_frames_small, width=320, height=240, gravity="plane", depth=depth, gar=True)
+        env = make_frames_env(sim_frames_small, width=320, height=240, gravity="plane", depth=depth, gar=True)
         errs = []
-        for k in range(len(env.folder)):
+        for k in range(len(env.source.folder)):
             obs, info = env.reset(seed=k, options={"frame": k})
             errs.append(info["gravity_err_deg"])
             for a in _box_views():
                 obs, _, _, _, info = env.step(a)
                 errs.append(info["gravity_err_deg"])
                 # obs["gravity"] is the estimate GAR used; its angle to the truth is the reported error
-                g_true = rot_from_action(a).T @ env.folder.true_gravity_cam(k)
+                g_true = rot_from_action(a).T @ env.source.folder.true_gravity_cam(k)
                 assert so3.vector_angle_deg(obs["gravity"].astype(float), g_true) == pytest.approx(
                     info["gravity_err_deg"], abs=1e-3)
         if depth == "sensor":  # reproducible: the same seed and view give the same estimate
@@ -137,8 +137,8 @@ def test_frames_without_truth_give_consistency_metrics_only(sim_frames_small, tm
             for f in frames]
     write_frame_folder(tmp_path / "bare", bare)
     with pytest.raises(ValueError, match="gravity='gt' needs the true gravity"):
-        FrameRotationEnv(tmp_path / "bare", width=320, height=240).reset()
-    env = FrameRotationEnv(tmp_path / "bare", width=320, height=240, gravity="plane")
+        make_frames_env(tmp_path / "bare", width=320, height=240).reset()
+    env = make_frames_env(tmp_path / "bare", width=320, height=240, gravity="plane")
     env.reset()
     _, _, _, _, info = env.step(np.radians([10.0, 0.0, 0.0]))
     v = info["valid"]
@@ -149,7 +149,7 @@ def test_frames_without_truth_give_consistency_metrics_only(sim_frames_small, tm
               for f in bare]
     write_frame_folder(tmp_path / "narrow", narrow)
     with pytest.raises(ValueError, match="must exceed the target's.*target_hfov_deg"):
-        FrameRotationEnv(tmp_path / "narrow", width=320, height=240, gravity="plane").reset()
+        make_frames_env(tmp_path / "narrow", width=320, height=240, gravity="plane").reset()
     # the 16-bit mm depth PNG round trip: within half a millimetre of the float depth
     back = read_frame_folder(tmp_path / "bare").load(0)
     assert np.abs(back.depth_m - frames[0].depth_m).max() <= 0.0005 + 1e-6
@@ -161,7 +161,7 @@ def test_adt_standin_imports_to_expected_frames(tmp_path):
     pytest.importorskip("projectaria_tools")
     from adt_standin import AdtProviderStandIn, OBJ_IDS
 
-    from rotenv.gravity_plane import plane_gravity
+    from rotenv.gravity.plane import plane_gravity
     from rotenv.io.adt import AdtImportConfig, import_adt
 
     src = AdtProviderStandIn()
@@ -369,22 +369,22 @@ def test_adt_frames_through_the_env_with_imu_gravity(tmp_path):
     from rotenv.io.adt import AdtImportConfig, import_adt
 
     import_adt(AdtProviderStandIn(), tmp_path / "adt", AdtImportConfig(size_px=64, focal_px=36.0, min_pixels=10))
-    env = FrameRotationEnv(tmp_path / "adt", width=64, height=48, gravity="imu", min_visible_pixels=10)
+    env = make_frames_env(tmp_path / "adt", width=64, height=48, gravity="imu", min_visible_pixels=10)
     obs, info = env.reset(options={"frame": 1})
     assert info["frame_index"] == 1 and info["gravity_err_deg"] < 1e-9
     a = np.radians([10.0, -5.0, 5.0])
     obs, _, _, _, info = env.step(a)
-    g = rot_from_action(a).T @ env.folder.true_gravity_cam(1)
+    g = rot_from_action(a).T @ env.source.folder.true_gravity_cam(1)
     assert np.allclose(obs["gravity"], g, atol=1e-6) and info["gravity_err_deg"] < 1e-6
     assert info["valid"].any() and np.isfinite(info["tilt_err_deg"][info["valid"]]).all()
     F = read_frame_folder(tmp_path / "adt").load(0)
     write_frame_folder(tmp_path / "bare", [FrameData(F.rgb, F.depth_m, F.instance, F.K, F.objects)])
     with pytest.raises(ValueError, match="gravity='imu' needs each frame's gravity_cam"):
-        FrameRotationEnv(tmp_path / "bare", width=64, height=48, gravity="imu").reset()
+        make_frames_env(tmp_path / "bare", width=64, height=48, gravity="imu").reset()
 
 
 def test_cli_write_sim_and_sweep_frames(tmp_path, capsys):
-    from rotenv.cli import main
+    from rotenv.cli.main import main
 
     d = tmp_path / "f"
     assert main(["frames", "write-sim", str(d), "--seeds", "4", "--width", "320", "--height", "240"]) == 0
@@ -405,7 +405,7 @@ def test_cli_write_sim_and_sweep_frames(tmp_path, capsys):
     assert "frames.json" in capsys.readouterr().err
     assert main(["sweep", "--homography-kwargs", '{"target_hfov_deg": 40}', "--quiet", "--out", str(tmp_path / "s3")]) == 2
     assert "--homography-kwargs applies to --frames sweeps" in capsys.readouterr().err
-    assert frames_sweep_config.__module__ == "rotenv.frames_cli"
+    assert frames_sweep_config.__module__ == "rotenv.cli.frames"
 
 
 def test_frame_env_passes_gymnasium_check_env(sim_frames_small, monkeypatch):
@@ -415,7 +415,7 @@ def test_frame_env_passes_gymnasium_check_env(sim_frames_small, monkeypatch):
     from test_env_contract import _nan_aware_equivalence
 
     monkeypatch.setattr(checker, "data_equivalence", _nan_aware_equivalence)
-    env = FrameRotationEnv(sim_frames_small, width=320, height=240, gar=False)
+    env = make_frames_env(sim_frames_small, width=320, height=240, gar=False)
     checker.check_env(env, skip_render_check=True)
     o1, i1 = env.reset(seed=5)
     o2, i2 = env.reset(seed=5)
@@ -459,7 +459,7 @@ def test_malformed_adt_folder_is_one_clear_error(tmp_path, capsys):
     """A folder that looks like an ADT sequence but whose metadata lacks a key: projectaria-tools' own reader
     says which, and the CLI prints it as one line naming the folder."""
     pytest.importorskip("projectaria_tools")
-    from rotenv.cli import main
+    from rotenv.cli.main import main
     from rotenv.io.frame_import import detect_kind
 
     seq = tmp_path / "seq"
@@ -473,13 +473,13 @@ def test_malformed_adt_folder_is_one_clear_error(tmp_path, capsys):
 
 
 def test_bop_scene_from_rotenv_export_imports_to_the_env_views(tmp_path):
-    """``rotenv export``'s BOP scene (rotenv.io.bop_export) read back through rotenv.io.bop and imported: each
+    """``rotenv export``'s BOP scene (rotenv.agents.bop_export) read back through rotenv.io.bop and imported: each
     image is a frame with the env's own RGB, masks, depth (BOP's 0.1 mm), object poses and gravity."""
     pytest.importorskip("rotenv.io.bop")
     from helpers import make_env
 
     from rotenv.agents.sweep import SweepConfig
-    from rotenv.io.bop_export import export_bop
+    from rotenv.agents.bop_export import export_bop
     from rotenv.io.frame_import import detect_kind, import_frames
 
     cfg = SweepConfig(axes=("roll",), step_deg=30, seeds=(0,), env_kwargs={"width": 320, "height": 240})
@@ -513,7 +513,7 @@ def test_frame_folder_refusals_and_a_failed_plane_estimate(sim_frames_small, tmp
 
     from rotenv.agents.sweep import SweepConfig, run_sweep
     from rotenv.errors import InvalidConfigError
-    from rotenv.results import rows_from_info
+    from rotenv.io.records import rows_from_info
 
     f = read_frame_folder(sim_frames_small).load(0)
     with pytest.raises(FrameFolderError, match="already took"):
@@ -521,7 +521,7 @@ def test_frame_folder_refusals_and_a_failed_plane_estimate(sim_frames_small, tmp
     # no background pixel left: the supporting plane cannot be estimated
     no_bg = replace(f, instance=np.where(f.instance > 0, f.instance, 1).astype(np.int32))
     write_frame_folder(tmp_path / "nobg", [no_bg])
-    env = FrameRotationEnv(tmp_path / "nobg", width=320, height=240, gravity="plane")
+    env = make_frames_env(tmp_path / "nobg", width=320, height=240, gravity="plane")
     try:
         _, info = env.reset()
         assert info["gravity_error"] and np.isnan(info["gravity_err_deg"]), info["gravity_error"]

@@ -1,4 +1,4 @@
-"""Tests of Gravity-Aware Refinement (rotenv.gar) against a naive dense autograd reference and invariants."""
+"""Tests of Gravity-Aware Refinement (rotenv.pipeline.gar) against a naive dense autograd reference and invariants."""
 from __future__ import annotations
 
 import dataclasses
@@ -11,7 +11,7 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from rotenv import so3
-from rotenv.gar import GARConfig, GARResult, gar_loss, refine_rotation
+from rotenv.pipeline.gar import GARConfig, GARResult, gar_loss, refine_rotation
 from rotenv.metrics.pointcloud import sample_surface
 
 
@@ -330,7 +330,7 @@ def test_nearest_neighbours_match_brute_force(n_data, n_query):
     """GAR's nearest-neighbour search (pykdtree) against a brute-force distance matrix and scipy's cKDTree."""
     from scipy.spatial import cKDTree
 
-    from rotenv.gar import _NearestNeighbours
+    from rotenv.pipeline.gar import _NearestNeighbours
 
     data, queries = _nn_case(n_data, n_query)
     full = np.linalg.norm(queries[:, None, :] - data[None, :, :], axis=2)
@@ -349,10 +349,10 @@ def test_nearest_neighbours_same_on_one_thread():
     import subprocess
     import sys
 
-    from rotenv.gar import _NearestNeighbours
+    from rotenv.pipeline.gar import _NearestNeighbours
 
     code = ("import sys, numpy as np; sys.path.insert(0, sys.argv[1]); from test_gar import _nn_case; "
-            "from rotenv.gar import _NearestNeighbours; d, i = _NearestNeighbours(_nn_case(1500, 500)[0])"
+            "from rotenv.pipeline.gar import _NearestNeighbours; d, i = _NearestNeighbours(_nn_case(1500, 500)[0])"
             ".query(_nn_case(1500, 500)[1]); sys.stdout.write(np.hstack([d, i]).tobytes().hex())")
     d, i = _NearestNeighbours(_nn_case(1500, 500)[0]).query(_nn_case(1500, 500)[1])
     for threads in ("1", "2"):

@@ -21,13 +21,14 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from rotenv.errors import InvalidConfigError
-from rotenv.evaluation import ICP_POINTS
+from rotenv.evaluation.pair import ICP_POINTS
 from rotenv.metrics.canonical import ROT_CAN_MAX_CORR_FRAC
 from rotenv.metrics.layout import ICP_C_MAX_ITER
 from rotenv.metrics.pointcloud import sample_surface, subsample
 from rotenv.observation import Observation, PointMap
-from rotenv.pipeline import PipelineConfig
-from rotenv.recon.base import ObjectRecon, ReconstructionFailed
+from rotenv.pipeline.pipeline import PipelineConfig
+from rotenv.recon.base import ObjectRecon
+from rotenv.errors import ReconstructionFailed
 from rotenv.recon.geometric import DEFAULT_UP_PRIOR_CAM, Geometric
 from rotenv.registry import RECONSTRUCTORS
 from helpers import axis_action, make_env
@@ -321,7 +322,7 @@ def test_rot_can_deg_of_geometric_boxes_matches_an_independent_icp(seed):
     env = make_env(gar=False)
     try:
         obs0, _ = env.reset(seed=seed)
-        n = len(env.scene.objects)
+        n = len(env.source.scene.objects)
         ref = _boxes_from_obs(obs0, n)
         checked = 0
         for axis, deg in VIEWS:
@@ -376,7 +377,7 @@ def test_rot_can_deg_sees_a_known_turn_of_the_canonical_frame(turned_geometric):
     env = make_env(reconstructor=turned_geometric, reconstructor_kwargs={"turn_deg": turn}, gar=False)
     try:
         obs0, _ = env.reset(seed=0)
-        n = len(env.scene.objects)
+        n = len(env.source.scene.objects)
         ref = _boxes_from_obs(obs0, n)
         Q = TurnedGeometric(turn).Q
         T = np.eye(4)

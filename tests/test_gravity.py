@@ -19,7 +19,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import rotenv
-import rotenv.pipeline
+import rotenv.pipeline.pipeline
 from rotenv.camera import R_MJ_CV, backproject
 from rotenv.observation import PointMap
 from rotenv.registry import DEPTH_SOURCES
@@ -68,7 +68,7 @@ def _world_down(model) -> np.ndarray:
 def _gravity_from_mujoco(env) -> np.ndarray:
     """World down in the OpenCV axes of the wrist camera as MuJoCo has it now: ``R_world_cam_cv^T g_world``
     with ``R_world_cam_cv = cam_xmat @ diag(1, -1, -1)``."""
-    R_world_cam_mj = env.data.cam_xmat[env.scene.camera_id].reshape(3, 3)
+    R_world_cam_mj = env.data.cam_xmat[env.source.scene.camera_id].reshape(3, 3)
     return (R_world_cam_mj @ R_MJ_CV).T @ _world_down(env.model)
 
 
@@ -122,7 +122,7 @@ def gravity_run(request):
     probe = _GravityProbe()
     DEPTH_SOURCES.register(PROBE, lambda: probe)
     gar_calls: list[np.ndarray] = []
-    real_refine = rotenv.pipeline.refine_rotation
+    real_refine = rotenv.pipeline.pipeline.refine_rotation
 
     def recording_refine(R, t, s, C, Y, g, config):
         gar_calls.append(np.array(g, dtype=np.float64))
@@ -130,7 +130,7 @@ def gravity_run(request):
 
     views = []
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(rotenv.pipeline, "refine_rotation", recording_refine)
+        mp.setattr(rotenv.pipeline.pipeline, "refine_rotation", recording_refine)
         env = make_env(rotation_mode=mode, reconstructor="oracle", gar=True, depth=PROBE, num_objects=4)
         try:
             for action in (None,) + ACTIONS_DEG:

@@ -1,4 +1,4 @@
-"""rotenv renders in a plain shell: no MUJOCO_GL, no PYOPENGL_PLATFORM, no display (rotenv.gl_backend).
+"""rotenv renders in a plain shell: no MUJOCO_GL, no PYOPENGL_PLATFORM, no display (rotenv.sim.gl_backend).
 
 The end-to-end checks run in subprocesses with those variables removed, because MuJoCo reads MUJOCO_GL
 once, when it is first imported, and this test process has imported it already (headless, conftest.py).
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from rotenv import gl_backend
+from rotenv.sim import gl_backend
 from rotenv.agents import executors
 
 REPO = Path(__file__).resolve().parent.parent
@@ -153,13 +153,13 @@ def test_missing_gl_libraries_name_the_debian_packages(tmp_path):
 
     import gymnasium as gym
     import rotenv
-    from rotenv.gl_backend import GLBackendError
+    from rotenv.sim.gl_backend import GLBackendError
     env = gym.make(rotenv.ENV_ID, width=160, height=120, num_objects=4)
     try:
         env.reset(seed=0)
     except GLBackendError as e:
         print("LIB", e)
-    from rotenv.cli import main
+    from rotenv.cli.main import main
     sys.exit(main(["sweep", "--axes", "roll", "--step-deg", "30", "--episodes", "1", "--width", "160",
                    "--height", "120", "--out", "run", "--quiet"]))
     """

@@ -3,7 +3,7 @@
 The env-based agreement tests run at the env's 640x480 default, not the 320x240 of the other tests: the
 paper's source has 0.47x the target's focal length, and at 320x240 the nearest-neighbour quantisation of
 that source alone gives 1.0-1.5 mm median depth error at pitch +10/+20 deg (0.5-0.77 mm at 640x480), so
-the 1 mm bound of :mod:`rotenv.protocol_check` is stated for 640x480 (other sizes warn). One env reset and
+the 1 mm bound of :mod:`rotenv.protocols.check` is stated for 640x480 (other sizes warn). One env reset and
 7 renders at 640x480 cost a few seconds. The env runs in ``homography`` mode, so the check uses the env's
 own (default: the paper's 56.9 deg) target and re-renders the true views with those intrinsics.
 """
@@ -17,10 +17,9 @@ import pytest
 
 from helpers import axis_action, make_env
 from rotenv.camera import Intrinsics, R_rot_ref_from_action, rot_from_action
-from rotenv.homography import (HomographyConfig, HomographySource, homography_matrix, make_source_renderer,
-                               paper_target, render_at_fovy, render_source, source_camera_fovy_deg, source_coords,
-                               target_rays, warp_view)
-from rotenv.protocol_check import (COLUMNS, DEPTH_LINEAR_MEDIAN_MAX_M, DEPTH_MEDIAN_MAX_M, RGB_PSNR_MIN_DB,
+from rotenv.protocols.crop import (HomographyConfig, homography_matrix, paper_target, source_coords, target_rays, warp_view)
+from rotenv.protocols.homography import (HomographySource, make_source_renderer, render_at_fovy, render_source, source_camera_fovy_deg)
+from rotenv.protocols.check import (COLUMNS, DEPTH_LINEAR_MEDIAN_MAX_M, DEPTH_MEDIAN_MAX_M, RGB_PSNR_MIN_DB,
                                    SEG_AGREEMENT_MIN, SEG_OBJECT_AGREEMENT_MIN, check_env_views, check_protocol,
                                    format_protocol_report)
 from rotenv.sim.render import Frame
@@ -88,7 +87,7 @@ def test_rows_and_report(rows):
 def test_protocol_check_uses_the_envs_target_and_re_renders_with_it(env640):
     cfg = env640.homography_config
     assert cfg.target == paper_target(640, 480) == env640.intrinsics  # the paper's 56.9 deg, not the wrist camera
-    cam = env640.scene.camera_id
+    cam = env640.source.scene.camera_id
     fovy0 = float(env640.model.cam_fovy[cam])
     assert fovy0 == pytest.approx(42.5) and cfg.target.fovy_deg == pytest.approx(44.2, abs=0.05)
     # the true view at the target's intrinsics: its own (not the wrist camera's) field of view
@@ -97,7 +96,7 @@ def test_protocol_check_uses_the_envs_target_and_re_renders_with_it(env640):
     assert float(env640.model.cam_fovy[cam]) == fovy0  # restored
     assert np.mean(true.instance != wrist.instance) > 0.01
     # the target's reference crop is that true view
-    hs = HomographySource(env640.model, env640.scene.geom_instance, cfg)
+    hs = HomographySource(env640.model, env640.source.scene.geom_instance, cfg)
     try:
         hom, valid = warp_view(hs.render_reference(env640.data, cam), cfg.source, cfg.target, np.eye(3), (640, 480))
     finally:
@@ -117,10 +116,10 @@ def test_protocol_check_warns_off_its_stated_image_size():
 
 def test_render_source_restores_fovy_and_camera_pose(env640):
     env = env640
-    cam = env.scene.camera_id
+    cam = env.source.scene.camera_id
     cfg = HomographyConfig.default_for(env.intrinsics)
     fovy0 = float(env.model.cam_fovy[cam])
-    hs = HomographySource(env.model, env.scene.geom_instance, cfg)
+    hs = HomographySource(env.model, env.source.scene.geom_instance, cfg)
     try:
         src = hs.render_reference(env.data, cam)
     finally:

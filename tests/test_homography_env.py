@@ -1,4 +1,5 @@
 """rotation_mode="homography" in the env: the paper's constant-FOV crops feed the same pipeline."""
+import dataclasses
 import math
 
 import numpy as np
@@ -6,7 +7,7 @@ import pytest
 
 from rotenv.camera import Intrinsics
 from rotenv.errors import InvalidConfigError
-from rotenv.homography import HOMOGRAPHY_KWARGS, paper_target
+from rotenv.protocols.crop import HomographyOptions, paper_target
 
 from helpers import axis_action, make_env
 
@@ -51,9 +52,9 @@ def test_homography_mode_reference_is_the_crop_and_bad_config_is_refused():
 
 def _obs_K(**homography_kwargs) -> np.ndarray:
     env = make_env(rotation_mode="homography", num_objects=3, reconstructor="oracle", gar=False,
-                   homography_kwargs=homography_kwargs)
+                   rotation_kwargs=homography_kwargs)
     obs, _ = env.reset(seed=0)
-    assert env.homography_config.target == env.intrinsics
+    assert env.protocol.homography_config.target == env.intrinsics
     np.testing.assert_array_equal(obs["intrinsics"], env.intrinsics.K.astype(np.float32))
     assert obs["rgb"].shape == (240, 320, 3)
     env.close()
@@ -75,14 +76,14 @@ def test_target_intrinsics_are_configurable_and_are_the_observations():
     K = _obs_K(target={"fx": 300.0, "fy": 310.0, "cx": 150.0, "cy": 125.0})
     np.testing.assert_allclose(K, [[300, 0, 150], [0, 310, 125], [0, 0, 1]])
     # and the source
-    env = make_env(rotation_mode="homography", homography_kwargs={
+    env = make_env(rotation_mode="homography", rotation_kwargs={
         "target_hfov_deg": 50.0, "source": {"fx": 150.0, "fy": 150.0, "cx": 199.5, "cy": 199.5, "width": 400,
                                             "height": 400}})
-    assert env.homography_config.source == Intrinsics(150.0, 150.0, 199.5, 199.5, 400, 400)
+    assert env.protocol.homography_config.source == Intrinsics(150.0, 150.0, 199.5, 199.5, 400, 400)
 
 
 @pytest.mark.parametrize("kw, match", [
-    ({"fov": 90}, r"unknown keys \['fov'\]; allowed keys: 'target_hfov_deg'.*'target'.*'source'"),
+    ({"fov": 90}, r"unknown keys \['fov'\]; allowed keys \(HomographyOptions\): source.*target.*target_hfov_deg"),
     ({"target_hfov_deg": 60, "target": {"fx": 1, "fy": 1, "cx": 0, "cy": 0}}, "either 'target' or"),
     ({"target_hfov_deg": 200}, r"target_hfov_deg.*\(0, 180\).*200"),
     ({"target_hfov_deg": "wide"}, "target_hfov_deg"),
@@ -91,17 +92,17 @@ def test_target_intrinsics_are_configurable_and_are_the_observations():
     ({"target": {"fx": 300.0, "fy": 300.0, "cx": 159.5, "cy": 119.5, "width": 640}}, "env's image size 320x240"),
     ({"target": {"fx": "300", "fy": 300.0, "cx": 159.5, "cy": 119.5}}, "fx='300'"),
     ({"target": {"fx": -3.0, "fy": 300.0, "cx": 159.5, "cy": 119.5}}, "not valid intrinsics"),
-    ({"target": [300.0, 300.0, 159.5, 119.5]}, "must be a dict"),
+    ({"target": [300.0, 300.0, 159.5, 119.5]}, r"target: expected an object \(dict\) or None"),
     ({"source": {"fx": 150.0, "fy": 150.0, "cx": 199.5, "cy": 199.5}}, r"missing keys \['width', 'height'\]"),
     ({"source": {"fx": 150.0, "fy": 150.0, "cx": 100.0, "cy": 199.5, "width": 400, "height": 400}}, "principal point"),
     ({"target_hfov_deg": 120.0}, "must exceed the target's"),  # the default 98.1 deg source is too narrow
 ])
 def test_bad_homography_kwargs_are_refused_when_the_env_is_built(kw, match):
     with pytest.raises(InvalidConfigError, match=match):
-        make_env(rotation_mode="homography", homography_kwargs=kw)
+        make_env(rotation_mode="homography", rotation_kwargs=kw)
 
 
 def test_homography_kwargs_need_homography_mode():
-    assert set(HOMOGRAPHY_KWARGS) == {"target_hfov_deg", "target", "source"}
-    with pytest.raises(InvalidConfigError, match="rotation_mode='homography'"):
-        make_env(rotation_mode="camera", homography_kwargs={"target_hfov_deg": 60.0})
+    assert {f.name for f in dataclasses.fields(HomographyOptions)} == {"target_hfov_deg", "target", "source"}
+    with pytest.raises(InvalidConfigError, match=r"rotation protocol 'camera' options: unknown keys \['target_hfov_deg'\]"):
+        make_env(rotation_mode="camera", rotation_kwargs={"target_hfov_deg": 60.0})

@@ -18,7 +18,7 @@ from helpers import SMALL, axis_action, make_env
 
 import rotenv
 from rotenv.agents.sweep import SweepConfig, run_sweep
-from rotenv.io import wire
+from rotenv.remote import wire
 from rotenv.recon.base import ObjectRecon
 from rotenv.recon.reference import Oracle
 from rotenv.remote.server import ServeConfig, make_server, serve_in_thread
@@ -224,8 +224,8 @@ def test_a_served_aligned_depth_source_is_recorded_as_aligned(served):
         assert info["depth_aligned_to_truth"] == "scale_shift"
         _, _, *_, info = env.step(axis_action("roll", 6))
         assert info["depth_aligned_to_truth"] == "scale_shift"
-        assert env._last_overlay["cur"].point_map.aligned_to_truth == "scale_shift"  # it travelled with the map
-        from rotenv.results import rows_from_info
+        assert env._last_pair["cur"].point_map.aligned_to_truth == "scale_shift"  # it travelled with the map
+        from rotenv.io.records import rows_from_info
 
         rows = rows_from_info(info, {"scene": "s", "episode": 0, "axis": "roll", "view": "6"})
         assert rows and all(r["depth_aligned_to_truth"] == "scale_shift" for r in rows)
@@ -310,10 +310,10 @@ def test_cli_serve_in_a_subprocess(tmp_path):
     import subprocess
     import sys
 
-    from rotenv.cli import main
+    from rotenv.cli.main import main
 
     assert main(["serve", "reconstructor", "http"]) == 2  # serving the client itself is refused
-    proc = subprocess.Popen([sys.executable, "-m", "rotenv.cli", "serve", "reconstructor", "oracle", "--port", "0"],
+    proc = subprocess.Popen([sys.executable, "-m", "rotenv.cli.main", "serve", "reconstructor", "oracle", "--port", "0"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=dict(os.environ))
     try:
         line = proc.stdout.readline()

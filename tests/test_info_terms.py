@@ -11,13 +11,14 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from rotenv.evaluation import SC_NIOD_ALIGN_POINTS
+from rotenv.evaluation.pair import SC_NIOD_ALIGN_POINTS
 from rotenv.metrics.mde import sc_niod
 from rotenv.metrics.physics import DEFAULT_PEN_THRESHOLD, pairwise_penetration
 from rotenv.metrics.pointcloud import sample_surface
 from rotenv.observation import Observation, PointMap
-from rotenv.pipeline import PipelineConfig
-from rotenv.recon.base import ObjectRecon, ReconstructionFailed
+from rotenv.pipeline.pipeline import PipelineConfig
+from rotenv.recon.base import ObjectRecon
+from rotenv.errors import ReconstructionFailed
 from rotenv.recon.geometric import Geometric
 from rotenv.registry import DEPTH_SOURCES, RECONSTRUCTORS
 from helpers import axis_action, make_env
@@ -251,7 +252,7 @@ def test_pen_rate_of_geometric_boxes_matches_exact_pairwise_depths():
     env = make_env()
     try:
         obs0, info0 = env.reset(seed=1)
-        n = len(env.scene.objects)
+        n = len(env.source.scene.objects)
         ref_boxes = _boxes(obs0, n)
         seen = []
         for axis, deg in [("roll", 20.0), ("yaw", -15.0)]:

@@ -12,13 +12,13 @@ from rotenv.camera import backproject
 from rotenv.errors import InvalidConfigError
 from rotenv.metrics.mde import normal_angle_error_deg
 from rotenv.observation import Observation, PointMap, Privileged
-from rotenv.recon import ObjectRecon
+from rotenv.recon.base import ObjectRecon
 from rotenv.recon.geometric import Geometric
-from rotenv.recon.pose_icp import IcpPoseStage
+from rotenv.pose.icp import IcpPoseStage
 from rotenv.registry import DEPTH_SOURCES, POSE_STAGES, RECONSTRUCTORS, ROTATION_PROTOCOLS
-from rotenv.rotation import CameraReRender
+from rotenv.protocols.camera import CameraReRender
 
-OBSERVATION_FIELDS = {"rgb", "instance", "K", "n_objects", "depth_m", "point_map"}
+OBSERVATION_FIELDS = {"rgb", "instance", "K", "n_objects", "depth_m", "point_map", "measured_gravity_cam"}
 
 
 @pytest.fixture
@@ -127,7 +127,7 @@ def test_a_failing_depth_source_marks_every_object_and_the_episode_goes_on(regis
 
 
 def test_a_plugin_with_a_missing_dependency_is_one_line_in_the_cli(registered, capsys):
-    from rotenv.cli import main
+    from rotenv.cli.main import main
 
     registered(RECONSTRUCTORS, "needs_extra", "rotenv_no_such_pkg:Model", requires=("rotenv_no_such_pkg",),
                install="pip install rotenv-no-such-pkg")
@@ -335,10 +335,8 @@ def test_a_registered_rotation_protocol_drives_the_env_through_three_calls(regis
     env = make_env(rotation_mode=name, reconstructor="prior_bias", num_objects=4, rotation_kwargs={"label": "x"})
     base = make_env(reconstructor="prior_bias", num_objects=4)
     assert env.protocol.label == "x"
-    with pytest.raises(InvalidConfigError, match=r"allowed options: \['label'\]"):
+    with pytest.raises(InvalidConfigError, match=r"unknown keys \['colour'\].*label"):
         make_env(rotation_mode=name, rotation_kwargs={"colour": 1})
-    with pytest.raises(InvalidConfigError, match="not both"):
-        make_env(rotation_mode="robot", rotation_kwargs={"max_settle_time_s": 1.0}, robot_kwargs={"ik_damping": 0.0})
     try:
         env.reset(seed=5)
         base.reset(seed=5)

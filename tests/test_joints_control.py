@@ -11,7 +11,7 @@ from helpers import make_env
 def test_joint_moves_are_compensated_for_the_oracle_and_reported():
     env = make_env(control="joints", reconstructor="oracle", gar=False, num_objects=5)
     env.reset(seed=0)
-    q0 = env.scene.arm_qpos.copy()
+    q0 = env.source.scene.arm_qpos.copy()
     for dq in ([0, 0, 0, 0, 0, 0, 0.25], [0.05, -0.03, 0, 0.04, 0, -0.05, 0]):
         q = q0 + np.array(dq)
         _, _, _, _, info = env.step(q)
@@ -56,7 +56,7 @@ def test_robot_mode_drives_joint_actions_with_the_servos_and_reports_them():
     # compensate the achieved (FK) camera pose and info carries the same robot_* keys as camera control.
     env = make_env(rotation_mode="robot", control="joints", reconstructor="oracle", gar=False, num_objects=5)
     env.reset(seed=0)
-    q0 = env.scene.arm_qpos.copy()
+    q0 = env.source.scene.arm_qpos.copy()
     for dq in ([0, 0, 0, 0, 0, 0, 0.25], [0.05, -0.03, 0, 0.04, 0, -0.05, 0]):
         _, _, _, _, info = env.step(q0 + np.array(dq))
         assert info["robot_ok"], info["robot_warning"]

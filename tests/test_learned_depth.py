@@ -12,7 +12,7 @@ from safetensors.torch import load_file
 
 from rotenv.errors import RotenvInputError
 from rotenv.learned import weights as W
-from rotenv.learned.depth_net import LearnedDepth
+from rotenv.depth.learned import LearnedDepth
 from rotenv.learned.train_depth import DepthTrainConfig, train
 from rotenv.metrics.mde import abs_rel
 from rotenv.observation import Observation, PointMap, uses_privileged
@@ -38,7 +38,7 @@ def held_out_views():
         for seed in (11, 12):
             obs, _ = env.reset(seed=seed)
             o = Observation(rgb=obs["rgb"], instance=obs["segmentation"], K=env.intrinsics.K.copy(),
-                            n_objects=len(env.scene.objects))
+                            n_objects=len(env.source.scene.objects))
             views.append((seed, o, obs["depth"].copy()))
     finally:
         env.close()

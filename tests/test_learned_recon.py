@@ -21,7 +21,8 @@ torch = pytest.importorskip("torch")
 from helpers import make_env  # noqa: E402
 from rotenv import so3  # noqa: E402
 from rotenv.learned import recon_net  # noqa: E402
-from rotenv.learned.recon_net import LearnedReconstructor, rotation_loss, scaled_template, template_mesh  # noqa: E402
+from rotenv.recon.learned import LearnedReconstructor
+from rotenv.learned.recon_net import rotation_loss, scaled_template, template_mesh  # noqa: E402
 from rotenv.learned.train_recon import ReconTrainConfig, train  # noqa: E402
 from rotenv.learned.weights import (WEIGHTS_DIR, WeightsError, load_weights, save_weights, sha256,  # noqa: E402
                                     shipped_checksums)
@@ -154,7 +155,7 @@ def test_component_sees_only_the_observation(views, upright):
     rec = views[-1]
     assert isinstance(rec, LearnedReconstructor)
     assert not uses_privileged(rec) and not uses_privileged(LearnedReconstructor)
-    assert RECONSTRUCTORS.entry("learned").target == "rotenv.learned.recon_net:LearnedReconstructor"
+    assert RECONSTRUCTORS.entry("learned").target == "rotenv.recon.learned:LearnedReconstructor"
     step_info = views[-2]
     errs = [e for e, v in zip(step_info["errors"], step_info["valid"]) if v]
     assert errs and all(e == "" for e in errs)

@@ -1,4 +1,4 @@
-"""rotenv.models.align: least-squares alignment recovers planted scales, shifts and disparity affine maps
+"""rotenv.depth.align: least-squares alignment recovers planted scales, shifts and disparity affine maps
 exactly, agrees with an independent fit (numpy.polyfit) on noisy data, and refuses degenerate input."""
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from rotenv.errors import InvalidConfigError
-from rotenv.models.align import align_depth, apply_alignment, fit_alignment
+from rotenv.depth.align import align_depth, apply_alignment, fit_alignment
 
 
 def _depth(seed: int = 0, shape=(48, 64)) -> np.ndarray:
@@ -84,7 +84,7 @@ def test_valid_mask_and_invalid_results():
     assert abs(a.scale - 1.0) < 1e-12
     # a disparity affine map that goes non-positive gives invalid (NaN) depth there, never a negative one
     q = np.linspace(-1, 1, 12).reshape(3, 4)
-    from rotenv.models.align import Alignment
+    from rotenv.depth.align import Alignment
 
     d = apply_alignment(q, Alignment("disparity_affine", 1.0, 0.0), pred_kind="disparity")
     assert np.isnan(d[q <= 0]).all() and (d[q > 0] > 0).all()

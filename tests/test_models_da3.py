@@ -11,7 +11,7 @@ pytest.importorskip("depth_anything_3")
 pytest.importorskip("omegaconf")
 
 from rotenv.errors import InvalidConfigError  # noqa: E402
-from rotenv.models.errors import MissingWeightsError  # noqa: E402
+from rotenv.errors import MissingWeightsError  # noqa: E402
 from rotenv.observation import Observation, Privileged, uses_privileged  # noqa: E402
 from rotenv.registry import DEPTH_SOURCES  # noqa: E402
 
@@ -100,7 +100,7 @@ def test_da3_alignment_recovers_a_planted_scale_and_shift(src):
 
 
 def test_da3_metric_preset_converts_with_the_known_focal(da3_folder, src):
-    from rotenv.models.da3 import output_kind_of, process_size
+    from rotenv.depth.da3 import output_kind_of, process_size
 
     assert output_kind_of("da3metric-large") == output_kind_of("da3nested-giant-large") == "metric_depth"
     assert output_kind_of("da3mono-large") == output_kind_of("da3-giant") == "relative_depth"
@@ -149,7 +149,7 @@ def test_da3_errors_name_the_model_the_extra_and_the_variable(tmp_path, da3_fold
 def test_env_step_with_da3_depth_records_the_alignment(da3_folder):
     from helpers import axis_action, make_env
 
-    from rotenv.results import rows_from_info
+    from rotenv.io.records import rows_from_info
 
     env = make_env(depth="da3", depth_kwargs={"model": str(da3_folder), "process_res": RES}, width=160, height=120)
     try:

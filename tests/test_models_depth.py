@@ -10,8 +10,8 @@ import pytest
 pytest.importorskip("transformers")
 
 from rotenv.errors import InvalidConfigError  # noqa: E402
-from rotenv.models.align import fit_alignment  # noqa: E402
-from rotenv.models.errors import MissingWeightsError  # noqa: E402
+from rotenv.depth.align import fit_alignment  # noqa: E402
+from rotenv.errors import MissingWeightsError  # noqa: E402
 from rotenv.observation import Observation, Privileged, uses_privileged  # noqa: E402
 from rotenv.registry import DEPTH_SOURCES  # noqa: E402
 
@@ -155,7 +155,7 @@ def test_hf_errors_name_the_model_the_extra_and_the_variable(tmp_path, hf_models
 def test_env_episode_with_hf_depth_records_the_alignment(hf_models):
     from helpers import axis_action, make_env
 
-    from rotenv.results import rows_from_info
+    from rotenv.io.records import rows_from_info
 
     env = make_env(depth="hf", depth_kwargs={"model": str(hf_models["da"])}, width=160, height=120)
     try:

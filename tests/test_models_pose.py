@@ -9,11 +9,13 @@ from scipy.spatial.transform import Rotation
 
 from helpers import axis_action, make_env
 
-from rotenv.models.foundationpose import FoundationPoseStage
-from rotenv.models.errors import MissingWeightsError
+from rotenv.pose.foundationpose import FoundationPoseStage
+from rotenv.errors import MissingWeightsError
 from rotenv.observation import Observation, PointMap
-from rotenv.recon.base import ObjectRecon, ReconstructionFailed
-from rotenv.registry import POSE_STAGES, RECONSTRUCTORS, MissingDependencyError
+from rotenv.recon.base import ObjectRecon
+from rotenv.errors import ReconstructionFailed
+from rotenv.registry import POSE_STAGES, RECONSTRUCTORS
+from rotenv.errors import MissingDependencyError
 
 DEG, MM = 3.0, 4.0  # the stage-1 perturbation of the true pose
 
@@ -74,7 +76,7 @@ def test_color_icp_recovers_a_perturbed_pose_on_rendered_views(perturbed_stage1)
 
 
 def test_color_icp_refuses_a_tiny_segment():
-    from rotenv.models.color_icp import ColoredIcpPoseStage
+    from rotenv.pose.color_icp import ColoredIcpPoseStage
     import trimesh
 
     obs = Observation(rgb=np.zeros((8, 8, 3), np.uint8), instance=np.zeros((8, 8), np.int32), K=np.eye(3),

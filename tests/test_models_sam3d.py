@@ -12,10 +12,11 @@ from scipy.spatial.transform import Rotation
 
 from helpers import axis_action, make_env
 
-from rotenv.models.errors import MissingWeightsError, NeedsCudaError
-from rotenv.models.sam3d import Sam3dConfig, Sam3dReconstructor, layout_from_sam3d_output, pointmap_for_sam3d
+from rotenv.errors import MissingWeightsError, NeedsCudaError
+from rotenv.recon.sam3d import Sam3dConfig, Sam3dReconstructor, layout_from_sam3d_output, pointmap_for_sam3d
 from rotenv.observation import PointMap
-from rotenv.registry import RECONSTRUCTORS, MissingDependencyError
+from rotenv.registry import RECONSTRUCTORS
+from rotenv.errors import MissingDependencyError
 
 F = np.diag([-1.0, -1.0, 1.0])  # OpenCV <-> PyTorch3D camera (x left, y up)
 
@@ -97,7 +98,7 @@ def test_a_wrong_convention_is_caught(truths, wrong):
 
 
 def test_bad_outputs_are_refused(truths):
-    from rotenv.recon.base import ReconstructionFailed
+    from rotenv.errors import ReconstructionFailed
 
     o = truths[0]
     out = to_sam3d_output(np.asarray(o.canonical_mesh.vertices), o.canonical_mesh.faces, o.R_cam_obj,

@@ -25,9 +25,10 @@ from scipy.spatial.transform import Rotation
 from helpers import make_env
 from rotenv.camera import backproject, project
 from rotenv.errors import InvalidConfigError, UnknownNameError
-from rotenv.recon.base import ObjectRecon, ReconstructionFailed
-from rotenv.recon import make_pose_stage
-from rotenv.recon.pose_icp import IcpPoseConfig, IcpPoseStage, hypothesis_rotations
+from rotenv.recon.base import ObjectRecon
+from rotenv.errors import ReconstructionFailed
+from rotenv.registry import POSE_STAGES
+from rotenv.pose.icp import IcpPoseConfig, IcpPoseStage, hypothesis_rotations
 from rotenv.registry import POSE_STAGES
 
 ROT_BOUND_DEG = 3.0
@@ -194,7 +195,7 @@ def scene_results():
     """The two-stage pipeline (oracle's canonical mesh and scale, wrong stage-1 pose, icp) on every object
     of three scenes. One stage serves all, as in the env."""
     env = make_env(reconstructor="oracle", gar=False)
-    stage = make_pose_stage("icp")
+    stage = POSE_STAGES.make("icp")
     rng = np.random.default_rng(2024)
     rows = []
     try:
@@ -211,7 +212,7 @@ def scene_results():
                     pts = pts[np.sort(np.random.default_rng(i).choice(len(pts), 1500, replace=False))]
                 R0, t0 = _wrong_stage1(tr.R_cam_obj, tr.t_cam_obj, rng)
                 out = stage.register(ObjectRecon(tr.canonical_mesh, R0, t0, tr.scale_m), pts)
-                rows.append(dict(seed=seed, i=i, truth=tr, asset=env.scene.objects[i], out=out, pts=pts,
+                rows.append(dict(seed=seed, i=i, truth=tr, asset=env.source.scene.objects[i], out=out, pts=pts,
                                  hidden=_hidden_fraction(tr, obs["segmentation"], depth, K, i),
                                  stage1_deg=_angle_deg(R0, tr.R_cam_obj)))
     finally:
@@ -284,16 +285,16 @@ def test_too_few_points_raise_reconstruction_failed() -> None:
 
 def test_registry_unknown_name_and_bad_kwargs() -> None:
     assert "icp" in POSE_STAGES.names() and POSE_STAGES.load("icp") is IcpPoseStage
-    assert make_pose_stage("icp").name == "icp"
-    assert make_pose_stage("icp", top_k=2).config.top_k == 2
+    assert POSE_STAGES.make("icp").name == "icp"
+    assert POSE_STAGES.make("icp", top_k=2).config.top_k == 2
     with pytest.raises(UnknownNameError, match="icp") as e:
-        make_pose_stage("no_such_stage")
+        POSE_STAGES.make("no_such_stage")
     assert isinstance(e.value, ValueError) and "icp" in e.value.known
     with pytest.raises(InvalidConfigError, match="n_model_points") as e:
-        make_pose_stage("icp", n_modle_points=10)
+        POSE_STAGES.make("icp", n_modle_points=10)
     assert isinstance(e.value, ValueError) and "allowed" in str(e.value)
     with pytest.raises(InvalidConfigError, match="scoring"):
-        make_pose_stage("icp", scoring="best")
+        POSE_STAGES.make("icp", scoring="best")
 
 
 @pytest.mark.parametrize("kwargs, field", [

@@ -11,13 +11,13 @@ from pathlib import Path
 import pytest
 
 from rotenv.errors import InvalidConfigError, UnknownNameError
-from rotenv.registry import (DEPTH_SOURCES, FAMILIES, MissingDependencyError, RECONSTRUCTORS, Registry,
-                             describe_all, format_listing)
+from rotenv.registry import DEPTH_SOURCES, FAMILIES, RECONSTRUCTORS, Registry, describe_all, format_listing
+from rotenv.errors import MissingDependencyError
 
 
 def test_built_ins_are_listed_without_importing_them():
     code = ("import sys, rotenv.registry as r; names = {f: reg.names() for f, reg in r.FAMILIES.items()}; "
-            "print(names); print('rotenv.recon.pose_icp' in sys.modules, 'rotenv.homography' in sys.modules)")
+            "print(names); print('rotenv.pose.icp' in sys.modules, 'rotenv.protocols.crop' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert "'icp'" in out.stdout and "'homography'" in out.stdout and "'sensor'" in out.stdout
@@ -150,7 +150,7 @@ def test_an_entry_point_reconstructor_is_found_by_gym_make_and_the_listing(plugi
     assert "Fake external model for rotenv's tests." in listing
     # and `rotenv list`, as a user runs it
     env = {**os.environ, "PYTHONPATH": str(plugin_site)}
-    cli = subprocess.run([sys.executable, "-m", "rotenv.cli", "list", "--family", "reconstructor"],
+    cli = subprocess.run([sys.executable, "-m", "rotenv.cli.main", "list", "--family", "reconstructor"],
                          capture_output=True, text=True, env=env, timeout=120)
     assert cli.returncode == 0, cli.stderr
     row = next(line for line in cli.stdout.splitlines() if line.strip().startswith("fake_ep"))

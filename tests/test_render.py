@@ -9,7 +9,7 @@ def test_two_pass_render_matches_mujoco_renderer():
     env = make_env(num_objects=5)
     env.reset(seed=0)
     env.step(np.radians([10.0, 5.0, -5.0]))
-    model, data, cam = env.model, env.data, env.scene.camera_id
+    model, data, cam = env.model, env.data, env.source.scene.camera_id
     frame = env.protocol.renderer.render(data, cam)
     r = mujoco.Renderer(model, height=240, width=320)
     r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
@@ -27,7 +27,7 @@ def test_two_pass_render_matches_mujoco_renderer():
     np.testing.assert_array_equal(frame.rgb, rgb)
     hit = seg[..., 0] >= 0
     inst = np.where(hit & (seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)),
-                    env.scene.geom_instance[np.clip(seg[..., 0], 0, None)], 0)
+                    env.source.scene.geom_instance[np.clip(seg[..., 0], 0, None)], 0)
     np.testing.assert_array_equal(frame.instance, inst)
     assert (frame.depth_m[~hit] == 0).all()
     np.testing.assert_allclose(frame.depth_m[hit], depth[hit], rtol=1e-6, atol=1e-6)

@@ -15,7 +15,7 @@ import pandas as pd
 import pytest
 
 from rotenv.agents.sweep import SweepConfig, run_sweep
-from rotenv.cli import main
+from rotenv.cli.main import main
 
 SMALL = {"width": 160, "height": 120, "num_objects": 4, "gar": True}
 #: Table I's columns: depth, then SC-nIoD, AbsRel delta and normal-error delta per axis (r, p, y)
@@ -130,8 +130,8 @@ def test_empty_tables_are_headers_and_the_markdown_says_why(inputs, tmp_path, ca
 
 
 def test_reference_only_layout_table_is_a_header_with_the_reason(tmp_path):
-    from rotenv.report import write_study_report
-    from rotenv.results import load_records
+    from rotenv.reporting.report import write_study_report
+    from rotenv.io.records import load_records
 
     run_sweep(SweepConfig(axes=("pitch",), step_deg=25.0, episodes=1, env_kwargs={**SMALL, "gar": False}),
               tmp_path / "ref", progress=False)
@@ -148,7 +148,7 @@ def test_reference_only_layout_table_is_a_header_with_the_reason(tmp_path):
 
 def _panels(monkeypatch, fn, *args):
     """Call a plot function, capturing its figure before it is written: (axes, texts) per panel."""
-    import rotenv.report as report
+    import rotenv.reporting.report as report
 
     figs = []
     real = report.save_figure
@@ -168,8 +168,8 @@ def _panels(monkeypatch, fn, *args):
 def test_panels_without_data_say_no_data(plot, runs, tmp_path, monkeypatch):
     """Every panel either shows data (lines) or says "no data", never empty axes; the pitch panels (the
     reference view only) and the SC-nIoD row (ground-truth depth) say "no data"."""
-    import rotenv.report as report
-    from rotenv.results import load_records
+    import rotenv.reporting.report as report
+    from rotenv.io.records import load_records
 
     df = load_records(runs / "gt")
     panels = _panels(monkeypatch, getattr(report, plot), df, tmp_path)

@@ -20,7 +20,7 @@ def _geodesic_deg(R1, R2) -> float:
 
 def _object_rotations(env) -> np.ndarray:
     """(N, 3, 3) world rotations of the scene's objects as simulated now."""
-    return np.array([env.scene.object_pose_world(i)[0] for i in range(len(env.scene.objects))])
+    return np.array([env.source.scene.object_pose_world(i)[0] for i in range(len(env.source.scene.objects))])
 
 
 def _creep_deg(R_ref: np.ndarray, R_now: np.ndarray) -> np.ndarray:
@@ -60,7 +60,7 @@ def test_metrics_compensate_the_achieved_not_the_requested_pose():
     # A 0.1 s settling budget stops the servos well short of the target: requested and achieved camera
     # poses differ by 1-3 deg and 3-9 mm (seed 0), three orders of magnitude above the oracle's floor.
     env = make_env(rotation_mode="robot", reconstructor="oracle", gar=False, num_objects=5,
-                   robot_kwargs={"max_settle_time_s": 0.1})
+                   rotation_kwargs={"max_settle_time_s": 0.1})
     _, info0 = env.reset(seed=0)
     R_ref = _object_rotations(env)
     n = 0
@@ -117,8 +117,8 @@ def test_robot_mode_reports_unreachable_targets_without_crashing():
 
 def test_robot_kwargs_are_validated_when_the_env_is_built():
     with pytest.raises(InvalidConfigError, match=r"unknown keys \['settle_s'\].*max_settle_time_s"):
-        make_env(rotation_mode="robot", robot_kwargs={"settle_s": 1.0})
+        make_env(rotation_mode="robot", rotation_kwargs={"settle_s": 1.0})
     with pytest.raises(InvalidConfigError, match="max_settle_time_s"):
-        make_env(rotation_mode="robot", robot_kwargs={"max_settle_time_s": -1.0})
-    with pytest.raises(InvalidConfigError, match="rotation_mode='robot'"):
-        make_env(rotation_mode="camera", robot_kwargs={"max_settle_time_s": 1.0})
+        make_env(rotation_mode="robot", rotation_kwargs={"max_settle_time_s": -1.0})
+    with pytest.raises(InvalidConfigError, match=r"rotation protocol 'camera' options: unknown keys \['max_settle_time_s'\]"):
+        make_env(rotation_mode="camera", rotation_kwargs={"max_settle_time_s": 1.0})

@@ -8,9 +8,9 @@ import pytest
 
 from rotenv.camera import rot_from_action
 from rotenv.errors import InvalidActionError, InvalidConfigError
-from rotenv.robot_motion import ArmDriver, MotionResult, RobotMotionConfig
+from rotenv.protocols.arm import ArmDriver, MotionResult, RobotMotionConfig
 from rotenv.sim import robot as rb
-from rotenv.views import CameraRotator
+from rotenv.protocols.camera import CameraRotator
 
 from helpers import make_env
 
@@ -25,7 +25,7 @@ def env():
 
 @pytest.fixture(scope="module")
 def driver(env) -> ArmDriver:
-    return ArmDriver(env.model, env.data, env.scene.arm_qpos)
+    return ArmDriver(env.model, env.data, env.source.scene.arm_qpos)
 
 
 @pytest.fixture()
@@ -39,7 +39,7 @@ def _geodesic_deg(R1: np.ndarray, R2: np.ndarray) -> float:
 
 
 def _object_poses(env) -> list[tuple[np.ndarray, np.ndarray]]:
-    return [env.scene.object_pose_world(i) for i in range(len(env.scene.objects))]
+    return [env.source.scene.object_pose_world(i) for i in range(len(env.source.scene.objects))]
 
 
 def _snapshot(env) -> dict:
@@ -213,12 +213,12 @@ def test_kinematic_mode_has_no_servo_lag(env, drv):
 
 
 def test_driver_refuses_a_rotated_camera_mount(env):
-    rotator = CameraRotator(env.model, env.scene.camera_id)
+    rotator = CameraRotator(env.model, env.source.scene.camera_id)
     scratch = mujoco.MjData(env.model)
     try:
         rotator.set_rotation(scratch, rot_from_action(np.radians([10.0, 0.0, 0.0])))
         with pytest.raises(ValueError, match="CameraRotator"):
-            ArmDriver(env.model, scratch, env.scene.arm_qpos)
+            ArmDriver(env.model, scratch, env.source.scene.arm_qpos)
     finally:
         rotator.reset(scratch)
-    np.testing.assert_array_equal(env.model.cam_quat[env.scene.camera_id], rotator.quat_ref)
+    np.testing.assert_array_equal(env.model.cam_quat[env.source.scene.camera_id], rotator.quat_ref)

@@ -17,7 +17,8 @@ from helpers import axis_action, make_env
 from scipy.spatial.transform import Rotation
 
 from rotenv.observation import Observation
-from rotenv.remote.client import HttpClientConfig, HttpReconstructor
+from rotenv.remote.client import HttpClientConfig
+from rotenv.recon.http import HttpReconstructor
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "sam3d_server.py"
 F = np.diag([-1.0, -1.0, 1.0])        # OpenCV <-> PyTorch3D camera
@@ -75,7 +76,7 @@ def view():
     try:
         env.reset(seed=3)
         env.step(axis_action("roll", 15))
-        yield env, env._last_overlay["cur"]  # the view's pipeline output (its point map)
+        yield env, env._last_pair["cur"]  # the view's pipeline output (its point map)
     finally:
         env.close()
 

@@ -6,7 +6,7 @@ from scipy.spatial import cKDTree
 from rotenv.camera import backproject
 from rotenv.metrics.physics import pen_rate
 from rotenv.metrics.pointcloud import sample_surface
-from rotenv.rotation import camera_pose
+from rotenv.protocols.camera import camera_pose
 from rotenv.sim.scene import load_scene_spec
 
 from helpers import make_env
@@ -22,7 +22,7 @@ def env_and_obs(request):
 
 def test_scene_is_settled_upright_and_in_range(env_and_obs):
     env, obs, info = env_and_obs
-    sc = env.scene
+    sc = env.source.scene
     lo, hi = sc.spec.num_objects
     assert lo <= len(sc.objects) <= hi
     assert info["settled"]
@@ -35,7 +35,7 @@ def test_scene_is_settled_upright_and_in_range(env_and_obs):
 
 def test_settled_ground_truth_meshes_do_not_penetrate(env_and_obs):
     env, _, _ = env_and_obs
-    sc = env.scene
+    sc = env.source.scene
     meshes = []
     for i, a in enumerate(sc.objects):
         R, p = sc.object_pose_world(i)
@@ -47,7 +47,7 @@ def test_settled_ground_truth_meshes_do_not_penetrate(env_and_obs):
 
 def test_depth_intrinsics_and_camera_pose_put_pixels_on_the_object_surfaces(env_and_obs):
     env, obs, _ = env_and_obs
-    sc = env.scene
+    sc = env.source.scene
     pts = backproject(obs["depth"], obs["intrinsics"].astype(np.float64))
     R_wc, p_wc = camera_pose(sc)
     checked = 0
@@ -71,7 +71,7 @@ def test_table_pixels_back_project_onto_the_table_top(env_and_obs):
     at 640x480); a 0.5 % focal-length error moves these points by up to 0.75 mm, half a pixel of principal
     point by 0.3 mm."""
     env, obs, _ = env_and_obs
-    sc = env.scene
+    sc = env.source.scene
     R_world_cam = env.data.cam_xmat[sc.camera_id].reshape(3, 3) @ np.diag([1.0, -1.0, -1.0])
     p_world_cam = env.data.cam_xpos[sc.camera_id]
     pts = backproject(obs["depth"], obs["intrinsics"].astype(np.float64))
@@ -85,7 +85,7 @@ def test_table_pixels_back_project_onto_the_table_top(env_and_obs):
 
 def test_most_objects_fully_visible_in_the_reference_view(env_and_obs):
     env, _, info = env_and_obs
-    n = len(env.scene.objects)
+    n = len(env.source.scene.objects)
     assert info["valid"][:n].sum() >= max(3, n - 2)
 
 

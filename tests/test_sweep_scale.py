@@ -246,7 +246,7 @@ def test_killed_sweep_resumes_without_duplicates(serial_run, tmp_path):
     cfg_file = tmp_path / "cfg.json"
     cfg_file.write_text(json.dumps(BASE.to_dict()))
     code = ("import os, signal\n"
-            "from rotenv import results\n"
+            "from rotenv.io import records as results\n"
             "from rotenv.agents.sweep import SweepConfig, run_sweep\n"
             "commit, n = results.Journal.commit, [0]\n"
             "def commit_or_die(self, key):\n"

@@ -19,9 +19,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rotenv.cli import main
-from rotenv.errors import InvalidConfigError, config_from_kwargs
-from rotenv.trajectory import load_trajectory
+from rotenv.cli.main import main
+from rotenv.errors import InvalidConfigError
+from rotenv.config import config_from_kwargs
+from rotenv.io.trajectory import load_trajectory
 
 SMALL = ["--width", "160", "--height", "120", "--num-objects", "4", "--quiet"]
 PRIOR = ["--reconstructor", "prior_bias", "--reconstructor-kwargs", '{"alpha": 0.5}', "--no-gar"]
@@ -133,7 +134,7 @@ def test_nonsense_numbers_are_refused_by_the_parser(argv, flag, given, capsys):
 
 
 def test_good_numbers_still_parse():
-    from rotenv.cli import build_parser
+    from rotenv.cli.main import build_parser
 
     a = build_parser().parse_args(["sweep", "--seeds", "0, 3,12", "--step-deg", "2.5", "--max-views", "1"])
     assert a.seeds == (0, 3, 12) and a.step_deg == 2.5 and a.max_views == 1
@@ -156,7 +157,7 @@ def test_negative_seeds_are_refused_by_the_library_too():
 
 
 def test_bench_steps_checked_by_the_library():
-    from rotenv.bench import run_step_benchmark
+    from rotenv.agents.bench import run_step_benchmark
 
     with pytest.raises(InvalidConfigError, match=r"steps must be an integer >= 1.*got 0"):
         run_step_benchmark(steps=0)
@@ -249,11 +250,11 @@ def test_config_from_kwargs_still_leaves_ranges_to_the_dataclass():
 def test_every_shipped_config_accepts_its_own_defaults():
     """The type check must not refuse a config's own default values (e.g. a tuple of strings, int | None)."""
     from rotenv.depth.sensor import SensorNoiseConfig
-    from rotenv.gar import GARConfig
+    from rotenv.pipeline.gar import GARConfig
     from rotenv.recon.geometric import Geometric
-    from rotenv.recon.pose_icp import IcpPoseConfig
+    from rotenv.pose.icp import IcpPoseConfig
     from rotenv.recon.reference import PriorBias
-    from rotenv.robot_motion import RobotMotionConfig
+    from rotenv.protocols.arm import RobotMotionConfig
 
     for cls in (SensorNoiseConfig, GARConfig, Geometric, IcpPoseConfig, PriorBias, RobotMotionConfig):
         defaults = {f.name: f.default for f in dataclasses.fields(cls)
@@ -326,7 +327,7 @@ def test_franka_state_field_q_columns_are_read(tmp_path):
 def test_rotenv_warnings_print_as_one_line():
     """A rotenv warning during a command is one line ``rotenv <command>: warning: ...`` (the skipped replay
     of a report here is on stdout, a warning's line on stderr)."""
-    from rotenv.cli import _one_line_warnings
+    from rotenv.cli.main import _one_line_warnings
 
     fmt = _one_line_warnings("study")
     import rotenv.agents.study as study

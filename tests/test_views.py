@@ -1,4 +1,4 @@
-"""The visibility filter (``rotenv.views.mask_visibility``) on hand-built masks, and ``CameraRotator`` on a
+"""The visibility filter (``rotenv.evaluation.visibility.mask_visibility``) on hand-built masks, and ``CameraRotator`` on a
 tiny MJCF model. The expected verdicts are computed independently of the implementation:
 
 * documented rule (``VisibilityConfig``): an object is visible iff it has >= ``min_pixels`` mask pixels and
@@ -16,7 +16,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from rotenv.views import CameraRotator, VisibilityConfig, mask_visibility
+from rotenv.protocols.camera import CameraRotator
+from rotenv.evaluation.visibility import VisibilityConfig, mask_visibility
 
 H, W = 60, 80
 

@@ -1,4 +1,4 @@
-"""rotenv.wrappers.CompactObservation: a flat observation for rotation-search agents (docs/rl.md)."""
+"""rotenv.envs.wrappers.CompactObservation: a flat observation for rotation-search agents (docs/rl.md)."""
 import itertools
 import re
 import warnings
@@ -11,7 +11,7 @@ from gymnasium.wrappers import FlattenObservation, FrameStackObservation, Rescal
 
 import rotenv
 from rotenv.errors import RotenvInputError
-from rotenv.wrappers import CompactObservation
+from rotenv.envs.wrappers import CompactObservation
 
 TINY = dict(width=160, height=120)
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "rl.md"

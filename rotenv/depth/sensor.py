@@ -1,4 +1,4 @@
-"""A D435-like depth noise model (seeded): depth-dependent noise, edge dropout, quantisation, range.
+"""``depth="sensor"``: a D435-like depth noise model (seeded): depth-dependent noise, edge dropout, quantisation, range.
 
 Stereo depth error grows with the square of depth: ``sigma_z = z^2 * sigma_disp_px / (f_px * baseline_m)``
 (the standard active-stereo model; Intel's D400 depth-quality white paper, "RMS error" section). Defaults:
@@ -13,7 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rotenv.depth.base import true_depth
+from rotenv.config import options_config
 from rotenv.errors import InvalidConfigError
+from rotenv.observation import Observation, PointMap, Privileged
 
 
 @dataclass(frozen=True)
@@ -56,3 +59,22 @@ def d435_sensor_depth(depth_m: np.ndarray, rng: np.random.Generator, cfg: Sensor
     noisy = np.round(noisy / cfg.depth_unit_m) * cfg.depth_unit_m
     keep = valid & ~drop & (noisy >= cfg.min_z_m) & (noisy <= cfg.max_z_m)
     return np.where(keep, noisy, 0.0).astype(np.float32)
+
+
+class SensorDepth:
+    """D435-like depth: depth-dependent noise, edge dropout, 1 mm quantisation, range limits (seeded)."""
+
+    name = "sensor"
+    summary = 'D435-like depth noise, edge dropout, 1 mm quantisation (seeded per view)'
+    options = SensorNoiseConfig
+    uses_privileged = True
+
+    def __init__(self, config: SensorNoiseConfig | None = None, /, **options) -> None:
+        self.config = options_config(SensorNoiseConfig, config, options, "depth source 'sensor' options")
+
+    def __call__(self, observation: Observation, rng: np.random.Generator, privileged: Privileged) -> PointMap:
+        depth = d435_sensor_depth(true_depth(privileged, f"depth source {self.name!r}"), rng, self.config)
+        return PointMap.from_depth(depth, observation.K)
+
+
+__all__ = ["SensorDepth", "SensorNoiseConfig", "d435_sensor_depth"]

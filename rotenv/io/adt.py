@@ -48,7 +48,7 @@ R_UPRIGHT_RAW = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
 
 
 def _import_aria():
-    from rotenv.registry import MissingDependencyError
+    from rotenv.errors import MissingDependencyError
 
     try:
         from projectaria_tools.core import calibration

@@ -50,7 +50,7 @@ def import_frames(source: str | Path, out_dir: str | Path, kind: str | None = No
     """Convert ``source`` into the frame folder ``out_dir``; returns (index path, kind, number of frames).
     ``options``: further fields of the kind's import config (:class:`rotenv.io.adt.AdtImportConfig`,
     :class:`rotenv.io.realsense.RealSenseImportConfig`, :class:`rotenv.io.bop_frames.BopImportConfig`)."""
-    from rotenv.errors import config_from_kwargs
+    from rotenv.config import config_from_kwargs
 
     kind = detect_kind(source) if kind is None else kind
     if kind not in IMPORT_KINDS:

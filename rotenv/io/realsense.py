@@ -30,7 +30,7 @@ RECORDING_SUFFIXES = (".bag", ".db3")
 
 
 def _import_rs():
-    from rotenv.registry import MissingDependencyError
+    from rotenv.errors import MissingDependencyError
 
     try:
         import pyrealsense2 as rs

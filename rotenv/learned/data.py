@@ -50,7 +50,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from rotenv.camera import backproject, rot_from_action
+from rotenv.camera import backproject
 from rotenv.errors import InvalidConfigError, RotenvInputError, UnknownNameError
 
 MIN_TRAIN_SEED = 1_000_000
@@ -133,10 +133,10 @@ def render_scene_views(config: DatasetConfig, scene_seed: int) -> dict[str, list
     """All views of one scene as lists of per-view / per-object arrays (see the module table)."""
     from gymnasium.utils import seeding
 
-    from rotenv.rotation import CameraReRender
+    from rotenv.protocols.camera import CameraReRender
     from rotenv.sim.render import RenderConfig
     from rotenv.sim.scene import build_scene, load_scene_spec
-    from rotenv.views import VisibilityConfig, mask_visibility
+    from rotenv.evaluation.visibility import VisibilityConfig, mask_visibility
 
     check_training_seed(scene_seed)
     spec = load_scene_spec(config.scene)

@@ -21,7 +21,7 @@ distribution, 160x120 against the stored true depth); (2) the validation scenes 
 reach pose (angle 0) at full resolution (640x480 by default), the prediction upsampled to it, against the
 rendered true depth -- overall, table/background (instance 0) vs objects, and per object kind with exact
 per-pixel kind labels from the render's instance ids; (3) inference time of
-:class:`~rotenv.learned.depth_net.LearnedDepth` on a full-resolution frame.
+:class:`~rotenv.depth.learned.LearnedDepth` on a full-resolution frame.
 """
 from __future__ import annotations
 
@@ -44,7 +44,8 @@ import torch
 
 from rotenv.errors import InvalidConfigError
 from rotenv.learned.data import CAMERAS, DatasetConfig, load_split, write_dataset
-from rotenv.learned.depth_net import FAMILY, DepthUNet, LearnedDepth, rgb_to_tensor
+from rotenv.learned.depth_net import FAMILY, DepthUNet, rgb_to_tensor
+from rotenv.depth.learned import LearnedDepth
 
 DELTA1 = 1.25
 
@@ -190,7 +191,7 @@ def validate_full_resolution(source: LearnedDepth, config: DepthTrainConfig) -> 
     from gymnasium.utils import seeding
 
     from rotenv.observation import Observation
-    from rotenv.rotation import CameraReRender
+    from rotenv.protocols.camera import CameraReRender
     from rotenv.sim.render import RenderConfig
     from rotenv.sim.scene import build_scene, load_scene_spec
 

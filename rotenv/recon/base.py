@@ -14,11 +14,8 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 import trimesh
 
-from rotenv.observation import Observation, ObjectTruth
-
-
-class ReconstructionFailed(RuntimeError):
-    """A reconstructor could not produce a usable result for one object (the object becomes invalid)."""
+from rotenv.errors import ReconstructionFailed
+from rotenv.observation import Observation
 
 
 @dataclass(frozen=True)
@@ -93,5 +90,4 @@ class PoseStage(Protocol):
         ...
 
 
-__all__ = ["BatchedReconstructor", "ObjectRecon", "ObjectTruth", "PoseStage", "ReconstructionFailed",
-           "Reconstructor"]
+__all__ = ["BatchedReconstructor", "ObjectRecon", "PoseStage", "Reconstructor"]

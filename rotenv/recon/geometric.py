@@ -12,6 +12,7 @@ Rule, stated because it is exactly the kind of prior the study probes:
 """
 from __future__ import annotations
 
+from typing import ClassVar
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -21,7 +22,8 @@ import trimesh
 from rotenv.errors import InvalidConfigError
 from rotenv.metrics.pointcloud import subsample
 from rotenv.observation import Observation
-from rotenv.recon.base import ObjectRecon, ReconstructionFailed
+from rotenv.recon.base import ObjectRecon
+from rotenv.errors import ReconstructionFailed
 
 #: World up seen by the wrist camera looking 60 deg below the horizon with the image top away from the
 #: robot: (0, -cos 60, -sin 60) in OpenCV axes.
@@ -34,6 +36,7 @@ class Geometric:
     min_points: int = 50
     max_points: int = 4000
     name: str = "geometric"
+    summary: ClassVar[str] = "baseline from the point map alone: oriented box, up = a fixed image direction"
 
     def __post_init__(self) -> None:
         u = np.asarray(self.up_prior_cam, dtype=np.float64)

@@ -21,6 +21,7 @@ class Oracle:
     """Ground-truth canonical mesh and pose from the simulator: zero drift by construction."""
 
     name: str = "oracle"
+    summary: ClassVar[str] = "harness check: the simulator's mesh and pose (zero drift; reads the truth)"
     uses_privileged: ClassVar[bool] = True
 
     def reconstruct(self, observation: Observation, i: int, privileged: Privileged) -> ObjectRecon:
@@ -37,6 +38,7 @@ class PriorBias:
 
     alpha: float = 0.5
     name: str = "prior_bias"
+    summary: ClassVar[str] = "harness check: follows 1 - alpha of the camera rotation (drift alpha*theta)"
     uses_privileged: ClassVar[bool] = True
 
     def __post_init__(self) -> None:

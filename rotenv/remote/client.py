@@ -1,4 +1,5 @@
-"""``reconstructor="http"`` and ``depth="http"``: clients of a ``rotenv serve`` server (``docs/http.md``).
+"""The HTTP transport of ``reconstructor="http"`` (:mod:`rotenv.recon.http`) and ``depth="http"``
+(:mod:`rotenv.depth.http`), clients of a ``rotenv serve`` server (``docs/http.md``).
 
 Each view is one request (the reconstructor sends all of a view's objects at once, ``reconstruct_view``).
 The privileged view is sent only when the server's ``GET /info`` declares ``uses_privileged`` (a served
@@ -9,7 +10,7 @@ Faults never stop the episode: a server that is down, a timeout, an HTTP error o
 valid ``rotenv-http/1`` archive raise :class:`TransportError` (after ``retries`` further attempts for the
 first three), which the pipeline records per object in ``info["errors"]``, e.g.
 ``reconstruction failed: TransportError: ...``; a resumed sweep runs such views again. A response that
-arrives but holds NaN marks the object invalid (:class:`~rotenv.recon.base.ReconstructionFailed`), as an
+arrives but holds NaN marks the object invalid (:class:`~rotenv.errors.ReconstructionFailed`), as an
 in-process model's NaN would.
 """
 from __future__ import annotations
@@ -23,32 +24,12 @@ import time
 import urllib.error
 import urllib.request
 import uuid
-from collections.abc import Sequence
 from dataclasses import dataclass
 
-import numpy as np
-
-from rotenv.errors import InvalidConfigError
-from rotenv.io import wire
-from rotenv.observation import Observation, PointMap, Privileged
-from rotenv.recon.base import ObjectRecon, ReconstructionFailed
-from rotenv.remote import codec
-
-#: the text ``info["errors"]`` carries for a transport failure; a resumed sweep re-runs views showing it
-TRANSPORT_ERROR_MARK = "TransportError:"
-
-
-class TransportError(RuntimeError):
-    """The server could not be reached or did not answer with a valid ``rotenv-http/1`` message."""
-
-
-class RemoteError(RuntimeError):
-    """The served component itself failed (its exception, as the server reports it)."""
-
-
-def is_transport_error(text: str) -> bool:
-    """Whether an ``info["errors"]`` entry (or a records ``error`` cell) is a transport failure."""
-    return TRANSPORT_ERROR_MARK in str(text)
+from rotenv.config import options_config
+from rotenv.errors import InvalidConfigError, TransportError
+from rotenv.observation import Observation, Privileged
+from rotenv.remote import codec, wire
 
 
 @dataclass(frozen=True)
@@ -79,12 +60,15 @@ class HttpClientConfig:
             raise InvalidConfigError(f"retry_wait_s must be a number >= 0, got {self.retry_wait_s!r}")
 
 
-class _Client:
+class HttpClient:
+    """What the HTTP clients share: the server's address, retries, ``GET /info`` and one request per view."""
+
     family = ""  # the server's family this client talks to
     endpoint = ""
+    options = HttpClientConfig
 
-    def __init__(self, config: HttpClientConfig | None = None) -> None:
-        self.config = HttpClientConfig() if config is None else config
+    def __init__(self, config: HttpClientConfig | None = None, /, **options) -> None:
+        self.config = options_config(HttpClientConfig, config, options, f"{self.family} 'http' options")
         self._info: dict | None = None
         self._lock = threading.Lock()
         self._id = f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
@@ -181,85 +165,4 @@ def _error_text(e: urllib.error.HTTPError) -> str:
         return str(e.reason)
 
 
-class HttpReconstructor(_Client):
-    """A reconstructor served by ``rotenv serve reconstructor NAME`` (one request per view)."""
-
-    name = "http"
-    family = "reconstructor"
-    endpoint = "/reconstruct"
-
-    def reconstruct_view(self, observation: Observation, indices: Sequence[int],
-                         privileged: Privileged | None = None) -> dict[int, object]:
-        msg = self._message({"indices": [int(i) for i in indices]}, observation, privileged)
-        resp = self._post(msg)
-        objs = resp.meta.get("objects")
-        if not isinstance(objs, dict):
-            raise TransportError(f"malformed response from {self.config.url}: meta.objects is missing or not an "
-                                 f"object ({str(resp.meta)[:120]})")
-        return {i: self._object(resp, objs, i) for i in indices}
-
-    def reconstruct(self, observation: Observation, i: int, privileged: Privileged | None = None) -> ObjectRecon:
-        r = self.reconstruct_view(observation, [i], privileged)[i]
-        if isinstance(r, BaseException):
-            raise r
-        return r
-
-    def _object(self, resp: wire.Message, objs: dict, i: int):
-        o = objs.get(str(i))
-        where = f"{self.config.url}, object {i}"
-        if not isinstance(o, dict):
-            return TransportError(f"malformed response from {where}: no result for this object")
-        if "error" in o:
-            return RemoteError(f"the served reconstructor failed: {o['error']}")
-        try:
-            R = resp.array(f"obj{i}_R", (3, 3), np.float64)
-            t = resp.array(f"obj{i}_t", (3,), np.float64)
-            if f"obj{i}" not in resp.meshes:
-                raise wire.WireFormatError(f"no mesh obj{i}.ply")
-            s = o.get("s")
-            if s is not None and not isinstance(s, (int, float)):
-                raise wire.WireFormatError(f"s must be a number, got {s!r}")
-        except wire.WireFormatError as e:
-            return TransportError(f"malformed response from {where}: {e}")
-        v, f = resp.meshes[f"obj{i}"]
-        if s is None or not (np.isfinite(R).all() and np.isfinite(t).all() and np.isfinite(s) and np.isfinite(v).all()):
-            return ReconstructionFailed(f"the server at {where} returned NaN or inf (R, t, s or mesh vertices)")
-        return ObjectRecon(self.meshes.mesh((v, f)), R, t, float(s))
-
-
-class HttpDepth(_Client):
-    """A depth source served by ``rotenv serve depth NAME``; the view's random-generator state travels, so a
-    served noisy source draws the same noise as in process."""
-
-    name = "http"
-    family = "depth"
-    endpoint = "/depth"
-
-    @property
-    def aligned_to_truth(self) -> str:
-        """What the served source declares: the alignment it fits to the true depth per frame ("" for none),
-        so that info and the records say so as for an in-process source; "" while the server cannot be
-        reached (its point maps carry the flag too)."""
-        try:
-            return str(self.server_info().get("aligned_to_truth", "") or "")
-        except TransportError:
-            return ""
-
-    def __call__(self, observation: Observation, rng: np.random.Generator,
-                 privileged: Privileged | None = None) -> PointMap:
-        msg = self._message({"rng_state": codec.rng_state(rng)}, observation, privileged)
-        resp = self._post(msg)
-        if "error" in resp.meta:
-            raise RemoteError(f"the served depth source failed: {resp.meta['error']}")
-        try:
-            pm = codec.get_point_map(resp, observation.instance.shape)
-        except (wire.WireFormatError, ValueError) as e:
-            raise TransportError(f"malformed response from {self.config.url}/depth: {e}") from None
-        pts = pm.points_cam[pm.valid]
-        if not (np.isfinite(pts).all() and np.isfinite(pm.K_used).all()):
-            raise ValueError(f"the server at {self.config.url} returned NaN or inf points (where valid) or K_used")
-        return pm
-
-
-__all__ = ["HttpClientConfig", "HttpDepth", "HttpReconstructor", "RemoteError", "TRANSPORT_ERROR_MARK",
-           "TransportError", "is_transport_error"]
+__all__ = ["HttpClient", "HttpClientConfig"]

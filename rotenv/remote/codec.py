@@ -1,4 +1,4 @@
-"""rotenv's objects <-> ``rotenv-http/1`` messages (:mod:`rotenv.io.wire`); member names are listed in
+"""rotenv's objects <-> ``rotenv-http/1`` messages (:mod:`rotenv.remote.wire`); member names are listed in
 ``docs/http.md``.
 
 Request of ``POST /reconstruct``: the :class:`~rotenv.observation.Observation` (``rgb``, ``instance``, ``K``,
@@ -16,7 +16,7 @@ from collections import OrderedDict
 import numpy as np
 import trimesh
 
-from rotenv.io.wire import Message, WireFormatError
+from rotenv.remote.wire import Message, WireFormatError
 from rotenv.observation import ObjectTruth, Observation, PointMap, Privileged
 from rotenv.recon.base import ObjectRecon
 

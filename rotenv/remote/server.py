@@ -2,7 +2,7 @@
 (protocol ``rotenv-http/1``, ``docs/http.md``).
 
 Endpoints: ``GET /info`` (JSON: protocol, family, name, options, ``uses_privileged``), ``POST /reconstruct``
-(reconstructors) and ``POST /depth`` (depth sources), each taking and returning a :mod:`rotenv.io.wire`
+(reconstructors) and ``POST /depth`` (depth sources), each taking and returning a :mod:`rotenv.remote.wire`
 archive. The component's own failures travel in the response (per object, or the view's ``meta.error``) with
 status 200, as the pipeline reports them in process; a request the server cannot read gets 400, a bug in
 the server 500. Calls into the component are serialised by a lock (GPU models are rarely thread-safe);
@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 from rotenv.errors import InvalidConfigError, UnknownNameError
-from rotenv.io import wire
+from rotenv.remote import wire
 from rotenv.observation import uses_privileged
 from rotenv.recon.base import BatchedReconstructor
 from rotenv.remote import codec

@@ -362,7 +362,7 @@ _DEFAULT_PALETTE = [[0.85, 0.2, 0.2], [0.2, 0.55, 0.85], [0.95, 0.75, 0.15], [0.
 
 
 def default_spec_path() -> Path:
-    from rotenv import assets
+    from rotenv.sim import assets
     return assets.scenes_dir() / "tabletop" / "objects.json"
 
 

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from rotenv import gl_backend
+from rotenv.sim import gl_backend
 from rotenv.errors import InvalidConfigError
 
 PROFILES = ("fast", "quality")
@@ -85,7 +85,7 @@ class SceneRenderer:
         self._model = model
         w, h = config.width, config.height
         self._con, self._gl = None, None
-        # the backend in effect (rotenv.gl_backend: headless by itself without a display), made current
+        # the backend in effect (rotenv.sim.gl_backend: headless by itself without a display), made current
         self._gl = gl_backend.create_gl_context(w, h)
         try:
             self._con = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150.value)

@@ -98,7 +98,7 @@ def franka_mesh_dir() -> Path:
 
 def panda_xml_path() -> Path:
     """Path of ``panda.xml``: the wheel's ``rotenv.robots`` package data, else the source tree's ``robots/``."""
-    for package in ("rotenv.robots", "rotenv.assets.robots"):  # the second: older wheel layout
+    for package in ("rotenv.robots", "rotenv.sim.assets.robots"):  # the second: older wheel layout
         try:
             candidate = Path(str(importlib.resources.files(package) / "panda" / "panda.xml"))
         except ModuleNotFoundError:

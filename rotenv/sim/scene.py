@@ -19,7 +19,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from rotenv import assets
+from rotenv.sim import assets
 from rotenv.errors import UnknownNameError, InvalidSceneError
 from rotenv.sim import objects as objects_mod
 from rotenv.sim import robot

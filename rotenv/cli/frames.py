@@ -1,0 +1,76 @@
+"""``rotenv frames ...`` and ``rotenv sweep --frames DIR``: the command-line side of frame folders (this module
+only calls library functions and agents)."""
+from __future__ import annotations
+
+import argparse
+
+from rotenv.cli.args import HelpFormatter as formatter_class
+from rotenv.cli.args import positive_int, seed_list
+from rotenv.errors import InvalidConfigError
+
+#: pipeline flags that are not settings of the frame env (they describe a simulated scene)
+_SIM_ONLY = ("scene", "num_objects", "render_profile")
+
+
+def add_frames_parser(sub) -> None:
+    """The ``frames`` command with its ``write-sim`` and ``import`` subcommands."""
+    f = sub.add_parser("frames", help="frame folders: write rotenv's renders as one, import ADT / RealSense recordings",
+                       formatter_class=formatter_class)
+    fs = f.add_subparsers(dest="frames_command", required=True)
+    w = fs.add_parser("write-sim", help="the env's homography reference views of seeded scenes as a frame folder",
+                      formatter_class=formatter_class)
+    w.add_argument("dir", help="new frame folder")
+    w.add_argument("--seeds", type=seed_list, default=(0, 1), help="comma-separated scene seeds")
+    w.add_argument("--scene", default="tabletop", help="scene name in scenes/ or a path")
+    w.add_argument("--num-objects", type=positive_int, default=None, help="fixed object count")
+    w.add_argument("--width", type=positive_int, default=640, help="target crop width the source view is sized for")
+    w.add_argument("--height", type=positive_int, default=480, help="target crop height")
+    w.add_argument("--depth-format", default="npy", choices=["npy", "png"], help="float32 metres or 16-bit mm")
+    w.set_defaults(func=cmd_frames_write_sim)
+    i = fs.add_parser("import", help="convert a recording (ADT sequence folder, RealSense .bag/.db3, BOP scene folder) into a frame folder",
+                      formatter_class=formatter_class)
+    i.add_argument("source", help="ADT sequence folder, RealSense recording (.bag / .db3) or BOP scene folder")
+    i.add_argument("dir", help="new frame folder")
+    i.add_argument("--kind", default=None, help="source kind (default: detected): adt, realsense, bop")
+    i.add_argument("--masks", default=None, help="RealSense: folder of 16-bit instance PNGs, one per colour frame "
+                   "(<frame number>.png or in frame order)")
+    i.add_argument("--stride", type=positive_int, default=1, help="keep every n-th frame")
+    i.add_argument("--max-frames", type=positive_int, default=None, help="stop after this many frames")
+    i.set_defaults(func=cmd_frames_import)
+
+
+def cmd_frames_write_sim(a: argparse.Namespace) -> int:
+    from rotenv.agents.sim_frames import write_sim_frames
+
+    path = write_sim_frames(a.dir, a.seeds, scene=a.scene, num_objects=a.num_objects, width=a.width,
+                            height=a.height, depth_format=a.depth_format)
+    print(f"rotenv frames write-sim: wrote {len(a.seeds)} frame(s) to {path}")
+    return 0
+
+
+def cmd_frames_import(a: argparse.Namespace) -> int:
+    from rotenv.io.frame_import import import_frames
+
+    path, kind, n = import_frames(a.source, a.dir, kind=a.kind, masks=a.masks, stride=a.stride,
+                                  max_frames=a.max_frames)
+    print(f"rotenv frames import: {kind} source {a.source} -> {n} frame(s) in {path}")
+    return 0
+
+
+def frames_sweep_config(a: argparse.Namespace, env_kw: dict, seeds, given: set):
+    """The :class:`~rotenv.agents.sweep.SweepConfig` of ``rotenv sweep --frames DIR`` (no ``--config``)."""
+    from rotenv.agents.sweep import SweepConfig
+
+    if a.config:
+        raise InvalidConfigError("--frames and --config: put frames = \"DIR\" in the config file instead")
+    kw = {k: v for k, v in env_kw.items() if k not in _SIM_ONLY}
+    run_kw = {"workers": a.workers, "executor": a.executor or "auto"}
+    if a.ray_address:
+        run_kw["ray_address"] = a.ray_address
+    # default: every frame; --episodes / --seed pick frames seed .. seed + episodes - 1
+    extra = ({"seeds": seeds} if seeds else
+             {"episodes": a.episodes if "episodes" in given else None, "seed": a.seed})
+    return SweepConfig(axes=a.axes, step_deg=a.step_deg, env_kwargs=kw, frames=a.frames, **extra, **run_kw)
+
+
+__all__ = ["add_frames_parser", "cmd_frames_import", "cmd_frames_write_sim", "frames_sweep_config"]

@@ -1,0 +1,176 @@
+"""The study's five findings, checked on pooled sweep records: the study's numbers, rotenv's, and whether
+the direction reproduces.
+
+The study (arXiv 2606.22987; SAM 3D Objects, MoGe point maps, FoundationPose, on Aria Digital Twin) reports:
+
+1. MDE object distortion grows with the rotation angle (Table I, Fig. 5 top: SC-nIoD rises away from 0);
+2. canonical meshes stay stable (Sec. V-C: post-alignment canonical rotation error < 2 deg, far below the
+   layout's ICP-C);
+3. the two-stage pipeline beats the one-stage one (Table II: ICP-C 2.404 vs 4.148 deg with GT depth, 2.902 vs
+   4.731 with MoGe);
+4. GAR helps one-stage and hurts two-stage (4.148 -> 2.195, 4.731 -> 2.414; 2.404 -> 5.277, 2.902 -> 7.457);
+5. MDE point maps worsen the layout (one-stage ICP-C 4.148 -> 4.731, translation drift 0.0294 -> 0.0831,
+   scale drift 0.0232 -> 0.0639; two-stage 2.404 -> 2.902, 0.0198 -> 0.0411, 0.0232 -> 0.0639).
+
+:func:`findings_table` evaluates each on one reconstructor's pipelines (default ``learned``: ground-truth
+depth ``gt`` vs a monocular depth source, default ``learned``; one-stage vs the ``icp`` pose stage; with and
+without GAR), from the same pooled medians as Table II (:func:`rotenv.reporting.report.layout_table`). A comparison
+whose pipelines are missing says so ("no data") instead of guessing.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+#: the study's Table II (ADT layout): pipeline -> (ICP-C deg, normalised translation drift, scale drift)
+STUDY_TABLE2 = {
+    "GTdep-SAM3D": (4.148, 0.0294, 0.0232), "GTdep-SAM3D-GAR": (2.195, 0.0354, 0.0232),
+    "MOGEdep-SAM3D": (4.731, 0.0831, 0.0639), "MOGEdep-SAM3D-GAR": (2.414, 0.0754, 0.0639),
+    "GTdep-SAM3D-FP": (2.404, 0.0198, 0.0232), "GTdep-SAM3D-FP-GAR": (5.277, 0.0375, 0.0232),
+    "MOGEdep-SAM3D-FP": (2.902, 0.0411, 0.0639), "MOGEdep-SAM3D-FP-GAR": (7.457, 0.0642, 0.0639),
+}
+#: the study's Table I, MoGe: raw SC-nIoD medians per axis (pitch, roll, yaw)
+STUDY_MOGE_SC_NIOD = {"pitch": 0.0099, "roll": 0.0160, "yaw": 0.0104}
+FINDINGS_COLUMNS = ("finding", "comparison", "study", "rotenv", "reproduces")
+_METRICS = (("rot_icp_c_deg", "ICP-C"), ("trans_drift", "trans"), ("scale_drift", "scale"))
+
+
+def _label(depth: str, recon: str, stage: bool, gar: bool) -> str:
+    from rotenv.reporting.report import pipeline_label
+
+    row = {"depth": depth, "reconstructor": recon, "pose_stage": "icp" if stage else None}
+    return pipeline_label(row, gar)
+
+
+def _study(depth_is_mde: bool, stage: bool, gar: bool) -> tuple[float, float, float]:
+    return STUDY_TABLE2[("MOGEdep" if depth_is_mde else "GTdep") + "-SAM3D" + ("-FP" if stage else "")
+                        + ("-GAR" if gar else "")]
+
+
+def _fmt(x: float, nd: int = 3) -> str:
+    return "n/a" if x is None or not np.isfinite(x) else f"{x:.{nd}f}"
+
+
+def findings_table(df: pd.DataFrame, reconstructor: str = "learned", mde_depth: str = "learned",
+                   gt_depth: str = "gt") -> pd.DataFrame:
+    """One row per comparison of the five findings (columns :data:`FINDINGS_COLUMNS`), from pooled records
+    of the reconstructor's pipelines with no reconstructor options (``reconstructor_kwargs == {}``)."""
+    from scipy.stats import spearmanr
+
+    from rotenv.reporting.report import layout_table
+
+    sub = df[(df["reconstructor"] == reconstructor)]
+    if "reconstructor_kwargs" in sub:
+        sub = sub[sub["reconstructor_kwargs"].astype(str).isin(["{}", "", "nan", "None"])]
+    t2 = layout_table(sub) if len(sub) else pd.DataFrame(columns=["pipeline"])
+    med = {r["pipeline"]: r for _, r in t2.iterrows()}
+    rows: list[dict] = []
+
+    def get(depth: str, stage: bool, gar: bool, col: str) -> float:
+        r = med.get(_label(depth, reconstructor, stage, gar))
+        return float(r[col]) if r is not None and pd.notna(r[col]) else np.nan
+
+    def add(finding: str, comparison: str, study: str, ours: str, ok) -> None:
+        verdict = "no data" if ok is None else ("yes" if ok is True else ("no" if ok is False else ok))
+        rows.append({"finding": finding, "comparison": comparison, "study": study, "rotenv": ours,
+                     "reproduces": verdict})
+
+    # 1. MDE object distortion grows with the angle
+    f1 = "1. MDE object distortion grows with the angle"
+    mde = sub[(sub["depth"] == mde_depth) & (sub["angle_deg"] != 0) & sub["valid"]] if "sc_niod" in sub else sub.iloc[:0]
+    mde = mde[mde["sc_niod"].notna()] if len(mde) else mde
+    study = "SC-nIoD rises away from 0 (Fig. 5); MoGe medians p/r/y " + "/".join(
+        f"{STUDY_MOGE_SC_NIOD[a]:.4f}" for a in ("pitch", "roll", "yaw"))
+    if len(mde) and mde["angle_deg"].abs().nunique() < 2:
+        add(f1, f"{mde_depth} depth: Spearman rho(abs(angle), SC-nIoD)", study,
+            f"one angle magnitude ({mde['angle_deg'].abs().iloc[0]:g} deg; a trend needs >= 2)", None)
+    elif len(mde) >= 3 and mde["sc_niod"].nunique() > 1:
+        rho, p = spearmanr(mde["angle_deg"].abs(), mde["sc_niod"])
+        meds = "/".join(_fmt(mde.loc[mde["axis"] == a, "sc_niod"].median(), 4) for a in ("pitch", "roll", "yaw"))
+        add(f1, f"{mde_depth} depth: Spearman rho(abs(angle), SC-nIoD)", study,
+            f"rho {rho:+.3f} (p {p:.1e}, n {len(mde)}); medians p/r/y {meds}", bool(rho > 0 and p < 0.05))
+    else:
+        add(f1, f"{mde_depth} depth: Spearman rho(abs(angle), SC-nIoD)", study, "no SC-nIoD records", None)
+
+    # 2. canonical meshes stay stable (rot_can far below ICP-C)
+    f2 = "2. canonical meshes stay stable"
+    for depth in (gt_depth, mde_depth):
+        v = sub[(sub["depth"] == depth) & (sub["angle_deg"] != 0) & sub["valid"]]
+        v = v[v["pose_stage"].isna() | v["pose_stage"].astype(str).isin(["", "None", "none", "nan"])] \
+            if "pose_stage" in v else v
+        if "rot_can_deg" in v and v["rot_can_deg"].notna().any():
+            can, icp = float(v["rot_can_deg"].median()), float(v["icp_c_deg"].median())
+            add(f2, f"{depth} depth, one-stage: median Rot_can vs ICP-C (deg)", "Rot_can < 2 vs ICP-C 2.2-7.5",
+                f"{_fmt(can)} vs {_fmt(icp)}", bool(can < icp))
+        else:
+            add(f2, f"{depth} depth, one-stage: median Rot_can vs ICP-C (deg)", "Rot_can < 2 vs ICP-C 2.2-7.5",
+                "no rot_can records", None)
+
+    # 3. two-stage beats one-stage
+    f3 = "3. two-stage beats one-stage"
+    for depth, is_mde in ((gt_depth, False), (mde_depth, True)):
+        one, two = get(depth, False, False, "rot_icp_c_deg"), get(depth, True, False, "rot_icp_c_deg")
+        s1, s2 = _study(is_mde, False, False)[0], _study(is_mde, True, False)[0]
+        add(f3, f"{depth} depth: ICP-C one-stage -> two-stage (deg)", f"{s1:.3f} -> {s2:.3f}",
+            f"{_fmt(one)} -> {_fmt(two)}", None if np.isnan(one) or np.isnan(two) else bool(two < one))
+
+    # 4. GAR helps one-stage, hurts two-stage
+    f4 = "4. GAR helps one-stage, hurts two-stage"
+    for stage in (False, True):
+        for depth, is_mde in ((gt_depth, False), (mde_depth, True)):
+            a, b = get(depth, stage, False, "rot_icp_c_deg"), get(depth, stage, True, "rot_icp_c_deg")
+            sa, sb = _study(is_mde, stage, False)[0], _study(is_mde, stage, True)[0]
+            want = "helps" if not stage else "hurts"
+            ok = None if np.isnan(a) or np.isnan(b) else bool(b < a if not stage else b > a)
+            add(f4, f"{depth} depth, {'two' if stage else 'one'}-stage: ICP-C without -> with GAR (deg), GAR {want}",
+                f"{sa:.3f} -> {sb:.3f}", f"{_fmt(a)} -> {_fmt(b)}", ok)
+
+    # 5. MDE point maps worsen the layout
+    f5 = "5. MDE point maps worsen layout"
+    for stage in (False, True):
+        gt = [get(gt_depth, stage, False, c) for c, _ in _METRICS]
+        md = [get(mde_depth, stage, False, c) for c, _ in _METRICS]
+        sg, sm = _study(False, stage, False), _study(True, stage, False)
+        study = "; ".join(f"{n} {a:g} -> {b:g}" for (_, n), a, b in zip(_METRICS, sg, sm))
+        ours = "; ".join(f"{n} {_fmt(a, 4)} -> {_fmt(b, 4)}" for (_, n), a, b in zip(_METRICS, gt, md))
+        pairs = [(a, b) for a, b in zip(gt, md) if np.isfinite(a) and np.isfinite(b)]
+        worse = sum(b > a for a, b in pairs)
+        ok = None if not pairs else (True if worse == len(pairs) else (False if worse == 0 else f"partly ({worse}/{len(pairs)})"))
+        add(f5, f"{'two' if stage else 'one'}-stage: {gt_depth} -> {mde_depth} depth", study, ours, ok)
+    return pd.DataFrame(rows, columns=list(FINDINGS_COLUMNS))
+
+
+def training_comparison(df: pd.DataFrame, reconstructor: str = "learned",
+                        variants: tuple[tuple[str, str], ...] = (("upright", "{}"),
+                                                                 ("augmented", '{"weights": "augmented"}'))
+                        ) -> pd.DataFrame:
+    """Upright- vs augmented-trained weights, per depth source and stage: median ICP-C of rotated views without
+    and with GAR, and the median upright-axis error against the truth at angle 0 (the cost of training on
+    rotated views) and over rotated views."""
+    rows = []
+    sub = df[df["reconstructor"] == reconstructor]
+    if not len(sub):
+        return pd.DataFrame(columns=["weights", "depth", "stage", "icp_c_deg", "gar_icp_c_deg",
+                                     "tilt_err_deg_at_0", "tilt_err_deg_rotated", "valid_pairs"])
+    kw = sub["reconstructor_kwargs"].astype(str).replace({"": "{}", "nan": "{}", "None": "{}"}) \
+        if "reconstructor_kwargs" in sub else pd.Series("{}", index=sub.index)
+    stage = sub["pose_stage"].astype(str).where(sub["pose_stage"].notna(), "") if "pose_stage" in sub \
+        else pd.Series("", index=sub.index)
+    stage = stage.replace({"None": "", "none": "", "nan": ""})
+    for name, kws in variants:
+        for depth in sorted(sub["depth"].unique()):
+            for st in sorted(stage.unique()):
+                g = sub[(kw == kws) & (sub["depth"] == depth) & (stage == st) & sub["valid"]]
+                if not len(g):
+                    continue
+                rot, ref = g[g["angle_deg"] != 0], g[g["angle_deg"] == 0]
+                rows.append({"weights": name, "depth": depth, "stage": "two-stage" if st else "one-stage",
+                             "icp_c_deg": rot["icp_c_deg"].median(),
+                             "gar_icp_c_deg": rot["gar_icp_c_deg"].median() if "gar_icp_c_deg" in rot else np.nan,
+                             "tilt_err_deg_at_0": ref["tilt_err_deg"].median() if "tilt_err_deg" in ref else np.nan,
+                             "tilt_err_deg_rotated": rot["tilt_err_deg"].median() if "tilt_err_deg" in rot else np.nan,
+                             "valid_pairs": int(len(rot))})
+    return pd.DataFrame(rows)
+
+
+__all__ = ["FINDINGS_COLUMNS", "STUDY_MOGE_SC_NIOD", "STUDY_TABLE2", "findings_table", "training_comparison"]
