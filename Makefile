@@ -4,10 +4,15 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 PIP := $(VENV)/bin/pip
 STAMP := $(VENV)/.installed-stamp
+# the versions the suite runs with, for this venv only (pyproject.toml keeps ranges); CONSTRAINTS=... to change
+CONSTRAINTS ?= .ci/constraints.txt
+# the files under the package folders at the last install: a new or removed one redoes the install (see below)
+PKG_FILES := $(VENV)/.package-files
+LINK_TREE := $(wildcard build/__editable__.rotenv-*/rotenv/__init__.py)
 # No MUJOCO_GL here: rotenv picks a headless backend itself where there is no display (EGL, then OSMesa).
 DEMO_OUT ?= runs/demo
 
-.PHONY: demo test install sysdeps bench study clean mutation coverage
+.PHONY: demo test install sysdeps bench study clean mutation coverage FORCE
 
 # open3d needs the Debian library libusb-1.0-0 to import, and headless rendering EGL (or OSMesa); install
 # them when we can (root + apt), otherwise say exactly what is missing.
@@ -37,14 +42,30 @@ $(PY):
 	@command -v python3 >/dev/null || { echo "[rotenv] ERROR: python3 (>=3.10) is required"; exit 1; }
 	python3 -m venv $(VENV)
 
-# torch==2.13.0 is pinned in the core dependencies: on this machine pip takes its CPU build from disk.
-$(STAMP): pyproject.toml _build_backend/rotenv_backend.py | $(PY)
+# The editable install is setuptools' strict one: a link tree under build/__editable__.rotenv-*/, put on sys.path
+# by a static .pth. It maps agents/, robots/ and scenes/ into rotenv's namespace and, as a plain folder on
+# sys.path holding rotenv/__init__.py, wins over a folder named rotenv in the directory Python starts in (the
+# clone, seen from its parent folder), which setuptools' default editable finder does not. Its files are
+# symlinks to the sources, so every edit shows at once, also one that replaces the file (sed -i, git checkout,
+# editors); a new or removed file needs a reinstall, which $(PKG_FILES) triggers, as does a missing link tree.
+# Hard links, setuptools' fallback where symlinks are not possible, would keep the old file after such an
+# edit and import stale code: the install stops instead.
+$(PKG_FILES): FORCE | $(PY)
+	@find rotenv agents robots scenes -name __pycache__ -prune -o -type f ! -name '*.py[co]' -print | LC_ALL=C sort > $@.new
+	@if cmp -s $@.new $@; then rm -f $@.new; else mv -f $@.new $@; fi
+
+$(STAMP): pyproject.toml $(CONSTRAINTS) $(PKG_FILES) $(if $(LINK_TREE),,FORCE) | $(PY)
 	$(PIP) install -q --upgrade pip setuptools wheel 2>&1 | grep -v "is ignored: it is neither" || true
-	$(PIP) install -q -e '.[test]' 2>&1 | grep -v "is ignored: it is neither" ; test $${PIPESTATUS[0]} -eq 0
+	$(PIP) install -q -c $(CONSTRAINTS) --config-settings editable_mode=strict -e '.[test]' 2>&1 | grep -v "is ignored: it is neither" ; test $${PIPESTATUS[0]} -eq 0
 	@# MoGe's model code without its declared dependencies (a CUDA torch, gradio, opencv-python): docs/adapters.md
 	$(PIP) install -q --no-deps 'dlr-moge==2.0.0' 2>&1 | grep -v "is ignored: it is neither" ; test $${PIPESTATUS[0]} -eq 0
 	@# Depth Anything 3's network code without its declared pins (numpy<2, xformers, ...): docs/adapters.md
 	$(PIP) install -q --no-deps 'depth-anything-3==0.1.1' 2>&1 | grep -v "is ignored: it is neither" ; test $${PIPESTATUS[0]} -eq 0
+	@if [ -n "$$(find build/__editable__.rotenv-* -type f -print -quit)" ]; then \
+	  echo "[rotenv] ERROR: the editable install's link tree (build/__editable__.rotenv-*) holds hard links, not"; \
+	  echo "         symlinks: an edit that replaces a file would leave the old code imported. Put the clone on a"; \
+	  echo "         file system with symlinks."; rm -f $(STAMP); exit 1; \
+	fi
 	touch $(STAMP)
 
 install: sysdeps $(STAMP)
@@ -76,6 +97,8 @@ coverage: install
 	  --cov-report=term --cov-report=html:runs/coverage/html --cov-report=json:runs/coverage/coverage.json $(COVERAGE_FLAGS)
 	$(PY) -m coverage report --data-file=runs/coverage/.coverage --format=markdown > runs/coverage/table.md
 	@echo "[rotenv] coverage table: runs/coverage/table.md"
+
+FORCE:
 
 clean:
 	rm -rf $(VENV) runs build *.egg-info

@@ -25,7 +25,7 @@ import mujoco
 import numpy as np
 
 import rotenv
-from rotenv.errors import InvalidConfigError
+from rotenv.errors import InvalidConfigError, RotenvInputError
 
 VIEW_SETS = ("sweep", "all-visible")
 
@@ -50,7 +50,7 @@ def bench_views(view_set: str, steps: int, max_rotation_deg, seed: int) -> np.nd
         return np.array([views[i] for i in pick])
     if view_set == "all-visible":
         return np.radians(np.random.default_rng(seed).uniform(-5.0, 5.0, size=(steps, 3)))
-    raise ValueError(f"unknown view set {view_set!r}; known: {', '.join(VIEW_SETS)}")
+    raise RotenvInputError(f"unknown view set {view_set!r}; known: {', '.join(VIEW_SETS)}")
 
 
 #: the step's stages as ``info["timings_ms"]`` names them
@@ -85,7 +85,7 @@ def _measure(env, plain: mujoco.Renderer, actions: np.ndarray) -> dict:
         _mujoco_renderer_frame(plain, data, cam)
         t3 = time.perf_counter()
         tm = info["timings_ms"]
-        n_ok = max(1, sum(o.ok for o in env._last_overlay["cur"].objects))  # objects GAR ran on
+        n_ok = max(1, sum(o.ok for o in env.last_view.objects))  # objects GAR ran on
         n_valid = int(info["valid"].sum())
         rows.append((1e3 * (t1 - t0), 1e3 * (t2 - t1), 1e3 * (t3 - t2), tm["gar"] / n_ok,
                      tm["layout_metrics"] / max(1, n_valid), tm["penetration"], n_valid))

@@ -32,9 +32,10 @@ SPLIT = "test"
 
 
 def _write_image(d: Path, im_id: int, obs: dict, env, obj_ids: list[int], cams: dict, gts: dict,
-                 infos: dict) -> tuple:
+                 infos: dict) -> None:
     K = np.asarray(env.intrinsics.K, dtype=np.float64)
-    R_wc, p_wc = _camera_pose(env)
+    motion = env.last_camera_motion
+    R_wc, p_wc = motion.R_world_cam, motion.p_world_cam
     depth = np.asarray(obs["depth"], dtype=np.float32)
     bop.write_rgb_png(d / "rgb" / f"{im_id:06d}.png", obs["rgb"])
     bop.write_depth_png(d / "depth" / f"{im_id:06d}.png", depth)
@@ -50,21 +51,10 @@ def _write_image(d: Path, im_id: int, obs: dict, env, obj_ids: list[int], cams: 
         bop.write_mask_png(d / "mask_visib" / f"{im_id:06d}_{i:06d}.png", visib)
         gts[str(im_id)].append(bop.gt_entry(obj_ids[i], o.R_cam_obj, o.t_cam_obj))
         infos[str(im_id)].append(bop.gt_info_entry(mask, visib, depth))
-    return R_wc, p_wc
-
-
-def _camera_pose(env) -> tuple[np.ndarray, np.ndarray]:
-    """(R_world_cam, p_world_cam) of the last observed view, from an object's world pose and its pose in
-    the camera (objects do not move between the views of an episode). Not the simulated camera's pose
-    (:func:`rotenv.protocols.camera.camera_pose`): in homography mode the views are crops, and the camera stays put."""
-    o = env.last_truth[0]
-    R_wo, p_wo = env.source.scene.object_pose_world(0)
-    R_wc = R_wo @ o.R_cam_obj.T
-    return R_wc, p_wo - R_wc @ o.t_cam_obj
 
 
 def export_bop(cfg, out_dir: str | Path, progress: bool = True) -> dict:
-    """Write every episode of sweep ``cfg`` (:class:`rotenv.agents.sweep.SweepConfig`) as a BOP scene into
+    """Write every episode of sweep ``cfg`` (:class:`rotenv.agents.sweep_config.SweepConfig`) as a BOP scene into
     ``out_dir`` (a new or empty folder); returns the paths written."""
     import trimesh
 
@@ -110,18 +100,19 @@ def export_bop(cfg, out_dir: str | Path, progress: bool = True) -> dict:
             cams: dict = {}
             gts: dict = {}
             infos: dict = {}
-            R_ref, p_ref = _write_image(d, 0, obs, env, obj_ids, cams, gts, infos)
+            _write_image(d, 0, obs, env, obj_ids, cams, gts, infos)
             images = {"0": {"ref_im_id": 0, "reference": True, "axis": "", "view": "reference",
                             "rpy_deg": [0.0, 0.0, 0.0], "angle_deg": 0.0, "R_cur_ref": bop._rows(np.eye(3)),
                             "t_cur_ref": [0.0, 0.0, 0.0]}}
             bar.update()
             for k, v in enumerate(views, start=1):
                 obs, *_ = env.step(np.radians(np.asarray(v.rpy_deg, dtype=np.float64)))
-                R_wc, p_wc = _write_image(d, k, obs, env, obj_ids, cams, gts, infos)
+                _write_image(d, k, obs, env, obj_ids, cams, gts, infos)
+                motion = env.last_camera_motion
                 images[str(k)] = {"ref_im_id": 0, "reference": False, "axis": v.axis, "view": v.label,
                                   "rpy_deg": list(v.rpy_deg), "angle_deg": float(v.angle_deg),
-                                  "R_cur_ref": bop._rows(R_wc.T @ R_ref),
-                                  "t_cur_ref": bop._rows(R_wc.T @ (p_ref - p_wc) * bop.MM_PER_M)}
+                                  "R_cur_ref": bop._rows(motion.R_cur_ref),
+                                  "t_cur_ref": bop._rows(motion.t_cur_ref * bop.MM_PER_M)}
                 bar.update()
             bop.write_json(d / "scene_camera.json", cams)
             bop.write_json(d / "scene_gt.json", gts)

@@ -25,12 +25,12 @@ import contextlib
 import os
 import queue as queue_mod
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 from rotenv.sim import gl_backend
-from rotenv.errors import InvalidConfigError
+from rotenv.errors import InvalidConfigError, UsageError
 
-EXECUTORS = ("serial", "process", "ray")
 #: thread pools a worker would otherwise size to the whole machine: Mesa llvmpipe's rasteriser threads,
 #: OpenMP (torch, open3d, pykdtree's queries in GAR) and the BLAS libraries. N workers each sized to all
 #: cores oversubscribe the machine N times; on 2 cores that made 2 workers slower than 1 (benchmarks/bench_sweep.py).
@@ -141,25 +141,24 @@ def run_tasks(fn: Callable, tasks: Sequence, on_item: Callable[[Any, Any], None]
     tick = on_progress or (lambda n: None)
     if executor not in EXECUTORS:
         raise InvalidConfigError(f"unknown executor {executor!r}; known executors: {', '.join(EXECUTORS)}")
-    if not tasks:
-        return
-    if executor == "serial":
-        f = serial_fn or fn
-        for task in tasks:
-            def emit(item, task=task) -> None:
-                on_item(task, item)
-                tick(1)
-            f(task, emit)
-    elif executor == "process":
-        _run_process_pool(fn, tasks, on_item, max(1, min(int(workers), len(tasks))), tick)
-    else:
-        _run_ray(fn, tasks, on_item, max(1, int(workers)), tick, ray_address)
+    if tasks:
+        EXECUTORS[executor].run(serial_fn or fn if EXECUTORS[executor].in_process else fn, tasks, on_item,
+                                max(1, int(workers)), tick, ray_address)
 
 
-def _run_process_pool(fn, tasks, on_item, workers, tick) -> None:
+def _run_serial(fn, tasks, on_item, workers, tick, address) -> None:
+    for task in tasks:
+        def emit(item, task=task) -> None:
+            on_item(task, item)
+            tick(1)
+        fn(task, emit)
+
+
+def _run_process_pool(fn, tasks, on_item, workers, tick, address) -> None:
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
+    workers = min(workers, len(tasks))
 
     ctx = mp.get_context("spawn")
     ticks = ctx.Queue()
@@ -192,7 +191,7 @@ def _run_process_pool(fn, tasks, on_item, workers, tick) -> None:
                 try:
                     items = fut.result()  # re-raises the worker's exception
                 except BrokenProcessPool as e:
-                    raise RuntimeError(
+                    raise UsageError(
                         "a sweep worker process died (see its error above). With the 'spawn' start method the "
                         "main script is imported again in each worker: start the sweep under "
                         "`if __name__ == '__main__':`") from e
@@ -244,3 +243,21 @@ def _run_ray(fn, tasks, on_item, workers, tick, address) -> None:
     finally:
         if started:
             ray.shutdown()
+
+
+@dataclass(frozen=True)
+class Executor:
+    """How episodes run: ``run(fn, tasks, on_item, workers, tick, address)``; ``in_process``: in this process
+    (the caller may hand it objects it built, e.g. the envs it checked); ``check()`` fails early, before any
+    work, when the executor cannot run here."""
+
+    run: Callable
+    in_process: bool = False
+    check: Callable[[], object] = lambda: None
+
+
+EXECUTORS = {"serial": Executor(_run_serial, in_process=True), "process": Executor(_run_process_pool),
+             "ray": Executor(_run_ray, check=import_ray)}
+
+
+__all__ = ["EXECUTORS", "Executor", "available_cores", "import_ray", "run_tasks", "worker_env"]

@@ -30,10 +30,14 @@ import rotenv
 from rotenv import so3
 from rotenv.sim import assets
 from rotenv.camera import AXES, rot_from_action
+from rotenv.agents.sweep import record_context
+from rotenv.agents.sweep_config import View
 from rotenv.errors import InvalidConfigError
-from rotenv.reporting.report import layout_table, save_figure
+from rotenv.reporting.plots import save_figure
+from rotenv.reporting.tables import layout_table
 from rotenv.io.records import Journal, RecordWriter, check_output_dir, rows_from_info, write_json
-from rotenv.io.trajectory import Trajectory, load_trajectory, subsample
+from rotenv.io.trajectory import load_trajectory, subsample
+from rotenv.io.trajectory_data import Trajectory
 
 SAMPLE_RELPATH = ("panda", "trajectories", "wrist_rotation_sweep.csv")
 KEY_COLUMNS = ("frame",)
@@ -48,19 +52,17 @@ def sample_trajectory_path() -> Path:
     return path
 
 
-def _context(env_kwargs: dict, seed: int, traj_name: str, frame: int, time_s: float, info: dict) -> dict:
+def _context(env, seed: int, traj_name: str, frame: int, time_s: float, info: dict) -> dict:
+    """The record columns of one replayed frame: the sweep's own (:func:`rotenv.agents.sweep.record_context`,
+    the pipeline as the env resolved it) and the frame's (time, camera translation, trajectory)."""
     a = np.asarray(info["camera_rotation_rad"], dtype=np.float64)
     roll, pitch, yaw = np.degrees(a) + 0.0  # no -0.0 in the records
-    return {"scene": env_kwargs.get("scene", "tabletop"), "episode": 0, "seed": seed, "axis": "replay",
-            "view": f"frame={int(frame)}", "angle_deg": so3.angle_deg(rot_from_action(a)),
-            "roll_deg": float(roll), "pitch_deg": float(pitch), "yaw_deg": float(yaw),
-            "reconstructor": env_kwargs.get("reconstructor", "geometric"),
-            "reconstructor_kwargs": json.dumps(env_kwargs.get("reconstructor_kwargs", {}) or {}, sort_keys=True),
-            "depth": env_kwargs.get("depth", "gt"), "gar": bool(env_kwargs.get("gar", True)),
-            "pose_stage": str(env_kwargs.get("pose_stage") or ""),
-            "frame": int(frame), "time_s": float(time_s),
-            "cam_translation_mm": float(1e3 * np.linalg.norm(info["camera_translation_m"])),
-            "trajectory": traj_name}
+    view = View("replay", (float(roll), float(pitch), float(yaw)), so3.angle_deg(rot_from_action(a)))
+    ctx = record_context(env.pipeline_config, env.source.spec.name, 0, seed, view)
+    ctx["view"] = f"frame={int(frame)}"
+    ctx.update(frame=int(frame), time_s=float(time_s),
+               cam_translation_mm=float(1e3 * np.linalg.norm(info["camera_translation_m"])), trajectory=traj_name)
+    return ctx
 
 
 def _check_env_kwargs(env_kwargs: dict) -> dict:
@@ -118,7 +120,7 @@ def run_replay(path: str | Path | None = None, out_dir: str | Path | None = None
     """Replay a trajectory file (default: the shipped sample) and measure drift frame by frame.
 
     Args:
-        path: CSV / NPZ / LeRobot Parquet trajectory (see :mod:`rotenv.io.trajectory` for the schemas).
+        path: CSV / NPZ / LeRobot Parquet trajectory (see :mod:`rotenv.io.trajectory_formats` for the schemas).
         out_dir: folder for records, ``drift.png`` and ``summary.md``; ``None`` writes nothing (records are
             still returned). A rerun into it with the same configuration resumes: ``records.journal``
             lists the frames whose rows are complete in ``records.csv`` (as a sweep's journal does).
@@ -155,7 +157,7 @@ def run_replay(path: str | Path | None = None, out_dir: str | Path | None = None
                 env.reset(seed=seed, options={"arm_qpos": traj.q[0]})
             for k in todo:
                 _, _, _, _, info = env.step(traj.q[k])
-                rows = rows_from_info(info, _context(env_kwargs, seed, file.name, traj.frame_index[k],
+                rows = rows_from_info(info, _context(env, seed, file.name, traj.frame_index[k],
                                                      traj.time_s[k], info))
                 if writer is not None:
                     writer.append(rows)

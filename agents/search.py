@@ -45,18 +45,7 @@ the search's evaluations only: ``worst.json`` gives ``search_evaluations`` (= th
 ``baseline_evaluations`` (random, grid: the same budget each), ``landscape_evaluations`` (the slices,
 outside every budget) and ``env_steps`` (distinct rotations rendered).
 
-Value of an evaluation (``evaluate``): metric ``"reward"`` is the env's reward (by default the mean
-``icp_c_deg`` over valid objects, 0 when none is valid). A per-object info term (``icp_c_deg``,
-``gar_icp_c_deg``, ``rot_err_deg``, ``trans_drift``, ...) is its mean over valid objects (as
-``env.reward_from_info``); a scene term (``pen_rate_delta``, ``gar_pen_rate_delta``, ``abs_rel_delta``, ...)
-is taken as is. A term the pipeline does not compute (the MDE terms with ground-truth depth) raises
-``InvalidConfigError`` at the first evaluation.
-
-A view where the metric is undefined (no valid object; for the scene terms, fewer than two, where the env
-reports NaN), or with fewer than ``min_valid`` valid objects (default 1), has the value ``invalid_value``
-(default 0): a view that loses every object is not counted as a failure of the reconstruction. (With one
-valid object the value is that object's alone, so spikes are common; ``min_valid=2`` asks for more.)
-``n_valid`` is recorded with every evaluation.
+The value of one evaluation (the metric, views without enough valid objects): :mod:`rotenv.agents.search_eval`.
 
 One env instance and one ``reset(seed=episode_seed)``: the action is the absolute rotation relative to the
 reference view and the view noise is keyed by the action, so evaluations are independent of their order.
@@ -66,7 +55,6 @@ Outputs in ``out_dir``: ``worst.json``, ``trace.parquet`` and ``trace.csv`` (eve
 """
 from __future__ import annotations
 
-import itertools
 import json
 import math
 import warnings
@@ -79,14 +67,13 @@ import pandas as pd
 from tqdm.auto import tqdm
 
 import rotenv
-from rotenv.errors import InvalidActionError, InvalidConfigError, UnknownNameError
-from rotenv.io.records import METRIC_COLUMNS, check_output_dir, write_json
+from rotenv.agents.search_cma import cma_refine
+from rotenv.agents.search_eval import METHODS, METRICS, SEARCH_METHODS, Recorder, action_bounds
+from rotenv.agents.search_plot import plot_landscape
+from rotenv.agents.search_points import corner_points, grid_points, grid_shape, random_points, sobol_points
+from rotenv.errors import InvalidConfigError, UnknownNameError
+from rotenv.io.records import check_output_dir, write_json
 
-AXES = ("roll", "pitch", "yaw")
-#: metric names ``SearchConfig.metric`` accepts: the env reward, then every per-object and scene info term
-METRICS = ("reward",) + tuple(METRIC_COLUMNS)
-METHODS = ("warm_start", "cma", "random", "grid", "landscape")
-SEARCH_METHODS = ("warm_start", "cma")
 WARM_STARTS = ("sobol", "grid")
 CMA_BOUNDARIES = ("penalty", "transform")
 N_CORNERS = 8  # corners of the (roll, pitch, yaw) action box
@@ -229,105 +216,6 @@ class SearchResult:
         return np.radians(self.worst_deg)
 
 
-# -- evaluation --------------------------------------------------------------------------------------
-
-def _bounds(env) -> tuple[np.ndarray, np.ndarray]:
-    sp = env.action_space
-    return np.asarray(sp.low, dtype=np.float64), np.asarray(sp.high, dtype=np.float64)
-
-
-def _clip(env, angles_rad) -> np.ndarray:
-    try:
-        a = np.asarray(angles_rad, dtype=np.float64).reshape(-1)
-    except (TypeError, ValueError) as e:
-        raise InvalidActionError(f"angles {angles_rad!r} are not numeric; expected (roll, pitch, yaw) rad") from e
-    if a.shape != (3,) or not np.isfinite(a).all():
-        raise InvalidActionError(f"angles {angles_rad!r}: expected 3 finite floats (roll, pitch, yaw) in radians")
-    lo, hi = _bounds(env)
-    return np.clip(a, lo, hi) + 0.0  # -0.0 -> +0.0
-
-
-def metric_value(info: dict, reward: float, metric: str, invalid_value: float = 0.0,
-                 min_valid: int = 1) -> tuple[float, int]:
-    """(value, n_valid) of one step's ``info`` (and env ``reward``) for ``metric`` (see the module doc)."""
-    if metric not in METRICS:
-        raise UnknownNameError("metric", str(metric), METRICS)
-    valid = np.asarray(info["valid"], dtype=bool)
-    n_valid = int(valid.sum())
-    if metric == "reward":
-        v = float(reward)
-    elif metric not in info:
-        raise InvalidConfigError(
-            f"metric {metric!r} is not computed by this pipeline (info holds "
-            f"{', '.join(m for m in METRIC_COLUMNS if m in info)}); the MDE terms need a depth source other than "
-            f"'gt' or env_kwargs mde_metrics=True")
-    elif np.ndim(info[metric]) == 1:  # per object: the mean over valid objects, as env.reward_from_info
-        x = np.asarray(info[metric], dtype=np.float64)[valid]
-        x = x[np.isfinite(x)]
-        v = float(x.mean()) if len(x) else float("nan")
-    else:  # scene level
-        v = float(info[metric])
-    if n_valid < max(int(min_valid), 1) or not math.isfinite(v):
-        v = float(invalid_value)
-    return v, n_valid
-
-
-def _evaluate_full(env, angles_rad, metric: str, invalid_value: float,
-                   min_valid: int = 1) -> tuple[np.ndarray, float, int, dict]:
-    a = _clip(env, angles_rad)
-    base = env.unwrapped  # the search steps one episode far past the registered TimeLimit
-    _, reward, _, _, info = base.step(a)
-    value, n_valid = metric_value(info, reward, metric, invalid_value, min_valid)
-    extras = {m: metric_value(info, reward, m, np.nan)[0] for m in METRIC_COLUMNS if m in info}
-    return a, value, n_valid, extras
-
-
-def evaluate(env, angles_rad, metric: str = "reward", invalid_value: float = 0.0, min_valid: int = 1) -> float:
-    """The metric at the absolute rotation ``angles_rad`` (roll, pitch, yaw; clipped into the action bounds)
-    of an env that has been reset. See the module doc for the value of a view with no valid object."""
-    return _evaluate_full(env, angles_rad, metric, invalid_value, min_valid)[1]
-
-
-# -- point sets ---------------------------------------------------------------------------------------
-
-def grid_shape(budget: int, lo: np.ndarray, hi: np.ndarray) -> tuple[int, int, int]:
-    """Points per axis of the regular grid used with ``budget`` evaluations: the most points <= budget,
-    ties broken by the smallest largest spacing, then by the order of the axes."""
-    span = np.asarray(hi, dtype=float) - np.asarray(lo, dtype=float)
-    best, best_key = (1, 1, 1), None
-    for n in itertools.product(range(1, budget + 1), repeat=3):
-        p = n[0] * n[1] * n[2]
-        if p > budget:
-            continue
-        spacing = max(span[i] / (n[i] - 1) if n[i] > 1 else 2 * span[i] for i in range(3))
-        key = (-p, round(float(spacing), 12))
-        if best_key is None or key < best_key:
-            best, best_key = n, key
-    return best
-
-
-def grid_points(budget: int, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """(n, 3) rad: the regular grid of ``grid_shape`` (endpoints included; one point: the centre)."""
-    n = grid_shape(budget, lo, hi)
-    axes = [np.linspace(lo[i], hi[i], n[i]) if n[i] > 1 else np.array([(lo[i] + hi[i]) / 2]) for i in range(3)]
-    return np.array(list(itertools.product(*axes)), dtype=np.float64)
-
-
-def sobol_points(n: int, lo: np.ndarray, hi: np.ndarray, seed: int) -> np.ndarray:
-    from scipy.stats import qmc
-
-    eng = qmc.Sobol(d=3, scramble=True, rng=np.random.default_rng([int(seed), 0]))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)  # "balance properties ... n=2^m": fine for a warm start
-        u = eng.random(n)
-    return lo + u * (hi - lo)
-
-
-def corner_points(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """(8, 3) rad: the corners of the action box."""
-    return np.array(list(itertools.product(*[(lo[i], hi[i]) for i in range(3)])), dtype=np.float64)
-
-
 def warm_start_points(cfg: SearchConfig, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, list[str]]:
     """The warm start's rotations (rad) and the point set each comes from ("corner", "sobol", "grid")."""
     n = cfg.n_warm
@@ -337,145 +225,6 @@ def warm_start_points(cfg: SearchConfig, lo: np.ndarray, hi: np.ndarray) -> tupl
     corners = corner_points(lo, hi) if cfg.warm_start_corners and n >= 8 else np.zeros((0, 3))
     sob = sobol_points(n - len(corners), lo, hi, cfg.seed) if n > len(corners) else np.zeros((0, 3))
     return np.vstack([corners, sob]), ["corner"] * len(corners) + ["sobol"] * len(sob)
-
-
-def random_points(n: int, lo: np.ndarray, hi: np.ndarray, seed: int) -> np.ndarray:
-    return np.random.default_rng([int(seed), 2]).uniform(lo, hi, size=(n, 3))
-
-
-# -- the search ---------------------------------------------------------------------------------------
-
-class _Recorder:
-    """Evaluates, caches exact repeats, and keeps the trace."""
-
-    def __init__(self, env, cfg: SearchConfig, bar) -> None:
-        self.env, self.cfg, self.bar = env, cfg, bar
-        self.rows: list[dict] = []
-        self.cache: dict[tuple, tuple[float, int, dict]] = {}
-        self.counts = {m: 0 for m in METHODS}
-        self.cache_hits = 0
-
-    def __call__(self, angles_rad, method: str, **extra) -> tuple[float, bool]:
-        """(value, new): ``new`` is False when the clipped rotation was evaluated before (no env step)."""
-        a = _clip(self.env, angles_rad)
-        key = tuple(a.tolist())
-        if key in self.cache and method in SEARCH_METHODS:
-            self.cache_hits += 1
-            return self.cache[key][0], False
-        if key in self.cache:
-            value, n_valid, extras = self.cache[key]
-        else:
-            a, value, n_valid, extras = _evaluate_full(self.env, a, self.cfg.metric, self.cfg.invalid_value,
-                                                        self.cfg.min_valid)
-            self.cache[key] = (value, n_valid, extras)
-        d = np.degrees(a)
-        self.rows.append({"index": len(self.rows), "method": method, "method_index": self.counts[method],
-                          "roll_deg": d[0], "pitch_deg": d[1], "yaw_deg": d[2], "value": value,
-                          "n_valid": n_valid, "restart": extra.get("restart", -1),
-                          "generation": extra.get("generation", -1), "source": extra.get("source", method),
-                          **extras})
-        self.counts[method] += 1
-        self.bar.update(1)
-        return value, True
-
-    def frame(self) -> pd.DataFrame:
-        cols = ["index", "method", "method_index", "roll_deg", "pitch_deg", "yaw_deg", "value", "n_valid",
-                "restart", "generation", "source"]
-        cols += [m for m in METRIC_COLUMNS if self.rows and m in self.rows[0]]  # the terms this pipeline computes
-        return pd.DataFrame(self.rows, columns=cols)
-
-
-def _next_start(rec: _Recorder, used: list[np.ndarray], centre, half, min_dist: float) -> np.ndarray:
-    """The best warm-start point not used yet and at least ``min_dist`` (normalised units) from every start
-    and run best so far; failing that the best unused one; failing that the best rotation so far."""
-    warm = sorted((r for r in rec.rows if r["method"] == "warm_start"), key=lambda r: (-r["value"], r["index"]))
-    pts = [(np.radians([r["roll_deg"], r["pitch_deg"], r["yaw_deg"]]) - centre) / half for r in warm]
-    unused = [u for u in pts if all(np.linalg.norm(u - v) > 1e-12 for v in used)]
-    for u in unused:
-        if all(np.linalg.norm(u - v) >= min_dist for v in used):
-            return u
-    if unused:
-        return unused[0]
-    best = max((r for r in rec.rows if r["method"] in SEARCH_METHODS), key=lambda r: (r["value"], -r["index"]))
-    return (np.radians([best["roll_deg"], best["pitch_deg"], best["yaw_deg"]]) - centre) / half
-
-
-def _tell(es, U: list, fit: list[float]) -> bool:
-    """``es.tell(U, fit)``; False when cma refuses a flat start (``cma.BoundPenalty`` raises ValueError when no
-    generation told so far had any spread of fitness values, e.g. every view invalid, worth ``invalid_value``):
-    the run then ends and CMA-ES restarts from the next warm-start point."""
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # cma's median of its empty history, on a flat start
-            es.tell(U, fit)
-    except ValueError as e:
-        if "no feasible solution sampled" not in str(e):
-            raise
-        return False
-    return True
-
-
-def _cma_refine(rec: _Recorder, cfg: SearchConfig, lo: np.ndarray, hi: np.ndarray, n_evals: int) -> dict:
-    """CMA-ES (maximising) in normalised coordinates u = (a - centre) / half_range in [-1, 1]^3, restarted
-    from the next-best distinct warm-start point when a run stops, stalls or stops improving."""
-    import cma
-
-    centre, half = (lo + hi) / 2, (hi - lo) / 2
-    sigma0 = 2.0 * float(cfg.cma_sigma0_frac)
-    spent, restart, generations = 0, 0, 0
-    handler = cma.BoundPenalty if cfg.cma_boundary == "penalty" else cma.BoundTransform
-    used: list[np.ndarray] = []
-    runs = []
-    max_generations = 50 * cfg.budget + 50  # a hard stop; never reached in practice
-    while spent < n_evals and generations < max_generations:
-        u0 = np.clip(_next_start(rec, used, centre, half, sigma0), -1.0, 1.0)
-        used.append(u0)
-        opts = {"bounds": [[-1.0] * 3, [1.0] * 3], "BoundaryHandler": handler, "verbose": -9,
-                "seed": int(np.random.SeedSequence([int(cfg.seed), 1, restart]).generate_state(1)[0] % (2**31 - 2)) + 1,
-                "maxfevals": 10 * n_evals + 100}
-        if cfg.cma_popsize is not None:
-            opts["popsize"] = int(cfg.cma_popsize)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # cma warns when x0 lies on a bound
-            es = cma.CMAEvolutionStrategy(u0.tolist(), sigma0, opts)
-        stall, since_best, run_best, run_best_u, reason, run_spent = 0, 0, -np.inf, u0, "budget", 0
-        while spent < n_evals and generations < max_generations:
-            if es.stop():
-                reason = ",".join(sorted(es.stop()))
-                break
-            U = es.ask()
-            fit, new_count, improved = [], 0, False
-            for u in U:
-                if spent >= n_evals:
-                    break
-                u = np.asarray(u, dtype=np.float64)  # on a bound: exactly the bound (centre + half may be 1 ulp off)
-                a = np.where(u >= 1.0, hi, np.where(u <= -1.0, lo, centre + u * half))
-                v, new = rec(a, "cma", restart=restart, generation=es.countiter)
-                spent += int(new)
-                run_spent += int(new)
-                new_count += int(new)
-                if v > run_best:
-                    run_best, run_best_u, improved = v, (a - centre) / half, True
-                fit.append(-v)  # cma minimises
-            generations += 1
-            if len(fit) < len(U):
-                break  # budget spent mid-generation
-            if not _tell(es, U, fit):
-                reason = "flat"
-                break
-            stall = 0 if new_count else stall + 1
-            since_best = 0 if improved else since_best + 1
-            if stall >= cfg.cma_stall_generations:
-                reason = "stall"
-                break
-            if cfg.cma_patience and since_best >= cfg.cma_patience:
-                reason = "patience"
-                break
-        used.append(run_best_u)
-        runs.append({"start_deg": np.degrees(centre + u0 * half).round(4).tolist(), "best": float(run_best),
-                     "evaluations": run_spent, "generations_told": int(es.countiter), "stop": reason})
-        restart += 1
-    return {"restarts": restart, "generations": generations, "runs": runs}
 
 
 def _best(df: pd.DataFrame, methods) -> dict | None:
@@ -488,7 +237,7 @@ def _best(df: pd.DataFrame, methods) -> dict | None:
             "index": int(r["index"])}
 
 
-def _landscape(rec: _Recorder, worst_rad: np.ndarray, lo: np.ndarray, hi: np.ndarray, g: int) -> list[dict]:
+def _landscape(rec: Recorder, worst_rad: np.ndarray, lo: np.ndarray, hi: np.ndarray, g: int) -> list[dict]:
     slices = []
     for i, j in ((0, 1), (0, 2), (1, 2)):
         xs, ys = np.linspace(lo[i], hi[i], g), np.linspace(lo[j], hi[j], g)
@@ -500,61 +249,6 @@ def _landscape(rec: _Recorder, worst_rad: np.ndarray, lo: np.ndarray, hi: np.nda
                 Z[iy, ix] = rec(a, "landscape")[0]
         slices.append({"axes": (i, j), "x_deg": np.degrees(xs), "y_deg": np.degrees(ys), "Z": Z})
     return slices
-
-
-def plot_landscape(slices: list[dict], trace: pd.DataFrame, worst_deg: np.ndarray, lo_deg, hi_deg, metric: str,
-                   path: Path, title: str = "") -> Path:
-    """Three panels (roll-pitch, roll-yaw, pitch-yaw) through the worst rotation: the metric on the slice
-    grid (when computed), the evaluated rotations projected on the plane, the worst marked."""
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(15.0, 4.9), layout="constrained")
-    axs = fig.subplots(1, 3)
-    pts = trace[trace["method"] != "landscape"]
-    zs = [s["Z"] for s in slices]
-    vals = [float(z.min()) for z in zs] + [float(z.max()) for z in zs] + trace["value"].astype(float).tolist()
-    vmin, vmax = (min(vals), max(vals)) if vals else (0.0, 1.0)
-    if vmax <= vmin:
-        vmax = vmin + 1e-9
-    cols = ("roll_deg", "pitch_deg", "yaw_deg")
-    styles = {"warm_start": ("s", "tab:cyan", "warm start"), "cma": ("o", "lime", "CMA-ES"),
-              "random": ("^", "white", "random"), "grid": ("D", "tab:blue", "grid")}
-    mappable = None
-    for k, (i, j) in enumerate(((0, 1), (0, 2), (1, 2))):
-        ax = axs[k]
-        ax.set_facecolor("0.85")
-        if slices:
-            s = slices[k]
-            mappable = ax.pcolormesh(s["x_deg"], s["y_deg"], s["Z"], shading="nearest", cmap="magma", vmin=vmin,
-                                     vmax=vmax)
-        for m, (mk, colour, label) in styles.items():
-            d = pts[pts["method"] == m]
-            if len(d):
-                fill = ({"c": d["value"], "cmap": "magma", "vmin": vmin, "vmax": vmax} if not slices
-                        else {"facecolors": "none"})  # without slices the points carry the values
-                sc = ax.scatter(d[cols[i]], d[cols[j]], marker=mk, s=20 if slices else 28, edgecolors=colour,
-                                linewidths=0.9, label=f"{label} ({len(d)})", **fill)
-                if not slices:
-                    mappable = sc
-        ax.scatter([worst_deg[i]], [worst_deg[j]], marker="*", s=300, c="gold", edgecolors="black", linewidths=0.9,
-                   label="worst", zorder=5)
-        fixed = [a for a in range(3) if a not in (i, j)][0]
-        ax.set_xlim(lo_deg[i] - 1.5, hi_deg[i] + 1.5)
-        ax.set_ylim(lo_deg[j] - 1.5, hi_deg[j] + 1.5)
-        ax.set_xlabel(f"{AXES[i]} (deg)")
-        ax.set_ylabel(f"{AXES[j]} (deg)")
-        ax.set_title(f"{AXES[i]}-{AXES[j]} slice at {AXES[fixed]} = {worst_deg[fixed]:+.1f} deg"
-                     + ("" if slices else " (evaluations only)"), fontsize=9)
-    fig.legend(*axs[0].get_legend_handles_labels(), loc="outside lower center", ncol=5, fontsize=8, facecolor="0.6")
-    if mappable is None:  # nothing but the worst point to show
-        from matplotlib.cm import ScalarMappable
-        from matplotlib.colors import Normalize
-
-        mappable = ScalarMappable(Normalize(vmin, vmax), cmap="magma")
-    fig.colorbar(mappable, ax=list(axs), label=f"{metric} (slice grid; points: evaluations)", shrink=0.95)
-    fig.suptitle(title or f"worst-angle search: {metric}", fontsize=9)
-    fig.savefig(path, dpi=110)
-    return path
 
 
 def run_search(cfg: SearchConfig, out_dir: str | Path | None = None, progress: bool = True) -> SearchResult:
@@ -569,11 +263,11 @@ def run_search(cfg: SearchConfig, out_dir: str | Path | None = None, progress: b
     bar = tqdm(total=total, desc="search", unit="view", disable=not progress, dynamic_ncols=True)
     try:
         env.reset(seed=int(cfg.episode_seed))
-        lo, hi = _bounds(env)
+        lo, hi = action_bounds(env)
         note = cfg.warm_start_note(lo, hi)
         if note and (cfg.warm_start == "grid" or cfg.n_warm < N_CORNERS):  # the corners are not used
             warnings.warn(note, stacklevel=2)
-        rec = _Recorder(env, cfg, bar)
+        rec = Recorder(env, cfg, bar)
         # 1. warm start
         bar.set_description("search: warm start")
         warm, sources = warm_start_points(cfg, lo, hi)
@@ -582,7 +276,7 @@ def run_search(cfg: SearchConfig, out_dir: str | Path | None = None, progress: b
             spent += int(rec(a, "warm_start", source=src)[1])
         # 2. CMA-ES
         bar.set_description("search: CMA-ES")
-        cma_info = _cma_refine(rec, cfg, lo, hi, cfg.budget - spent) if cfg.budget > spent else {"restarts": 0}
+        cma_info = cma_refine(rec, cfg, lo, hi, cfg.budget - spent) if cfg.budget > spent else {"restarts": 0}
         # 3. baselines
         if cfg.random_baseline:
             bar.set_description("search: random baseline")

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from rotenv.agents.executors import import_ray, run_tasks
+from rotenv.agents.executors import EXECUTORS, run_tasks
 from rotenv.agents.sweep_config import SweepConfig, View, view_label
 from rotenv.errors import InvalidConfigError, TransportError
 from rotenv.io.records import Journal, RecordWriter, check_output_dir, load_records, rows_from_info, write_json
@@ -74,18 +74,11 @@ _WORKER_ENVS: dict = {}  # per process: one env per (scene, settings), reused ac
 
 
 def make_env(cfg: SweepConfig, scene: str):
-    """The (unwrapped) env a sweep runs for ``scene``: the Franka env with the sweep's env settings, or for a
-    frames sweep the frames env on its folder; wall-clock timings recorded."""
+    """The (unwrapped) env a sweep runs for ``scene`` (:meth:`SweepConfig.env_spec`), wall-clock timings recorded."""
     import gymnasium as gym
 
-    import rotenv
-
-    kw = {k: v for k, v in cfg.env_kwargs.items() if k != "scene"}
-    if cfg.frames is not None:
-        return gym.make(rotenv.FRAMES_ENV_ID, frames=cfg.frames, max_rotation_deg=cfg.max_rotation_deg,
-                        record_timings=True, **kw).unwrapped
-    return gym.make(rotenv.ENV_ID, scene=scene, max_rotation_deg=cfg.max_rotation_deg, record_timings=True,
-                    **kw).unwrapped
+    env_id, kwargs = cfg.env_spec(scene)
+    return gym.make(env_id, record_timings=True, **kwargs).unwrapped
 
 
 def retry_later(env) -> bool:
@@ -107,8 +100,7 @@ def run_episode(task: EpisodeTask, emit: Callable, envs: dict | None = None) -> 
     env = envs.get(ek)
     if env is None:
         env = envs[ek] = make_env(cfg, task.scene)
-    # a frames sweep: episode seed k is frame k of the folder
-    env.reset(seed=task.seed, options={"frame": task.seed} if cfg.frames is not None else None)
+    env.reset(seed=task.seed, options=cfg.reset_options(task.seed))
     for v in task.views:
         _, _, _, _, info = env.step(np.radians(np.asarray(v.rpy_deg, dtype=np.float64)))
         rows = rows_from_info(info, record_context(env.pipeline_config, task.scene, task.episode, task.seed, v))
@@ -168,7 +160,7 @@ def _checked_envs(cfg: SweepConfig, executor: str) -> dict:
                     raise InvalidConfigError(f"frames sweep: seed(s) {bad[:5]} are not frames of {cfg.frames}, "
                                              f"which has {n} (frame indices 0..{n - 1}); check --seeds / "
                                              "--episodes / --seed")
-            if executor == "serial":
+            if EXECUTORS[executor].in_process:
                 envs[_env_key(cfg, sc)] = env
             else:
                 env.close()
@@ -190,8 +182,7 @@ def run_sweep(cfg: SweepConfig, out_dir: str | Path, progress: bool = True, *, m
     _check_same_sweep(cfg, out, cfg_path)
     executor = cfg.resolved_executor
     # every check before anything is written: a bad setting leaves no folder behind
-    if executor == "ray":
-        import_ray()  # Ray installed?
+    EXECUTORS[executor].check()  # e.g. Ray installed?
     envs = _checked_envs(cfg, executor)
     try:
         out.mkdir(parents=True, exist_ok=True)

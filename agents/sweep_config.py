@@ -8,7 +8,6 @@ A view's label is its rotation as text, e.g. ``roll=+10,pitch=-5,yaw=+0`` (degre
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -19,6 +18,7 @@ import numpy as np
 from rotenv import so3
 from rotenv.agents.executors import EXECUTORS
 from rotenv.camera import AXES, rot_from_action
+from rotenv.config import check_int, check_list, check_number, prefixed
 from rotenv.errors import InvalidConfigError
 
 
@@ -66,24 +66,6 @@ def _env_kwarg_names(frames: bool = False) -> list[str]:
     return [n for n in names if n not in _ENV_KWARGS_OWNED + ("frames",)]
 
 
-def _num(x, what: str) -> float:
-    if isinstance(x, bool) or not isinstance(x, (int, float, np.integer, np.floating)) or not math.isfinite(x):
-        raise InvalidConfigError(f"{what}: expected a finite number, got {x!r}")
-    return float(x)
-
-
-def _int(x, what: str) -> int:
-    if isinstance(x, bool) or not isinstance(x, (int, np.integer)):
-        raise InvalidConfigError(f"{what}: expected an integer, got {x!r}")
-    return int(x)
-
-
-def _seq(x, what: str) -> tuple:
-    if isinstance(x, (str, bytes, Mapping)) or not hasattr(x, "__iter__"):
-        raise InvalidConfigError(f"{what}: expected a list, got {x!r}")
-    return tuple(x)
-
-
 def _angles_over(lim: float, step: float) -> np.ndarray:
     k = int(np.floor(lim / step + 1e-9))
     return np.arange(-k, k + 1) * step
@@ -107,7 +89,7 @@ class SweepConfig:
       Episode ``i`` of a scene uses seed ``seeds[i]``.
     * ``env_kwargs``: keyword arguments of the env (reconstructor, depth, gar, width, ...).
     * ``frames``: a frame folder (``docs/frames.md``) to sweep instead of simulated scenes: episode ``i`` is
-      frame ``seeds[i]`` (default: every frame), the env is :class:`rotenv.envs.frames.FrameRotationEnv` and
+      frame ``seeds[i]`` (default: every frame), the env is ``rotenv/RecordedFrames-v0`` and
       ``env_kwargs`` are its settings; ``scenes`` is the folder.
     * ``workers`` / ``executor`` (``auto``: ``serial`` for 1 worker, else ``process``; or ``ray``) /
       ``ray_address``: how it runs; not part of the sweep's identity (a sweep may be resumed with others).
@@ -136,27 +118,27 @@ class SweepConfig:
             if self.scenes is not None and tuple(self.scenes) != (self.frames,):
                 raise InvalidConfigError(f"a frames sweep runs the frame folder {self.frames}; scenes "
                                          f"{list(self.scenes)} cannot be given as well")
-        axes = tuple(str(a) for a in _seq(self.axes, "axes"))
+        axes = tuple(str(a) for a in check_list(self.axes, "axes"))
         bad = [a for a in axes if a not in AXES]
         if bad:
             raise InvalidConfigError(f"axes {list(axes)}: each must be one of {list(AXES)}")
         put("axes", axes)
-        put("step_deg", _num(self.step_deg, "step_deg"))
+        put("step_deg", check_number(self.step_deg, "step_deg"))
         if not self.step_deg > 0:
             raise InvalidConfigError(f"step_deg must be > 0, got {self.step_deg:g}")
-        mr = tuple(_num(x, "max_rotation_deg") for x in _seq(self.max_rotation_deg, "max_rotation_deg"))
+        mr = tuple(check_number(x, "max_rotation_deg") for x in check_list(self.max_rotation_deg, "max_rotation_deg"))
         if len(mr) != 3 or not all(0 < x <= 90 for x in mr):
             raise InvalidConfigError(f"max_rotation_deg must be 3 values in (0, 90] for {AXES}, got {list(mr)}")
         put("max_rotation_deg", mr)
-        put("seed", _int(self.seed, "seed"))
+        put("seed", check_int(self.seed, "seed"))
         if self.seed < 0:
             raise InvalidConfigError(f"seed must be >= 0 (a scene seed), got {self.seed}")
         if self.episodes is not None:
-            put("episodes", _int(self.episodes, "episodes"))
+            put("episodes", check_int(self.episodes, "episodes"))
             if self.episodes < 1:
                 raise InvalidConfigError(f"episodes must be >= 1, got {self.episodes}")
         if self.seeds is not None:
-            seeds = tuple(_int(s, "seeds") for s in _seq(self.seeds, "seeds"))
+            seeds = tuple(check_int(s, "seeds") for s in check_list(self.seeds, "seeds"))
             if not seeds:
                 raise InvalidConfigError("seeds is empty; give at least one seed (or leave it out and use episodes)")
             if len(set(seeds)) != len(seeds):
@@ -182,7 +164,7 @@ class SweepConfig:
             raise InvalidConfigError(f"a sweep drives the camera rotation: env control must be 'camera', got "
                                      f"{kw['control']!r} (replay arm trajectories with `rotenv replay`)")
         if self.scenes is not None:
-            scenes = tuple(str(s) for s in _seq(self.scenes, "scenes"))
+            scenes = tuple(str(s) for s in check_list(self.scenes, "scenes"))
             if not scenes:
                 raise InvalidConfigError("scenes is empty; give at least one scene name or path")
             if len(set(scenes)) != len(scenes):
@@ -192,14 +174,14 @@ class SweepConfig:
                                          "give the scenes in one place")
             put("scenes", scenes)
         put("env_kwargs", kw)
-        put("grid", tuple(self._check_grid_entry(i, e) for i, e in enumerate(_seq(self.grid, "grid"))))
+        put("grid", tuple(self._check_grid_entry(i, e) for i, e in enumerate(check_list(self.grid, "grid"))))
         if not self.axes and not self.grid:
             raise InvalidConfigError(f"nothing to sweep: axes is empty and there is no grid; give axes from "
                                      f"{list(AXES)} and/or grid entries")
-        put("workers", _int(self.workers, "workers"))
+        put("workers", check_int(self.workers, "workers"))
         if self.workers < 1:
             raise InvalidConfigError(f"workers must be >= 1, got {self.workers}")
-        if self.executor not in ("auto",) + EXECUTORS:
+        if self.executor not in ("auto", *EXECUTORS):
             raise InvalidConfigError(f"unknown executor {self.executor!r}; known executors: auto, "
                                      f"{', '.join(EXECUTORS)}")
         if self.ray_address is not None and not isinstance(self.ray_address, str):
@@ -221,8 +203,8 @@ class SweepConfig:
                 raise InvalidConfigError(f"{where}: 'views' lists whole rotations; it cannot be combined with "
                                          f"{sorted(set(e) - {'views'})}")
             views = []
-            for j, v in enumerate(_seq(e["views"], f"{where}.views")):
-                v = tuple(_num(x, f"{where}.views[{j}]") for x in _seq(v, f"{where}.views[{j}]"))
+            for j, v in enumerate(check_list(e["views"], f"{where}.views")):
+                v = tuple(check_number(x, f"{where}.views[{j}]") for x in check_list(v, f"{where}.views[{j}]"))
                 if len(v) != 3:
                     raise InvalidConfigError(f"{where}.views[{j}]: expected [roll, pitch, yaw] in degrees, got {list(v)}")
                 views.append(v)
@@ -230,14 +212,14 @@ class SweepConfig:
                 raise InvalidConfigError(f"{where}.views is empty")
             return {"views": tuple(views)}
         if "axes" in e:
-            axes = tuple(str(a) for a in _seq(e["axes"], f"{where}.axes"))
+            axes = tuple(str(a) for a in check_list(e["axes"], f"{where}.axes"))
             if not axes or any(a not in AXES for a in axes) or len(set(axes)) != len(axes):
                 raise InvalidConfigError(f"{where}.axes {list(axes)}: distinct axes from {list(AXES)}")
             out["axes"] = axes
         elif "step_deg" in e:
             raise InvalidConfigError(f"{where}: step_deg needs axes = [...] (the axes it steps over)")
         if "step_deg" in e:
-            out["step_deg"] = _num(e["step_deg"], f"{where}.step_deg")
+            out["step_deg"] = check_number(e["step_deg"], f"{where}.step_deg")
             if not out["step_deg"] > 0:
                 raise InvalidConfigError(f"{where}.step_deg must be > 0, got {out['step_deg']:g}")
         for a in AXES:
@@ -246,7 +228,7 @@ class SweepConfig:
                     raise InvalidConfigError(f"{where}: {a} is both in axes and listed; give it once")
                 vals = e[a]
                 vals = (vals,) if not hasattr(vals, "__iter__") or isinstance(vals, str) else vals
-                vals = tuple(_num(x, f"{where}.{a}") for x in _seq(vals, f"{where}.{a}"))
+                vals = tuple(check_number(x, f"{where}.{a}") for x in check_list(vals, f"{where}.{a}"))
                 if not vals:
                     raise InvalidConfigError(f"{where}.{a} is empty")
                 out[a] = vals
@@ -271,6 +253,20 @@ class SweepConfig:
 
             return tuple(range(self.seed, len(read_frame_folder(self.frames))))
         return tuple(self.seed + i for i in range(2 if self.episodes is None else self.episodes))
+
+    def env_spec(self, scene: str) -> tuple[str, dict]:
+        """``(Gymnasium id, kwargs)`` of the env that runs ``scene``: the Franka env on the scene, or for a
+        frames sweep the frames env on its folder; with the sweep's env settings and action bounds."""
+        import rotenv
+
+        kw = {k: v for k, v in self.env_kwargs.items() if k != "scene"}
+        if self.frames is not None:
+            return rotenv.FRAMES_ENV_ID, dict(frames=self.frames, max_rotation_deg=self.max_rotation_deg, **kw)
+        return rotenv.ENV_ID, dict(scene=scene, max_rotation_deg=self.max_rotation_deg, **kw)
+
+    def reset_options(self, seed: int) -> dict | None:
+        """``reset``'s options for an episode: in a frames sweep, episode seed k is frame k of the folder."""
+        return {"frame": int(seed)} if self.frames is not None else None
 
     @property
     def resolved_executor(self) -> str:
@@ -380,7 +376,7 @@ class SweepConfig:
         try:
             return cls(env_kwargs=dict(env), **data)
         except InvalidConfigError as e:
-            raise InvalidConfigError(f"{source}: {e}") from None
+            raise prefixed(e, source) from None
 
     @classmethod
     def from_file(cls, path: str | Path, overrides: Mapping | None = None) -> "SweepConfig":

@@ -20,6 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from rotenv.errors import RotenvInputError
+
 #: OpenCV camera axes expressed in MuJoCo camera axes (and back: it is its own inverse).
 R_MJ_CV = np.diag([1.0, -1.0, -1.0])
 
@@ -40,7 +42,7 @@ class Intrinsics:
 
     def __post_init__(self) -> None:
         if not (self.fx > 0 and self.fy > 0 and self.width > 0 and self.height > 0):
-            raise ValueError(f"intrinsics need positive fx, fy, width, height; got {self}")
+            raise RotenvInputError(f"intrinsics need positive fx, fy, width, height; got {self}")
 
     @property
     def K(self) -> np.ndarray:

@@ -8,7 +8,9 @@ what was expected and which keys exist.
 """
 from __future__ import annotations
 
+import copy
 import dataclasses
+import math
 import types
 import typing
 from collections.abc import Iterable, Mapping
@@ -16,7 +18,7 @@ from typing import TypeVar
 
 import numpy as np
 
-from rotenv.errors import InvalidActionError, InvalidConfigError
+from rotenv.errors import InvalidActionError, InvalidConfigError, RotenvError
 
 _C = TypeVar("_C")
 
@@ -62,8 +64,35 @@ def _plural(hint) -> str:
     return _PLURALS.get(hint, _type_name(hint))
 
 
-def _is_int(v) -> bool:
+def is_int(v) -> bool:
+    """An integer (Python or NumPy), not a bool."""
     return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
+
+
+def is_finite_number(v) -> bool:
+    """A finite real number (Python or NumPy int or float), not a bool."""
+    return (is_int(v) or isinstance(v, (float, np.floating))) and math.isfinite(float(v))
+
+
+def check_number(x, what: str) -> float:
+    """``x`` as a float, else :class:`InvalidConfigError` naming ``what``."""
+    if not is_finite_number(x):
+        raise InvalidConfigError(f"{what}: expected a finite number, got {x!r}")
+    return float(x)
+
+
+def check_int(x, what: str) -> int:
+    """``x`` as an int, else :class:`InvalidConfigError` naming ``what``."""
+    if not is_int(x):
+        raise InvalidConfigError(f"{what}: expected an integer, got {x!r}")
+    return int(x)
+
+
+def check_list(x, what: str) -> tuple:
+    """``x`` (a list, tuple or array; not a string or a mapping) as a tuple, else :class:`InvalidConfigError`."""
+    if isinstance(x, (str, bytes, Mapping)) or not hasattr(x, "__iter__"):
+        raise InvalidConfigError(f"{what}: expected a list, got {x!r}")
+    return tuple(x)
 
 
 def _value_matches(value, hint, default=dataclasses.MISSING) -> bool | None:
@@ -85,9 +114,9 @@ def _value_matches(value, hint, default=dataclasses.MISSING) -> bool | None:
     if origin is typing.Literal:
         return value in args
     if hint is float:
-        return _is_int(value) or (isinstance(value, (float, np.floating)))
+        return is_int(value) or (isinstance(value, (float, np.floating)))
     if hint is int:
-        return _is_int(value)
+        return is_int(value)
     if hint is bool:
         return isinstance(value, (bool, np.bool_))
     if hint is str:
@@ -139,6 +168,8 @@ def _field_default(f: dataclasses.Field):
 
 def _fields_text(cls, names: list[str], hints: Mapping) -> str:
     """``alpha (float, default 0.5), seed (int, default 0)``: the allowed keys with their types and defaults."""
+    if not names:
+        return "none (it takes no options)"
     fields = {f.name: f for f in dataclasses.fields(cls)}
     parts = []
     for n in names:
@@ -185,12 +216,19 @@ def config_from_kwargs(cls: type[_C], kwargs: Mapping, what: str, exclude: Itera
     try:
         return cls(**kwargs)
     except InvalidConfigError as e:
-        raise InvalidConfigError(f"{what}: {e}") from None
+        raise prefixed(e, what) from None
     except (TypeError, ValueError) as e:
         raise InvalidConfigError(f"{what} {dict(kwargs)!r}: {e}; allowed keys ({cls.__name__}): "
                                  f"{_fields_text(cls, allowed, hints)}") from e
 
 
+
+
+def prefixed(err: RotenvError, what: str) -> RotenvError:
+    """A copy of ``err`` (same class, same attributes) whose message starts with ``what: ``."""
+    out = copy.copy(err)
+    out.args = (f"{what}: {err}",) + tuple(err.args[1:])
+    return out
 
 
 def options_config(cls: type[_C], config: _C | None, options: Mapping, what: str) -> _C:

@@ -10,7 +10,8 @@
 * :class:`TransportError`: a served component could not be reached or did not answer in the wire format.
 * :class:`ModelError` (also a ``RuntimeError``): a component failed on its input (the object, or the view's
   gravity cue, becomes invalid; the episode goes on): :class:`ReconstructionFailed`, :class:`RemoteError`.
-* :class:`ResetNeeded`: an env used before ``reset()``.
+* :class:`UsageError`: rotenv used in an order it does not support (:class:`ResetNeeded`: an env before
+  ``reset()``).
 
 Every rotenv exception pickles, whatever its constructor takes (sweep workers send them to the parent).
 """
@@ -97,7 +98,12 @@ class RemoteError(ModelError):
     """The served component itself failed (its exception, as the server reports it)."""
 
 
-class ResetNeeded(RotenvError, RuntimeError):
+class UsageError(RotenvError, RuntimeError):
+    """rotenv used in an order it does not support: a component after ``close()``, a renderer in a forked
+    process, a sweep worker whose script does not guard its entry point."""
+
+
+class ResetNeeded(UsageError):
     """An env was used before ``reset()``."""
 
 

@@ -21,6 +21,7 @@ from functools import cached_property
 import numpy as np
 import trimesh
 
+from rotenv.errors import RotenvInputError
 from rotenv.camera import backproject
 
 
@@ -48,10 +49,10 @@ class PointMap:
     def __post_init__(self) -> None:
         p, v = np.asarray(self.points_cam), np.asarray(self.valid)
         if p.ndim != 3 or p.shape[2] != 3 or v.shape != p.shape[:2] or v.dtype != bool:
-            raise ValueError(f"PointMap needs points_cam (H, W, 3) and a bool valid mask (H, W); got "
+            raise RotenvInputError(f"PointMap needs points_cam (H, W, 3) and a bool valid mask (H, W); got "
                              f"{p.shape} and {v.shape} {v.dtype}")
         if np.asarray(self.K_used).shape != (3, 3):
-            raise ValueError(f"PointMap.K_used must be (3, 3), got {np.asarray(self.K_used).shape}")
+            raise RotenvInputError(f"PointMap.K_used must be (3, 3), got {np.asarray(self.K_used).shape}")
 
     @classmethod
     def from_depth(cls, depth_m: np.ndarray, K: np.ndarray, is_metric: bool = True) -> "PointMap":
@@ -110,7 +111,7 @@ class Observation:
     @cached_property
     def _points_by_object(self) -> dict[int, np.ndarray]:
         if self.point_map is None:
-            raise ValueError("this Observation has no point map yet (the point-map source runs first)")
+            raise RotenvInputError("this Observation has no point map yet (the point-map source runs first)")
         # one pass over the image for all objects (a mask per object costs a full-image compare each)
         inst = self.instance.ravel()
         pts = self.point_map.points_cam.reshape(-1, 3)

@@ -37,8 +37,8 @@ from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from rotenv.config import config_from_kwargs
-from rotenv.errors import InvalidConfigError, MissingDependencyError, UnknownNameError
+from rotenv.config import config_from_kwargs, prefixed
+from rotenv.errors import InvalidConfigError, MissingDependencyError, UnknownNameError, UsageError
 
 #: entry-point group of each family
 ENTRY_POINT_GROUPS = {
@@ -264,7 +264,7 @@ class Registry:
         factory = self.load(name)
         ctx = dict(context or {})
         if set(ctx) != set(self.context):
-            raise TypeError(f"{self.family}s are built with the context {list(self.context)}, got {sorted(ctx)}")
+            raise UsageError(f"{self.family}s are built with the context {list(self.context)}, got {sorted(ctx)}")
         what = f"{self.family} {name!r} options"
         schema = self.options(name)
         open_ended = (schema is not getattr(factory, "options", None) and not dataclasses.is_dataclass(factory)
@@ -278,7 +278,7 @@ class Registry:
         try:
             return factory(**kwargs, **ctx)
         except InvalidConfigError as err:
-            raise InvalidConfigError(f"{what}: {err}") from None
+            raise prefixed(err, what) from None
         except MissingDependencyError:
             raise
         except ValueError as err:  # a factory's own check of an option's value

@@ -1,4 +1,5 @@
-"""SO(3) in one place: geodesic angles, exp / log, skew, projection onto SO(3), angles between vectors.
+"""SO(3) in one place: the rotation check, geodesic angles, exp / log, skew, projection onto SO(3), angles between
+vectors.
 
 Rotations are (3, 3) float64 matrices acting on column vectors; functions marked *batched* also take
 (..., 3, 3) / (..., 3) stacks. Radians in the API, degrees only in the ``*_deg`` functions (metric values).
@@ -14,14 +15,35 @@ import math
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from rotenv.errors import RotenvInputError
+
 
 def _as_matrix(R: np.ndarray, name: str = "R") -> np.ndarray:
     M = np.asarray(R, dtype=np.float64)
     if M.shape[-2:] != (3, 3):
-        raise ValueError(f"{name} must be a (3, 3) matrix (or a stack of them), got shape {M.shape}")
+        raise RotenvInputError(f"{name} must be a (3, 3) matrix (or a stack of them), got shape {M.shape}")
     if not np.all(np.isfinite(M)):
-        raise ValueError(f"{name} must be finite, got {M.tolist() if M.size <= 9 else 'non-finite entries'}")
+        raise RotenvInputError(f"{name} must be finite, got {M.tolist() if M.size <= 9 else 'non-finite entries'}")
     return M
+
+
+#: How far ``R^T R`` may be from the identity (max abs entry) for ``R`` to count as a rotation: one policy for
+#: every check. Rotations computed in float64 sit near 1e-15; ones that went through float32 (files, PLY,
+#: HTTP, a network's output) near 1e-7; 1e-4 admits both and refuses a scaled, sheared or mirrored matrix.
+ROTATION_TOL = 1e-4
+
+
+def orthonormality_error(R: np.ndarray) -> float:
+    """``max |R^T R - I|`` of a (3, 3) matrix; ``inf`` when it is not (3, 3) and finite."""
+    M = np.asarray(R, dtype=np.float64)
+    if M.shape != (3, 3) or not np.isfinite(M).all():
+        return math.inf
+    return float(np.abs(M.T @ M - np.eye(3)).max())
+
+
+def is_rotation(R: np.ndarray, tol: float = ROTATION_TOL) -> bool:
+    """Whether ``R`` is a (3, 3) rotation: finite, orthonormal within ``tol`` (:data:`ROTATION_TOL`), det +1."""
+    return orthonormality_error(R) <= tol and float(np.linalg.det(np.asarray(R, dtype=np.float64))) > 0
 
 
 def skew(w: np.ndarray) -> np.ndarray:
@@ -39,7 +61,7 @@ def exp(w: np.ndarray) -> np.ndarray:
     and the Taylor terms below 1e-8 rad. Batched; a few microseconds for one vector."""
     v = np.asarray(w, dtype=np.float64)
     if v.shape[-1:] != (3,) or not np.all(np.isfinite(v)):
-        raise ValueError(f"so3.exp needs finite axis-angle vectors of shape (..., 3), got shape {v.shape}")
+        raise RotenvInputError(f"so3.exp needs finite axis-angle vectors of shape (..., 3), got shape {v.shape}")
     if v.shape == (3,):  # one vector (GAR's and IK's inner loops): scalar math, ~3x faster than the batch path
         t = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
         K = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
@@ -121,5 +143,5 @@ def rotation_vector_between(R_target: np.ndarray, R_current: np.ndarray) -> np.n
     return log(_as_matrix(R_target, "R_target") @ _as_matrix(R_current, "R_current").T)
 
 
-__all__ = ["angle_deg", "angle_rad", "exp", "log", "project", "relative_angle_deg", "rotation_vector_between",
-           "skew", "vector_angle_deg"]
+__all__ = ["ROTATION_TOL", "angle_deg", "angle_rad", "exp", "is_rotation", "log", "orthonormality_error", "project",
+           "relative_angle_deg", "rotation_vector_between", "skew", "vector_angle_deg"]

@@ -10,7 +10,7 @@ For every fault the runner
 3. runs pytest in the copy on the fault's own test files plus :data:`DEFAULT_TESTS`, with ``rotenv`` (and the
    folders it maps: ``agents/``, ``robots/``, ``scenes/``) imported from the copy, in the test process and in
    every subprocess it starts (a ``sitecustomize`` on ``PYTHONPATH`` puts a finder for the copy in front of
-   the editable install's);
+   the editable install's link tree);
 4. records the fault as killed when a test fails that passed on the unmutated copy (the baseline run).
 
 The copies are deleted on exit, on Ctrl-C and on SIGTERM; a running pytest is ended with its process group.
@@ -85,12 +85,12 @@ FAULTS: tuple[Fault, ...] = (
           (Edit(_ENV, "G_WORLD = np.array([0.0, 0.0, -1.0])", "G_WORLD = np.array([0.0, 0.0, 1.0])"),),
           ("tests/test_gravity.py", "tests/test_env_contract.py", "tests/test_gar.py")),
     Fault("gravity_frame_reference", "the reference view's gravity g_0 given in every view (g_a = g_0)",
-          (Edit(_ENV, "g = motion.R_world_cam.T @ G_WORLD",
-                "g = (motion.R_world_cam @ motion.R_cur_ref).T @ G_WORLD"),),
+          (Edit(_ENV, "motion.R_world_cam.T @ G_WORLD",
+                "(motion.R_world_cam @ motion.R_cur_ref).T @ G_WORLD"),),
           ("tests/test_gravity.py", "tests/test_env_contract.py", "tests/test_gar.py")),
     Fault("gravity_frame_transposed", "g_a = R_a^T g_0 instead of R_a g_0",
-          (Edit(_ENV, "g = motion.R_world_cam.T @ G_WORLD",
-                "g = motion.R_cur_ref.T @ motion.R_cur_ref.T @ motion.R_world_cam.T @ G_WORLD"),),
+          (Edit(_ENV, "motion.R_world_cam.T @ G_WORLD",
+                "motion.R_cur_ref.T @ motion.R_cur_ref.T @ motion.R_world_cam.T @ G_WORLD"),),
           ("tests/test_gravity.py", "tests/test_env_contract.py", "tests/test_gar.py")),
     Fault("alpha_scale", "prior_bias follows 1 - 0.97 alpha of the camera rotation (alpha off by 3 %)",
           (Edit("rotenv/recon/reference.py", "bias = so3.exp(-self.alpha * so3.log(privileged.R_cur_ref))",
@@ -106,9 +106,10 @@ FAULTS: tuple[Fault, ...] = (
                 "return (p - t) @ np.asarray(R_rot_ref, dtype=np.float64).T\n"),),
           ("tests/test_metrics_layout.py", "tests/test_harness_invariants.py", "tests/test_icp_c_symmetry.py")),
     Fault("depth_scale", "the 'gt' depth source returns the true depth scaled by 1.01",
-          (Edit("rotenv/depth/__init__.py",
-                "return PointMap.from_depth(_true_depth(privileged, self.name), observation.K)",
-                "return PointMap.from_depth(_true_depth(privileged, self.name) * np.float32(1.01), observation.K)"),),
+          (Edit("rotenv/depth/truth.py",
+                'return PointMap.from_depth(true_depth(privileged, f"depth source {self.name!r}"), observation.K)',
+                'return PointMap.from_depth(true_depth(privileged, f"depth source {self.name!r}") * np.float32(1.01), '
+                'observation.K)'),),
           ("tests/test_depth_sources.py", "tests/test_interfaces.py", "tests/test_metrics_mde.py")),
     Fault("backproject_scale", "camera.backproject scales the depth by 1.01",
           (Edit(_CAM, "z = depth_m.astype(np.float32)\n", "z = depth_m.astype(np.float32) * np.float32(1.01)\n"),),
@@ -142,8 +143,9 @@ FAULTS: tuple[Fault, ...] = (
           (Edit("rotenv/recon/geometric.py", "if x[0] < 0:", "if x[0] > 0:"),),
           ("tests/test_geometric.py", "tests/test_direct_modules.py")),
     Fault("reward_invalid_as_zero", "the reward averages over every slot, invalid objects counted as 0",
-          (Edit(_ENV, 'v = np.asarray(info[name], dtype=np.float64)[np.asarray(info["valid"], dtype=bool)]\n'
-                      '        v = v[np.isfinite(v)]\n',
+          (Edit("rotenv/evaluation/evaluator.py",
+                'v = np.asarray(info[name], dtype=np.float64)[np.asarray(info["valid"], dtype=bool)]\n'
+                '    v = v[np.isfinite(v)]\n',
                 'v = np.nan_to_num(np.asarray(info[name], dtype=np.float64))\n'),),
           ("tests/test_env_contract.py", "tests/test_env_options.py", "tests/test_wrappers.py")),
     Fault("rot_err_uncompensated", "rot_err_deg compensates the camera with R_a instead of R_a^T",
@@ -165,7 +167,7 @@ FAULTS: tuple[Fault, ...] = (
           (Edit(_CAM, 'Rotation.from_euler("ZXY", [roll, pitch, yaw])', 'Rotation.from_euler("zxy", [roll, pitch, yaw])'),),
           ("tests/test_camera.py", "tests/test_so3.py")),
     Fault("noise_unseeded", "the per-view sensor-noise generator is seeded from the OS, not the episode",
-          (Edit(_ENV, "return np.random.default_rng([self._noise_seed, *bits.tolist()])",
+          (Edit("rotenv/envs/rotation_env.py", "return np.random.default_rng([int(noise_seed), *bits.tolist()])",
                 "return np.random.default_rng()"),),
           ("tests/test_sweep_scale.py", "tests/test_env_contract.py")),
     Fault("overlay_reference_not_carried", "the overlay draws the reference layout with R_a^T instead of R_a",
@@ -182,7 +184,8 @@ FAULTS: tuple[Fault, ...] = (
 # ------------------------------------------------------------------------------------------------- the tree copy
 
 #: Put in the copy as ``_mutation_site/sitecustomize.py``: Python imports it at start-up after the ``.pth``
-#: files (so after the editable install's finder is in place) and puts a finder for the copy in front of it.
+#: files (so after the editable install, setuptools' strict link tree, is on ``sys.path``) and puts a finder for
+#: the copy first in ``sys.meta_path``: it answers for the mapped packages before ``sys.path`` is searched.
 _SITECUSTOMIZE = '''\
 import importlib.machinery as _m, importlib.util as _u, os as _os, sys as _sys
 

@@ -72,6 +72,16 @@ def test_console_script_runs():
     assert r.returncode == 0 and "sweep" in r.stdout
 
 
+class ZipMetadata:
+    """The METADATA of a wheel: its torch requirements and extras."""
+
+    def __init__(self, z: zipfile.ZipFile):
+        (name,) = [n for n in z.namelist() if n.endswith(".dist-info/METADATA")]
+        lines = z.read(name).decode().splitlines()
+        self.torch = [ln for ln in lines if ln.startswith("Requires-Dist: torch")]
+        self.extras = [ln.split(":", 1)[1].strip() for ln in lines if ln.startswith("Provides-Extra:")]
+
+
 def test_wheel_ships_robots_scenes_and_agents(tmp_path):
     wheel_dir = tmp_path / "wheel"
     r = subprocess.run([sys.executable, "-m", "pip", "wheel", str(REPO), "--no-deps", "--no-build-isolation",
@@ -87,6 +97,9 @@ def test_wheel_ships_robots_scenes_and_agents(tmp_path):
               "rotenv/learned/weights/recon_augmented/model_card.md"):
         assert f in names, f
     assert not any(n.startswith("agents/") for n in names)  # no top-level `agents` package
+    meta = ZipMetadata(zipfile.ZipFile(whl))
+    assert meta.torch and all(">=" in r and "==" not in r for r in meta.torch), meta.torch
+    assert {"all", "test", "hf", "moge", "da3"} <= set(meta.extras), meta.extras
     site = tmp_path / "site"
     r = subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(site), str(whl)],
                        capture_output=True, text=True, timeout=300)
@@ -120,44 +133,177 @@ def _editable_install_of_this_checkout() -> bool:
     return bool(direct.get("dir_info", {}).get("editable")) and Path(url.removeprefix("file://")).resolve() == REPO
 
 
-@pytest.mark.skipif(not _editable_install_of_this_checkout(), reason="rotenv is not installed editable from here")
+editable_here = pytest.mark.skipif(not _editable_install_of_this_checkout(),
+                                   reason="rotenv is not installed editable from here")
+
+
+def _pyproject() -> dict:
+    import tomllib  # Python >= 3.11 (the suite's own venv)
+
+    return tomllib.loads((REPO / "pyproject.toml").read_text())
+
+
+@editable_here
 def test_editable_install_wins_over_the_clone_seen_from_its_parent_folder(tmp_path):
     """From the folder that holds the clone (a folder named rotenv without __init__.py), `import rotenv`
     is the installed package, not an empty namespace package, and gym.make finds the env."""
     (tmp_path / "rotenv").symlink_to(REPO, target_is_directory=True)
-    code = ("import rotenv, gymnasium as gym, rotenv.agents.sweep, rotenv.sim.assets as a; gym.make(rotenv.ENV_ID); "
-            "print(rotenv.__file__); print(a.robots_dir()); print(*rotenv.__path__)")
+    code = ("import rotenv, gymnasium as gym, rotenv.agents.sweep as s, rotenv.sim.assets as a; gym.make(rotenv.ENV_ID); "
+            "print(rotenv.__file__); print(s.__file__); print(a.robots_dir() / 'panda' / 'panda.xml')")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
-    init, robots, path = r.stdout.split()[-3:]
-    assert Path(init) == REPO / "rotenv" / "__init__.py"
-    assert Path(robots).resolve() == REPO / "robots"
-    assert Path(path) == REPO / "rotenv"  # the folder itself: modules added later import without a reinstall
+    init, sweep, panda = r.stdout.split()[-3:]
+    # the strict install's link tree: each file a symlink to the checkout's own
+    assert Path(init).resolve() == REPO / "rotenv" / "__init__.py"
+    assert Path(sweep).resolve() == REPO / "agents" / "sweep.py"
+    assert Path(panda).resolve() == REPO / "robots" / "panda" / "panda.xml"
 
 
-def test_editable_wheel_puts_its_finder_first_and_builds_quietly(tmp_path):
-    """The in-tree backend's editable wheel: its .pth moves setuptools' finder to the front of
-    sys.meta_path, the RECORD still matches every file, and the build prints no warnings."""
-    import base64
-    import csv
-    import hashlib
+def _link_tree() -> Path:
+    """The folder the editable install's .pth puts on sys.path (setuptools' strict mode: build/__editable__.*)."""
+    (pth,) = Path(sysconfig.get_paths()["purelib"]).glob("__editable__.rotenv-*.pth")
+    lines = [ln.strip() for ln in pth.read_text().splitlines() if ln.strip()]
+    assert len(lines) == 1 and not lines[0].startswith("import"), (
+        f"{pth} is not a static path (setuptools' default finder, which a folder named rotenv in the current "
+        f"directory shadows): reinstall with `make install`: {lines}")
+    tree = Path(lines[0])
+    assert tree.parent == REPO / "build" and tree.name.startswith("__editable__.rotenv-"), tree
+    return tree
 
-    pytest.importorskip("setuptools")
-    code = "import sys; sys.path.insert(0, '_build_backend'); import rotenv_backend as b; b.build_editable(sys.argv[1])"
-    r = subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True, text=True, cwd=REPO,
-                       timeout=300)
+
+@editable_here
+def test_editable_link_tree_is_symlinks_to_the_checkout_and_up_to_date():
+    """Every file of the link tree is a symlink into the checkout (a hard link would keep the old file once an
+    editor, sed -i or git checkout replaces it, and import stale code), none dangles (a removed file), and every
+    module of the checkout is linked (a new file needs `make install`, which the Makefile redoes when the file
+    set changes)."""
+    tree = _link_tree()
+    files = [p for p in tree.rglob("*") if not p.is_dir() and "__pycache__" not in p.parts]
+    assert files
+    not_links = [str(p) for p in files if not p.is_symlink()]
+    assert not not_links, f"hard links or copies, not symlinks: {not_links[:5]}"
+    dangling = [str(p) for p in files if not p.exists()]
+    assert not dangling, f"files removed since the install (run `make install`): {dangling[:5]}"
+    assert all(p.resolve().is_relative_to(REPO) for p in files)
+    linked = {p.resolve() for p in files}
+    roots = {"rotenv": "rotenv", **{f"rotenv.{d}": d for d in ("agents", "robots", "scenes")}}
+    assert _pyproject()["tool"]["setuptools"]["package-dir"] == roots
+    modules = {p for d in roots.values() for p in (REPO / d).rglob("*.py") if "__pycache__" not in p.parts}
+    missing = sorted(str(p.relative_to(REPO)) for p in modules - linked)
+    assert not missing, f"modules added since the install, not importable until `make install`: {missing[:5]}"
+
+
+def test_pytest_puts_the_link_tree_before_the_repository_root():
+    """`python -m pytest` puts the current directory first on sys.path: in the repository root, the source folder
+    rotenv/, which has no agents/, robots/ or scenes/ (they are mapped into rotenv by the install). pyproject's
+    pytest pythonpath puts the strict editable install's link tree before it; its name follows the version."""
+    project = _pyproject()
+    tree = f"build/__editable__.rotenv-{project['project']['version']}-py3-none-any"
+    assert tree in project["tool"]["pytest"]["ini_options"]["pythonpath"]
+    if _editable_install_of_this_checkout():
+        import rotenv.agents  # binds rotenv too
+
+        assert _link_tree() == REPO / tree
+        assert Path(rotenv.__file__).parent == REPO / tree / "rotenv"
+        assert Path(rotenv.agents.__file__).resolve() == REPO / "agents" / "__init__.py"
+
+
+@pytest.mark.skipif(not (REPO / ".git").exists(), reason="copy_tree lists the files with git: not a git checkout")
+def test_mutation_copy_is_imported_before_the_editable_install(tmp_path):
+    """scripts/mutation.py's copy_tree: with its sitecustomize folder on PYTHONPATH, rotenv and the folders it
+    maps (agents/, robots/, scenes/) are imported from the copy, not from the editable install of the checkout."""
+    sys.path.insert(0, str(REPO / "scripts"))
+    try:
+        import mutation
+    finally:
+        sys.path.remove(str(REPO / "scripts"))
+    root = tmp_path / "copy"
+    site = mutation.copy_tree(REPO, root)
+    assert mutation.redirect_ok(root, site) is None
+    code = ("import rotenv.sim.assets as a, rotenv.scenes; print(a.robots_dir()); print(a.scenes_dir()); "
+            "print(*rotenv.scenes.__path__)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=120,
+                       env={**os.environ, "PYTHONPATH": str(site)})
     assert r.returncode == 0, r.stderr[-3000:]
-    assert "Warning" not in r.stderr, r.stderr[-3000:]
-    z = zipfile.ZipFile(next(tmp_path.glob("rotenv-*.whl")))
-    (pth,) = [n for n in z.namelist() if n.endswith(".pth")]
-    line = z.read(pth).decode()
-    assert line.count("\n") == 1 and "sys.meta_path.insert(0, " in line and ".install()" in line, line
-    record = next(n for n in z.namelist() if n.endswith(".dist-info/RECORD"))
-    for name, digest, size in csv.reader(z.read(record).decode().splitlines()):
-        if digest:
-            data = z.read(name)
-            want = "sha256=" + base64.urlsafe_b64encode(hashlib.sha256(data).digest()).rstrip(b"=").decode()
-            assert (digest, int(size)) == (want, len(data)), name
+    root = root.resolve()
+    assert [Path(x).resolve() for x in r.stdout.split()] == [root / "robots", root / "scenes", root / "scenes"]
+
+
+def test_build_backend_is_setuptools_own():
+    """No in-tree build backend: setuptools' own, with nothing of the old rotenv_backend left behind."""
+    from packaging.requirements import Requirement
+
+    bs = _pyproject()["build-system"]
+    assert bs["build-backend"] == "setuptools.build_meta"
+    assert "backend-path" not in bs
+    assert [Requirement(r).name for r in bs["requires"]] == ["setuptools"], bs["requires"]
+    assert not (REPO / "_build_backend").exists()
+    manifest = REPO / "MANIFEST.in"
+    assert not manifest.exists() or "_build_backend" not in manifest.read_text()
+    assert "_build_backend" not in (REPO / "Makefile").read_text()
+    assert "rotenv_backend" not in (REPO / "pyproject.toml").read_text()
+
+
+def _requirements() -> dict[str, list]:
+    """pyproject's requirements, by group: "dependencies" and each extra."""
+    from packaging.requirements import Requirement
+
+    project = _pyproject()["project"]
+    groups = {"dependencies": project["dependencies"], **project["optional-dependencies"]}
+    return {g: [Requirement(r) for r in reqs] for g, reqs in groups.items()}
+
+
+def test_metadata_takes_ranges_not_pins():
+    """rotenv installs into a model's own environment (a CUDA torch, an older or newer release) and keeps what
+    it finds there: no requirement is an exact pin, and torch's admits every release from 2.3 on, local
+    builds (+cpu, +cu128) included. The exact versions of rotenv's own venv are in the Makefile's constraints."""
+    pins = [f"{g}: {r}" for g, reqs in _requirements().items() for r in reqs
+            if any(s.operator in ("==", "===") for s in r.specifier)]
+    assert not pins, pins
+    (torch,) = [r for r in _requirements()["dependencies"] if r.name == "torch"]
+    for v in ("2.3.0", "2.5.1+cu124", "2.13.0+cpu", "2.13.0+cu128", "2.20.0", "3.0"):
+        assert torch.specifier.contains(v), (str(torch), v)
+    assert not torch.specifier.contains("2.2.2")
+
+
+def test_all_extra_is_every_other_extra_and_test_builds_on_it():
+    """`all` names every other extra (so a new extra cannot be left out of it), `test` installs `all` and does
+    not list an extra's packages a second time."""
+    from packaging.utils import canonicalize_name
+
+    reqs = _requirements()
+    extras = set(reqs) - {"dependencies", "all", "test"}
+    assert {"hf", "moge", "da3", "rl", "ray", "yaml", "video", "adt", "realsense"} <= extras  # none dropped
+    (all_,) = reqs["all"]
+    assert all_.name == "rotenv" and set(all_.extras) == extras and not all_.specifier, all_
+    selfs = [r for r in reqs["test"] if r.name == "rotenv"]
+    assert [set(r.extras) for r in selfs] == [{"all"}], reqs["test"]
+    in_extras = {canonicalize_name(r.name) for g in extras for r in reqs[g]}
+    again = [str(r) for r in reqs["test"] if canonicalize_name(r.name) in in_extras]
+    assert not again, again
+
+
+def test_makefile_installs_strict_editable_with_the_constraints():
+    """`make install`: the strict editable install (a link tree: see the editable tests above) with the
+    constraints file that pins this venv's torch; the stamp is redone when pyproject.toml, the constraints or
+    the package files change."""
+    import re
+
+    from packaging.requirements import Requirement
+
+    make = (REPO / "Makefile").read_text()
+    (path,) = re.findall(r"^CONSTRAINTS \?= (\S+)$", make, re.MULTILINE)
+    assert "/" in path, "the constraints file lives under .ci/ or scripts/, not at the top level"
+    pins = {r.name: str(r.specifier) for r in (Requirement(ln) for ln in (REPO / path).read_text().splitlines()
+                                               if ln.strip() and not ln.startswith("#"))}
+    assert pins.get("torch", "").startswith("=="), pins
+    (install,) = [ln for ln in make.splitlines() if "-e '.[test]'" in ln]
+    assert "-c $(CONSTRAINTS)" in install and "--config-settings editable_mode=strict" in install, install
+    (stamp,) = re.findall(r"^\$\(STAMP\):(.*)$", make, re.MULTILINE)
+    for dep in ("pyproject.toml", "$(CONSTRAINTS)", "$(PKG_FILES)"):
+        assert dep in stamp.split("|")[0], stamp
+    for pkg in ("dlr-moge==", "depth-anything-3=="):
+        assert any(pkg in ln and "--no-deps" in ln for ln in make.splitlines()), pkg
 
 
 def test_replay_search_and_report_from_the_cli(tmp_path, capsys):

@@ -233,7 +233,7 @@ def test_bench_prints_finite_ratio_and_gar_lines(capsys) -> None:
         assert math.isfinite(value) and value > 0, hits[0]
         met = value <= goal if op == "<=" else value >= goal
         assert hits[0].rstrip().endswith("met" if met else "MISSED"), hits[0]
-    # the per-stage breakdown names every stage the issue asks for; the 2-worker sweep equals the serial one
+    # the per-stage breakdown names every stage of the step; the 2-worker sweep equals the serial one
     for stage in ("render", "depth", "reconstruct", "pose_stage", "gar", "layout_metrics", "penetration"):
         assert any(ln.split() and ln.split()[0] == stage for ln in lines), (stage, lines)
     assert any("records equal: True" in ln for ln in lines), lines

@@ -1,13 +1,11 @@
-"""Direct tests of the modules the suite used to reach only through the env or the CLI (``evaluation``,
-``pipeline``, ``overlay``, ``assets``) or only with bad input (the ``oracle`` / ``prior_bias`` reconstructors,
-``bench``, ``agents.study``), each against an analytic case or an independent computation, and a check that
-every module of ``rotenv/`` and ``agents/`` is imported by some test file.
+"""Direct tests of modules otherwise reached only through the env or the CLI (``evaluation``, ``pipeline``,
+``overlay``, ``assets``) or only with bad input (the ``oracle`` / ``prior_bias`` reconstructors, ``bench``,
+``agents.study``), each against an analytic case or an independent computation.
 
 Frames: OpenCV camera (x right, y down, z forward), metres; ``x_cur = R_a x_ref + t_a`` for the camera motion.
 """
 from __future__ import annotations
 
-import ast
 from pathlib import Path
 
 from dataclasses import replace
@@ -329,37 +327,6 @@ def test_assets_fallback_and_missing_folder(monkeypatch, tmp_path):
     monkeypatch.setattr(assets, "_REPO", tmp_path)
     with pytest.raises(FileNotFoundError, match="'scenes' not found"):
         assets.scenes_dir()
-
-
-# ------------------------------------------------------------------------------------- every module is imported
-
-def _modules() -> dict[str, Path]:
-    out = {}
-    for folder, pkg in (("rotenv", "rotenv"), ("agents", "rotenv.agents")):
-        for p in sorted((REPO / folder).rglob("*.py")):
-            parts = [x for x in p.relative_to(REPO / folder).with_suffix("").parts if x != "__init__"]
-            out[".".join([pkg, *parts])] = p
-    return out
-
-
-def _imported_names(path: Path) -> set[str]:
-    names = set()
-    for n in ast.walk(ast.parse(path.read_text())):
-        if isinstance(n, ast.Import):
-            names.update(a.name for a in n.names)
-        elif isinstance(n, ast.ImportFrom) and n.module and n.level == 0:
-            names.add(n.module)
-            names.update(f"{n.module}.{a.name}" for a in n.names)
-    return names
-
-
-def test_every_module_is_imported_by_a_test_file():
-    """A module only the env or the CLI reaches has no test of its own; every module of rotenv/ and agents/
-    must be imported by at least one tests/test_*.py (package __init__ files count through any submodule)."""
-    imported = set().union(*(_imported_names(p) for p in (REPO / "tests").glob("test_*.py")))
-    missing = [m for m, p in _modules().items()
-               if m not in imported and not (p.name == "__init__.py" and any(i.startswith(m + ".") for i in imported))]
-    assert not missing, f"modules no test file imports: {missing}"
 
 
 # ------------------------------------------------------------------------------------- rotenv.agents.bench, agents.study

@@ -403,8 +403,8 @@ def test_cli_write_sim_and_sweep_frames(tmp_path, capsys):
     assert "unknown frame source kind 'xyz'" in capsys.readouterr().err
     assert main(["sweep", "--frames", str(tmp_path / "nothing"), "--quiet", "--out", str(tmp_path / "s2")]) == 2
     assert "frames.json" in capsys.readouterr().err
-    assert main(["sweep", "--homography-kwargs", '{"target_hfov_deg": 40}', "--quiet", "--out", str(tmp_path / "s3")]) == 2
-    assert "--homography-kwargs applies to --frames sweeps" in capsys.readouterr().err
+    assert main(["sweep", "--rotation-kwargs", '{"target_hfov_deg": 40}', "--quiet", "--out", str(tmp_path / "s3")]) == 2
+    assert "rotation protocol 'camera' options: unknown keys ['target_hfov_deg']" in capsys.readouterr().err
     assert frames_sweep_config.__module__ == "rotenv.cli.frames"
 
 

@@ -85,7 +85,7 @@ def test_rows_and_report(rows):
 
 
 def test_protocol_check_uses_the_envs_target_and_re_renders_with_it(env640):
-    cfg = env640.homography_config
+    cfg = env640.protocol.homography_config
     assert cfg.target == paper_target(640, 480) == env640.intrinsics  # the paper's 56.9 deg, not the wrist camera
     cam = env640.source.scene.camera_id
     fovy0 = float(env640.model.cam_fovy[cam])

@@ -18,6 +18,7 @@ from rotenv.metrics.canonical import revolution_axes, rot_can_deg
 from rotenv.metrics.layout import angle_modulo_revolution_deg, icp_c_deg, to_reference_frame
 from rotenv.metrics.pointcloud import sample_surface
 from rotenv.sim import objects as O
+from rotenv.sim.shapes import OBJECT_KINDS
 
 AXIAL_KINDS = ("can", "bowl", "bottle", "cup")
 ASYMMETRIC_KINDS = ("mug", "wedge", "l_block", "box", "book", "example_drill")
@@ -54,7 +55,7 @@ def _axes_cam(asset: O.ObjectAsset, R_layout: np.ndarray = R0) -> np.ndarray:
     return R_layout[:, list(revolution_axes(asset.canonical_mesh))].T
 
 
-@pytest.mark.parametrize("kind", sorted(O.OBJECT_KINDS) + ["book", "example_drill"])
+@pytest.mark.parametrize("kind", sorted(OBJECT_KINDS) + ["book", "example_drill"])
 def test_revolution_axes_agree_with_the_object_set_labels(kind: str) -> None:
     for seed in range(4):
         a = _asset(kind, seed)

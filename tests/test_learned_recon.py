@@ -29,7 +29,7 @@ from rotenv.learned.weights import (WEIGHTS_DIR, WeightsError, load_weights, sav
 from rotenv.metrics.layout import angle_modulo_revolution_deg  # noqa: E402
 from rotenv.observation import Observation, PointMap, uses_privileged  # noqa: E402
 from rotenv.registry import RECONSTRUCTORS  # noqa: E402
-from rotenv.sim.objects import symmetric_yaw_angles_rad  # noqa: E402
+from rotenv.sim.canonical import symmetric_yaw_angles_rad  # noqa: E402
 
 SEEDS = (11, 12)
 TARGETS = {"tilt_deg": 5.0, "rot_deg": 10.0, "trans_cm": 1.0, "scale_pct": 10.0}

@@ -8,6 +8,7 @@ import pandas as pd
 import pytest
 from scipy import stats
 
+from rotenv.errors import RotenvInputError
 from rotenv.camera import R_rot_ref_from_action
 from rotenv.metrics.layout import rot_err_deg, to_reference_frame, trans_drift
 from rotenv.metrics.mde import Sim3
@@ -216,7 +217,7 @@ def test_propagation_table_two_axes() -> None:
     for _, row in tab.iterrows():
         assert row["stars"] == significance_stars(row["pearson_p"])
         assert row["spearman_stars"] == significance_stars(row["spearman_p"])
-    with pytest.raises(KeyError):
+    with pytest.raises(RotenvInputError, match=r"missing columns \[.lay_t_y.\]"):
         propagation_table(df.drop(columns=["lay_t_y"]))
     # custom prefixes and axis column
     df2 = df.rename(columns=lambda c: c.replace("mde_", "m.").replace("lay_", "l.")).rename(

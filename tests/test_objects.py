@@ -12,14 +12,17 @@ from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation
 
 from rotenv.metrics.pointcloud import chamfer_distance, sample_surface
-from rotenv.sim import objects as O
+from rotenv.sim.canonical import SYMMETRIES, canonicalize, symmetric_yaw_angles_rad
+from rotenv.sim.object_spec import ObjectSpecError
+from rotenv.sim.objects import load_object_spec, sample_object, sample_object_set
+from rotenv.sim.shapes import MAX_FACES, OBJECT_KINDS
 
 SPEC_FILE = Path(__file__).resolve().parents[1] / "scenes" / "tabletop" / "objects.json"
 
 
 @pytest.fixture(scope="module")
 def spec() -> dict:
-    return O.load_object_spec(SPEC_FILE)
+    return load_object_spec(SPEC_FILE)
 
 
 def _support_margin(mesh: trimesh.Trimesh) -> float:
@@ -36,23 +39,23 @@ def _entries(spec: dict) -> list[str]:
 
 
 def test_registry_has_the_required_kinds():
-    assert {"box", "can", "mug", "bowl", "bottle", "cup", "wedge", "l_block"} <= set(O.OBJECT_KINDS)
-    asym = [k for k, v in O.OBJECT_KINDS.items() if v.symmetry == "none"]
+    assert {"box", "can", "mug", "bowl", "bottle", "cup", "wedge", "l_block"} <= set(OBJECT_KINDS)
+    asym = [k for k, v in OBJECT_KINDS.items() if v.symmetry == "none"]
     assert {"mug", "wedge", "l_block"} <= set(asym)
-    for kind in O.OBJECT_KINDS.values():
-        assert kind.symmetry in O.SYMMETRIES
+    for kind in OBJECT_KINDS.values():
+        assert kind.symmetry in SYMMETRIES
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_every_entry_satisfies_canonical_invariants(spec, seed):
     for name in _entries(spec):
-        a = O.sample_object(name, np.random.default_rng(seed), spec)
+        a = sample_object(name, np.random.default_rng(seed), spec)
         m = a.canonical_mesh
         lo, hi = m.bounds
         assert np.abs(0.5 * (lo + hi)).max() < 1e-9, name
         assert abs(m.extents.max() - 1.0) < 1e-12, name
         assert m.is_watertight and m.is_winding_consistent and m.volume > 0, name
-        assert len(m.faces) <= O.MAX_FACES, (name, len(m.faces))
+        assert len(m.faces) <= MAX_FACES, (name, len(m.faces))
         assert m.area_faces.min() > 1e-8, name  # no degenerate triangles (MuJoCo and the renderer)
         assert abs(lo[2] + 0.5 * m.extents[2]) < 1e-12
         assert _support_margin(m) > 0.05, name  # stands upright on its canonical bottom
@@ -65,10 +68,10 @@ def test_every_entry_satisfies_canonical_invariants(spec, seed):
 
 def test_random_parameter_draws_stay_valid_and_stable():
     rng = np.random.default_rng(123)
-    for kind_name, kind in O.OBJECT_KINDS.items():
+    for kind_name, kind in OBJECT_KINDS.items():
         for _ in range(15):
-            m, _ = O.canonicalize(kind(rng))
-            assert m.is_watertight and m.volume > 0 and len(m.faces) <= O.MAX_FACES, kind_name
+            m, _ = canonicalize(kind(rng))
+            assert m.is_watertight and m.volume > 0 and len(m.faces) <= MAX_FACES, kind_name
             assert _support_margin(m) > 0.05, kind_name
 
 
@@ -80,9 +83,9 @@ def _chamfer_ratio(mesh: trimesh.Trimesh, angle_deg: float) -> float:
     return chamfer_distance(p @ R.T, q) / chamfer_distance(p, q)
 
 
-@pytest.mark.parametrize("kind", sorted(O.OBJECT_KINDS))
+@pytest.mark.parametrize("kind", sorted(OBJECT_KINDS))
 def test_symmetry_flag_matches_the_shape(spec, kind):
-    a = O.sample_object(kind, np.random.default_rng(7), spec)
+    a = sample_object(kind, np.random.default_rng(7), spec)
     r37, r180 = _chamfer_ratio(a.canonical_mesh, 37.0), _chamfer_ratio(a.canonical_mesh, 180.0)
     if a.symmetry == "axial_z":
         assert r37 < 1.15 and r180 < 1.15, (kind, r37, r180)
@@ -90,13 +93,13 @@ def test_symmetry_flag_matches_the_shape(spec, kind):
         assert r37 > 1.5 and r180 < 1.15, (kind, r37, r180)
     else:
         assert r37 > 1.5 and r180 > 1.5, (kind, r37, r180)
-    yaw = O.symmetric_yaw_angles_rad(a.symmetry)
+    yaw = symmetric_yaw_angles_rad(a.symmetry)
     assert (yaw is None) == (a.symmetry == "axial_z")
 
 
 def test_convex_parts_cover_the_shape(spec):
     for kind in ("mug", "l_block"):
-        a = O.sample_object(kind, np.random.default_rng(4), spec)
+        a = sample_object(kind, np.random.default_rng(4), spec)
         assert len(a.convex_parts) == 2
         hulls = [ConvexHull(p.vertices) for p in a.convex_parts]
         pts = sample_surface(a.canonical_mesh, 2000, seed=0)
@@ -105,7 +108,7 @@ def test_convex_parts_cover_the_shape(spec):
             inside |= (pts @ h.equations[:, :3].T + h.equations[:, 3]).max(axis=1) < 1e-6
         assert inside.all(), kind
         assert all(p.is_convex for p in a.physical_convex_parts)
-    box = O.sample_object("box", np.random.default_rng(4), spec)
+    box = sample_object("box", np.random.default_rng(4), spec)
     assert box.convex_parts == () and len(box.physical_convex_parts) == 1
 
 
@@ -117,9 +120,9 @@ def _fingerprint(objs):
 def test_seeded_determinism_and_no_global_rng(spec):
     np.random.seed(5)
     state = np.random.get_state()[1].copy()
-    a = O.sample_object_set(np.random.default_rng(42), 6, spec)
-    b = O.sample_object_set(np.random.default_rng(42), 6, spec)
-    c = O.sample_object_set(np.random.default_rng(43), 6, spec)
+    a = sample_object_set(np.random.default_rng(42), 6, spec)
+    b = sample_object_set(np.random.default_rng(42), 6, spec)
+    c = sample_object_set(np.random.default_rng(43), 6, spec)
     assert _fingerprint(a) == _fingerprint(b)
     assert _fingerprint(a) != _fingerprint(c)
     assert np.array_equal(np.random.get_state()[1], state)  # only the passed rng is used
@@ -129,32 +132,32 @@ def test_object_sets_mix_kinds_and_have_unique_names(spec):
     for seed in range(10):
         rng = np.random.default_rng(seed)
         n = int(rng.integers(4, 7))
-        objs = O.sample_object_set(rng, n, spec)
+        objs = sample_object_set(rng, n, spec)
         names = [o.name for o in objs]
         assert len(objs) == n and len(set(names)) == n
         assert len({o.name.rsplit("_", 1)[0] for o in objs}) == n  # distinct entries while there are enough
         assert len({o.rgba for o in objs}) == n
-    many = O.sample_object_set(np.random.default_rng(0), 14, spec)
+    many = sample_object_set(np.random.default_rng(0), 14, spec)
     assert len({o.name for o in many}) == 14 and any(o.name.endswith("_1") for o in many)
-    seen = {o.kind for s in range(12) for o in O.sample_object_set(np.random.default_rng(s), 5, spec)}
+    seen = {o.kind for s in range(12) for o in sample_object_set(np.random.default_rng(s), 5, spec)}
     assert "mesh" in seen  # the example user mesh has a weight and turns up
 
 
 def test_canonicalize_analytic_box_with_y_up():
     m = trimesh.creation.box(extents=(2.0, 4.0, 1.0))
     m.apply_translation((5.0, -3.0, 7.0))
-    c, s = O.canonicalize(m, up_axis="y")
+    c, s = canonicalize(m, up_axis="y")
     assert s == pytest.approx(4.0)
     assert np.allclose(c.extents, (0.5, 0.25, 1.0)) and np.allclose(c.bounds.mean(axis=0), 0)
     assert c.volume == pytest.approx(2 * 4 * 1 / 64)
     with pytest.raises(ValueError, match="known up axis"):
-        O.canonicalize(m, up_axis="w")
+        canonicalize(m, up_axis="w")
 
 
 def test_shipped_user_mesh_loads_canonicalised(spec):
     entry = next(e for e in spec["objects"] if e["kind"] == "mesh")
     raw = trimesh.load(entry["path"], force="mesh")
-    a = O.sample_object(entry["name"], np.random.default_rng(0), spec)
+    a = sample_object(entry["name"], np.random.default_rng(0), spec)
     assert a.kind == "mesh" and a.symmetry == entry["symmetry"]
     assert entry["size_m"][0] <= a.scale_m <= entry["size_m"][1]
     # the file is Y-up: its Y extent becomes canonical Z, and the drill stands on its battery pack
@@ -172,12 +175,12 @@ def test_user_mesh_from_own_folder(tmp_path):
         {"kind": "mesh", "name": "drill", "path": str(tmp_path / "drill.obj"), "up_axis": "y", "size_m": [0.12, 0.14]},
         {"kind": "can", "weight": 0.0},
     ]}))
-    spec = O.load_object_spec(tmp_path / "objects.json")
-    a = O.sample_object("cone", np.random.default_rng(0), spec)
+    spec = load_object_spec(tmp_path / "objects.json")
+    a = sample_object("cone", np.random.default_rng(0), spec)
     assert a.scale_m == pytest.approx(0.1) and a.symmetry == "axial_z"
     assert np.allclose(a.canonical_mesh.extents, (0.75, 0.75, 1.0), atol=1e-6)
     assert a.mass_kg == pytest.approx(600 * a.physical_mesh.volume)
-    objs = O.sample_object_set(np.random.default_rng(0), 2, spec)
+    objs = sample_object_set(np.random.default_rng(0), 2, spec)
     assert sorted(o.name for o in objs) == ["cone_0", "drill_0"]  # weight 0 is never drawn
 
 
@@ -208,7 +211,7 @@ def _write(tmp_path: Path, objects: list, **top) -> Path:
 ])
 def test_bad_specs_raise_clear_errors(tmp_path, objects, top, match):
     with pytest.raises(ValueError, match=match):
-        O.load_object_spec(_write(tmp_path, objects, **top))
+        load_object_spec(_write(tmp_path, objects, **top))
 
 
 def test_bad_mesh_entry_fields(tmp_path):
@@ -217,21 +220,21 @@ def test_bad_mesh_entry_fields(tmp_path):
     for patch, match in [({"up_axis": "w"}, r"up_axis = 'w': expected one of z, -z, y"),
                          ({"symmetry": "radial"}, r"symmetry = 'radial': expected one of none, z2, axial_z"),
                          ({"size_m": [0.1]}, r"size_m = \[0\.1\]: expected \[min, max\]")]:
-        with pytest.raises(O.ObjectSpecError, match=match):
-            O.load_object_spec(_write(tmp_path, [{**base, **patch}]))
-    with pytest.raises(O.ObjectSpecError, match="missing size_m"):
-        O.load_object_spec(_write(tmp_path, [{k: v for k, v in base.items() if k != "size_m"}]))
-    with pytest.raises(O.ObjectSpecError, match="which does not exist"):
-        O.load_object_spec(tmp_path / "absent.json")
+        with pytest.raises(ObjectSpecError, match=match):
+            load_object_spec(_write(tmp_path, [{**base, **patch}]))
+    with pytest.raises(ObjectSpecError, match="missing size_m"):
+        load_object_spec(_write(tmp_path, [{k: v for k, v in base.items() if k != "size_m"}]))
+    with pytest.raises(ObjectSpecError, match="which does not exist"):
+        load_object_spec(tmp_path / "absent.json")
     with pytest.raises(ValueError, match="unknown object kind 'teapot'"):
-        O.sample_object("teapot", np.random.default_rng(0), O.load_object_spec(SPEC_FILE))
+        sample_object("teapot", np.random.default_rng(0), load_object_spec(SPEC_FILE))
 
 
 def test_meshes_compile_in_mujoco(spec):
     mujoco = pytest.importorskip("mujoco")
     ms = mujoco.MjSpec()
     for i, name in enumerate(_entries(spec)):
-        a = O.sample_object(name, np.random.default_rng(0), spec)
+        a = sample_object(name, np.random.default_rng(0), spec)
         p = a.physical_mesh
         ms.add_mesh(name=f"m{i}", uservert=p.vertices.ravel().tolist(), userface=p.faces.ravel().tolist())
         body = ms.worldbody.add_body(name=a.name, pos=[0.3 * i, 0, 0.1])
@@ -242,7 +245,7 @@ def test_meshes_compile_in_mujoco(spec):
 
 
 def test_default_spec_is_the_tabletop_set(spec):
-    default = O.load_object_spec()
+    default = load_object_spec()
     assert [e["name"] for e in default["objects"]] == _entries(spec)
-    a = O.sample_object("can", np.random.default_rng(0))  # spec=None -> the default set
+    a = sample_object("can", np.random.default_rng(0))  # spec=None -> the default set
     assert a.kind == "can" and a.symmetry == "axial_z"

@@ -27,8 +27,8 @@ from rotenv.camera import backproject, project
 from rotenv.errors import InvalidConfigError, UnknownNameError
 from rotenv.recon.base import ObjectRecon
 from rotenv.errors import ReconstructionFailed
-from rotenv.registry import POSE_STAGES
-from rotenv.pose.icp import IcpPoseConfig, IcpPoseStage, hypothesis_rotations
+from rotenv.pose.hypotheses import hypothesis_rotations
+from rotenv.pose.icp import IcpPoseConfig, IcpPoseStage
 from rotenv.registry import POSE_STAGES
 
 ROT_BOUND_DEG = 3.0

@@ -1,4 +1,4 @@
-"""Gymnasium's RecordVideo on the env (issue 2, item 5): the overlay frames become a real MP4 on disk.
+"""Gymnasium's RecordVideo on the env: the overlay frames become a real MP4 on disk.
 
 The video is decoded independently (OpenCV's FFmpeg reader) and compared with the env's own `render()`
 frames from a second, identically seeded env; H.264 is lossy, so the comparison allows codec error but would

@@ -12,7 +12,8 @@ import pytest
 
 from rotenv.errors import RotenvInputError
 from rotenv.sim.robot import JOINT_LIMITS_RAD
-from rotenv.io.trajectory import Trajectory, TrajectoryError, load_trajectory, subsample
+from rotenv.io.trajectory import load_trajectory, subsample
+from rotenv.io.trajectory_data import Trajectory, TrajectoryError
 
 REPO = Path(__file__).resolve().parents[1]
 SMALL_ENV = dict(width=320, height=240, num_objects=4, reconstructor="oracle", gar=False)

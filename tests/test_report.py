@@ -77,7 +77,7 @@ def test_pde_series_of_different_scenes_are_not_merged():
     and seed too. Two scenes with the same episode index and object name, computed by hand."""
     import pandas as pd
 
-    from rotenv.reporting.report import pde_table
+    from rotenv.reporting.tables import pde_table
 
     rows = []
     for scene, seed, errs in (("tabletop", 0, (1.0, 0.0, 1.0)), ("other", 7, (5.0, 4.0, 5.0))):

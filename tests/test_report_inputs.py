@@ -148,16 +148,16 @@ def test_reference_only_layout_table_is_a_header_with_the_reason(tmp_path):
 
 def _panels(monkeypatch, fn, *args):
     """Call a plot function, capturing its figure before it is written: (axes, texts) per panel."""
-    import rotenv.reporting.report as report
+    import rotenv.reporting.plots as plots
 
     figs = []
-    real = report.save_figure
+    real = plots.save_figure
 
     def grab(fig, path, dpi=120):
         figs.append(fig)
         return real(fig, path, dpi)
 
-    monkeypatch.setattr(report, "save_figure", grab)
+    monkeypatch.setattr(plots, "save_figure", grab)
     path = fn(*args)
     assert path is not None and Path(path).stat().st_size > 0
     (fig,) = figs
@@ -168,11 +168,11 @@ def _panels(monkeypatch, fn, *args):
 def test_panels_without_data_say_no_data(plot, runs, tmp_path, monkeypatch):
     """Every panel either shows data (lines) or says "no data", never empty axes; the pitch panels (the
     reference view only) and the SC-nIoD row (ground-truth depth) say "no data"."""
-    import rotenv.reporting.report as report
+    import rotenv.reporting.plots as plots
     from rotenv.io.records import load_records
 
     df = load_records(runs / "gt")
-    panels = _panels(monkeypatch, getattr(report, plot), df, tmp_path)
+    panels = _panels(monkeypatch, getattr(plots, plot), df, tmp_path)
     assert panels
     for ax, texts in panels:
         says = any(t.startswith("no data") for t in texts)

@@ -6,7 +6,7 @@ from scipy.spatial import cKDTree
 from rotenv.camera import backproject
 from rotenv.metrics.physics import pen_rate
 from rotenv.metrics.pointcloud import sample_surface
-from rotenv.protocols.camera import camera_pose
+from rotenv.sim.robot import camera_pose_world
 from rotenv.sim.scene import load_scene_spec
 
 from helpers import make_env
@@ -49,7 +49,7 @@ def test_depth_intrinsics_and_camera_pose_put_pixels_on_the_object_surfaces(env_
     env, obs, _ = env_and_obs
     sc = env.source.scene
     pts = backproject(obs["depth"], obs["intrinsics"].astype(np.float64))
-    R_wc, p_wc = camera_pose(sc)
+    R_wc, p_wc = camera_pose_world(sc.model, sc.data)
     checked = 0
     for i, a in enumerate(sc.objects):
         m = obs["segmentation"] == i + 1

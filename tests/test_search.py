@@ -17,8 +17,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import rotenv
-from rotenv.agents.search import (METRICS, SearchConfig, evaluate, grid_points, grid_shape, metric_value,
-                                  run_search)
+from rotenv.agents.search import SearchConfig, run_search
+from rotenv.agents.search_eval import METRICS, evaluate, metric_value
+from rotenv.agents.search_points import grid_points, grid_shape
 from rotenv.camera import action_from_rot
 from rotenv.recon.base import ObjectRecon
 from rotenv.registry import RECONSTRUCTORS

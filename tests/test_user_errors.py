@@ -388,7 +388,8 @@ def test_corners_that_do_not_fit_are_a_warning_and_in_worst_json(tmp_path):
 
 def test_grid_warm_start_without_corners_says_so():
     """Budget 60 x 0.35 = 21 grid points: a 3x1x7 grid, which holds no corner (pitch is 0 throughout)."""
-    from rotenv.agents.search import SearchConfig, grid_points
+    from rotenv.agents.search import SearchConfig
+    from rotenv.agents.search_points import grid_points
 
     lo, hi = -np.radians(BOX_DEG), np.radians(BOX_DEG)
     cfg = SearchConfig(budget=60, warm_start="grid")

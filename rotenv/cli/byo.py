@@ -7,6 +7,8 @@ from __future__ import annotations
 import argparse
 import errno
 
+from rotenv.camera import AXES
+
 #: sweep flags of `rotenv export` that map onto top-level keys of a sweep config file
 EXPORT_KEYS = ("axes", "step_deg", "episodes", "seed")
 
@@ -82,7 +84,7 @@ def add_parsers(sub) -> None:
     ex.add_argument("--format", default="bop", choices=["bop"], help="file format")
     ex.add_argument("--config", default=None, metavar="FILE", help="sweep config (TOML/YAML/JSON) whose views "
                     "to export; flags typed on the command line override it")
-    ex.add_argument("--axes", type=axes_list, default=("roll", "pitch", "yaw"), help="comma-separated axes")
+    ex.add_argument("--axes", type=axes_list, default=",".join(AXES), help="comma-separated axes")
     ex.add_argument("--step-deg", type=positive_float, default=5.0, help="angle step")
     ex.add_argument("--episodes", type=positive_int, default=2, help="scenes (episodes), seeds seed..seed+episodes-1")
     ex.add_argument("--seed", type=seed_int, default=0, help="first scene seed")

@@ -165,8 +165,8 @@ def cmd_list(a: argparse.Namespace) -> int:
     else:
         print(format_listing(rows))
         print(f"\n{sum(r['available'] for r in rows)} of {len(rows)} components can run here. Choose one with "
-              "--depth / --reconstructor / --pose-stage (and rotation_mode= in Python); options as JSON in "
-              "--*-kwargs.")
+              "--depth / --reconstructor / --pose-stage / --gravity (rotation_mode= in Python or a sweep config); "
+              "options as JSON in --*-kwargs.")
     return 0
 
 

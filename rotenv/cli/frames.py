@@ -20,7 +20,7 @@ def add_frames_parser(sub) -> None:
     w = fs.add_parser("write-sim", help="the env's homography reference views of seeded scenes as a frame folder",
                       formatter_class=formatter_class)
     w.add_argument("dir", help="new frame folder")
-    w.add_argument("--seeds", type=seed_list, default=(0, 1), help="comma-separated scene seeds")
+    w.add_argument("--seeds", type=seed_list, default="0,1", help="comma-separated scene seeds")
     w.add_argument("--scene", default="tabletop", help="scene name in scenes/ or a path")
     w.add_argument("--num-objects", type=positive_int, default=None, help="fixed object count")
     w.add_argument("--width", type=positive_int, default=640, help="target crop width the source view is sized for")

@@ -8,6 +8,8 @@ import sys
 import warnings
 from pathlib import Path
 
+from rotenv.camera import AXES
+from rotenv.registry import ENTRY_POINT_GROUPS
 from rotenv.cli import commands as cmd
 from rotenv.cli.args import (HelpFormatter, Parser, add_pipeline_args, axes_list, fraction, grid_points, int_at_least,
                              positive_float, positive_int, seed_int, seed_list)
@@ -23,7 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("sweep", help="roll/pitch/yaw sweeps; writes records, summary.md and icp_c.png",
                        formatter_class=HelpFormatter)
-    s.add_argument("--axes", type=axes_list, default=("roll", "pitch", "yaw"), help="comma-separated axes (default: roll,pitch,yaw)")
+    s.add_argument("--axes", type=axes_list, default=",".join(AXES), help="comma-separated axes")
     s.add_argument("--step-deg", type=positive_float, default=5.0, help="angle step; each axis spans its action bounds "
                    "(roll +-30, pitch +-20, yaw +-20 deg)")
     s.add_argument("--episodes", type=positive_int, default=2, help="scenes (episodes), seeds seed..seed+episodes-1")
@@ -137,17 +139,16 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("check", help="physical checks: 'protocol' = homography views vs true re-renders",
                        formatter_class=HelpFormatter)
     c.add_argument("what", choices=["protocol"], help="protocol: homography views vs true re-renders")
-    c.add_argument("--seeds", type=seed_list, default=(0, 1), help="comma-separated scene seeds")
+    c.add_argument("--seeds", type=seed_list, default="0,1", help="comma-separated scene seeds")
     c.add_argument("--width", type=int, default=640, help="image width (px)")
     c.add_argument("--height", type=int, default=480, help="image height (px)")
     c.add_argument("--out", default=None, help="also write protocol_check.csv / .md here (default: print only)")
     c.set_defaults(func=cmd.cmd_check)
 
-    ls = sub.add_parser("list", help="every depth source, reconstructor, pose stage and rotation protocol "
+    ls = sub.add_parser("list", help="every depth source, reconstructor, pose stage, rotation protocol and gravity cue "
                         "(built in or from installed plugins), whether it can run here, and its options",
                         formatter_class=HelpFormatter)
-    ls.add_argument("--family", default=None, choices=["depth source", "reconstructor", "pose stage",
-                                                       "rotation protocol"], help="only this family")
+    ls.add_argument("--family", default=None, choices=list(ENTRY_POINT_GROUPS), help="only this family")
     ls.add_argument("--json", action="store_true", help="machine-readable output")
     ls.set_defaults(func=cmd.cmd_list)
 

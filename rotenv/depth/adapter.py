@@ -17,7 +17,7 @@ from dataclasses import replace
 import numpy as np
 
 from rotenv.depth.base import true_depth
-from rotenv.errors import InvalidConfigError
+from rotenv.errors import InvalidConfigError, RotenvInputError
 from rotenv.depth.align import ALIGN_MODES, Alignment, align_depth, apply_alignment, check_mode
 from rotenv.observation import Observation, PointMap, Privileged
 
@@ -56,7 +56,7 @@ def point_map_from_prediction(pred: np.ndarray, output_kind: str, align: str, ob
         raise InvalidConfigError(f"{who}: output={output_kind!r}: expected one of {', '.join(OUTPUT_KINDS)}")
     pred = np.asarray(pred, dtype=np.float64)
     if pred.shape != observation.instance.shape:
-        raise ValueError(f"{who}: prediction is {pred.shape[1]}x{pred.shape[0]} px, the image "
+        raise RotenvInputError(f"{who}: prediction is {pred.shape[1]}x{pred.shape[0]} px, the image "
                          f"{observation.instance.shape[1]}x{observation.instance.shape[0]} px")
     kind = "disparity" if output_kind == "relative_disparity" else "depth"
     if align == "none":

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rotenv.errors import InvalidConfigError
+from rotenv.errors import InvalidConfigError, RotenvInputError
 
 ALIGN_MODES = ("none", "scale", "scale_shift", "disparity_affine")
 PRED_KINDS = ("depth", "disparity")
@@ -70,7 +70,7 @@ def fit_alignment(pred: np.ndarray, depth_ref_m: np.ndarray, mode: str, pred_kin
     pred = np.asarray(pred)
     z = np.asarray(depth_ref_m, dtype=np.float64)
     if pred.shape != z.shape:
-        raise ValueError(f"alignment: prediction {pred.shape} and reference depth {z.shape} differ in shape")
+        raise RotenvInputError(f"alignment: prediction {pred.shape} and reference depth {z.shape} differ in shape")
     space = "disparity" if mode == "disparity_affine" else "depth"
     x = _as_kind(pred, pred_kind, space)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -81,17 +81,17 @@ def fit_alignment(pred: np.ndarray, depth_ref_m: np.ndarray, mode: str, pred_kin
     xv, yv = x[use], y[use]
     n_unknowns = 1 if mode == "scale" else 2
     if len(xv) < max(n_unknowns, 2):
-        raise ValueError(f"alignment {mode!r}: {len(xv)} pixels with both a prediction and a true depth; at least "
+        raise RotenvInputError(f"alignment {mode!r}: {len(xv)} pixels with both a prediction and a true depth; at least "
                          f"{max(n_unknowns, 2)} needed")
     if mode == "scale":
         den = float(xv @ xv)
         if not den > 0:
-            raise ValueError(f"alignment 'scale': the prediction is 0 on all {len(xv)} usable pixels")
+            raise RotenvInputError(f"alignment 'scale': the prediction is 0 on all {len(xv)} usable pixels")
         return Alignment(mode, float(xv @ yv) / den, 0.0, int(len(xv)))
     A = np.stack([xv, np.ones_like(xv)], axis=1)
     (s, b), _, rank, _ = np.linalg.lstsq(A, yv, rcond=None)
     if rank < 2:
-        raise ValueError(f"alignment {mode!r}: the prediction is constant on all {len(xv)} usable pixels (no "
+        raise RotenvInputError(f"alignment {mode!r}: the prediction is constant on all {len(xv)} usable pixels (no "
                          "scale and shift can be told apart)")
     return Alignment(mode, float(s), float(b), int(len(xv)))
 

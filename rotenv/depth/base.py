@@ -5,6 +5,7 @@ from typing import Protocol
 
 import numpy as np
 
+from rotenv.errors import RotenvInputError
 from rotenv.observation import Observation, PointMap, Privileged
 
 
@@ -19,7 +20,7 @@ def true_depth(privileged: Privileged | None, who: str, uses: str = "starts from
     """The view's true planar depth (H, W) metres from ``privileged``; a ``ValueError`` naming ``who`` (and what
     it ``uses`` the truth for, and what to do ``instead``) when the view has none."""
     if privileged is None or privileged.depth_gt_m is None:
-        raise ValueError(f"{who} {uses} the true depth, but this view has none (a recording without "
+        raise RotenvInputError(f"{who} {uses} the true depth, but this view has none (a recording without "
                          f"ground-truth depth?); {instead}")
     return privileged.depth_gt_m
 

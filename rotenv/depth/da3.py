@@ -44,7 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from rotenv.config import options_config
-from rotenv.errors import InvalidConfigError
+from rotenv.errors import InvalidConfigError, RotenvInputError
 from rotenv.depth.adapter import point_map_from_prediction, resolve_align, torch_device
 from rotenv.errors import MissingWeightsError
 from rotenv.observation import Observation, PointMap, Privileged
@@ -220,7 +220,7 @@ class DA3Depth:
         K = np.asarray(observation.K, dtype=np.float64)
         raw = self.raw(observation)
         if bool(raw.is_metric) != self.model_name.startswith("da3nested"):
-            raise ValueError(f"depth source 'da3' ({self.model_id}): the {self.model_name!r} network says "
+            raise RotenvInputError(f"depth source 'da3' ({self.model_id}): the {self.model_name!r} network says "
                              f"is_metric={raw.is_metric!r}, which its preset does not (output {self.output_kind!r})")
         d = np.asarray(raw.depth[0], dtype=np.float32)  # (h', w')
         if self.model_name.startswith("da3metric"):  # apply_metric_scaling with the known focal length

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rotenv.config import options_config
-from rotenv.errors import InvalidConfigError
+from rotenv.errors import InvalidConfigError, RotenvInputError
 from rotenv.depth.adapter import OUTPUT_KINDS, point_map_from_prediction, resolve_align, torch_device
 from rotenv.depth.base import true_depth
 from rotenv.errors import MissingWeightsError
@@ -110,7 +110,7 @@ def fill_holes(depth_m: np.ndarray) -> np.ndarray:
     if not bad.any():
         return depth_m
     if bad.all():
-        raise ValueError("the prompt depth has no valid pixel")
+        raise RotenvInputError("the prompt depth has no valid pixel")
     idx = ndimage.distance_transform_edt(bad, return_distances=False, return_indices=True)
     return depth_m[tuple(idx)]
 
@@ -166,7 +166,7 @@ class HFDepth:
         if cfg.prompt in ("auto", "observation") and observation.depth_m is not None:
             return fill_holes(np.asarray(observation.depth_m, dtype=np.float32))
         if cfg.prompt == "observation":
-            raise ValueError("depth source 'hf': prompt='observation', but this view has no measured depth channel "
+            raise RotenvInputError("depth source 'hf': prompt='observation', but this view has no measured depth channel "
                              "(observation.depth_m is None); use prompt='sensor' in simulation")
         from rotenv.depth.sensor import SensorNoiseConfig, d435_sensor_depth
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rotenv.errors import RemoteError, TransportError
+from rotenv.errors import RemoteError, RotenvInputError, TransportError
 from rotenv.observation import Observation, PointMap, Privileged
 from rotenv.remote import codec, wire
 from rotenv.remote.client import HttpClient
@@ -41,7 +41,7 @@ class HttpDepth(HttpClient):
             raise TransportError(f"malformed response from {self.config.url}/depth: {e}") from None
         pts = pm.points_cam[pm.valid]
         if not (np.isfinite(pts).all() and np.isfinite(pm.K_used).all()):
-            raise ValueError(f"the server at {self.config.url} returned NaN or inf points (where valid) or K_used")
+            raise RotenvInputError(f"the server at {self.config.url} returned NaN or inf points (where valid) or K_used")
         return pm
 
 

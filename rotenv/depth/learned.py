@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import torch
 
-from rotenv.errors import RotenvInputError
+from rotenv.errors import RotenvInputError, UsageError
 from rotenv.learned.depth_net import FAMILY, DepthUNet, build_model, rgb_to_tensor
 from rotenv.observation import Observation, PointMap
 
@@ -52,7 +52,7 @@ class LearnedDepth:
     def predict_depth(self, rgb: np.ndarray, K: np.ndarray) -> np.ndarray:
         """Metric planar depth (H, W) float32 metres for ``rgb`` (H, W, 3) uint8 with intrinsics ``K`` (3, 3)."""
         if self.model is None:
-            raise RuntimeError("this LearnedDepth was closed; build a new one")
+            raise UsageError("this LearnedDepth was closed; build a new one")
         rgb = np.asarray(rgb)
         K = np.asarray(K, dtype=np.float64)
         if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:

@@ -137,8 +137,8 @@ class RecordedFrames:
 FRAMES_KWARGS = ("frames", "rotation_mode", "rotation_kwargs")
 
 
-def make_frames_env(frames: str | Path, rotation_mode: str = "frames", rotation_kwargs: dict | None = None,
-                    **settings) -> RotationEnv:
+def make_frames_env(frames: str | Path | None = None, rotation_mode: str = "frames",
+                    rotation_kwargs: dict | None = None, **settings) -> RotationEnv:
     """``rotenv/RecordedFrames-v0``: a :class:`RotationEnv` over the frame folder ``frames``.
 
     ``rotation_mode``: a registered rotation protocol for recorded frames (``frames``: the constant-FOV crop),
@@ -146,6 +146,9 @@ def make_frames_env(frames: str | Path, rotation_mode: str = "frames", rotation_
     pipeline and env settings every rotation env takes (:mod:`rotenv.envs.settings`; ``docs/env.md``);
     ``width`` x ``height`` is the target crop's size.
     """
+    if frames is None:
+        raise InvalidConfigError("rotenv/RecordedFrames-v0 needs frames=DIR, a frame folder (docs/frames.md); make one "
+                                 "with `rotenv frames import` or `rotenv frames write-sim`")
     ROTATION_PROTOCOLS.entry(rotation_mode)
     pipeline_config, env_settings = split_settings(settings, FRAMES_KWARGS)
     folder = read_frame_folder(frames)

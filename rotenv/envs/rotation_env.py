@@ -18,7 +18,7 @@ import numpy as np
 from rotenv.envs.overlay import overlay_frame
 from rotenv.envs.settings import EnvSettings
 from rotenv.envs.source import SourceView, ViewSource
-from rotenv.errors import ResetNeeded
+from rotenv.errors import ResetNeeded, UsageError
 from rotenv.evaluation.evaluator import ViewPairEvaluator, reward_from_info
 from rotenv.evaluation.visibility import VisibilityConfig, mask_visibility
 from rotenv.gravity.base import gravity_error_deg
@@ -98,6 +98,13 @@ class RotationEnv(gym.Env):
         return self.pipeline.config
 
     @property
+    def last_camera_motion(self) -> CameraMotion:
+        """The camera of the last observed view (the reference view after ``reset``): its pose in the world and
+        relative to the reference view, as the view source achieved it."""
+        self._require_reset()
+        return self._motion
+
+    @property
     def last_truth(self) -> tuple[ObjectTruth, ...]:
         """The truth per object in the camera frame of the last observed view (the reference view after
         ``reset``): what the evaluation compares with; no model is given it. ``()`` where there is none."""
@@ -107,13 +114,20 @@ class RotationEnv(gym.Env):
     # -- Gymnasium's MuJoCo-env handles (simulated sources)
     @property
     def model(self):
-        self._require_reset()
-        return self.source.scene.model
+        """The MuJoCo model of the episode's simulated scene (a new one after each ``reset``)."""
+        return self._sim_scene().model
 
     @property
     def data(self):
+        """The MuJoCo data of the episode's simulated scene."""
+        return self._sim_scene().data
+
+    def _sim_scene(self):
         self._require_reset()
-        return self.source.scene.data
+        if not hasattr(self.source, "scene"):
+            raise UsageError(f"this env's view source ({type(self.source).__name__}) is not a MuJoCo simulation: it has "
+                             "no model or data")
+        return self.source.scene
 
     def _require_reset(self) -> None:
         if self._view is None:
@@ -147,9 +161,8 @@ class RotationEnv(gym.Env):
         motion = self.source.apply(a)
         obs, view, visible, reasons, gravity_err, rend_ms = self._observe(motion, a, self.evaluator.visible)
         sv = self._view
-        info, m_timings = self.evaluator.pair_info(view, visible, reasons, self.source.labels, gravity_err,
-                                                   motion.R_cur_ref, motion.t_cur_ref, sv.truth, sv.frame.depth_m,
-                                                   self.intrinsics.K)
+        info, m_timings = self.evaluator.pair_info(view, visible, reasons, gravity_err, motion, sv.truth,
+                                                   sv.frame.depth_m)
         info: dict[str, Any]
         info["camera_rotation_rad"] = motion.rotation_rad
         info["camera_translation_m"] = motion.translation_m
@@ -187,6 +200,7 @@ class RotationEnv(gym.Env):
         t0 = time.perf_counter()
         sv = self.source.observe(motion)
         rend_ms = 1e3 * (time.perf_counter() - t0)
+        self._motion = motion
         frame = sv.frame
         n = self.source.n_objects
         visible, reasons = mask_visibility(frame.instance, n, self.visibility, sv.valid_px)

@@ -15,11 +15,10 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from rotenv.errors import InvalidConfigError
+from rotenv.camera import AXES
 from rotenv.config import config_from_kwargs
+from rotenv.errors import InvalidConfigError
 from rotenv.evaluation.pair import OBJECT_METRICS
-
-AXES = ("roll", "pitch", "yaw")
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,7 @@ import numpy as np
 from rotenv.evaluation.pair import MDE_OBJECT_METRICS, OBJECT_METRICS, SCENE_METRICS, compare_views, scene_depth_errors
 from rotenv.observation import ObjectTruth
 from rotenv.pipeline.results import ViewResult
+from rotenv.protocols.base import CameraMotion
 
 
 @dataclass(frozen=True)
@@ -120,10 +121,12 @@ class ViewPairEvaluator:
 
     def reference_info(self, view: ViewResult, visible: np.ndarray, reasons: Sequence[str], labels: ObjectLabels,
                        gravity_err_deg: float, depth_gt_m: np.ndarray, K: np.ndarray) -> dict:
-        """Keep ``view`` as the episode's reference (``visible`` (N,) bool and ``reasons`` from the visibility
-        filter; ``depth_gt_m`` (H, W) the view's true depth, ``K`` (3, 3) its intrinsics, for the MDE scene
-        errors) and return its ``info``: at reset, ``valid[i]`` means visible and reconstructed."""
+        """Keep ``view`` as the episode's reference and return its ``info`` (at reset, ``valid[i]`` means
+        visible and reconstructed). ``visible`` (N,) bool and ``reasons``: the visibility filter's verdict;
+        ``labels``: the episode's objects; ``depth_gt_m`` (H, W): the view's true depth and ``K`` (3, 3) the
+        episode's intrinsics, for the MDE scene errors."""
         self.view, self.visible, self.reasons = view, np.asarray(visible, dtype=bool), list(reasons)
+        self.labels, self.K = labels, K
         self.scene_err = scene_depth_errors(view.point_map, depth_gt_m, K) if self.mde else (np.nan, np.nan)
         self.pen_cache: dict = {}
         ok = np.array([o.ok for o in view.objects], dtype=bool)
@@ -132,12 +135,12 @@ class ViewPairEvaluator:
         return view_info(view, layout_info(view, self.n_slots, labels), valid, errors, gravity_err_deg,
                          self.depth_aligned_to_truth)
 
-    def pair_info(self, view: ViewResult, visible: np.ndarray, reasons: Sequence[str], labels: ObjectLabels,
-                  gravity_err_deg: float, R_cur_ref: np.ndarray, t_cur_ref: np.ndarray,
-                  truth: tuple[ObjectTruth, ...], depth_gt_m: np.ndarray, K: np.ndarray) -> tuple[dict, dict]:
+    def pair_info(self, view: ViewResult, visible: np.ndarray, reasons: Sequence[str], gravity_err_deg: float,
+                  motion: CameraMotion, truth: tuple[ObjectTruth, ...], depth_gt_m: np.ndarray) -> tuple[dict, dict]:
         """``(info, timings_ms)`` of ``view`` against the reference: ``visible`` / ``reasons`` of this view's
-        visibility filter, the known camera motion (``R_cur_ref`` (3, 3), ``t_cur_ref`` (3,) m), the truth of
-        this view (``()`` where there is none) and its true depth (H, W) with ``K`` for the MDE scene errors."""
+        visibility filter, the known camera ``motion`` (``R_cur_ref``, ``t_cur_ref``), the truth of this view
+        (``()`` where there is none) and its true depth (H, W) for the MDE scene errors."""
+        R_cur_ref, t_cur_ref, K, labels = motion.R_cur_ref, motion.t_cur_ref, self.K, self.labels
         ref = self.view
         pair_visible = self.visible & np.asarray(visible, dtype=bool)
         m = compare_views(ref, view, pair_visible, R_cur_ref, t_cur_ref, self.n_slots, truth_cur=truth,

@@ -12,6 +12,7 @@ import time
 
 import numpy as np
 
+from rotenv.errors import RotenvInputError
 from rotenv import so3
 from rotenv.camera import backproject
 from rotenv.metrics import layout as lm
@@ -81,7 +82,7 @@ def gravity_cue(source: str, g_true_cam: np.ndarray | None, g_measured_cam: np.n
         return lambda obs: observation_plane_gravity(obs, cfg)
     g = {"gt": g_true_cam, "imu": g_measured_cam}[source]
     if g is None:
-        raise ValueError(f"gravity={source!r}: this view has no {'true' if source == 'gt' else 'measured'} gravity")
+        raise RotenvInputError(f"gravity={source!r}: this view has no {'true' if source == 'gt' else 'measured'} gravity")
     return np.asarray(g, dtype=np.float64)
 
 

@@ -6,6 +6,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from rotenv.errors import RotenvInputError
 from rotenv.observation import Observation, Privileged
 
 
@@ -21,7 +22,7 @@ class TrueGravity:
     def __call__(self, observation: Observation, privileged: Privileged) -> np.ndarray:
         g = None if privileged is None else privileged.gravity_cam
         if g is None or not np.isfinite(g).all():
-            raise ValueError("gravity='gt': this view has no true gravity")
+            raise RotenvInputError("gravity='gt': this view has no true gravity")
         return np.asarray(g, dtype=np.float64)
 
 
@@ -35,7 +36,7 @@ class MeasuredGravity:
 
     def __call__(self, observation: Observation, privileged: Privileged | None = None) -> np.ndarray:
         if observation.measured_gravity_cam is None:
-            raise ValueError("gravity='imu': this view has no measured gravity")
+            raise RotenvInputError("gravity='imu': this view has no measured gravity")
         return np.asarray(observation.measured_gravity_cam, dtype=np.float64)
 
 

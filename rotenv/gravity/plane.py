@@ -16,7 +16,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from rotenv.errors import InvalidConfigError, ModelError, import_open3d
+from rotenv.errors import InvalidConfigError, ModelError, RotenvInputError, import_open3d
 from rotenv.observation import Observation
 
 
@@ -80,7 +80,7 @@ def observation_plane_gravity(observation: Observation, config: PlaneGravityConf
     """:func:`plane_gravity` of the observation's point map over its background pixels (instance id 0)."""
     pm = observation.point_map
     if pm is None:
-        raise ValueError("gravity='plane' needs the view's point map (the point-map source runs first)")
+        raise RotenvInputError("gravity='plane' needs the view's point map (the point-map source runs first)")
     bg = pm.valid & (observation.instance == 0)
     return plane_gravity(pm.points_cam[bg], config)
 

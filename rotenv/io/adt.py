@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rotenv.errors import RotenvInputError
 from rotenv.io.frames import FrameData, FrameFolderError, FrameObject, write_frame_folder
 
 RGB_STREAM = "214-1"
@@ -79,9 +80,9 @@ class AdtImportConfig:
 
     def __post_init__(self) -> None:
         if self.motion not in ("dynamic", "static", "all"):
-            raise ValueError(f"motion must be 'dynamic', 'static' or 'all', got {self.motion!r}")
+            raise RotenvInputError(f"motion must be 'dynamic', 'static' or 'all', got {self.motion!r}")
         if self.stride < 1 or (self.max_frames is not None and self.max_frames < 1):
-            raise ValueError(f"stride and max_frames must be >= 1, got {self.stride}, {self.max_frames}")
+            raise RotenvInputError(f"stride and max_frames must be >= 1, got {self.stride}, {self.max_frames}")
 
 
 def open_adt_provider(sequence: str | Path, device_num: int = 0):

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rotenv.errors import RotenvInputError
 from rotenv.io.frames import FrameData, FrameFolderError, FrameObject, write_frame_folder
 
 
@@ -87,7 +88,7 @@ class BopImportConfig:
 
     def __post_init__(self) -> None:
         if self.stride < 1 or (self.max_frames is not None and self.max_frames < 1):
-            raise ValueError(f"stride and max_frames must be >= 1, got {self.stride}, {self.max_frames}")
+            raise RotenvInputError(f"stride and max_frames must be >= 1, got {self.stride}, {self.max_frames}")
 
 
 def import_bop(scene_dir: str | Path, out_dir: str | Path, config: BopImportConfig = BopImportConfig()) -> tuple[Path, int]:

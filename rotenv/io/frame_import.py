@@ -14,13 +14,15 @@ metres, instance mask, K, object poses) and pass them to :func:`rotenv.io.frames
 """
 from __future__ import annotations
 
+import importlib
 from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 
+from rotenv.config import config_from_kwargs
 from rotenv.errors import UnknownNameError
 from rotenv.io.frames import FrameData, FrameFolderError, write_frame_folder
 
-IMPORT_KINDS = ("adt", "realsense", "bop")
 #: files whose presence marks an ADT sequence folder (projectaria_tools AriaDigitalTwinDataFileNames.h)
 _ADT_MARKERS = ("metadata.json", "gt-metadata.json", "video.vrs", "aria_trajectory.csv", "3d_bounding_box.csv",
                 "scene_objects.csv", "depth_images.vrs", "segmentations.vrs")
@@ -45,34 +47,48 @@ def detect_kind(source: str | Path) -> str:
     raise FrameFolderError(f"{p}: cannot tell the source kind from {p.suffix!r}; give --kind ({', '.join(IMPORT_KINDS)})")
 
 
+@dataclass(frozen=True)
+class FrameImporter:
+    """One source kind: its converter (``"module:function"``, imported when used), the converter's options
+    dataclass, its name in messages and where its instance masks come from (``own_masks``: the source's own,
+    or "" when a mask folder must be given and is passed to the converter after ``out_dir``)."""
+
+    target: str
+    config: str
+    what: str
+    own_masks: str = ""
+
+
+IMPORTERS = {
+    "adt": FrameImporter("rotenv.io.adt:import_adt", "rotenv.io.adt:AdtImportConfig", "ADT",
+                         "ADT has its own instance segmentation"),
+    "realsense": FrameImporter("rotenv.io.realsense:import_realsense", "rotenv.io.realsense:RealSenseImportConfig",
+                               "RealSense"),
+    "bop": FrameImporter("rotenv.io.bop_frames:import_bop", "rotenv.io.bop_frames:BopImportConfig", "BOP",
+                         "a BOP scene has its mask_visib/ masks"),
+}
+
+
+def _resolve(target: str):
+    module, _, attr = target.partition(":")
+    return getattr(importlib.import_module(module), attr)
+
+
 def import_frames(source: str | Path, out_dir: str | Path, kind: str | None = None, masks: str | Path | None = None,
                   stride: int = 1, max_frames: int | None = None, options: Mapping | None = None) -> tuple[Path, str, int]:
     """Convert ``source`` into the frame folder ``out_dir``; returns (index path, kind, number of frames).
     ``options``: further fields of the kind's import config (:class:`rotenv.io.adt.AdtImportConfig`,
     :class:`rotenv.io.realsense.RealSenseImportConfig`, :class:`rotenv.io.bop_frames.BopImportConfig`)."""
-    from rotenv.config import config_from_kwargs
-
     kind = detect_kind(source) if kind is None else kind
-    if kind not in IMPORT_KINDS:
+    if kind not in IMPORTERS:
         raise UnknownNameError("frame source kind", kind, IMPORT_KINDS)
-    kw = {"stride": int(stride), "max_frames": max_frames, **dict(options or {})}
-    if kind == "adt":
-        from rotenv.io.adt import AdtImportConfig, import_adt
-
-        if masks is not None:
-            raise FrameFolderError("--masks is for RealSense recordings; ADT has its own instance segmentation")
-        path, n = import_adt(source, out_dir, config_from_kwargs(AdtImportConfig, kw, "ADT import options"))
-    elif kind == "bop":
-        from rotenv.io.bop_frames import BopImportConfig, import_bop
-
-        if masks is not None:
-            raise FrameFolderError("--masks is for RealSense recordings; a BOP scene has its mask_visib/ masks")
-        path, n = import_bop(source, out_dir, config_from_kwargs(BopImportConfig, kw, "BOP import options"))
-    else:
-        from rotenv.io.realsense import RealSenseImportConfig, import_realsense
-
-        path, n = import_realsense(source, out_dir, masks,
-                                   config_from_kwargs(RealSenseImportConfig, kw, "RealSense import options"))
+    spec = IMPORTERS[kind]
+    if spec.own_masks and masks is not None:
+        raise FrameFolderError(f"--masks is for sources without instance masks; {spec.own_masks}")
+    config = config_from_kwargs(_resolve(spec.config), {"stride": int(stride), "max_frames": max_frames,
+                                                        **dict(options or {})}, f"{spec.what} import options")
+    convert = _resolve(spec.target)
+    path, n = convert(source, out_dir, config) if spec.own_masks else convert(source, out_dir, masks, config)
     return path, kind, n
 
 
@@ -82,4 +98,6 @@ def import_frame_data(frames: Iterable[FrameData], out_dir: str | Path, *, sourc
     return write_frame_folder(out_dir, frames, depth_format=depth_format, gravity_world=gravity_world, source=source)
 
 
-__all__ = ["IMPORT_KINDS", "detect_kind", "import_frame_data", "import_frames"]
+IMPORT_KINDS = tuple(IMPORTERS)
+
+__all__ = ["FrameImporter", "IMPORTERS", "IMPORT_KINDS", "detect_kind", "import_frame_data", "import_frames"]

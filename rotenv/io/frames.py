@@ -32,6 +32,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from rotenv import so3
 from rotenv.errors import RotenvInputError
 
 FORMAT_NAME = "rotenv-frames"
@@ -141,7 +142,7 @@ def _matrix(x, shape: tuple[int, ...], where: str) -> np.ndarray:
 
 def _rotation(x, where: str) -> np.ndarray:
     R = _matrix(x, (3, 3), where)
-    if np.abs(R.T @ R - np.eye(3)).max() > 1e-4 or np.linalg.det(R) < 0:
+    if not so3.is_rotation(R):
         raise FrameFolderError(f"{where}: not a rotation matrix (R^T R != I or det < 0): {R.tolist()}")
     return R
 

@@ -24,6 +24,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from rotenv.errors import RotenvInputError
 from rotenv.io.frames import FrameData, FrameFolderError, FrameObject, write_frame_folder
 
 RECORDING_SUFFIXES = (".bag", ".db3")
@@ -52,9 +53,9 @@ class RealSenseImportConfig:
 
     def __post_init__(self) -> None:
         if self.align_to not in ("color", "depth"):
-            raise ValueError(f"align_to must be 'color' or 'depth', got {self.align_to!r}")
+            raise RotenvInputError(f"align_to must be 'color' or 'depth', got {self.align_to!r}")
         if self.stride < 1 or (self.max_frames is not None and self.max_frames < 1):
-            raise ValueError(f"stride and max_frames must be >= 1, got {self.stride}, {self.max_frames}")
+            raise RotenvInputError(f"stride and max_frames must be >= 1, got {self.stride}, {self.max_frames}")
 
 
 class _Masks:

@@ -20,8 +20,8 @@ the head also gets the centroid's viewing direction and distance (what side of t
 No normalisation layers: batch statistics would make the per-view output depend on the batch.
 
 Canonical mesh: a closed template per label -- the entry's procedural kind at its parameter-range midpoints
-(:data:`rotenv.sim.objects.OBJECT_KINDS`), the drill from its mesh file -- canonicalised
-(:func:`rotenv.sim.objects.canonicalize`), cached, and scaled per axis so its bbox has the predicted
+(:data:`rotenv.sim.shapes.OBJECT_KINDS`), the drill from its mesh file -- canonicalised
+(:func:`rotenv.sim.canonical.canonicalize`), cached, and scaled per axis so its bbox has the predicted
 normalised extents (largest exactly 1, centred, +Z up, inside [-0.5, 0.5]^3). The layout is
 ``X = s * R @ C + t`` (:mod:`rotenv.recon.base`).
 
@@ -40,7 +40,7 @@ from functools import lru_cache
 import numpy as np
 import trimesh
 
-from rotenv.errors import InvalidConfigError
+from rotenv.errors import InvalidConfigError, RotenvInputError
 
 #: shipped weight names (``rotenv/learned/weights/recon_<name>``)
 SHIPPED = ("upright", "augmented")
@@ -48,7 +48,8 @@ SHIPPED = ("upright", "augmented")
 MIN_EXTENT = 0.02
 
 
-def _torch():
+def import_torch():
+    """torch, imported on first use (listing or importing the reconstructor does not load it)."""
     import torch
     return torch
 
@@ -59,7 +60,7 @@ def _torch():
 def build_net(labels: Sequence[str], n_points: int = 256, point_widths: Sequence[int] = (64, 128, 256),
               head_widths: Sequence[int] = (256, 128), norm_m: float = 0.1, scene: str = "tabletop"):
     """A :class:`ReconNet` (torch is imported lazily, so ``import rotenv`` stays light)."""
-    torch = _torch()
+    torch = import_torch()
     nn = torch.nn
 
     class ReconNet(nn.Module):
@@ -110,7 +111,7 @@ def net_inputs(points_cam: np.ndarray, rgb: np.ndarray, norm_m: float) -> tuple[
     ``(feats (B, P, 6) float32, view (B, 4) float32, centroid (B, 3) float64 m)``."""
     pts = np.asarray(points_cam, dtype=np.float64)
     if pts.ndim != 3 or pts.shape[2] != 3 or np.asarray(rgb).shape != pts.shape:
-        raise ValueError(f"net_inputs needs points (B, P, 3) and colours of the same shape, got {pts.shape} and "
+        raise RotenvInputError(f"net_inputs needs points (B, P, 3) and colours of the same shape, got {pts.shape} and "
                          f"{np.asarray(rgb).shape}")
     c = pts.mean(axis=1)
     dist = np.linalg.norm(c, axis=1, keepdims=True)
@@ -121,7 +122,7 @@ def net_inputs(points_cam: np.ndarray, rgb: np.ndarray, norm_m: float) -> tuple[
 
 def rot6d_to_matrix(x):
     """Gram-Schmidt (Zhou et al. 2019): (..., 6) torch tensor -> (..., 3, 3) rotations, columns b1, b2, b3."""
-    torch = _torch()
+    torch = import_torch()
     a1, a2 = x[..., 0:3], x[..., 3:6]
     b1 = torch.nn.functional.normalize(a1, dim=-1)
     b2 = torch.nn.functional.normalize(a2 - (b1 * a2).sum(-1, keepdim=True) * b1, dim=-1)
@@ -149,7 +150,7 @@ def rotation_loss(R_pred, R_true, symmetry, tilt_weight: float = 1.0):
     none -- ``|R_pred - R_true|^2``; z2 -- ``min(|R_pred - R_true|^2, |R_pred - R_true Rz(pi)|^2)``;
     axial_z -- 0; plus, for all, ``tilt_weight * |R_pred e_z - R_true e_z|^2``.
     """
-    torch = _torch()
+    torch = import_torch()
     flip = torch.as_tensor(_RZ_PI, dtype=R_true.dtype)
     d0 = (R_pred - R_true).square().sum((1, 2))
     d1 = (R_pred - R_true @ flip).square().sum((1, 2))
@@ -166,7 +167,8 @@ def rotation_loss(R_pred, R_true, symmetry, tilt_weight: float = 1.0):
 def template_mesh(label: str, scene: str = "tabletop") -> trimesh.Trimesh:
     """The closed canonical template of an object-set entry (parameter midpoints; the mesh file for a user
     mesh), canonicalised: centred, +Z up, largest extent 1. Cached; do not mutate (copy first)."""
-    from rotenv.sim.objects import OBJECT_KINDS, canonicalize
+    from rotenv.sim.canonical import canonicalize
+    from rotenv.sim.shapes import OBJECT_KINDS
     from rotenv.sim.scene import load_scene_spec
 
     entries = {e["name"]: e for e in load_scene_spec(scene).object_spec["objects"]}

@@ -11,7 +11,7 @@ import numpy as np
 import trimesh
 
 from rotenv import so3
-from rotenv.errors import import_open3d
+from rotenv.errors import RotenvInputError, import_open3d
 from rotenv.metrics.layout import ICP_C_MAX_ITER, icp_angle_deg
 from rotenv.metrics.pointcloud import as_cloud, bbox_diagonal, sample_surface
 
@@ -51,14 +51,14 @@ def revolution_axes(
     the clouds' frame) as their ``symmetry_axes``. Costs ~1 ms for a few hundred faces (open3d ray casting).
     """
     if not (np.isfinite(tol) and tol > 0):
-        raise ValueError(f"tol must be a positive fraction of the mesh's extent, got {tol}")
+        raise RotenvInputError(f"tol must be a positive fraction of the mesh's extent, got {tol}")
     v = np.asarray(mesh.vertices, dtype=np.float64)
     f = np.asarray(mesh.faces)
     if len(f) == 0:
-        raise ValueError("revolution_axes needs a mesh with faces")
+        raise RotenvInputError("revolution_axes needs a mesh with faces")
     extent = float((v.max(axis=0) - v.min(axis=0)).max())
     if not extent > 0:
-        raise ValueError("revolution_axes needs a mesh with a non-zero extent")
+        raise RotenvInputError("revolution_axes needs a mesh with a non-zero extent")
     o3d = import_open3d("revolution_axes")
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(o3d.core.Tensor(v.astype(np.float32)), o3d.core.Tensor(f.astype(np.uint32)))
@@ -96,5 +96,5 @@ def rot_can_deg(
     b = as_cloud(C_rot, "C_rot")
     diag = bbox_diagonal(a)
     if not diag > 0:
-        raise ValueError("C_ref has a zero bounding-box diagonal (all points coincide)")
+        raise RotenvInputError("C_ref has a zero bounding-box diagonal (all points coincide)")
     return icp_angle_deg(b, a, max_corr_frac * diag, max_iter=max_iter, symmetry_axes=symmetry_axes)

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rotenv.errors import import_open3d
+from rotenv.errors import RotenvInputError, import_open3d
 from rotenv.metrics.pointcloud import as_cloud, bbox_diagonal
 from rotenv import so3
 
@@ -46,7 +46,7 @@ def _icp(source: np.ndarray, target: np.ndarray, max_corr_m: float, max_iter: in
     src = as_cloud(source, "source")
     tgt = as_cloud(target, "target")
     if not (np.isfinite(max_corr_m) and max_corr_m > 0):
-        raise ValueError(f"max_corr_m must be a positive distance in metres, got {max_corr_m}")
+        raise RotenvInputError(f"max_corr_m must be a positive distance in metres, got {max_corr_m}")
     o3d = import_open3d("ICP-C / Rot_can")
     reg = o3d.pipelines.registration
     init = np.eye(4)
@@ -72,15 +72,15 @@ def as_axes(axes: np.ndarray | None, name: str = "symmetry_axes") -> np.ndarray:
     if a.ndim == 1:
         a = a[None]
     if a.ndim != 2 or a.shape[1] != 3:
-        raise ValueError(f"{name} must be (K, 3) direction vectors, got shape {a.shape}")
+        raise RotenvInputError(f"{name} must be (K, 3) direction vectors, got shape {a.shape}")
     n = np.linalg.norm(a, axis=1)
     if not (np.all(np.isfinite(a)) and np.all(n > 1e-12)):
-        raise ValueError(f"{name} must be finite non-zero vectors, got {a.tolist()}")
+        raise RotenvInputError(f"{name} must be finite non-zero vectors, got {a.tolist()}")
     a = a / n[:, None]
     for i in range(len(a)):
         for j in range(i):
             if np.linalg.norm(np.cross(a[i], a[j])) < 1e-9:
-                raise ValueError(f"{name} must be distinct (non-parallel) axes, got {a.tolist()}")
+                raise RotenvInputError(f"{name} must be distinct (non-parallel) axes, got {a.tolist()}")
     return a
 
 
@@ -95,7 +95,7 @@ def angle_modulo_revolution_deg(R: np.ndarray, axes: np.ndarray | None = None) -
     """
     M = np.asarray(R, dtype=np.float64)
     if M.shape != (3, 3) or not np.all(np.isfinite(M)):
-        raise ValueError(f"R must be a finite (3, 3) rotation, got shape {M.shape}")
+        raise RotenvInputError(f"R must be a finite (3, 3) rotation, got shape {M.shape}")
     a = as_axes(axes)
     if len(a) == 0:
         return so3.angle_deg(M)
@@ -169,7 +169,7 @@ def icp_c_deg(
     b = as_cloud(X_rot_in_ref, "X_rot_in_ref")
     diag = bbox_diagonal(a)
     if not diag > 0:
-        raise ValueError("X_ref has a zero bounding-box diagonal (all points coincide)")
+        raise RotenvInputError("X_ref has a zero bounding-box diagonal (all points coincide)")
     return icp_angle_deg(b - b.mean(axis=0), a - a.mean(axis=0), max_corr_frac * diag, max_iter=max_iter,
                          symmetry_axes=symmetry_axes)
 
@@ -184,7 +184,7 @@ def to_reference_frame(
     """
     p = np.asarray(points_rot, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 3:
-        raise ValueError(f"points_rot must be (N, 3), got shape {p.shape}")
+        raise RotenvInputError(f"points_rot must be (N, 3), got shape {p.shape}")
     t = np.zeros(3) if t_rot_ref is None else np.asarray(t_rot_ref, dtype=np.float64).reshape(3)
     return (p - t) @ np.asarray(R_rot_ref, dtype=np.float64)
 
@@ -216,7 +216,7 @@ def trans_drift(
     camera frames; ``L_diag`` (metres, > 0) is the bounding-box diagonal of the reference object cloud.
     """
     if not (np.isfinite(L_diag) and L_diag > 0):
-        raise ValueError(f"L_diag must be a positive length in metres, got {L_diag}")
+        raise RotenvInputError(f"L_diag must be a positive length in metres, got {L_diag}")
     t0 = np.asarray(t_ref, dtype=np.float64).reshape(3)
     ta = np.asarray(t_rot, dtype=np.float64).reshape(3)
     tc = np.zeros(3) if t_rot_ref is None else np.asarray(t_rot_ref, dtype=np.float64).reshape(3)
@@ -230,6 +230,6 @@ def scale_drift(s_ref: float, s_rot: float) -> float:
     ``s_ref``, ``s_rot`` are the object's layout scales (metres, > 0) in the reference and rotated views.
     """
     if not (np.isfinite(s_ref) and np.isfinite(s_rot) and s_ref > 0 and s_rot > 0):
-        raise ValueError(f"scale_drift needs positive finite scales, got s_ref={s_ref}, s_rot={s_rot}")
+        raise RotenvInputError(f"scale_drift needs positive finite scales, got s_ref={s_ref}, s_rot={s_rot}")
     r = float(s_rot) / float(s_ref)
     return max(r, 1.0 / r) - 1.0

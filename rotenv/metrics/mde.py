@@ -18,7 +18,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from rotenv.errors import import_open3d
+from rotenv.errors import RotenvInputError, import_open3d
 from rotenv.metrics.pointcloud import as_cloud, bbox_diagonal, chamfer_distance, subsample
 from rotenv import so3
 
@@ -82,7 +82,7 @@ class Sim3(NamedTuple):
         A = M[:3, :3]
         s = float(np.cbrt(np.linalg.det(A)))
         if not s > 0:
-            raise ValueError(f"not a similarity with positive scale: det = {np.linalg.det(A)}")
+            raise RotenvInputError(f"not a similarity with positive scale: det = {np.linalg.det(A)}")
         return cls(so3.project(A / s), M[:3, 3].copy(), s)
 
 
@@ -126,10 +126,10 @@ def sim3_align(
     tgt = as_cloud(target, "target")
     diag = bbox_diagonal(tgt)
     if not diag > 0:
-        raise ValueError("target has a zero bounding-box diagonal (all points coincide)")
+        raise RotenvInputError("target has a zero bounding-box diagonal (all points coincide)")
     for name, frac in (("max_corr_frac", max_corr_frac), ("refine_corr_frac", refine_corr_frac)):
         if frac is not None and not (np.isfinite(frac) and frac > 0):
-            raise ValueError(f"{name} must be a positive fraction, got {frac}")
+            raise RotenvInputError(f"{name} must be a positive fraction, got {frac}")
     o3d = import_open3d("sim3_align")
 
     R0 = np.eye(3) if init_R is None else so3.project(np.asarray(init_R, dtype=np.float64))
@@ -201,7 +201,7 @@ def sc_niod(
     rot = as_cloud(P_rot_in_ref, "P_rot_in_ref")
     diag = bbox_diagonal(ref)
     if not diag > 0:
-        raise ValueError("P_ref has a zero bounding-box diagonal (all points coincide)")
+        raise RotenvInputError("P_ref has a zero bounding-box diagonal (all points coincide)")
     if max_points is not None:
         # one seed for both: equal-size clouds get the same indices, so identical clouds stay identical
         ref_s, rot_s = subsample(ref, int(max_points), seed), subsample(rot, int(max_points), seed)
@@ -229,9 +229,9 @@ def abs_rel(depth_pred: np.ndarray, depth_gt: np.ndarray, align: str = "none") -
     p = np.asarray(depth_pred, dtype=np.float64)
     g = np.asarray(depth_gt, dtype=np.float64)
     if p.shape != g.shape:
-        raise ValueError(f"depth maps differ in shape: {p.shape} vs {g.shape}")
+        raise RotenvInputError(f"depth maps differ in shape: {p.shape} vs {g.shape}")
     if align not in ("none", "median"):
-        raise ValueError(f"align must be 'none' or 'median', got {align!r}")
+        raise RotenvInputError(f"align must be 'none' or 'median', got {align!r}")
     valid = _valid_depth(p) & _valid_depth(g)
     if not valid.any():
         return float("nan")
@@ -252,7 +252,7 @@ def normals_from_point_map(points: np.ndarray) -> np.ndarray:
     """
     P = np.asarray(points)
     if P.ndim != 3 or P.shape[2] != 3:
-        raise ValueError(f"points must be an (H, W, 3) point map, got shape {P.shape}")
+        raise RotenvInputError(f"points must be an (H, W, 3) point map, got shape {P.shape}")
     P = P.astype(np.float64, copy=False)  # component-wise maths: np.cross on (H, W, 3) is several times slower
     H, W, _ = P.shape
     out = np.full((H, W, 3), np.nan)
@@ -290,13 +290,13 @@ def normal_angle_error_deg(
     a = np.asarray(points_pred)
     b = np.asarray(points_gt)
     if a.shape != b.shape:
-        raise ValueError(f"point maps differ in shape: {a.shape} vs {b.shape}")
+        raise RotenvInputError(f"point maps differ in shape: {a.shape} vs {b.shape}")
     na, nb = normals_from_point_map(a), normals_from_point_map(b)
     valid = np.all(np.isfinite(na), axis=2) & np.all(np.isfinite(nb), axis=2)
     if mask is not None:
         m = np.asarray(mask, dtype=bool)
         if m.shape != valid.shape:
-            raise ValueError(f"mask must be (H, W) = {valid.shape}, got {m.shape}")
+            raise RotenvInputError(f"mask must be (H, W) = {valid.shape}, got {m.shape}")
         valid &= m
     if not valid.any():
         return float("nan")

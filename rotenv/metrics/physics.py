@@ -48,6 +48,9 @@ import trimesh
 from scipy.spatial import ConvexHull, QhullError
 from scipy.spatial.distance import pdist
 
+from rotenv.errors import RotenvInputError
+from rotenv import so3
+
 #: tau of PenRate: a pair counts as penetrating when its depth exceeds 2 % of the smaller object's size.
 DEFAULT_PEN_THRESHOLD = 0.02
 
@@ -159,10 +162,10 @@ class ConvexHull3:
         """
         R = np.asarray(R, dtype=np.float64)
         t = np.asarray(t, dtype=np.float64).reshape(3)
-        if R.shape != (3, 3) or not np.allclose(R.T @ R, _EYE3, atol=1e-6) or np.linalg.det(R) <= 0:
-            raise ValueError(f"R must be a (3, 3) rotation matrix, got {R.tolist()}")
+        if not so3.is_rotation(R):
+            raise RotenvInputError(f"R must be a (3, 3) rotation matrix, got {R.tolist()}")
         if not (np.isfinite(s) and s > 0) or not np.all(np.isfinite(t)):
-            raise ValueError(f"need a finite t and a positive scale, got t={t.tolist()}, s={s}")
+            raise RotenvInputError(f"need a finite t and a positive scale, got t={t.tolist()}, s={s}")
         normals = self.normals @ R.T
         return ConvexHull3(
             vertices=s * self.vertices @ R.T + t,
@@ -177,9 +180,9 @@ class ConvexHull3:
 def _points(mesh: trimesh.Trimesh | np.ndarray) -> np.ndarray:
     pts = np.asarray(getattr(mesh, "vertices", mesh), dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 4:
-        raise ValueError(f"a convex hull needs at least 4 points (N, 3), got shape {pts.shape}")
+        raise RotenvInputError(f"a convex hull needs at least 4 points (N, 3), got shape {pts.shape}")
     if not np.all(np.isfinite(pts)):
-        raise ValueError("mesh vertices contain non-finite coordinates")
+        raise RotenvInputError("mesh vertices contain non-finite coordinates")
     return pts
 
 
@@ -492,7 +495,7 @@ def pen_rate(
     puts above the threshold get the exact depth of :func:`hull_penetration_depth_m`.
     """
     if not (np.isfinite(threshold) and threshold >= 0):
-        raise ValueError(f"threshold must be a finite phi >= 0, got {threshold}")
+        raise RotenvInputError(f"threshold must be a finite phi >= 0, got {threshold}")
     valid = [m for m in meshes if m is not None]
     if len(valid) < 2:
         return float("nan")

@@ -11,14 +11,16 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
+from rotenv.errors import RotenvInputError
+
 
 def as_cloud(points: np.ndarray, name: str) -> np.ndarray:
     """``points`` as a float64 (N, 3) array with N >= 1 and finite values; ValueError naming ``name`` otherwise."""
     p = np.asarray(points, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 3 or len(p) == 0:
-        raise ValueError(f"{name} must be a non-empty (N, 3) point array, got shape {p.shape}")
+        raise RotenvInputError(f"{name} must be a non-empty (N, 3) point array, got shape {p.shape}")
     if not np.all(np.isfinite(p)):
-        raise ValueError(f"{name} contains non-finite coordinates")
+        raise RotenvInputError(f"{name} contains non-finite coordinates")
     return p
 
 
@@ -27,7 +29,7 @@ def chamfer_distance(a: np.ndarray, b: np.ndarray) -> float:
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
     if len(a) == 0 or len(b) == 0:
-        raise ValueError(f"chamfer_distance needs non-empty clouds, got {len(a)} and {len(b)} points")
+        raise RotenvInputError(f"chamfer_distance needs non-empty clouds, got {len(a)} and {len(b)} points")
     d_ab, _ = cKDTree(b).query(a)
     d_ba, _ = cKDTree(a).query(b)
     return float(0.5 * (d_ab.mean() + d_ba.mean()))
@@ -47,7 +49,7 @@ def sample_surface(mesh: trimesh.Trimesh, n: int, seed: int = 0) -> np.ndarray:
     v = np.asarray(mesh.vertices, dtype=np.float64)
     f = np.asarray(mesh.faces)
     if len(f) == 0:
-        raise ValueError("sample_surface needs a mesh with faces")
+        raise RotenvInputError("sample_surface needs a mesh with faces")
     tri = v[f]
     e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
     area = 0.5 * np.linalg.norm(np.cross(e1, e2), axis=1)

@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
+from rotenv.errors import RotenvInputError
 from rotenv import so3
 
 if TYPE_CHECKING:  # pandas and scipy.stats load on first use (a sweep worker never needs them)
@@ -51,9 +52,9 @@ def relative_channels(
     ``L_diag`` (metres, > 0) is the bounding-box diagonal of the reference object cloud.
     """
     if not (np.isfinite(L_diag) and L_diag > 0):
-        raise ValueError(f"L_diag must be a positive length in metres, got {L_diag}")
+        raise RotenvInputError(f"L_diag must be a positive length in metres, got {L_diag}")
     if not (np.isfinite(s) and s > 0):
-        raise ValueError(f"s must be a positive finite scale, got {s}")
+        raise RotenvInputError(f"s must be a positive finite scale, got {s}")
     Rm = so3.project(np.asarray(R, dtype=np.float64))
     tv = np.asarray(t, dtype=np.float64).reshape(3)
     if center is None:
@@ -98,7 +99,7 @@ def layout_relative(
     t0 = np.asarray(t_ref, dtype=np.float64).reshape(3)
     t1 = np.asarray(t_rot_in_ref, dtype=np.float64).reshape(3)
     if not (np.isfinite(s_ref) and np.isfinite(s_rot) and s_ref > 0 and s_rot > 0):
-        raise ValueError(f"layout scales must be positive and finite, got s_ref={s_ref}, s_rot={s_rot}")
+        raise RotenvInputError(f"layout scales must be positive and finite, got s_ref={s_ref}, s_rot={s_rot}")
     R = R1 @ R0.T
     s = float(s_rot) / float(s_ref)
     return R, t1 - s * R @ t0, s
@@ -126,7 +127,7 @@ def correlate(mde: np.ndarray, layout: np.ndarray) -> dict[str, float]:
     x = np.asarray(mde, dtype=np.float64).ravel()
     y = np.asarray(layout, dtype=np.float64).ravel()
     if x.shape != y.shape:
-        raise ValueError(f"mde and layout must have the same length, got {x.size} and {y.size}")
+        raise RotenvInputError(f"mde and layout must have the same length, got {x.size} and {y.size}")
     keep = np.isfinite(x) & np.isfinite(y)
     x, y = x[keep], y[keep]
     n = int(x.size)
@@ -172,7 +173,7 @@ def propagation_table(
     missing = [c for c in [axis_col] + [p + ch for ch in channels for p in (mde_prefix, layout_prefix)]
                if c not in df.columns]
     if missing:
-        raise KeyError(f"propagation_table: missing columns {missing}")
+        raise RotenvInputError(f"propagation_table: missing columns {missing}")
     rows = []
     for axis in pd.unique(df[axis_col]):
         sub = df[df[axis_col] == axis]

@@ -45,13 +45,12 @@ import numpy as np
 from pykdtree.kdtree import KDTree
 
 from rotenv import so3
-from rotenv.errors import InvalidConfigError
+from rotenv.errors import InvalidConfigError, RotenvInputError
 from rotenv.metrics.pointcloud import bbox_diagonal, chamfer_distance, subsample
 
 __all__ = ["GARConfig", "GARResult", "gar_loss", "refine_rotation"]
 
-#: Tolerances for inputs to count as valid: max |R^T R - I| entry, and | |g| - 1 |.
-_ROT_TOL = 1e-5
+#: How far the gravity cue may be from unit length, | |g| - 1 |, to count as valid.
 _UNIT_TOL = 1e-3
 #: Multiplier alpha of the Gauss-Newton step, kept across iterations: x2 (at most 16) after an accepted step
 #: that achieved more than 0.9 of its first-order predicted decrease, x1/2 below 0.3, x1/4 after a rejected
@@ -67,11 +66,11 @@ _EYE3 = np.eye(3)
 class _NearestNeighbours:
     """Exact 1-nearest-neighbour queries into a fixed (n, 3) float64 cloud, by pykdtree's KD-tree (OpenMP
     queries over ``OMP_NUM_THREADS`` threads). On GAR's sizes (512 queries into 500-1500 points) it gives the
-    same neighbours and distances as open3d's nanoflann search (``open3d.core.nns``, used before) at about
-    the same query time, and builds its tree ~4x faster (0.12 against 0.48 ms for 1500 points here)."""
+    same neighbours and distances as open3d's nanoflann search (``open3d.core.nns``) at about the same query
+    time and builds its tree ~4x faster (docs/performance.md)."""
 
     def __init__(self, points: np.ndarray) -> None:
-        self._tree = KDTree(np.ascontiguousarray(points, np.float64), leafsize=32)  # 32: fastest here (16-64 tried)
+        self._tree = KDTree(np.ascontiguousarray(points, np.float64), leafsize=32)  # 32: the fastest of 16-64 on GAR's sizes
 
     def query(self, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(distances (m,), indices (m,)) of each query row's nearest point."""
@@ -160,9 +159,9 @@ class GARResult:
 def _as_points(name: str, a: np.ndarray) -> np.ndarray:
     a = np.asarray(a, dtype=np.float64)
     if a.ndim != 2 or a.shape[1] != 3 or a.shape[0] < 1:
-        raise ValueError(f"{name} must have shape (K, 3) with K >= 1, got shape {a.shape}")
+        raise RotenvInputError(f"{name} must have shape (K, 3) with K >= 1, got shape {a.shape}")
     if not np.isfinite(a).all():
-        raise ValueError(f"{name} (shape {a.shape}) contains non-finite values")
+        raise RotenvInputError(f"{name} (shape {a.shape}) contains non-finite values")
     return a
 
 
@@ -170,27 +169,26 @@ def _validate(R, t, s, C, Y, g) -> tuple[np.ndarray, np.ndarray, float, np.ndarr
     """Check shapes, finiteness and ranges; return float64 copies (g normalised to unit length)."""
     R = np.asarray(R, dtype=np.float64)
     if R.shape != (3, 3):
-        raise ValueError(f"R must have shape (3, 3), got shape {R.shape}")
+        raise RotenvInputError(f"R must have shape (3, 3), got shape {R.shape}")
     if not np.isfinite(R).all():
-        raise ValueError("R contains non-finite values")
-    ortho_err = float(np.abs(R.T @ R - np.eye(3)).max())
-    if ortho_err > _ROT_TOL or np.linalg.det(R) <= 0:
-        raise ValueError(
-            f"R must be a rotation (R^T R = I within {_ROT_TOL}, det +1), got max|R^T R - I| = {ortho_err:.3g}, "
-            f"det = {np.linalg.det(R):.6g}"
+        raise RotenvInputError("R contains non-finite values")
+    if not so3.is_rotation(R):
+        raise RotenvInputError(
+            f"R must be a rotation (R^T R = I within {so3.ROTATION_TOL}, det +1), got max|R^T R - I| = "
+            f"{so3.orthonormality_error(R):.3g}, det = {np.linalg.det(R):.6g}"
         )
     t = np.asarray(t, dtype=np.float64)
     if t.shape != (3,) or not np.isfinite(t).all():
-        raise ValueError(f"t must be a finite vector of shape (3,), got shape {t.shape}")
+        raise RotenvInputError(f"t must be a finite vector of shape (3,), got shape {t.shape}")
     s_arr = np.asarray(s, dtype=np.float64)
     if s_arr.shape != () or not np.isfinite(s_arr) or s_arr <= 0:
-        raise ValueError(f"s must be a finite positive scalar (metres), got {s!r} with shape {s_arr.shape}")
+        raise RotenvInputError(f"s must be a finite positive scalar (metres), got {s!r} with shape {s_arr.shape}")
     g = np.asarray(g, dtype=np.float64)
     if g.shape != (3,) or not np.isfinite(g).all():
-        raise ValueError(f"g must be a finite vector of shape (3,), got shape {g.shape}")
+        raise RotenvInputError(f"g must be a finite vector of shape (3,), got shape {g.shape}")
     g_norm = float(np.linalg.norm(g))
     if abs(g_norm - 1.0) > _UNIT_TOL:
-        raise ValueError(f"g must be a unit direction (|g| = 1 within {_UNIT_TOL}), got |g| = {g_norm:.6g}")
+        raise RotenvInputError(f"g must be a unit direction (|g| = 1 within {_UNIT_TOL}), got |g| = {g_norm:.6g}")
     C = _as_points("C", C)
     Y = _as_points("Y", Y)
     return R, t, float(s_arr), C, Y, g / g_norm
@@ -224,10 +222,10 @@ def gar_loss(
     """
     R, t, s, C, Y, g = _validate(R, t, s, C, Y, g)
     if not np.isfinite(lambda_grav) or lambda_grav < 0:
-        raise ValueError(f"lambda_grav must be a finite number >= 0, got {lambda_grav!r}")
+        raise RotenvInputError(f"lambda_grav must be a finite number >= 0, got {lambda_grav!r}")
     diag = bbox_diagonal(Y)
     if diag <= 0:
-        raise ValueError(f"Y (shape {Y.shape}) has a zero bounding-box diagonal; the loss is undefined")
+        raise RotenvInputError(f"Y (shape {Y.shape}) has a zero bounding-box diagonal; the loss is undefined")
     X = s * C @ R.T + t
     return float(chamfer_distance(X, Y) / diag + lambda_grav * _gravity_term(R, g))
 
@@ -375,6 +373,6 @@ def refine_rotation(
     R, t, s, C, Y, g = _validate(R, t, s, C, Y, g)
     diag = bbox_diagonal(Y)
     if diag <= 0:
-        raise ValueError(f"Y (shape {Y.shape}) has a zero bounding-box diagonal; the loss is undefined")
+        raise RotenvInputError(f"Y (shape {Y.shape}) has a zero bounding-box diagonal; the loss is undefined")
     R_best, loss0, loss, it = _minimise(_Problem(t, s, C, Y, g, diag, config), R, config)
     return GARResult(R=np.array(R_best, dtype=np.float64), loss_init=loss0, loss_final=loss, iterations=it)

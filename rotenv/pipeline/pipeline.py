@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from rotenv.errors import InvalidConfigError
+from rotenv.errors import InvalidConfigError, ModelError, RotenvInputError
 from rotenv.config import config_from_kwargs
 from rotenv.pipeline.gar import GARConfig, refine_rotation
 from rotenv.pipeline.results import ObjectResult, ViewResult
@@ -87,9 +87,9 @@ class Pipeline:
     def _point_map(self, observation: Observation, rng: np.random.Generator, priv: Privileged) -> PointMap:
         pm = _call(self.depth_source, "__call__", observation, rng, privileged=priv)
         if not isinstance(pm, PointMap):
-            raise TypeError(f"it returned {type(pm).__name__}, expected a rotenv.observation.PointMap")
+            raise ModelError(f"it returned {type(pm).__name__}, expected a rotenv.observation.PointMap")
         if pm.points_cam.shape[:2] != observation.instance.shape:
-            raise ValueError(f"its point map is {pm.points_cam.shape[1]}x{pm.points_cam.shape[0]} px, the image "
+            raise RotenvInputError(f"its point map is {pm.points_cam.shape[1]}x{pm.points_cam.shape[0]} px, the image "
                              f"{observation.instance.shape[1]}x{observation.instance.shape[0]} px; a point-map "
                              "source returns one point per image pixel (resize its output to the image)")
         return pm
@@ -150,7 +150,7 @@ class Pipeline:
                 if isinstance(recon, BaseException):
                     raise recon
                 if recon is None:
-                    raise ValueError("reconstructor returned None")
+                    raise RotenvInputError("reconstructor returned None")
                 recon = recon.check()
                 if self.pose_stage is not None:  # two-stage: keep mesh and scale, re-estimate R, t
                     tp = time.perf_counter()

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 import trimesh
 
+from rotenv import so3
 from rotenv.config import options_config
 from rotenv.errors import InvalidConfigError
 from rotenv.errors import MissingWeightsError, NeedsCudaError
@@ -59,7 +60,7 @@ def pose_from_ob_in_cam(ob_in_cam: Any) -> tuple[np.ndarray, np.ndarray]:
         raise ReconstructionFailed(f"FoundationPose returned {T.shape} {'' if np.isfinite(T).all() else 'non-finite '}"
                                    "pose; expected a finite (4, 4) ob_in_cam")
     R = T[:3, :3]
-    if np.abs(R.T @ R - np.eye(3)).max() > 1e-4 or np.linalg.det(R) < 0:
+    if not so3.is_rotation(R):
         raise ReconstructionFailed("FoundationPose's ob_in_cam rotation is not a rotation matrix")
     return R, T[:3, 3].copy()
 

@@ -36,7 +36,7 @@ Distances in the config are fractions of ``s``.
    ``fitness + coverage - mean |point-to-plane residual| / tau`` at ``tau = coarse_score_radius``.
 5. **Fine passes** on each candidate, radius ``max_corr[j]`` and ``iterations[j]`` for ``j >= 1`` with
    ``methods[j - 1]``: ``"bidirectional"`` (numpy; exact closest points on the mesh for the segment,
-   point-to-plane, plus the overhang pairs both ways, see :meth:`IcpPoseStage._bidirectional`) or an
+   point-to-plane, plus the overhang pairs both ways, see :func:`rotenv.pose.icp_passes.bidirectional`) or an
    open3d ``registration_icp`` estimator onto the seen samples (``"point_to_plane"`` with the mesh's exact
    normals, ``"point_to_point"``, ``"symmetric"``, ``"generalized"``; segment normals estimated where
    needed). Default: bidirectional at 0.08 s, then open3d point-to-plane at 0.03 s. Visibility is
@@ -60,38 +60,28 @@ A segment with fewer than ``min_points`` valid points raises :class:`Reconstruct
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import trimesh
-from scipy import ndimage
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from rotenv import so3
-from rotenv.errors import InvalidConfigError, import_open3d
 from rotenv.config import options_config
+from rotenv.errors import InvalidConfigError, ReconstructionFailed, import_open3d
 from rotenv.observation import Observation
+from rotenv.pose.hypotheses import GROUP_SIZE, HYPOTHESIS_KINDS, hypothesis_rotations
+from rotenv.pose.icp_model import MeshModel, build_model, image_centroid, nearest_equivalent, visibility, visible
+from rotenv.pose.icp_passes import bidirectional, coarse_pass, nearest_grid
 from rotenv.recon.base import ObjectRecon
-from rotenv.errors import ReconstructionFailed
 
-HYPOTHESIS_KINDS = ("icosahedral", "cube", "uniform", "stage1")
-_GROUP_SIZE = {"icosahedral": 60, "cube": 24, "stage1": 1}
 SCORING_RULES = ("fitness_coverage", "fitness_rmse")
 ICP_METHODS = ("point_to_plane", "point_to_point", "symmetric", "generalized", "bidirectional")
 _GICP_EPS = 1e-3
-_W_POINT = 0.1      # weight of the point-to-point residuals in the coarse pass
-_DAMPING = 1e-6     # Levenberg damping of the coarse pass, x (number of correspondences)
-_CONVERGED = 1e-4   # a bidirectional step below this (rad, and x s) ends the pass
-_MAX_GRID = 64      # voxels per axis at most (the cell grows beyond)
-_N_BACKWARD = 200   # coarse model samples (the first ones) that look for overhang in the coarse pass
 _OVERHANG = 1.0     # overhang distance, x the segment's median point spacing (then / cos incidence)
 _MIN_OVERHANG = 0.005  # floor of the overhang distance, x s
-_MIN_COS = 0.25     # samples seen more obliquely than this do not look for overhang
 _MAX_DENSE = 4000   # segment points kept for the coverage / overhang look-ups
-_N_SYM = 150        # samples that test the mesh's symmetries
-_SYM_TOL = 3e-3     # mean distance (x s) under which a rotation maps the mesh onto itself
-_VIS_EPS = 2e-3     # a ray may stop this much (x s) short of a sample that still counts as seen
 
 
 @dataclass(frozen=True)
@@ -138,9 +128,9 @@ class IcpPoseConfig:
         if self.hypotheses == "uniform":
             if not (is_int(self.n_hypotheses) and self.n_hypotheses >= 1):
                 bad("n_hypotheses", self.n_hypotheses, "an int >= 1 for hypotheses='uniform'")
-        elif self.n_hypotheses is not None and self.n_hypotheses != _GROUP_SIZE[self.hypotheses]:
+        elif self.n_hypotheses is not None and self.n_hypotheses != GROUP_SIZE[self.hypotheses]:
             bad("n_hypotheses", self.n_hypotheses,
-                f"None or {_GROUP_SIZE[self.hypotheses]} for hypotheses={self.hypotheses!r} (a fixed set)")
+                f"None or {GROUP_SIZE[self.hypotheses]} for hypotheses={self.hypotheses!r} (a fixed set)")
         for name, lo in (("top_k", 1), ("spins", 0), ("spin_candidates", 0), ("n_model_points", 20),
                          ("n_coarse_model_points", 20), ("n_coarse_points", 10), ("n_fine_points", 10),
                          ("min_points", 6)):
@@ -190,73 +180,9 @@ class IcpPoseConfig:
             bad("tie_tol", self.tie_tol, "a finite number >= 0")
 
 
-def hypothesis_rotations(config: IcpPoseConfig) -> np.ndarray:
-    """The canonical-frame rotations ``G_k`` (K, 3, 3) of the hypotheses ``R_1 G_k``; ``G_0`` is the identity."""
-    kind = config.hypotheses
-    if kind == "stage1":
-        return np.eye(3)[None]
-    if kind == "uniform":
-        rest = Rotation.random(config.n_hypotheses - 1, random_state=config.seed).as_matrix().reshape(-1, 3, 3)
-        return np.concatenate([np.eye(3)[None], rest])
-    G = Rotation.create_group("I" if kind == "icosahedral" else "O").as_matrix()
-    ident = int(np.argmin(np.abs(G - np.eye(3)).reshape(len(G), -1).sum(axis=1)))
-    return np.concatenate([np.eye(3)[None], np.delete(G, ident, axis=0)])
-
-
-def _nearest_grid(points: np.ndarray, margin: float, cell: float) -> tuple:
-    """Voxel grid over the box of ``points`` (n, 3) plus ``margin`` (metres): per voxel the index of a point
-    in the nearest occupied voxel (Euclidean distance transform), so a nearest-point look-up is one array
-    read, accurate to about a cell. Returns ``(lo, cell, dims, nearest)``."""
-    lo = points.min(axis=0) - margin
-    span = points.max(axis=0) + margin - lo
-    cell = max(cell, float(span.max()) / _MAX_GRID)
-    dims = np.maximum(np.ceil(span / cell).astype(int), 1)
-    vox = np.minimum(((points - lo) / cell).astype(int), dims - 1)
-    rep = np.full(int(np.prod(dims)), -1, dtype=np.int64)
-    rep[np.ravel_multi_index(vox.T, dims)] = np.arange(len(points))  # deterministic: the last point wins
-    ind = ndimage.distance_transform_edt((rep < 0).reshape(dims), return_distances=False, return_indices=True)
-    return lo, cell, dims, rep[np.ravel_multi_index(ind.reshape(3, -1), dims)]
-
-
-def _lookup(grid: tuple, x: list[np.ndarray]) -> np.ndarray:
-    """Indices of the nearest grid points for coordinates ``x = [x0, x1, x2]`` (arrays of one shape)."""
-    lo, cell, dims, nearest = grid
-    v = [np.clip((x[k] - lo[k]) * (1.0 / cell), 0, dims[k] - 1).astype(np.int64) for k in range(3)]
-    return nearest[(v[0] * dims[1] + v[1]) * dims[2] + v[2]]
-
-
-def _point_normal_eq(QT: np.ndarray, rT: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Gauss-Newton normal equations (H, 6, 6), (H, 6) of weighted point-to-point residuals
-    ``r + omega x q + v``, component-major: ``QT``, ``rT`` (H, 3, k), ``w`` (H, k)."""
-    QwT = QT * w[:, None, :]
-    QQ = np.matmul(QwT, QT.transpose(0, 2, 1))        # sum w q q^T
-    QR = np.matmul(QwT, rT.transpose(0, 2, 1))        # sum w q r^T
-    H = len(QT)
-    A = np.zeros((H, 6, 6))
-    A[:, :3, :3] = np.trace(QQ, axis1=1, axis2=2)[:, None, None] * np.eye(3) - QQ
-    S = so3.skew(QwT.sum(axis=2))
-    A[:, :3, 3:], A[:, 3:, :3], A[:, 3:, 3:] = S, -S, w.sum(axis=1)[:, None, None] * np.eye(3)
-    b = np.empty((H, 6))
-    b[:, 0], b[:, 1], b[:, 2] = QR[:, 1, 2] - QR[:, 2, 1], QR[:, 2, 0] - QR[:, 0, 2], QR[:, 0, 1] - QR[:, 1, 0]
-    b[:, 3:] = (rT * w[:, None, :]).sum(axis=2)
-    return A, b
-
-
 def _plane_covariances(normals: np.ndarray) -> np.ndarray:
     """(n, 3, 3) GICP covariances of surface points: unit spread in the tangent plane, eps along the normal."""
     return np.eye(3) - (1.0 - _GICP_EPS) * normals[:, :, None] * normals[:, None, :]
-
-
-@dataclass
-class _Model:
-    mesh: trimesh.Trimesh      # kept so id(mesh) stays unique while cached
-    s: float
-    points: np.ndarray         # (n, 3) samples of s * C
-    normals: np.ndarray        # (n, 3) unit face normals
-    scene: object              # open3d RaycastingScene of s * C (exact closest points)
-    face_normals: np.ndarray   # (F, 3) unit normals of the scene's triangles
-    grid: dict = field(default_factory=dict)  # cell size -> (lo, cell, dims, nearest sample per voxel)
-    symmetry: tuple | None = None  # (discrete symmetries (K, 3, 3) incl. identity, axial about z), lazily
 
 
 @dataclass
@@ -284,7 +210,7 @@ class IcpPoseStage:
     def __init__(self, config: IcpPoseConfig | None = None, /, **options) -> None:
         self.config = config = options_config(IcpPoseConfig, config, options, "pose stage 'icp' options")
         self._G = hypothesis_rotations(config)
-        self._models: dict[tuple[int, float], _Model] = {}
+        self._models: dict[tuple[int, float], MeshModel] = {}
         self._o3d = o3d = import_open3d("pose stage 'icp'")  # here: the rest of rotenv works without open3d
         reg = o3d.pipelines.registration
         self._estimation = {"point_to_plane": reg.TransformationEstimationPointToPlane(),
@@ -293,180 +219,29 @@ class IcpPoseStage:
                             "generalized": reg.TransformationEstimationForGeneralizedICP(_GICP_EPS)}
         self.last_candidates: list[_Candidate] = []  # the final candidates of the last refine (diagnostics)
 
-    # ------------------------------------------------------------------ model
-    def _model(self, mesh: trimesh.Trimesh, s: float) -> _Model:
+    def _model(self, mesh: trimesh.Trimesh, s: float) -> MeshModel:
+        """The :class:`MeshModel` of ``s * mesh``, cached per mesh object and scale (at most 64)."""
         key = (id(mesh), float(s))
         hit = self._models.get(key)
         if hit is not None and hit.mesh is mesh:
             return hit
-        v = np.asarray(mesh.vertices, dtype=np.float64)
-        f = np.asarray(mesh.faces)
-        if len(f) == 0 or not np.isfinite(v).all():
-            raise ReconstructionFailed("pose stage icp: the canonical mesh is empty or not finite")
-        tri = v[f]
-        cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-        area = 0.5 * np.linalg.norm(cross, axis=1)
-        keep = area > 1e-12 * area.max() if area.max() > 0 else np.zeros(len(area), bool)
-        if not keep.any():
-            raise ReconstructionFailed("pose stage icp: the canonical mesh has zero area")
-        tri, cross, area = tri[keep], cross[keep], area[keep]
-        unit = cross / np.linalg.norm(cross, axis=1, keepdims=True)
-        rng = np.random.default_rng(self.config.seed)
-        n = self.config.n_model_points
-        face = rng.choice(len(tri), size=n, p=area / area.sum())
-        r = rng.random((n, 2))
-        flip = r.sum(axis=1) > 1.0
-        r[flip] = 1.0 - r[flip]
-        pts = tri[face, 0] + r[:, :1] * (tri[face, 1] - tri[face, 0]) + r[:, 1:] * (tri[face, 2] - tri[face, 0])
-        o3d = self._o3d
-        scene = o3d.t.geometry.RaycastingScene()
-        vf = (s * tri.reshape(-1, 3)).astype(np.float32)
-        scene.add_triangles(o3d.core.Tensor(vf), o3d.core.Tensor(np.arange(len(vf), dtype=np.uint32).reshape(-1, 3)))
-        model = _Model(mesh, float(s), s * pts, unit[face], scene, unit)
+        model = build_model(self._o3d, mesh, s, self.config.n_model_points, self.config.seed)
         if len(self._models) >= 64:
             self._models.clear()
         self._models[key] = model
         return model
 
-    def _grid(self, model: _Model, margin: float) -> tuple:
-        """The coarse model samples' :func:`_nearest_grid` (cached per model)."""
-        key = (self.config.coarse_cell, margin)
-        if key not in model.grid:
-            model.grid[key] = _nearest_grid(model.points[:self.config.n_coarse_model_points], margin,
-                                            self.config.coarse_cell * model.s)
-        return model.grid[key]
-
-    def _visibility(self, model: _Model, R: np.ndarray, t: np.ndarray, n: int | None = None,
-                    split: bool = False):
-        """(H, n) bool: sample j is seen by the camera at pose h, i.e. its normal faces the camera and the ray
-        from the camera centre to it meets the mesh no earlier than it (open3d ray casting, cast for the
-        facing samples only; self-occlusion by the object itself, not by other objects). ``R`` (H, 3, 3),
-        ``t`` (H, 3); the first ``n`` samples (default all). ``split=True`` returns ``(facing, unoccluded)``
-        instead, with back-facing samples counted unoccluded: the coarse pass re-tests facing every
-        iteration (cheap) and keeps the occlusion test of the round's start."""
-        o3d = self._o3d
-        P, Nrm = model.points[:n], model.normals[:n]
-        cam = -np.einsum("hji,hj->hi", R, t)                 # camera centres in the canonical frame
-        d = P[None] - cam[:, None]                            # (H, n, 3)
-        facing = np.einsum("hnj,nj->hn", d, Nrm) < 0.0
-        unocc = np.ones_like(facing)
-        hi, ni = np.nonzero(facing)
-        if len(hi):
-            dd = d[hi, ni]
-            L = np.linalg.norm(dd, axis=1)
-            rays = np.hstack([cam[hi], dd / L[:, None]]).astype(np.float32)
-            hit = model.scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
-            unocc[hi, ni] = hit >= L - _VIS_EPS * model.s
-        if split:
-            return facing, unocc
-        vis = facing & unocc
-        few = vis.sum(axis=1) < 3
-        vis[few] = facing[few] if facing[few].sum() >= 3 else True  # degenerate views: fall back
-        return vis
-
-    def _image_centroid(self, model: _Model, R: np.ndarray, t: np.ndarray, n: int | None = None) -> np.ndarray:
-        """(H, 3) canonical-frame centroid of the seen samples (and the (H, n) seen mask) weighted by their
-        pixel density, as the point
-        map samples the surface: ``cos(incidence) / range^2`` (a surface seen head-on and close gets more
-        pixels). Matching it to the segment's centroid gives a hypothesis its starting translation."""
-        P, Nrm = model.points[:n], model.normals[:n]
-        vis = self._visibility(model, R, t, n)
-        cam = -np.einsum("hji,hj->hi", R, t)
-        d = P[None] - cam[:, None]
-        r2 = np.einsum("hnj,hnj->hn", d, d)
-        w = vis * np.maximum(-np.einsum("hnj,nj->hn", d, Nrm), 0.0) / (r2 * np.sqrt(r2))
-        w_sum = w.sum(axis=1, keepdims=True)
-        flat = w_sum[:, 0] <= 0
-        w[flat], w_sum[flat] = 1.0, len(P)
-        return np.matmul(w, P) / w_sum, vis
-
-    def _visible(self, model: _Model, R: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Camera-frame points and normals of the samples seen at pose (R, t)."""
-        vis = self._visibility(model, R[None], t[None])[0]
-        return model.points[vis] @ R.T + t, model.normals[vis] @ R.T
-
-    # ------------------------------------------------------------------ passes
-    def _coarse(self, model: _Model, X: np.ndarray, dense: np.ndarray, ogrid: tuple, overhang: float,
-                R: np.ndarray, t: np.ndarray, unocc: np.ndarray, radius: float,
-                iters: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Batched ICP of the segment for all hypotheses ``R`` (H, 3, 3), ``t`` (H, 3) at once; returns the
-        refined poses and the coarse score (H,).
-
-        A sample counts as seen when it faces the camera (tested every iteration) and ``unocc`` (H, m)
-        (:meth:`_visibility` with ``split``, from the round's start) allows it. Residuals, each iteration a
-        damped Gauss-Newton step: every point of ``X`` (n, 3) to its nearest seen sample (point-to-plane +
-        0.1 x point-to-point), and every seen sample of a fixed subset that lies farther than ``overhang``
-        (scaled by 1 / cos incidence) from all points of ``dense`` to its nearest one (point-to-point, as in
-        :meth:`_bidirectional`). Nearest neighbours come from voxel grids (:func:`_nearest_grid`; ``ogrid``
-        is the one of ``dense``), accurate to about a cell."""
-        cfg = self.config
-        mgrid = self._grid(model, radius)
-        P, N = model.points[:cfg.n_coarse_model_points], model.normals[:cfg.n_coarse_model_points]
-        m = len(P)
-        nb = min(m, _N_BACKWARD)                             # the first nb samples check for overhang
-        Ps, Ns = P[:nb], N[:nb]
-        PT, NT, DT = P.T.copy(), N.T.copy(), dense.T.copy()  # component-major: (3, m), (3, m), (3, M)
-        Pn, PsNs, Ps2 = np.einsum("ij,ij->i", P, N), np.einsum("ij,ij->i", Ps, Ns), np.einsum("ij,ij->i", Ps, Ps)
-        r2max = radius * radius
-        H, n = len(R), len(X)
-        rows = np.arange(H)[:, None] * m
-        unocc_sub = unocc[:, :nb]
-        unocc = unocc.ravel()
-        for it in range(iters + 1):
-            RT = R.transpose(0, 2, 1)
-            cam = -np.matmul(RT, t[..., None])[..., 0]            # camera centres, canonical frame
-            # forward: segment points in the canonical frame, R^T (x - t), to their nearest seen samples
-            QT = (RT.reshape(-1, 3) @ X.T).reshape(H, 3, n) + cam[..., None]
-            j = _lookup(mgrid, [QT[:, 0], QT[:, 1], QT[:, 2]])
-            pT, nT = PT[:, j].transpose(1, 0, 2), NT[:, j].transpose(1, 0, 2)
-            rT = QT - pT
-            r0, r1, r2 = rT[:, 0], rT[:, 1], rT[:, 2]
-            n0, n1, n2 = nT[:, 0], nT[:, 1], nT[:, 2]
-            d2 = r0 * r0 + r1 * r1 + r2 * r2
-            facing = Pn[j] < n0 * cam[:, 0:1] + n1 * cam[:, 1:2] + n2 * cam[:, 2:3]   # n . (p - cam) < 0
-            w = ((d2 < r2max) & facing & unocc[rows + j]).astype(np.float64)
-            rpl = r0 * n0 + r1 * n1 + r2 * n2
-            # backward: subset samples seen at a fair angle, in the camera frame, to their nearest segment
-            # points; the overhang test is scaled by the point map's expected spacing (~ 1 / cos incidence)
-            cos = -(PsNs[None] - cam @ Ns.T) / np.sqrt(np.maximum(
-                Ps2[None] - 2.0 * cam @ Ps.T + (cam * cam).sum(axis=1)[:, None], 1e-18))
-            CT = (R.reshape(-1, 3) @ Ps.T).reshape(H, 3, nb) + t[..., None]
-            i = _lookup(ogrid, [CT[:, 0], CT[:, 1], CT[:, 2]])
-            xT = DT[:, i].transpose(1, 0, 2)
-            eT = xT - CT
-            g2 = eT[:, 0] ** 2 + eT[:, 1] ** 2 + eT[:, 2] ** 2
-            if it == iters:
-                break
-            thr2 = (overhang / np.maximum(cos, _MIN_COS)) ** 2
-            wb = (unocc_sub & (cos > _MIN_COS) & (g2 > thr2) & (g2 < r2max)).astype(np.float64)
-            # point-to-plane rows (q x n, n) . (omega, v) + rpl for q' = q + omega x q + v
-            q0, q1, q2 = QT[:, 0], QT[:, 1], QT[:, 2]
-            JT = np.stack([q1 * n2 - q2 * n1, q2 * n0 - q0 * n2, q0 * n1 - q1 * n0, n0, n1, n2], axis=1)
-            JwT = JT * w[:, None, :]
-            A = np.matmul(JwT, JT.transpose(0, 2, 1))
-            b = np.matmul(JwT, rpl[..., None])[..., 0]
-            A2, b2 = _point_normal_eq(QT, rT, _W_POINT * w)
-            qbT = np.matmul(RT, xT - t[..., None])               # segment points, canonical frame
-            A3, b3 = _point_normal_eq(qbT, qbT - Ps.T[None], wb)
-            A = A + A2 + A3 + (_DAMPING * np.maximum(w.sum(axis=1), 1.0))[:, None, None] * np.eye(6)
-            x = -np.linalg.solve(A, (b + b2 + b3)[..., None])[..., 0]
-            R = np.matmul(R, so3.exp(x[:, :3]).transpose(0, 2, 1))   # q' = A q + v  =>  R' = R A^T
-            t = t - np.matmul(R, x[:, 3:, None])[..., 0]               #                 t' = t - R' v
-        tau = cfg.coarse_score_radius * model.s
-        inl = w * (d2 < tau * tau)
-        mean_res = (inl * np.abs(rpl)).sum(axis=1) / np.maximum(inl.sum(axis=1), 1.0)
-        wc = unocc_sub * np.maximum(cos, 0.0)  # as in score(): weighted by the pixels a sample should get
-        cover = (wc * (g2 < tau * tau)).sum(axis=1) / np.maximum(wc.sum(axis=1), 1e-12)
-        return R, t, inl.mean(axis=1) + cover - mean_res / tau
-
     def _fine(self, method: str, src_pcd, obs: np.ndarray, dense: np.ndarray, dense_tree: cKDTree,
-              overhang: float, model: _Model, R: np.ndarray, t: np.ndarray, radius: float,
+              overhang: float, model: MeshModel, R: np.ndarray, t: np.ndarray, radius: float,
               iters: int) -> tuple[np.ndarray, np.ndarray]:
+        """One fine pass of ``method`` (one of ``ICP_METHODS``) from the pose ``(R, t)``: the numpy
+        :func:`~rotenv.pose.icp_passes.bidirectional` pass, or open3d's ICP of the segment ``src_pcd`` onto
+        the samples seen at ``(R, t)``."""
         if method == "bidirectional":
-            return self._bidirectional(obs, dense, dense_tree, overhang, model, R, t, radius, iters)
+            return bidirectional(self._o3d, obs, dense, dense_tree, overhang, model, R, t, radius, iters)
         o3d = self._o3d
         reg = o3d.pipelines.registration
-        tp, tn = self._visible(model, R, t)
+        tp, tn = visible(o3d, model, R, t)
         tgt = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(tp))
         tgt.normals = o3d.utility.Vector3dVector(tn)
         crit = reg.ICPConvergenceCriteria(1e-7, 1e-7, iters)
@@ -479,58 +254,7 @@ class IcpPoseStage:
         A, b = T[:3, :3], T[:3, 3]
         return so3.project(A.T @ R), A.T @ (t - b)
 
-    def _bidirectional(self, obs: np.ndarray, dense: np.ndarray, dense_tree: cKDTree, overhang: float,
-                       model: _Model, R: np.ndarray, t: np.ndarray, radius: float,
-                       iters: int) -> tuple[np.ndarray, np.ndarray]:
-        """ICP with correspondences both ways, a damped Gauss-Newton step per iteration. Forward: each point
-        of ``obs`` to its exact closest point on the mesh (open3d ``compute_closest_points``; no sampling
-        bias) at a camera-facing triangle, point-to-plane. Backward: each seen sample that overhangs the
-        segment, i.e. lies farther than ``overhang / cos incidence`` from every point of ``dense``, to its
-        nearest segment point (kd-tree), point-to-point by the excess over that distance; likewise each
-        segment point farther than ``overhang`` from the mesh. The overhang pairs pull back a model that
-        slid along a flat face or past the segment's edge, which costs point-to-plane nothing."""
-        vis = self._visibility(model, R[None], t[None])[0]
-        M, Nm = model.points[vis], model.normals[vis]
-        dv = M + R.T @ t  # sample minus camera centre, canonical frame
-        cos = -np.einsum("ij,ij->i", dv, Nm) / np.linalg.norm(dv, axis=1)
-        thr = np.where(cos > _MIN_COS, overhang / np.maximum(cos, _MIN_COS), np.inf)  # as in _coarse
-        o3d = self._o3d
-        for _ in range(iters):
-            Q = (obs - t) @ R                                   # segment, canonical frame
-            # forward: exact closest points on the mesh (no sampling bias), at camera-facing triangles
-            ans = model.scene.compute_closest_points(o3d.core.Tensor(Q.astype(np.float32)))
-            pf = ans["points"].numpy().astype(np.float64)
-            nf = model.face_normals[ans["primitive_ids"].numpy().astype(np.int64)]
-            cam = -R.T @ t
-            f = (np.einsum("ij,ij->i", Q - pf, Q - pf) < radius * radius) & (np.einsum("ij,ij->i", nf, pf - cam) < 0)
-            qf, pf, nf = Q[f], pf[f], nf[f]
-            d, k = dense_tree.query(M @ R.T + t, distance_upper_bound=radius)
-            g = np.isfinite(d) & (d > thr)
-            qb, pb = (dense[k[g]] - t) @ R, M[g]
-            pb = qb + (pb - qb) * (1.0 - thr[g] / d[g])[:, None]  # pull by the excess over the threshold
-            if len(qf) < 6:
-                break
-            J = np.hstack([np.cross(qf, nf), nf])
-            A = J.T @ J
-            b = J.T @ np.einsum("ij,ij->i", qf - pf, nf)
-            # segment points off the model by more than the overhang distance pull too (by the excess)
-            df = np.linalg.norm(qf - pf, axis=1)
-            o = df > overhang
-            qo = qf[o]
-            po = qo + (pf[o] - qo) * (1.0 - overhang / df[o])[:, None]
-            for q, p in ((qb, pb), (qo, po)):  # point-to-point terms
-                if len(q):
-                    Ap, bp = _point_normal_eq(q.T[None], (q - p).T[None], np.ones((1, len(q))))
-                    A, b = A + Ap[0], b + bp[0]
-            A += _DAMPING * max(len(qf) + len(qb), 1) * np.eye(6)
-            x = -np.linalg.solve(A, b)
-            R = R @ so3.exp(x[None, :3])[0].T
-            t = t - R @ x[3:]
-            if np.abs(x[:3]).max() < _CONVERGED and np.abs(x[3:]).max() < _CONVERGED * model.s:
-                break
-        return so3.project(R), t
-
-    def score(self, model: _Model, cand: _Candidate, obs: np.ndarray, dense_tree: cKDTree) -> _Candidate:
+    def score(self, model: MeshModel, cand: _Candidate, obs: np.ndarray, dense_tree: cKDTree) -> _Candidate:
         """Fill in ``cand``'s fitness, coverage, rmse and score (module docstring, step 6): fitness and rmse
         from the segment points ``obs``, coverage against ``dense_tree`` (a tree of all of them)."""
         cfg = self.config
@@ -547,7 +271,7 @@ class IcpPoseStage:
         cand.fitness = float(inl.mean())
         cand.rmse = float(np.sqrt(np.mean(d[inl] ** 2))) if inl.any() else tau
         # coverage: seen samples near a segment point, each weighted by the pixels it should get (cos / r^2)
-        seen = self._visibility(model, cand.R[None], cand.t[None])[0]
+        seen = visibility(o3d, model, cand.R[None], cand.t[None])[0]
         M = model.points[seen]
         dv = M - cam
         r2 = np.einsum("ij,ij->i", dv, dv)
@@ -558,41 +282,6 @@ class IcpPoseStage:
         if cfg.scoring == "fitness_coverage":
             cand.score += cand.coverage
         return cand
-
-    def _symmetry(self, model: _Model) -> tuple[np.ndarray, bool]:
-        """The mesh's own rotational symmetries about the canonical origin: the rotations of the cube group
-        that map it onto itself (mean exact distance of moved samples to the mesh under ``_SYM_TOL s``; a
-        box has its half turns, a can its flips) and whether it is a solid of revolution about canonical z
-        (tested at two turns that no polygonal section shares). Computed once per model."""
-        if model.symmetry is None:
-            o3d = self._o3d
-            P = model.points[:_N_SYM]
-            def dist(S: np.ndarray) -> np.ndarray:  # (K, 3, 3) -> (K,) mean distance of S P to the mesh
-                q = np.matmul(S, P.T).transpose(0, 2, 1).reshape(-1, 3).astype(np.float32)
-                d = model.scene.compute_distance(o3d.core.Tensor(q)).numpy()
-                return d.reshape(len(S), -1).mean(axis=1)
-            G = hypothesis_rotations(IcpPoseConfig(hypotheses="cube"))
-            keep = dist(G) < _SYM_TOL * model.s
-            keep[0] = True
-            turns = Rotation.from_euler("z", [[37.0], [101.0]], degrees=True).as_matrix()
-            model.symmetry = (G[keep], bool((dist(turns) < _SYM_TOL * model.s).all()))
-        return model.symmetry
-
-    def _nearest_equivalent(self, model: _Model, R: np.ndarray, R1: np.ndarray) -> np.ndarray:
-        """Of the rotations ``R S`` (S a symmetry of the mesh, a turn about z for a solid of revolution) that
-        place the mesh identically, the one closest to ``R1``."""
-        Ss, axial = self._symmetry(model)
-        best, best_tr = R, -np.inf
-        for S in Ss:
-            Rs = R @ S
-            if axial:  # the turn about z maximising trace(R1^T Rs Rz(a))
-                M = R1.T @ Rs
-                a = math.atan2(M[0, 1] - M[1, 0], M[0, 0] + M[1, 1])
-                Rs = Rs @ Rotation.from_euler("z", a).as_matrix()
-            tr = float(np.trace(R1.T @ Rs))
-            if tr > best_tr + 1e-12:
-                best, best_tr = Rs, tr
-        return so3.project(best)
 
     def _distinct(self, R: np.ndarray, t: np.ndarray, score: np.ndarray, k: int, s: float) -> list[int]:
         """Indices of the ``k`` best-scoring poses, skipping any within ``dedupe_deg`` and ``0.1 s`` of one
@@ -654,7 +343,7 @@ class IcpPoseStage:
         c_obs = obs_all.mean(axis=0)
         t = c_obs - R @ model.points.mean(axis=0)
         nc = cfg.n_coarse_model_points
-        centroid, _ = self._image_centroid(model, R, t, nc)
+        centroid, _ = image_centroid(self._o3d, model, R, t, nc)
         t = c_obs - np.einsum("hij,hj->hi", R, centroid)
         t1 = np.asarray(recon.t, dtype=np.float64).reshape(-1)
         if t1.shape == (3,) and np.isfinite(t1).all():  # and the stage-1 pose exactly as given
@@ -668,12 +357,13 @@ class IcpPoseStage:
         # segment's typical point spacing (floored, against duplicated points)
         overhang = max(_OVERHANG * float(np.median(dense_tree.query(fine, k=2)[0][:, 1])), _MIN_OVERHANG * s)
         radius = cfg.max_corr[0] * s
-        ogrid = _nearest_grid(dense, radius, cfg.coarse_cell * s)
+        ogrid = nearest_grid(dense, radius, cfg.coarse_cell * s)
         rounds = cfg.screen_iterations + (cfg.iterations[0],)
+        coarse_kw = dict(n_model=nc, cell=cfg.coarse_cell, score_radius=cfg.coarse_score_radius)
         for rnd, iters in enumerate(rounds):
-            _, unocc = self._visibility(model, R, t, nc, split=True)
-            R, t, coarse_score = self._coarse(model, coarse, dense, ogrid, max(overhang, cfg.coarse_cell * s), R, t,
-                                              unocc, radius, iters)
+            _, unocc = visibility(self._o3d, model, R, t, nc, split=True)
+            R, t, coarse_score = coarse_pass(model, coarse, dense, ogrid, max(overhang, cfg.coarse_cell * s), R, t,
+                                             unocc, radius, iters, **coarse_kw)
             if rnd < len(rounds) - 1:
                 n_keep = max(2 * cfg.top_k, int(math.ceil(cfg.screen_keep * len(R))))
                 keep = np.sort(np.argsort(-coarse_score, kind="stable")[:n_keep])
@@ -686,11 +376,11 @@ class IcpPoseStage:
             Rz = Rotation.from_euler("z", ang[:, None]).as_matrix()
             Rs = np.concatenate([np.matmul(R[h][None], Rz) for h in best])
             ts = np.repeat(t[best], len(ang), axis=0)
-            centroid, _ = self._image_centroid(model, Rs, ts, nc)
+            centroid, _ = image_centroid(self._o3d, model, Rs, ts, nc)
             ts = c_obs - np.einsum("hij,hj->hi", Rs, centroid)
-            _, unocc = self._visibility(model, Rs, ts, nc, split=True)
-            Rs, ts, sc = self._coarse(model, coarse, dense, ogrid, max(overhang, cfg.coarse_cell * s), Rs, ts,
-                                      unocc, radius, cfg.iterations[0])
+            _, unocc = visibility(self._o3d, model, Rs, ts, nc, split=True)
+            Rs, ts, sc = coarse_pass(model, coarse, dense, ogrid, max(overhang, cfg.coarse_cell * s), Rs, ts,
+                                     unocc, radius, cfg.iterations[0], **coarse_kw)
             R, t, coarse_score = np.concatenate([R, Rs]), np.concatenate([t, ts]), np.concatenate([coarse_score, sc])
         kept = [_Candidate(so3.project(R[h]), t[h].copy(), coarse_score=float(coarse_score[h]))
                 for h in self._distinct(R, t, coarse_score, cfg.top_k, s)]
@@ -715,9 +405,8 @@ class IcpPoseStage:
         self.last_candidates = kept
         best_score = max(c.score for c in kept)
         best = min((c for c in kept if c.score >= best_score - cfg.tie_tol), key=lambda c: c.prior_deg)
-        R_out = self._nearest_equivalent(model, best.R, R1) if cfg.symmetric_choice else best.R
+        R_out = nearest_equivalent(self._o3d, model, best.R, R1) if cfg.symmetric_choice else best.R
         return ObjectRecon(recon.canonical_mesh, R_out, best.t, s)
 
 
-__all__ = ["HYPOTHESIS_KINDS", "ICP_METHODS", "IcpPoseConfig", "IcpPoseStage", "SCORING_RULES",
-           "hypothesis_rotations"]
+__all__ = ["ICP_METHODS", "IcpPoseConfig", "IcpPoseStage", "SCORING_RULES"]

@@ -24,8 +24,7 @@ saved at construction (arm joints, servo targets, objects, solver warm start, ti
 of moves after a reset gives bit-identical results.
 
 Measured on the tabletop scene (seeds 0-4, 2 ms timestep, defaults): +-10/20/30 deg roll, pitch or yaw
-settle in 0.37-0.48 s of simulated time (186-242 physics steps at ~60 us each: 12-35 ms wall on a shared
-2-core machine) with the optical centre 0.016-0.027 mm from the reference and the rotation 0.002-0.003 deg
+settle in 0.37-0.48 s of simulated time (186-242 physics steps of ~60 us each) with the optical centre 0.016-0.027 mm from the reference and the rotation 0.002-0.003 deg
 from the request; objects creep by 1-2 um. The residual scales with the settle tolerances: 10x looser
 (1e-2 rad/s, 1e-3 rad) gives 0.16 mm / 0.027 deg in 0.29 s, 10x tighter 0.002 mm / 0.0003 deg in 0.54 s.
 """
@@ -38,7 +37,7 @@ import mujoco
 import numpy as np
 
 from rotenv import so3
-from rotenv.errors import InvalidActionError, InvalidConfigError
+from rotenv.errors import InvalidActionError, InvalidConfigError, RotenvInputError
 from rotenv.config import as_finite_vector
 from rotenv.sim import robot as rb
 
@@ -195,7 +194,7 @@ class ArmDriver:
         cam, site = self.idx.camera_id, self.idx.site_id
         if not (np.allclose(data.cam_xmat[cam], data.site_xmat[site], atol=1e-9)
                 and np.allclose(data.cam_xpos[cam], data.site_xpos[site], atol=1e-9)):
-            raise ValueError(f"camera {rb.CAMERA_NAME!r} and its IK site {rb.CAMERA_SITE!r} no longer coincide "
+            raise RotenvInputError(f"camera {rb.CAMERA_NAME!r} and its IK site {rb.CAMERA_SITE!r} no longer coincide "
                              "(was model.cam_quat changed, e.g. by CameraRotator?); robot motion needs the "
                              "camera mount of the MJCF")
         R_ref, p_ref = rb.camera_pose_world(model, data)
@@ -260,7 +259,7 @@ class ArmDriver:
             raise InvalidActionError(f"camera rotation has shape {R.shape}; expected a (3, 3) rotation matrix Rot(a)")
         if not np.isfinite(R).all():
             raise InvalidActionError(f"camera rotation {R.tolist()} contains NaN or inf")
-        if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0:
+        if not so3.is_rotation(R):
             raise InvalidActionError(f"camera rotation {np.round(R, 6).tolist()} is not a rotation matrix "
                                      "(orthonormal, det +1); build it with rotenv.camera.rot_from_action")
         return R

@@ -49,12 +49,6 @@ class CameraRotator:
         self.set_rotation(data, np.eye(3))
 
 
-def camera_pose(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
-    """(R_world_cam (3, 3) in OpenCV axes, p_world_cam (3,) m) of the scene's wrist camera, as simulated now."""
-    d, c = scene.data, scene.camera_id
-    return d.cam_xmat[c].reshape(3, 3) @ R_MJ_CV, d.cam_xpos[c].copy()
-
-
 def _check_control(control: str) -> str:
     if control not in CONTROLS:
         raise UnknownNameError("control", control, CONTROLS)
@@ -80,7 +74,7 @@ class CameraMover:
 
     def mark_reference(self) -> None:
         """The camera pose as simulated now becomes the reference view's."""
-        self.R_world_cam_ref, self.p_world_cam_ref = camera_pose(self.scene)
+        self.R_world_cam_ref, self.p_world_cam_ref = robot.camera_pose_world(self.scene.model, self.scene.data)
 
     def move(self, action: np.ndarray) -> None:
         sc = self.scene
@@ -94,7 +88,7 @@ class CameraMover:
         return CameraMotion(self.R_world_cam_ref.copy(), self.p_world_cam_ref.copy(), np.eye(3), np.zeros(3))
 
     def motion(self, info: Mapping[str, Any] | None = None) -> CameraMotion:
-        R_wc, p_wc = camera_pose(self.scene)
+        R_wc, p_wc = robot.camera_pose_world(self.scene.model, self.scene.data)
         R_ref, p_ref = self.R_world_cam_ref, self.p_world_cam_ref
         return CameraMotion(R_wc, p_wc, R_wc.T @ R_ref, R_wc.T @ (p_ref - p_wc), dict(info or {}),
                             rotation_rad=action_from_rot(R_ref.T @ R_wc).astype(np.float64),
@@ -144,4 +138,4 @@ class CameraReRender:
             self.renderer = None
 
 
-__all__ = ["CameraMover", "CameraReRender", "CameraRotator", "camera_pose"]
+__all__ = ["CameraMover", "CameraReRender", "CameraRotator"]

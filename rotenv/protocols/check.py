@@ -50,7 +50,7 @@ import numpy as np
 import pandas as pd
 
 from rotenv.camera import AXES, R_rot_ref_from_action, backproject, rot_from_action
-from rotenv.errors import InvalidConfigError
+from rotenv.errors import InvalidConfigError, RotenvInputError
 from rotenv.protocols.crop import HomographyConfig, source_coords, warp_view
 from rotenv.protocols.homography import HomographySource, render_at_fovy
 
@@ -133,14 +133,14 @@ def compare_homography_view(src_frame, cfg: HomographyConfig, true_frame, R_a: n
 def check_env_views(env, angles_deg: Mapping[str, Sequence[float]] = DEFAULT_ANGLES_DEG,
                     cfg: HomographyConfig | None = None, seed: int | None = None) -> list[dict]:
     """Rows of :data:`COLUMNS` for an env that has been reset (unwrapped
-    :class:`~rotenv.envs.franka.FrankaWristRotationEnv`). ``cfg`` defaults to the env's own homography config
+    ``rotenv/FrankaWristRotation-v0``). ``cfg`` defaults to the env's own homography config
     (``env.protocol.homography_config``, ``rotation_mode="homography"``), else the paper's default at the env's image
     size (:meth:`HomographyConfig.paper`). The true views are re-rendered with ``cfg.target``'s intrinsics,
     which must be MuJoCo-renderable and of the env's image size. The camera (pose and ``cam_fovy``) is back
     at its reference afterwards."""
     for axis in angles_deg:
         if axis not in AXES:
-            raise ValueError(f"unknown rotation axis {axis!r}; known axes: {', '.join(AXES)}")
+            raise RotenvInputError(f"unknown rotation axis {axis!r}; known axes: {', '.join(AXES)}")
     w, h = env.source.render.width, env.source.render.height
     cfg = cfg or getattr(env.protocol, "homography_config", None) or HomographyConfig.paper(w, h)
     if (cfg.target.width, cfg.target.height) != (w, h):

@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import functools
 import math
-import numbers
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -40,6 +39,7 @@ import cv2
 import numpy as np
 
 from rotenv.camera import Intrinsics
+from rotenv.config import is_finite_number, is_int
 from rotenv.errors import InvalidConfigError
 from rotenv.sim.render import Frame
 
@@ -134,19 +134,15 @@ def target_from_hfov(hfov_deg: float, width: int, height: int) -> Intrinsics:
     """A target of horizontal field of view ``hfov_deg`` over ``width`` px: square pixels, principal point at
     the image centre (so MuJoCo can render it)."""
     width, height = _image_size(width, height)
-    if not (_is_real(hfov_deg) and 0.0 < float(hfov_deg) < 180.0):
+    if not (is_finite_number(hfov_deg) and 0.0 < float(hfov_deg) < 180.0):
         raise InvalidConfigError(f"rotation_kwargs['target_hfov_deg'] must be a number of degrees in (0, 180), "
                                  f"got {hfov_deg!r}")
     f = 0.5 * width / math.tan(math.radians(float(hfov_deg)) / 2.0)
     return Intrinsics(f, f, (width - 1) / 2.0, (height - 1) / 2.0, width, height)
 
 
-def _is_real(x) -> bool:
-    return isinstance(x, numbers.Real) and not isinstance(x, bool) and math.isfinite(float(x))
-
-
 def _image_size(width, height) -> tuple[int, int]:
-    if not all(isinstance(v, numbers.Integral) and not isinstance(v, bool) and v > 0 for v in (width, height)):
+    if not all(is_int(v) and v > 0 for v in (width, height)):
         raise InvalidConfigError(f"image size must be two positive ints, got width={width!r}, height={height!r}")
     return int(width), int(height)
 
@@ -173,9 +169,8 @@ def _intrinsics_from_mapping(d, name: str, width: int | None = None, height: int
                 raise InvalidConfigError(f"{what}[{k!r}] = {vals[k]!r}, but the target crop is the env's image "
                                          f"size {width}x{height}; change the env's width/height instead")
         vals.update(width=width, height=height)
-    bad = [k for k in ("fx", "fy", "cx", "cy") if not _is_real(vals[k])]
-    bad += [k for k in ("width", "height") if not (isinstance(vals[k], numbers.Integral)
-                                                   and not isinstance(vals[k], bool) and vals[k] > 0)]
+    bad = [k for k in ("fx", "fy", "cx", "cy") if not is_finite_number(vals[k])]
+    bad += [k for k in ("width", "height") if not (is_int(vals[k]) and vals[k] > 0)]
     if bad:
         raise InvalidConfigError(f"{what}: {', '.join(f'{k}={vals[k]!r}' for k in bad)} invalid; fx, fy, cx, cy "
                                  "must be finite numbers (pixels), width, height positive ints")

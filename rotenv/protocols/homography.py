@@ -12,7 +12,7 @@ import mujoco
 import numpy as np
 
 from rotenv.camera import Intrinsics
-from rotenv.errors import InvalidConfigError
+from rotenv.errors import InvalidConfigError, UsageError
 from rotenv.protocols.base import CameraMotion
 from rotenv.protocols.camera import CameraMover, CameraRotator
 from rotenv.protocols.crop import HomographyConfig, HomographyOptions, fov_deg, homography_config, warp_view
@@ -102,7 +102,7 @@ class HomographySource:
     def view(self, R_a: np.ndarray) -> tuple[Frame, np.ndarray]:
         """Target view and valid mask for rotation ``R_a`` (reference -> rotated)."""
         if self.frame is None:
-            raise RuntimeError("call render_reference() before view()")
+            raise UsageError("call render_reference() before view()")
         t = self.cfg.target
         return warp_view(self.frame, self.cfg.source, t, R_a, (t.width, t.height))
 

@@ -14,6 +14,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 import trimesh
 
+from rotenv import so3
 from rotenv.errors import ReconstructionFailed
 from rotenv.observation import Observation
 
@@ -35,7 +36,7 @@ class ObjectRecon:
             raise ReconstructionFailed("layout contains NaN or inf")
         if not self.s > 0:
             raise ReconstructionFailed(f"scale {self.s} is not positive")
-        if np.abs(R.T @ R - np.eye(3)).max() > 1e-4 or np.linalg.det(R) < 0:
+        if not so3.is_rotation(R):
             raise ReconstructionFailed("layout R is not a rotation matrix")
         mesh = self.canonical_mesh
         if mesh is None or len(mesh.faces) == 0 or not np.isfinite(mesh.vertices).all():

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from rotenv.errors import InvalidConfigError
-from rotenv.learned.recon_net import (_torch, build_net, net_inputs, rot6d_to_matrix_np, scaled_template,
+from rotenv.learned.recon_net import (build_net, import_torch, net_inputs, rot6d_to_matrix_np, scaled_template,
                                       subsample_indices, template_mesh)
 from rotenv.observation import Observation
 from rotenv.recon.base import ObjectRecon
@@ -31,7 +31,7 @@ class LearnedReconstructor:
             raise InvalidConfigError(f"learned min_points must be a positive integer, got {min_points!r}")
         if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
             raise InvalidConfigError(f"learned threads must be a positive integer or None, got {threads!r}")
-        torch = _torch()
+        torch = import_torch()
         if threads is not None:
             torch.set_num_threads(threads)
         state, arch, path = load_weights("recon", weights)
@@ -68,7 +68,7 @@ class LearnedReconstructor:
     def predict(self, points_cam: np.ndarray, rgb: np.ndarray) -> dict[str, np.ndarray]:
         """Raw predictions for (B, P, 3) camera-frame points (m) and (B, P, 3) uint8 colours: ``label`` (B,),
         ``prob`` (B, L), ``R`` (B, 3, 3) camera <- canonical, ``t_m`` (B, 3), ``extent_m`` (B, 3)."""
-        torch = _torch()
+        torch = import_torch()
         feats, view, c = net_inputs(points_cam, rgb, self.arch["norm_m"])
         with self._lock, torch.no_grad():
             out = self.net(torch.from_numpy(feats), torch.from_numpy(view))

@@ -27,7 +27,7 @@ import uuid
 from dataclasses import dataclass
 
 from rotenv.config import options_config
-from rotenv.errors import InvalidConfigError, TransportError
+from rotenv.errors import InvalidConfigError, RotenvInputError, TransportError
 from rotenv.observation import Observation, Privileged
 from rotenv.remote import codec, wire
 
@@ -143,7 +143,7 @@ class HttpClient:
         codec.put_observation(msg, observation)
         if self.uses_privileged:
             if privileged is None:
-                raise ValueError(f"the server at {self.config.url} reads the privileged view, which this "
+                raise RotenvInputError(f"the server at {self.config.url} reads the privileged view, which this "
                                  "caller did not give")
             codec.put_privileged(msg, privileged)
         return msg

@@ -20,11 +20,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from rotenv.errors import RotenvInputError
+
 PROTOCOL = "rotenv-http/1"
 CONTENT_TYPE = "application/zip"
 
 
-class WireFormatError(ValueError):
+class WireFormatError(RotenvInputError):
     """An archive that is not a valid ``rotenv-http/1`` message (not a ZIP, no meta.json, bad member)."""
 
 

@@ -14,13 +14,16 @@ The study (arXiv 2606.22987; SAM 3D Objects, MoGe point maps, FoundationPose, on
 
 :func:`findings_table` evaluates each on one reconstructor's pipelines (default ``learned``: ground-truth
 depth ``gt`` vs a monocular depth source, default ``learned``; one-stage vs the ``icp`` pose stage; with and
-without GAR), from the same pooled medians as Table II (:func:`rotenv.reporting.report.layout_table`). A comparison
+without GAR), from the same pooled medians as Table II (:func:`rotenv.reporting.tables.layout_table`). A comparison
 whose pipelines are missing says so ("no data") instead of guessing.
 """
 from __future__ import annotations
 
 import numpy as np
 import pandas as pd
+
+from rotenv.reporting.grouping import pipeline_label
+from rotenv.reporting.tables import layout_table
 
 #: the study's Table II (ADT layout): pipeline -> (ICP-C deg, normalised translation drift, scale drift)
 STUDY_TABLE2 = {
@@ -36,8 +39,6 @@ _METRICS = (("rot_icp_c_deg", "ICP-C"), ("trans_drift", "trans"), ("scale_drift"
 
 
 def _label(depth: str, recon: str, stage: bool, gar: bool) -> str:
-    from rotenv.reporting.report import pipeline_label
-
     row = {"depth": depth, "reconstructor": recon, "pose_stage": "icp" if stage else None}
     return pipeline_label(row, gar)
 
@@ -56,8 +57,6 @@ def findings_table(df: pd.DataFrame, reconstructor: str = "learned", mde_depth: 
     """One row per comparison of the five findings (columns :data:`FINDINGS_COLUMNS`), from pooled records
     of the reconstructor's pipelines with no reconstructor options (``reconstructor_kwargs == {}``)."""
     from scipy.stats import spearmanr
-
-    from rotenv.reporting.report import layout_table
 
     sub = df[(df["reconstructor"] == reconstructor)]
     if "reconstructor_kwargs" in sub:

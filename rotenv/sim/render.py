@@ -18,7 +18,7 @@ import mujoco
 import numpy as np
 
 from rotenv.sim import gl_backend
-from rotenv.errors import InvalidConfigError
+from rotenv.errors import InvalidConfigError, UsageError
 
 PROFILES = ("fast", "quality")
 
@@ -74,7 +74,7 @@ class SceneRenderer:
         """``geom_instance`` (ngeom,) int32: instance id of each geom (0 for non-objects)."""
         global _GL_OWNER_PID
         if _GL_OWNER_PID is not None and _GL_OWNER_PID != os.getpid():
-            raise RuntimeError(
+            raise UsageError(
                 "rotenv cannot render in a process forked from one that already rendered (Mesa llvmpipe/EGL "
                 "state does not survive fork and rendering would hang). Use the 'spawn' start method, e.g. "
                 "gymnasium.make_vec(..., vectorization_mode='async', vector_kwargs={'context': 'spawn'}) or "

@@ -19,6 +19,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from rotenv.errors import ModelError, RotenvInputError
 from rotenv import so3
 from rotenv.camera import R_MJ_CV
 
@@ -119,7 +120,7 @@ def panda_spec() -> mujoco.MjSpec:
     """
     text = panda_xml_path().read_text()
     if MESH_DIR_PLACEHOLDER not in text:
-        raise ValueError(f"{panda_xml_path()} lacks the meshdir placeholder {MESH_DIR_PLACEHOLDER!r}")
+        raise RotenvInputError(f"{panda_xml_path()} lacks the meshdir placeholder {MESH_DIR_PLACEHOLDER!r}")
     # str.replace on the text (not spec.meshdir) so the returned spec's to_xml() is self-contained.
     return mujoco.MjSpec.from_string(text.replace(MESH_DIR_PLACEHOLDER, franka_mesh_dir().as_posix()))
 
@@ -296,12 +297,12 @@ def look_at_rotation(p_world_cam: np.ndarray, target_world: np.ndarray,
     ``target_world`` and whose image up (-y) is the hint projected perpendicular to the optical axis."""
     z = np.asarray(target_world, dtype=np.float64) - np.asarray(p_world_cam, dtype=np.float64)
     if np.linalg.norm(z) < 1e-9:
-        raise ValueError(f"camera position {p_world_cam} and look-at target {target_world} coincide")
+        raise RotenvInputError(f"camera position {p_world_cam} and look-at target {target_world} coincide")
     z /= np.linalg.norm(z)
     up = np.asarray(image_up_world_hint, dtype=np.float64).reshape(3)
     up = up - (up @ z) * z
     if np.linalg.norm(up) < 1e-6:
-        raise ValueError(f"image up hint {image_up_world_hint} is parallel to the optical axis {z}")
+        raise RotenvInputError(f"image up hint {image_up_world_hint} is parallel to the optical axis {z}")
     y = -up / np.linalg.norm(up)
     return np.column_stack([np.cross(y, z), y, z])
 
@@ -354,7 +355,7 @@ def look_at_ik(model: mujoco.MjModel, data: mujoco.MjData, p_world_cam: np.ndarr
     return replace(best, iterations=spent)
 
 
-class IKNotConvergedError(RuntimeError):
+class IKNotConvergedError(ModelError):
     """The camera pose asked of the arm is out of its reach (the message gives the residuals)."""
 
 

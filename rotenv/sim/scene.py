@@ -1,7 +1,7 @@
 """Build, randomise and settle a tabletop scene around the Panda (MuJoCo model + ground truth).
 
 A scene is data (``scenes/<name>/scene.json``): table, placement region, lights, the wrist camera's reach
-pose and the object set (``objects.json``, see :mod:`rotenv.sim.objects`). :func:`build_scene` draws the
+pose and the object set (``objects.json``, see :mod:`rotenv.sim.objects`; schema: :mod:`rotenv.sim.object_spec`). :func:`build_scene` draws the
 objects from the env's ``np_random`` only, places them without overlap (bounding circles in the table
 plane), compiles one MuJoCo model, drives the arm to the reach pose and steps physics until every object
 is at rest. Each object is one free body whose frame *is* its canonical frame (docs/conventions.md): origin at

@@ -1,0 +1,98 @@
+"""Markdown for the reports: tables (best values, the lowest, in bold), why a table has no rows, the records'
+coverage line and the findings section.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from rotenv.reporting.grouping import has_values, rotated_views, sweep_axes
+
+
+def md_table(df: pd.DataFrame, floatfmt: str = ".4f", bold_min: tuple[str, ...] = (), why: str = "") -> str:
+    """A Markdown table; a table with no rows is one line saying so, and ``why``."""
+    if df is None or not len(df):
+        return f"_(no data: {why})_" if why else "_(no data)_"
+    cols = list(df.columns)
+    best = {c: df[c].min() for c in bold_min if c in df and df[c].notna().any()}
+    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
+    for _, r in df.iterrows():
+        cells = []
+        for c in cols:
+            x = r[c]
+            if isinstance(x, (float, np.floating)):
+                s = "n/a" if not np.isfinite(x) else format(x, floatfmt)
+                if c in best and np.isfinite(x) and np.isclose(x, best[c], rtol=0, atol=1e-12):
+                    s = f"**{s}**"
+            else:
+                s = str(x)
+            cells.append(s)
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def why_no_rows(df: pd.DataFrame, table: str) -> str:
+    """Why ``table`` ("layout", "mde", "pde") has no rows for the records ``df``, in words for the report."""
+    if not len(df):
+        return "no records"
+    if table == "mde" and not has_values(df, "sc_niod"):
+        return ("the records have no MDE-side metrics (SC-nIoD, AbsRel, normal error): they are recorded when the "
+                "depth source is not ground truth (e.g. `--depth sensor`) or with the env option mde_metrics=True")
+    if table == "pde" and not has_values(df, "tilt_err_deg"):
+        return "the records have no upright-axis error (tilt_err_deg)"
+    if not len(rotated_views(df)):
+        return "the records hold the reference view (angle 0) only, so there is no rotated view to compare with it"
+    if table == "pde":
+        return ("no (scene, seed, episode, object) series has the reference view and another valid view on the same axis "
+                "(objects that leave the view are not valid)")
+    return "no valid (object, rotated view) pair"
+
+
+def propagation_md(t: pd.DataFrame) -> str:
+    """Table III: r and rho with their p-value stars (the p-values themselves are in its CSV)."""
+    if not len(t):
+        return "_(no pipeline with a non-ground-truth depth source and matched channels)_"
+    show = t.copy()
+    show["pearson_r"] = [f"{r:.3f}{s}" if np.isfinite(r) else "n/a" for r, s in zip(t["pearson_r"], t["stars"])]
+    show["spearman_rho"] = [f"{r:.3f}{s}" if np.isfinite(r) else "n/a"
+                            for r, s in zip(t["spearman_rho"], t["spearman_stars"])]
+    return md_table(show[["pipeline", "axis", "channel", "pearson_r", "spearman_rho", "n"]])
+
+
+def coverage_line(df: pd.DataFrame, rot: pd.DataFrame) -> str:
+    """What the records ``df`` (``rot``: their rotated views) cover: episodes, angles per axis, the share of
+    rotated pairs that pass the visibility filter, and the axes that have the reference view only."""
+    spans, empty = [], []
+    for ax in sweep_axes(df):
+        a = df.loc[df["axis"] == ax, "angle_deg"]
+        spans.append(f"{ax} {a.min():g}..{a.max():g}")
+        if not (a != 0).any():
+            empty.append(ax)
+    passing = (f"{100 * rot['valid'].mean():.1f} % of (object, rotated view) pairs pass the visibility filter"
+               if len(rot) else "no rotated view")
+    text = f"{df['episode'].nunique()} episode(s), angles (deg) {', '.join(spans)}; {passing}."
+    if empty:
+        text += (f" **{', '.join(empty)}: the reference view only** (the angle step is larger than the axis's "
+                 "bound), so its columns are empty.")
+    return text
+
+
+def findings_md(df: pd.DataFrame, found: pd.DataFrame, trained: pd.DataFrame) -> list[str]:
+    """The findings section (study vs rotenv, learned pipelines) and the upright- vs augmented-training table."""
+    if not (df["reconstructor"] == "learned").any():
+        return ["## Findings", "", "The findings table compares the study's five findings with rotenv's `learned` "
+                "pipelines; these records have none (run `rotenv study`).", ""]
+    table = ["| finding | comparison | study | rotenv | reproduces |", "|---|---|---|---|---|"] + [
+        f"| {r.finding} | {r.comparison} | {r.study} | {r.rotenv} | **{r.reproduces}** |" for r in found.itertuples()]
+    out = ["## Findings: the study's five, with rotenv's learned models", "",
+           "Study numbers: arXiv 2606.22987 (SAM 3D Objects, MoGe, FoundationPose on Aria Digital Twin). rotenv: its "
+           "`learned` reconstructor trained on upright views, on ground-truth depth (`gt`) and on its own monocular "
+           "depth network (`learned`), one-stage and with the `icp` pose stage; medians as in Table II. "
+           "'reproduces' is about the direction only.", "", *table, ""]
+    if len(trained):
+        out += ["## Beyond the study: trained on upright vs rotated views", "",
+                "The `learned` reconstructor with its upright weights and with `weights=augmented` (trained on the "
+                "action box's rotations): ICP-C over rotated views (without / with GAR) and the upright-axis error "
+                "against the truth at angle 0 (what training on rotations costs there) and over rotated views.", "",
+                md_table(trained, floatfmt=".3f"), ""]
+    return out
