@@ -49,7 +49,8 @@ $(PY):
 # symlinks to the sources, so every edit shows at once, also one that replaces the file (sed -i, git checkout,
 # editors); a new or removed file needs a reinstall, which $(PKG_FILES) triggers, as does a missing link tree.
 # Hard links, setuptools' fallback where symlinks are not possible, would keep the old file after such an
-# edit and import stale code: the install stops instead.
+# edit and import stale code: the install stops instead. From the repository root, where Python finds the source
+# folder rotenv/ first, rotenv/__init__.py extends its package path with the link tree's (rotenv.agents, ...).
 $(PKG_FILES): FORCE | $(PY)
 	@find rotenv agents robots scenes -name __pycache__ -prune -o -type f ! -name '*.py[co]' -print | LC_ALL=C sort > $@.new
 	@if cmp -s $@.new $@; then rm -f $@.new; else mv -f $@.new $@; fi

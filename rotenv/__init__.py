@@ -7,7 +7,13 @@ Importing rotenv registers two Gymnasium ids, both a :class:`~rotenv.envs.rotati
 a headless OpenGL backend for MuJoCo (EGL, else OSMesa) before any rotenv module imports MuJoCo: see
 :mod:`rotenv.sim.gl_backend`. The layers and where a new component goes: ``docs/architecture.md``.
 """
-from rotenv.sim import gl_backend as _gl_backend
+# rotenv.agents, rotenv.robots and rotenv.scenes live in the repository's agents/, robots/ and scenes/ folders;
+# the editable install links them into a package tree on sys.path. Started in the repository root, Python finds
+# the source folder rotenv/ first: extending __path__ with the other rotenv/ portions on sys.path (the link
+# tree's) lets those subpackages import from there too.
+__path__ = __import__("pkgutil").extend_path(__path__, __name__)
+
+from rotenv.sim import gl_backend as _gl_backend  # noqa: E402
 
 _gl_backend.configure()  # first: MuJoCo reads MUJOCO_GL once, when it is imported
 

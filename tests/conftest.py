@@ -1,9 +1,63 @@
-"""Suite-wide set-up. The shared helpers (make_env, axis_action, SMALL) are in tests/helpers.py, importable in
-every import mode through pyproject's ``pythonpath = ["tests"]``."""
+"""Suite-wide set-up: the headless GL environment, the ``slow`` marker, and the fixtures that test modules in
+several folders share. The shared helpers (make_env, axis_action, SMALL, ...) are in tests/helpers.py,
+importable in every import mode through pyproject's ``pythonpath = ["tests"]``."""
 import os
+
+import pytest
 
 from rotenv.sim import gl_backend
 
 # The suite renders headless whatever the caller's MUJOCO_GL (glfw, unset, a stray PYOPENGL_PLATFORM):
 # set before anything imports MuJoCo, and inherited by the subprocesses the tests start.
 os.environ.update(gl_backend.headless_environ())
+
+
+def pytest_configure(config):
+    config.addinivalue_line(
+        "markers", "slow: a test that takes seconds to minutes (whole sweeps, training, subprocesses); "
+        "deselect with -m \"not slow\" for a fast loop (docs/testing.md)")
+
+
+@pytest.fixture
+def registered():
+    """Register test components under throw-away names; unregister them afterwards."""
+    added = []
+
+    def add(registry, name, factory, **meta):
+        registry.register(name, factory, source="tests", **meta)
+        added.append((registry, name))
+        return name
+
+    yield add
+    for registry, name in added:
+        registry.unregister(name)
+
+
+@pytest.fixture
+def served():
+    """serve(family, name | component) -> a running server; all are shut down after the test."""
+    from rotenv.remote.server import ServeConfig, make_server, serve_in_thread
+
+    servers = []
+
+    def start(family="reconstructor", name="oracle", component=None, port=0, **options):
+        srv = make_server(ServeConfig(family, name, options, port=port), component=component)
+        serve_in_thread(srv)
+        servers.append(srv)
+        return srv
+
+    yield start
+    for s in servers:
+        s.shutdown()
+        s.server_close()
+
+
+@pytest.fixture(scope="session")
+def sim_frames_small(tmp_path_factory):
+    """The env's homography-mode reference renders of seeds 0-3 at 320x240 as a frame folder (read-only:
+    a test that changes it works on a copy)."""
+    from rotenv.agents.sim_frames import write_sim_frames
+
+    d = tmp_path_factory.mktemp("frames") / "sim320"
+    write_sim_frames(d, (0, 1, 2, 3), width=320, height=240)
+    return d

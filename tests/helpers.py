@@ -1,4 +1,4 @@
-"""Helpers the test modules share: ``from helpers import make_env, axis_action, SMALL``.
+"""Helpers the test modules share: ``from helpers import make_env, axis_action, SMALL, ...``.
 
 A plain module, not ``conftest.py``: pytest imports conftest files itself, and under
 ``--import-mode=importlib`` by a name of its own, so ``from conftest import ...`` either fails there or runs
@@ -31,3 +31,140 @@ def axis_action(axis: str, angle_deg: float) -> np.ndarray:
     a = np.zeros(3)
     a[("roll", "pitch", "yaw").index(axis)] = np.radians(angle_deg)
     return a
+
+
+def nan_aware_equivalence(a, b, exact: bool = False) -> bool:
+    """gymnasium's data_equivalence, except that NaN equals NaN (its np.allclose has no equal_nan)."""
+    if type(a) is not type(b):
+        return False
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(nan_aware_equivalence(a[k], b[k], exact) for k in a)
+    if isinstance(a, (tuple, list)):
+        return len(a) == len(b) and all(nan_aware_equivalence(x, y, exact) for x, y in zip(a, b))
+    if isinstance(a, np.ndarray):
+        if a.shape != b.shape or a.dtype != b.dtype:
+            return False
+        if a.dtype == object:
+            return all(nan_aware_equivalence(x, y, exact) for x, y in zip(a, b))
+        if a.dtype.kind not in "fc":
+            return bool(np.all(a == b))
+        return bool(np.array_equal(a, b, equal_nan=True)) if exact else np.allclose(a, b, 1e-5, 1e-5, equal_nan=True)
+    if isinstance(a, float) and np.isnan(a):
+        return isinstance(b, float) and np.isnan(b)
+    return bool(a == b)
+
+
+# ------------------------------------------------------------------------------------------ env sweeps
+
+#: single-axis views of a sweep: roll +-10..30, pitch and yaw +-10..20 deg
+SWEEP = [("roll", a) for a in (-30, -20, -10, 10, 20, 30)] + \
+        [(ax, a) for ax in ("pitch", "yaw") for a in (-20, -10, 10, 20)]
+
+
+def sweep_rows(env, seeds, sweep=SWEEP):
+    """One row per valid (seed, view, object), with the reference and rotated layouts (``R0``, ``Ra``)."""
+    rows = []
+    for seed in seeds:
+        _, info0 = env.reset(seed=seed)
+        for axis, angle in sweep:
+            _, r, _, _, info = env.step(axis_action(axis, angle))
+            for i in np.flatnonzero(info["valid"]):
+                rows.append(dict(seed=seed, axis=axis, angle=angle, sym=info["object_symmetry"][i],
+                                 kind=info["object_kinds"][i], R0=info0["layout_R"][i], Ra=info["layout_R"][i],
+                                 **{k: info[k][i] for k in ("icp_c_deg", "rot_err_deg", "trans_drift", "scale_drift",
+                                                             "gar_icp_c_deg", "gar_rot_err_deg")},
+                                 pen_rate_ref=info["pen_rate_ref"]))
+    return rows
+
+
+def same_info(a: dict, b: dict) -> None:
+    """Two step infos are equal, bit for bit, but for the wall-clock timings."""
+    assert set(a) == set(b)
+    for k in a:
+        if k == "timings_ms":
+            continue
+        x, y = np.asarray(a[k]), np.asarray(b[k])
+        if x.dtype.kind == "f":
+            np.testing.assert_array_equal(x, y, err_msg=k)
+        else:
+            assert x.tolist() == y.tolist(), k
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on (now)."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+# ------------------------------------------------------------------------------------------ the command line
+
+def run_main(argv, capsys) -> tuple[int, str, str]:
+    """``main(argv)`` in this process: (exit code, stdout, stderr); argparse's exit is caught too."""
+    from rotenv.cli.main import main
+
+    try:
+        rc = main(argv)
+    except SystemExit as e:
+        rc = e.code
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def one_error_line(err: str, command: str) -> str:
+    """The one line ``rotenv <command>: error: ...`` that stderr must be (no traceback)."""
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1, err
+    assert lines[0].startswith(f"rotenv {command}: error: "), lines[0]
+    assert "Traceback" not in err
+    return lines[0]
+
+
+# ------------------------------------------------------------------------------------------ SAM 3D outputs
+
+#: OpenCV <-> PyTorch3D camera (x left, y up)
+F_P3D = np.diag([-1.0, -1.0, 1.0])
+
+
+def quat_wxyz(Rm: np.ndarray) -> np.ndarray:
+    """A rotation's quaternion, scalar first, from its axis and angle (not via the quaternion routines)."""
+    from scipy.spatial.transform import Rotation
+
+    rv = Rotation.from_matrix(Rm).as_rotvec()
+    th = np.linalg.norm(rv)
+    axis = rv / th if th > 0 else np.array([1.0, 0.0, 0.0])
+    return np.concatenate([[np.cos(th / 2)], np.sin(th / 2) * axis])
+
+
+def to_sam3d_output(C: np.ndarray, faces: np.ndarray, R: np.ndarray, t: np.ndarray, s: float,
+                    e0: float = 0.93, c0=(0.02, -0.015, 0.03), wrong: str = "") -> dict:
+    """SAM 3D's output for an object with canonical vertices C (rotenv: X = s R C + t, OpenCV camera), written
+    in SAM 3D's conventions: a Z-up local mesh p_zup = e0 C + c0 (not normalised, as SAM 3D's is not exactly),
+    exported Y-up (x, z, -y); layout in PyTorch3D's camera frame, row vectors p_p3d = (s_sam p_zup) R(q) + t_sam,
+    q scalar first. ``wrong`` builds it with one convention wrong, for the tests that must catch it."""
+    import torch
+    import trimesh
+
+    c0 = np.asarray(c0, dtype=np.float64)
+    p_zup = e0 * C + c0
+    Fw = np.eye(3) if wrong == "opencv_frame" else F_P3D
+    # camera-frame column form: p_p3d = Fw (s R C + t) = s_sam A p_zup + t_sam with A = Fw R, s_sam = s / e0
+    A = Fw @ R
+    s_sam = s / e0
+    t_sam = Fw @ t - s_sam * A @ c0
+    Rq = A if wrong == "transposed" else A.T  # row vectors: p @ Rq = (Rq^T p)^T, so Rq = A^T
+    q = quat_wxyz(Rq)
+    if wrong == "xyzw":
+        q = np.roll(q, -1)
+    glb_v = p_zup if wrong == "glb_zup" else np.column_stack([p_zup[:, 0], p_zup[:, 2], -p_zup[:, 1]])
+    glb = trimesh.Trimesh(glb_v, faces, process=False)
+    # the fixture itself: applying SAM 3D's row-vector composition and the frame change gives the truth back
+    if not wrong:
+        p_p3d = s_sam * p_zup @ Rq + t_sam
+        assert np.abs(p_p3d @ F_P3D - (s * C @ R.T + t)).max() < 1e-12
+    return {"rotation": torch.tensor(q[None], dtype=torch.float64),
+            "translation": torch.tensor(t_sam[None], dtype=torch.float64),
+            "scale": torch.tensor([[s_sam] * 3], dtype=torch.float64), "glb": glb,
+            "coords": torch.zeros((1, 4), dtype=torch.int64), "downsample_factor": 1.0}

@@ -127,6 +127,7 @@ def _run(code: str, site: Path) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
 
 
+@pytest.mark.slow
 def test_an_entry_point_reconstructor_is_found_by_gym_make_and_the_listing(plugin_site):
     code = textwrap.dedent("""
         import numpy as np, gymnasium as gym, rotenv
@@ -162,6 +163,7 @@ def test_an_entry_point_reconstructor_is_found_by_gym_make_and_the_listing(plugi
     assert re.search(r"sam3d +not available", cli.stdout)
 
 
+@pytest.mark.slow
 def test_without_the_package_the_name_is_unknown(plugin_site):
     r = _run("import rotenv.registry as r; print('fake_ep' in r.RECONSTRUCTORS)", plugin_site.parent / "nowhere")
     assert r.stdout.strip() == "False"

@@ -193,9 +193,9 @@ def _rotenv_roots() -> tuple[str, ...]:
     """The folders of rotenv's own code (the package and its agents), to tell rotenv's warnings apart."""
     import importlib.util
 
-    roots = [str(Path(__file__).resolve().parent)]
-    spec = importlib.util.find_spec("rotenv.agents")
-    roots += [str(Path(p).resolve()) for p in (spec.submodule_search_locations or [])] if spec else []
+    roots = [str(Path(__file__).resolve().parents[1])]  # rotenv/
+    spec = importlib.util.find_spec("rotenv.agents")  # its files are links into agents/: resolve one of them
+    roots += [str(Path(spec.origin).resolve().parent)] if spec and spec.origin else []
     return tuple(roots)
 
 

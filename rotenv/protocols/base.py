@@ -1,25 +1,29 @@
 """Rotation protocols: how a view at a requested camera rotation comes about (one plugin family).
 
-Each protocol implements the same three calls (dm_control's Task idea), so ``env.step`` is one fixed sequence:
+Each protocol implements the same calls (dm_control's Task idea), so the env's ``step`` is one fixed sequence:
 
-* ``reset(scene, arm_qpos=None) -> CameraMotion``: take a freshly built scene, put the camera at the episode's
-  reference pose (optionally from another arm pose) and return that (identity) motion;
+* ``reset(subject, arm_qpos=None) -> CameraMotion``: take the episode's subject -- a freshly built simulated
+  :class:`~rotenv.sim.scene.Scene` for a protocol with ``subject = "scene"``, a recorded
+  :class:`~rotenv.io.frames.FrameData` for ``subject = "frame"`` -- put the camera at the episode's reference
+  pose (for a scene optionally from another arm pose) and return that (identity) motion;
 * ``apply(action) -> CameraMotion``: move to the view of ``action`` and return the achieved camera motion;
 * ``observe() -> (Frame, valid_px)``: the current view's RGB, depth and instance ids, and (H, W) bool pixels
   that hold image data (None when every pixel does);
 
-plus ``intrinsics`` (the observation's :class:`~rotenv.camera.Intrinsics`, set by ``reset``) and ``close()``.
-Registered in :data:`rotenv.registry.ROTATION_PROTOCOLS`; factories are called as
-``factory(options..., render=RenderConfig, control="camera" | "joints")``.
+plus ``intrinsics`` (the observation's :class:`~rotenv.camera.Intrinsics`, set by ``reset`` at the latest) and
+``close()``. Registered in :data:`rotenv.registry.ROTATION_PROTOCOLS`; factories are called as
+``factory(**options, render=RenderConfig, control="camera" | "joints")``; a protocol's ``options`` class
+attribute (a frozen dataclass) lists its options.
 
-* ``camera`` (:class:`~rotenv.protocols.camera.CameraReRender`) -- the wrist camera is rotated about its optical centre
-  (``model.cam_quat``) and the scene re-rendered.
-* ``homography`` (:class:`~rotenv.protocols.homography.HomographyCrop`) -- one wide-FOV reference render; each view is the study's
-  constant-FOV crop of it (:mod:`rotenv.protocols.crop`). The camera is still moved, so the truth and gravity of
-  a view are those of the rotated camera.
-* ``robot`` (:class:`~rotenv.protocols.robot.RobotMotion`) -- the arm reaches the view (IK, position servos, physics,
-  :mod:`rotenv.protocols.arm`); the *achieved* pose is the motion, and ``CameraMotion.info`` reports how the
-  move went.
+* ``camera`` (:class:`~rotenv.protocols.camera.CameraReRender`) -- the wrist camera is rotated about its optical
+  centre (``model.cam_quat``) and the scene re-rendered.
+* ``homography`` (:class:`~rotenv.protocols.homography.HomographyCrop`) -- one wide-FOV reference render; each view
+  is the study's constant-FOV crop of it (:mod:`rotenv.protocols.crop`). The camera is still moved, so the truth
+  and gravity of a view are those of the rotated camera.
+* ``robot`` (:class:`~rotenv.protocols.robot.RobotMotion`) -- the arm reaches the view (IK, position servos,
+  physics, :mod:`rotenv.protocols.arm`); the *achieved* pose is the motion, and ``CameraMotion.info`` reports how
+  the move went.
+* ``frames`` (:class:`~rotenv.protocols.frames.RecordedFrameCrop`) -- the constant-FOV crop of a recorded frame.
 
 With ``control="joints"`` the action is the 7 arm joint positions and the camera follows by forward
 kinematics (kinematically in ``camera`` mode, through the servos in ``robot`` mode).
@@ -28,13 +32,16 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 from rotenv.camera import Intrinsics, action_from_rot
 from rotenv.sim.render import Frame
 from rotenv.sim.scene import Scene
+
+if TYPE_CHECKING:
+    from rotenv.io.frames import FrameData
 
 CONTROLS = ("camera", "joints")
 
@@ -71,9 +78,11 @@ class CameraMotion:
 
 class RotationProtocol(Protocol):
     name: str
+    #: what ``reset`` takes: "scene" (a simulated Scene) or "frame" (a recorded FrameData)
+    subject: str
     intrinsics: Intrinsics
 
-    def reset(self, scene: Scene, arm_qpos: np.ndarray | None = None) -> CameraMotion: ...
+    def reset(self, subject: Scene | FrameData, arm_qpos: np.ndarray | None = None) -> CameraMotion: ...
 
     def apply(self, action: np.ndarray) -> CameraMotion: ...
 

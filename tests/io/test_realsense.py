@@ -1,0 +1,118 @@
+"""rotenv.io.realsense: a RealSense recording written by pyrealsense2's own recorder (a software device, no
+camera) imports to the expected frames, aligned to colour or to depth; bad recordings and masks name the
+file and the field."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rotenv.io.frames import FrameFolderError, read_frame_folder
+from rotenv.io.realsense import RealSenseImportConfig
+
+
+def _record_realsense(path: Path, frames: list[tuple[np.ndarray, np.ndarray]], fx: float = 50.0) -> None:
+    """A recording written by librealsense's own recorder from a software device (no camera needed):
+    a depth (z16, 1 mm) and a colour (rgb8) stream with the same intrinsics, identity extrinsics."""
+    import time
+
+    import pyrealsense2 as rs
+
+    h, w = frames[0][0].shape
+    dev = rs.software_device()
+    s = dev.add_sensor("Stereo")
+    intr = rs.intrinsics()
+    intr.width, intr.height, intr.fx, intr.fy, intr.ppx, intr.ppy = w, h, fx, fx, (w - 1) / 2, (h - 1) / 2
+    intr.model, intr.coeffs = rs.distortion.none, [0.0] * 5
+    profiles = []
+    for uid, (kind, fmt, bpp) in enumerate(((rs.stream.depth, rs.format.z16, 2), (rs.stream.color, rs.format.rgb8, 3))):
+        vs = rs.video_stream()
+        vs.type, vs.index, vs.uid, vs.width, vs.height, vs.fps, vs.bpp, vs.fmt, vs.intrinsics = (
+            kind, 0, uid, w, h, 30, bpp, fmt, intr)
+        profiles.append(s.add_video_stream(vs))
+    ext = rs.extrinsics()
+    ext.rotation, ext.translation = [1, 0, 0, 0, 1, 0, 0, 0, 1], [0, 0, 0]
+    profiles[0].register_extrinsics_to(profiles[1], ext)
+    s.add_read_only_option(rs.option.depth_units, 0.001)
+    dev.create_matcher(rs.matchers.default)
+    rec = rs.recorder(str(path), dev)
+    s.open(profiles)
+    s.start(rs.frame_queue())
+    for i, (depth_mm, rgb) in enumerate(frames):
+        for prof, img, bpp in ((profiles[0], depth_mm, 2), (profiles[1], rgb, 3)):
+            f = rs.software_video_frame()
+            f.pixels, f.bpp, f.stride, f.timestamp = np.ascontiguousarray(img), bpp, bpp * w, i * 33.3
+            f.domain, f.frame_number, f.profile = rs.timestamp_domain.hardware_clock, i, prof.as_video_stream_profile()
+            if bpp == 2:
+                f.depth_units = 0.001
+            s.on_video_frame(f)
+        time.sleep(0.05)
+    s.stop()
+    s.close()
+    del rec  # the recorder writes the file when it goes away
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("align_to", ["color", "depth"])
+def test_realsense_recording_imports_to_expected_frames(tmp_path, align_to):
+    pytest.importorskip("pyrealsense2")
+    from rotenv.io.frame_import import detect_kind, import_frames
+
+    h, w = 48, 64
+    rng = np.random.default_rng(0)
+    frames, masks = [], tmp_path / "masks"
+    masks.mkdir()
+    import cv2
+
+    for i in range(3):
+        depth_mm = np.full((h, w), 600 + 10 * i, np.uint16)
+        rgb = rng.integers(0, 255, (h, w, 3), dtype=np.uint8)
+        frames.append((depth_mm, rgb))
+        m = np.zeros((h, w), np.uint16)
+        m[10:20, 10 + i:25 + i] = 1
+        m[30:40, 40:50] = 2
+        cv2.imwrite(str(masks / f"{i:06d}.png"), m)
+    bag = tmp_path / "rec.db3"
+    _record_realsense(bag, frames)
+    assert detect_kind(bag) == "realsense"
+    _, kind, n = import_frames(bag, tmp_path / "rs", masks=masks, options={"align_to": align_to})
+    F = read_frame_folder(tmp_path / "rs")
+    assert kind == "realsense" and n == len(F) == 3 and not F.has_object_poses and F.gravity_world is None
+    for i in range(3):
+        fr = F.load(i)
+        assert fr.frame_id == f"{i:06d}"
+        assert np.allclose(fr.K, [[50, 0, 31.5], [0, 50, 23.5], [0, 0, 1]])  # the colour stream profile's
+        mask = cv2.imread(str(masks / f"{i:06d}.png"), cv2.IMREAD_UNCHANGED)
+        assert (fr.instance == mask).all() and [o.name for o in fr.objects] == ["object_1", "object_2"]
+        z = (600 + 10 * i) / 1000.0
+        if align_to == "color":  # colour as recorded; depth resampled onto it (identical cameras)
+            assert (fr.rgb == frames[i][1]).all()
+            ok = fr.depth_m > 0
+            assert ok.mean() > 0.8 and np.allclose(fr.depth_m[ok], z, atol=1e-6)
+        else:  # depth as recorded; colour resampled onto it by librealsense (nearest pixel: measured 94 % of
+            # the pixels exactly the recorded colour, the rest a neighbour's where the reprojection rounds over)
+            assert np.allclose(fr.depth_m, z, atol=1e-6)
+            assert (fr.rgb == frames[i][1]).all(axis=2).mean() > 0.85
+
+
+def test_realsense_errors_name_file_and_field(tmp_path):
+    pytest.importorskip("pyrealsense2")
+    from rotenv.io.frame_import import import_frames
+
+    bag = tmp_path / "rec.db3"
+    _record_realsense(bag, [(np.full((48, 64), 600, np.uint16), np.zeros((48, 64, 3), np.uint8))])
+    with pytest.raises(FrameFolderError, match="--masks"):
+        import_frames(bag, tmp_path / "a")
+    with pytest.raises(ValueError, match="align_to must be 'color' or 'depth', got 'ir'"):
+        RealSenseImportConfig(align_to="ir")
+    (tmp_path / "m").mkdir()
+    import cv2
+
+    cv2.imwrite(str(tmp_path / "m" / "000000.png"), np.zeros((10, 10), np.uint16))
+    with pytest.raises(FrameFolderError, match=r"000000\.png: mask is 10x10 px, the aligned frame 64x48"):
+        import_frames(bag, tmp_path / "b", masks=tmp_path / "m")
+    junk = tmp_path / "junk.bag"
+    junk.write_bytes(b"not a recording")
+    with pytest.raises(FrameFolderError, match="junk.bag"):
+        import_frames(junk, tmp_path / "c", masks=tmp_path / "m")
