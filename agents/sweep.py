@@ -32,7 +32,7 @@ from tqdm.auto import tqdm
 
 from rotenv.agents.executors import EXECUTORS, run_tasks
 from rotenv.agents.sweep_config import SweepConfig, View, view_label
-from rotenv.errors import InvalidConfigError, TransportError
+from rotenv.errors import InvalidConfigError, NothingMeasuredError, TransportError
 from rotenv.io.records import Journal, RecordWriter, check_output_dir, load_records, rows_from_info, write_json
 from rotenv.pipeline.pipeline import PipelineConfig
 
@@ -50,19 +50,60 @@ class EpisodeTask:
     episode: int
     seed: int
     views: tuple[View, ...]
+    served: str = ""  # the run's served components (config.json "served", as JSON; "" for none)
 
 
 # -- records
-def record_context(pipeline: PipelineConfig, scene: str, episode: int, seed: int, view: View) -> dict:
+def _js(d) -> str:
+    return json.dumps(d, sort_keys=True, default=str)
+
+
+def record_context(pipeline: PipelineConfig, scene: str, episode: int, seed: int, view: View, env=None,
+                   served: str = "") -> dict:
     """The columns every record row of one view starts with: where it is in the plan (scene, episode, seed,
-    axis, view, angles) and which pipeline made it (as the env resolved its settings)."""
+    axis, view, angles) and which pipeline made it (as the env resolved its settings). With ``env``, also every
+    other setting that changes the numbers (:func:`env_settings_context`, ``served`` the run's served
+    components), so that a report never pools runs that differ in one."""
     r, p, y = view.rpy_deg
-    return {"scene": scene, "episode": episode, "seed": seed, "axis": view.axis, "view": view.label,
-            "angle_deg": float(view.angle_deg), "roll_deg": r, "pitch_deg": p, "yaw_deg": y,
-            "reconstructor": pipeline.reconstructor,
-            "reconstructor_kwargs": json.dumps(pipeline.reconstructor_kwargs, sort_keys=True),
-            "depth": pipeline.depth, "gar": bool(pipeline.gar), "gravity": pipeline.gravity,
-            "pose_stage": str(pipeline.pose_stage or "")}
+    ctx = {"scene": scene, "episode": episode, "seed": seed, "axis": view.axis, "view": view.label,
+           "angle_deg": float(view.angle_deg), "roll_deg": r, "pitch_deg": p, "yaw_deg": y,
+           "reconstructor": pipeline.reconstructor,
+           "reconstructor_kwargs": json.dumps(pipeline.reconstructor_kwargs, sort_keys=True),
+           "depth": pipeline.depth, "gar": bool(pipeline.gar), "gravity": pipeline.gravity,
+           "pose_stage": str(pipeline.pose_stage or "")}
+    if env is not None:
+        ctx.update(env_settings_context(env, served))
+    return ctx
+
+
+def env_settings_context(env, served: str = "") -> dict:
+    """The record columns of the settings, beyond the pipeline's name, that change an env's numbers
+    (:data:`rotenv.reporting.grouping.SETTING_COLUMNS`): frames or simulation, the rotation protocol and its
+    options, the image size, the visibility threshold, every component's options, and the identity of served
+    components (``served``: :func:`served_identity` of the run as JSON; ``""`` for none)."""
+    pipe, st, src = env.pipeline_config, env.settings, env.source_settings
+    return {"source": str(src.get("source", "")), "rotation_mode": str(src.get("rotation_mode", "")),
+            "rotation_kwargs": _js(src.get("rotation_kwargs", {})), "render_profile": str(src.get("render_profile", "")),
+            "width": int(st.width), "height": int(st.height), "min_visible_pixels": int(st.min_visible_pixels),
+            "depth_kwargs": _js(pipe.depth_kwargs), "pose_stage_kwargs": _js(pipe.pose_stage_kwargs),
+            "gar_kwargs": _js(pipe.gar_kwargs), "gravity_kwargs": _js(pipe.gravity_kwargs),
+            "served": served}
+
+
+def served_components(env) -> dict:
+    """The env's pipeline components that are clients of a ``rotenv serve`` server, by role."""
+    from rotenv.remote.client import HttpClient
+
+    p = env.pipeline
+    roles = {"depth": p.depth_source, "reconstructor": p.reconstructor, "pose_stage": p.pose_stage,
+             "gravity": p.gravity}
+    return {k: c for k, c in roles.items() if isinstance(c, HttpClient)}
+
+
+def served_identity(env, ask: bool = True) -> dict:
+    """Per served component (by role), what its server serves (``GET /info``: name, options, version), or None
+    where that cannot be had (``ask=False``: not asked yet). Part of a sweep's configuration and records."""
+    return {k: c.identity(ask=ask) for k, c in served_components(env).items()}
 
 
 def view_key(scene, episode, axis, view) -> tuple[str, str, str, str]:
@@ -103,7 +144,8 @@ def run_episode(task: EpisodeTask, emit: Callable, envs: dict | None = None) -> 
     env.reset(seed=task.seed, options=cfg.reset_options(task.seed))
     for v in task.views:
         _, _, _, _, info = env.step(np.radians(np.asarray(v.rpy_deg, dtype=np.float64)))
-        rows = rows_from_info(info, record_context(env.pipeline_config, task.scene, task.episode, task.seed, v))
+        rows = rows_from_info(info, record_context(env.pipeline_config, task.scene, task.episode, task.seed, v, env,
+                                                   task.served))
         emit((view_key(task.scene, task.episode, v.axis, v.label), rows, retry_later(env)))
 
 
@@ -131,27 +173,59 @@ def write_reports(df, out: Path, cfg: SweepConfig) -> tuple[Path, Path | None]:
     return write_sweep_report(df, out, sweep_title(cfg))
 
 
-def _check_same_sweep(cfg: SweepConfig, out: Path, cfg_path: Path) -> None:
-    """A folder that holds a sweep (``config.json``) may only be resumed with the same configuration."""
+def _flat(d, prefix: str = "") -> dict:
+    """A nested dict as ``{"env.reconstructor": ..., ...}`` (lists and scalars are leaves)."""
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict) and v:
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def config_diff(old: dict, new: dict) -> str:
+    """The keys in which two configurations differ, one ``key: old -> new`` each (``(unset)`` for a key one lacks)."""
+    a, b = _flat(old), _flat(new)
+    missing = "(unset)"
+    return "; ".join(f"{k}: {json.dumps(a.get(k, missing), default=str)} -> {json.dumps(b.get(k, missing), default=str)}"
+                     for k in sorted(set(a) | set(b)) if a.get(k, missing) != b.get(k, missing))
+
+
+def _check_same_sweep(cfg: SweepConfig, out: Path, cfg_path: Path, served: dict | None = None) -> None:
+    """A folder that holds a sweep (``config.json``) may only be resumed with the same configuration, and with
+    the same served components (their ``GET /info``) where both runs could ask the server."""
     if not cfg_path.exists():
         return
     old_dict = json.loads(cfg_path.read_text())
+    old_served = old_dict.pop("served", None) or {}
     try:
         old = SweepConfig.from_dict(old_dict, source=str(cfg_path)).identity()
     except (InvalidConfigError, TypeError):
         old = old_dict
     if old != cfg.identity():
-        raise InvalidConfigError(f"{out} holds a sweep with a different configuration ({cfg_path}); "
-                                 f"use another --out or delete it. Existing: {old}; requested: {cfg.identity()}")
+        raise InvalidConfigError(f"{out} holds a sweep with a different configuration ({cfg_path}); use another "
+                                 f"--out or delete it. Differs (existing -> requested): {config_diff(old, cfg.identity())}")
+    changed = {k: (old_served[k], v) for k, v in (served or {}).items()
+               if v is not None and old_served.get(k) is not None and old_served[k] != v}
+    if changed:
+        diff = "; ".join(f"{k}: {config_diff(a, b)}" for k, (a, b) in changed.items())
+        raise InvalidConfigError(f"{out} holds a sweep of another served component: the server now serves something "
+                                 f"else than when the sweep began ({diff}); restart the server with the sweep's "
+                                 f"component, or use another --out")
 
 
-def _checked_envs(cfg: SweepConfig, executor: str) -> dict:
+def _checked_envs(cfg: SweepConfig, executor: str, served: dict | None = None) -> dict:
     """Build each scene's env here, in this process, so a bad env setting or scene is one clear error (not
-    one per worker). Serial runs keep the envs (keyed as :func:`run_episode` looks them up); others close them."""
+    one per worker). Serial runs keep the envs (keyed as :func:`run_episode` looks them up); others close them.
+    ``served`` (filled in): the identity of each served component (:func:`served_identity`)."""
     envs: dict = {}
     try:
         for sc in cfg.scene_list:
             env = make_env(cfg, sc)
+            if served is not None:
+                for k, v in served_identity(env).items():
+                    served[k] = v if served.get(k) is None else served[k]
             if cfg.frames is not None:  # a frames sweep: every seed must be a frame of the folder, checked now
                 n = len(env.source.folder)
                 bad = [k for k in cfg.seed_list if not 0 <= k < n]
@@ -171,6 +245,23 @@ def _checked_envs(cfg: SweepConfig, executor: str) -> dict:
     return envs
 
 
+def _write_config(cfg_path: Path, cfg: SweepConfig, served: dict) -> None:
+    """``config.json``: the sweep's configuration and, where it has served components, what they serve
+    (``served``; one that could not be asked yet is filled in by the first run that can)."""
+    if cfg_path.exists():
+        old = json.loads(cfg_path.read_text())
+        known = dict(old.get("served") or {})
+        merged = {k: known[k] if known.get(k) is not None else served.get(k) for k in {*served, *known}}
+        if merged != known:
+            old["served"] = merged
+            write_json(cfg_path, old)
+        return
+    d = cfg.to_dict()
+    if served:
+        d["served"] = served
+    write_json(cfg_path, d)
+
+
 def run_sweep(cfg: SweepConfig, out_dir: str | Path, progress: bool = True, *, max_views: int | None = None) -> dict:
     """Run (or resume) the sweep into ``out_dir``; returns the paths written.
 
@@ -183,11 +274,12 @@ def run_sweep(cfg: SweepConfig, out_dir: str | Path, progress: bool = True, *, m
     executor = cfg.resolved_executor
     # every check before anything is written: a bad setting leaves no folder behind
     EXECUTORS[executor].check()  # e.g. Ray installed?
-    envs = _checked_envs(cfg, executor)
+    served: dict = {}
+    envs = _checked_envs(cfg, executor, served)
     try:
+        _check_same_sweep(cfg, out, cfg_path, served)  # a server that now serves another component
         out.mkdir(parents=True, exist_ok=True)
-        if not cfg_path.exists():
-            write_json(cfg_path, cfg.to_dict())
+        _write_config(cfg_path, cfg, served)
         writer_csv = out / "records.csv"
         journal = Journal(out, writer_csv, KEY_COLUMNS, view_key)
         done = journal.recover()
@@ -197,12 +289,14 @@ def run_sweep(cfg: SweepConfig, out_dir: str | Path, progress: bool = True, *, m
         todo = [p for p in plan if view_key(p[0], p[1], p[3].axis, p[3].label) not in done]
         if max_views is not None:
             todo = todo[: max(0, int(max_views))]
+        run_served = json.loads(cfg_path.read_text()).get("served") or {}
+        served_text = _js(run_served) if run_served else ""
         tasks: list[EpisodeTask] = []
         for sc, ep, seed, v in todo:
             if tasks and (tasks[-1].scene, tasks[-1].episode) == (sc, ep):
-                tasks[-1] = EpisodeTask(cfg, sc, ep, seed, tasks[-1].views + (v,))
+                tasks[-1] = EpisodeTask(cfg, sc, ep, seed, tasks[-1].views + (v,), served_text)
             else:
-                tasks.append(EpisodeTask(cfg, sc, ep, seed, (v,)))
+                tasks.append(EpisodeTask(cfg, sc, ep, seed, (v,), served_text))
         n_done = sum(k in done for k in plan_keys)
         bar = tqdm(total=len(plan), initial=n_done, desc="sweep", unit="view", disable=not progress,
                    dynamic_ncols=True, smoothing=0.1)
@@ -235,7 +329,26 @@ def run_sweep(cfg: SweepConfig, out_dir: str | Path, progress: bool = True, *, m
              "plot": plot, "config": cfg_path, "journal": journal.path}
     if (out / "grid_table.csv").exists() and cfg.grid:
         paths["grid_table"] = out / "grid_table.csv"
-    return {k: v for k, v in paths.items() if v is not None}
+    paths = {k: v for k, v in paths.items() if v is not None}
+    check_measured(df, out, paths)
+    return paths
+
+
+def check_measured(df, out: Path, paths: dict | None = None) -> None:
+    """Say loudly when a sweep's records ``df`` (in ``out``) measured less than they seem to: no valid pair at all
+    raises :class:`~rotenv.errors.NothingMeasuredError` with the reasons; pairs that failed for a reason other
+    than the visibility filter (a model, a server) warn (``UserWarning``) with the reasons."""
+    import warnings
+
+    from rotenv.reporting.validity import failed_pairs, validity_text
+
+    text = validity_text(df)
+    if not df["valid"].any():
+        raise NothingMeasuredError(f"the sweep in {out} measured nothing: {text}. Its records and summary are "
+                                   "written; a rerun into the same folder runs again the views that failed in "
+                                   "transit", paths)
+    if failed_pairs(df):
+        warnings.warn(f"the sweep in {out} has pairs that failed: {text}", stacklevel=3)
 
 
 def records_equal(a, b) -> bool:
@@ -251,7 +364,7 @@ def records_equal(a, b) -> bool:
     return True
 
 
-__all__ = ["EpisodeTask", "KEY_COLUMNS", "SweepConfig", "TIMING_COLUMNS", "View", "make_env", "record_context",
-           "records_equal", "retry_later", "run_episode", "run_sweep", "sort_records", "view_key", "view_label",
-           "write_reports"]
+__all__ = ["EpisodeTask", "check_measured", "config_diff", "KEY_COLUMNS", "SweepConfig", "TIMING_COLUMNS", "View", "make_env", "record_context",
+           "records_equal", "retry_later", "run_episode", "run_sweep", "served_identity", "sort_records", "view_key",
+           "view_label", "write_reports"]
 

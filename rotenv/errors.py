@@ -98,6 +98,16 @@ class RemoteError(ModelError):
     """The served component itself failed (its exception, as the server reports it)."""
 
 
+class NothingMeasuredError(RotenvError, RuntimeError):
+    """A run that measured nothing: no (object, view) pair of it is valid. The message gives the reasons (a
+    server out of reach, failed reconstructions, the visibility filter); ``paths`` holds what it wrote (its
+    records and summary), so a resumed run can pick up where it stands."""
+
+    def __init__(self, message: str, paths: dict | None = None) -> None:
+        super().__init__(message)
+        self.paths = dict(paths or {})
+
+
 class UsageError(RotenvError, RuntimeError):
     """rotenv used in an order it does not support: a component after ``close()``, a renderer in a forked
     process, a sweep worker whose script does not guard its entry point."""

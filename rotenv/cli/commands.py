@@ -7,9 +7,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 from rotenv.cli.args import env_kwargs_from_args, print_outputs
+from rotenv.errors import NothingMeasuredError
 
 
 #: sweep flags that map onto top-level keys of a sweep config file (pipeline flags go to its [env] table)
@@ -54,7 +56,12 @@ def cmd_sweep(a: argparse.Namespace) -> int:
         if a.ray_address:
             run_kw["ray_address"] = a.ray_address
         cfg = sweep_config_from_args(a, SWEEP_KEYS, given, seeds, run_kw)
-    paths = run_sweep(cfg, a.out, progress=not a.quiet, max_views=a.max_views)
+    try:
+        paths = run_sweep(cfg, a.out, progress=not a.quiet, max_views=a.max_views)
+    except NothingMeasuredError as e:  # records and summary are written, but they hold no valid pair
+        print_outputs(f"rotenv sweep wrote {a.out}/:", e.paths, e.paths["summary"])
+        print(f"rotenv sweep: error: {e}", file=sys.stderr)
+        return 1
     print_outputs(f"rotenv sweep wrote {a.out}/:", paths, paths["summary"])
     return 0
 

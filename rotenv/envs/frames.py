@@ -161,7 +161,8 @@ def make_frames_env(frames: str | Path | None = None, rotation_mode: str = "fram
                                  "the frames env takes rotation_mode='frames' (or a plugin's frame protocol)")
     source = RecordedFrames(folder, Path(frames), protocol)
     try:
-        return RotationEnv(source, Pipeline(pipeline_config), env_settings)
+        return RotationEnv(source, Pipeline(pipeline_config), env_settings, source_settings={
+            "source": "frames", "rotation_mode": rotation_mode, "rotation_kwargs": dict(rotation_kwargs or {})})
     except BaseException:
         source.close()
         raise

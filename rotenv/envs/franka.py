@@ -164,7 +164,9 @@ def make_franka_env(scene: str = "tabletop", num_objects: int | list[int] | None
                                  f"({entry.target}); the Franka env takes one of {scene_modes}")
     source = SimulatedScene(spec, render, protocol, control)
     try:
-        return RotationEnv(source, Pipeline(pipeline_config), env_settings)
+        return RotationEnv(source, Pipeline(pipeline_config), env_settings, source_settings={
+            "source": "simulation", "rotation_mode": rotation_mode, "rotation_kwargs": dict(rotation_kwargs or {}),
+            "render_profile": render_profile})
     except BaseException:
         source.close()
         raise

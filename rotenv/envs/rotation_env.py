@@ -39,7 +39,8 @@ class RotationEnv(gym.Env):
     """Rotate the camera of a view source; get layout drift, penetration and GAR-refined poses per step.
 
     ``source``: a :class:`~rotenv.envs.source.ViewSource`; ``pipeline``: what runs on each view;
-    ``settings``: :class:`~rotenv.envs.settings.EnvSettings`. Build it with a factory (module docstring).
+    ``settings``: :class:`~rotenv.envs.settings.EnvSettings`; ``source_settings``: what the factory built the
+    source from (kept for records). Build it with a factory (module docstring).
     Action: with ``source.control == "camera"`` the absolute camera rotation (roll, pitch, yaw) in radians
     relative to the episode's reference view, within ``max_rotation_deg``; with ``"joints"`` the 7 arm joint
     positions. See :mod:`rotenv.camera` for the conventions.
@@ -47,8 +48,11 @@ class RotationEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    def __init__(self, source: ViewSource, pipeline: Pipeline, settings: EnvSettings) -> None:
+    def __init__(self, source: ViewSource, pipeline: Pipeline, settings: EnvSettings,
+                 source_settings: dict | None = None) -> None:
         self.source = source
+        #: the view source's settings as its factory resolved them (rotation protocol, its options, ...)
+        self.source_settings = dict(source_settings or {})
         self.pipeline = pipeline
         self.settings = settings
         source.check_gravity(pipeline.gravity.needs, pipeline.config.gravity)

@@ -133,6 +133,24 @@ class HttpClient:
             return info
 
     @property
+    def known_info(self) -> dict | None:
+        """The server's ``GET /info`` if it was had already (no request), else None."""
+        return self._info
+
+    def identity(self, ask: bool = True) -> dict | None:
+        """What the server serves: ``{"name", "options", "version"}`` of its ``GET /info`` (asked for with
+        ``ask``, else only if already had); None when it cannot be had (the server is down)."""
+        info = self._info
+        if info is None and ask:
+            try:
+                info = self.server_info()
+            except TransportError:
+                return None
+        if info is None:
+            return None
+        return {"name": info.get("name"), "options": info.get("options"), "version": info.get("version")}
+
+    @property
     def uses_privileged(self) -> bool:
         """What the served component declares (asks the server on first use)."""
         return bool(self.server_info().get("uses_privileged", False))

@@ -1,7 +1,7 @@
 """``rotenv serve``: one registered depth source or reconstructor behind an HTTP server on localhost
 (protocol ``rotenv-http/1``, ``docs/http.md``).
 
-Endpoints: ``GET /info`` (JSON: protocol, family, name, options, ``uses_privileged``), ``POST /reconstruct``
+Endpoints: ``GET /info`` (JSON: protocol, family, name, options, version, ``uses_privileged``), ``POST /reconstruct``
 (reconstructors) and ``POST /depth`` (depth sources), each taking and returning a :mod:`rotenv.remote.wire`
 archive. The component's own failures travel in the response (per object, or the view's ``meta.error``) with
 status 200, as the pipeline reports them in process; a request the server cannot read gets 400, a bug in
@@ -77,7 +77,11 @@ class RotenvServer(ThreadingHTTPServer):
         return f"http://{host}:{port}"
 
     def info(self) -> dict:
+        import rotenv
+
+        version = getattr(self.component, "version", None) or f"rotenv {rotenv.__version__}"
         return {"protocol": wire.PROTOCOL, "family": self.family, "name": self.name, "options": self.options,
+                "version": str(version),
                 "uses_privileged": uses_privileged(self.component),
                 "batched": isinstance(self.component, BatchedReconstructor),
                 "aligned_to_truth": str(getattr(self.component, "aligned_to_truth", "") or "")}

@@ -61,16 +61,24 @@ def propagation_md(t: pd.DataFrame) -> str:
 
 def coverage_line(df: pd.DataFrame, rot: pd.DataFrame) -> str:
     """What the records ``df`` (``rot``: their rotated views) cover: episodes, angles per axis, the share of
-    rotated pairs that pass the visibility filter, and the axes that have the reference view only."""
+    rotated pairs that pass the visibility filter (that reason only), the valid pairs and the invalid ones by
+    reason (:mod:`rotenv.reporting.validity`), and the axes that have the reference view only."""
     spans, empty = [], []
     for ax in sweep_axes(df):
         a = df.loc[df["axis"] == ax, "angle_deg"]
         spans.append(f"{ax} {a.min():g}..{a.max():g}")
         if not (a != 0).any():
             empty.append(ax)
-    passing = (f"{100 * rot['valid'].mean():.1f} % of (object, rotated view) pairs pass the visibility filter"
-               if len(rot) else "no rotated view")
-    text = f"{df['episode'].nunique()} episode(s), angles (deg) {', '.join(spans)}; {passing}."
+    from rotenv.reporting.validity import reason_of, validity_text
+
+    if len(rot):
+        visible = 1.0 - float(np.mean([reason_of(e, v) == "visibility" for e, v in zip(rot["error"], rot["valid"])]))
+        passing = (f"{100 * visible:.1f} % of (object, rotated view) pairs pass the visibility filter; "
+                   + validity_text(rot, "(object, rotated view) pairs"))
+    else:
+        passing = "no rotated view"
+    keys = [c for c in ("run", "scene", "seed", "episode") if c in df]
+    text = f"{len(df[keys].drop_duplicates())} episode(s), angles (deg) {', '.join(spans)}; {passing}."
     if empty:
         text += (f" **{', '.join(empty)}: the reference view only** (the angle step is larger than the axis's "
                  "bound), so its columns are empty.")

@@ -12,7 +12,8 @@ import pandas as pd
 
 from rotenv.camera import AXES
 from rotenv.reporting.findings import findings_table, training_comparison
-from rotenv.reporting.grouping import pipeline_groups, pipeline_label, rotated_views
+from rotenv.reporting.grouping import (NOT_RECORDED, SETTING_COLUMNS, pipeline_groups, pipeline_label, rotated_views,
+                                       with_pipeline_settings)
 from rotenv.reporting.markdown import coverage_line, findings_md, md_table, propagation_md, why_no_rows
 from rotenv.reporting.plots import plot_icp_c, plot_icp_c_families, plot_mde_canonical
 from rotenv.reporting.tables import layout_table, mde_table, pde_table, per_axis_table, propagation_tables
@@ -25,6 +26,7 @@ REPORT_COLUMNS = ("episode", "axis", "angle_deg", "object", "valid", "depth", "r
 def write_summary(df: pd.DataFrame, out_dir: Path, title: str = "rotenv sweep") -> Path:
     """``summary.md`` + ``layout_table.csv`` for one sweep folder (Table II and per-axis medians)."""
     out_dir = Path(out_dir)
+    df = with_pipeline_settings(df)
     lt = layout_table(df)
     lt.to_csv(out_dir / "layout_table.csv", index=False)
     rot = rotated_views(df)
@@ -49,6 +51,7 @@ def write_study_report(df: pd.DataFrame, out_dir: Path, title: str = "rotenv stu
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     df = df[df["axis"].isin(AXES)]  # sweep axes only (replays have their own drift report)
+    df = with_pipeline_settings(df)  # records that differ in a setting are separate pipelines, named apart
     if not len(df):
         raise ValueError("no roll/pitch/yaw sweep records to report (replay folders have their own summary.md)")
     t1, t2, t3, pde = mde_table(df), layout_table(df), propagation_tables(df), pde_table(df)
@@ -150,8 +153,14 @@ def write_report(inputs: Sequence[str | Path], out_dir: str | Path = DEFAULT_REP
         seen[folder] = str(x)
     out = check_report_out(out_dir, inputs)
     frames, used, skipped = [], [], []
+    fingerprints: dict[str, str] = {}
     for x in inputs:
         df = load_records(Path(x), required=REPORT_COLUMNS)
+        fp = records_fingerprint(df)
+        if fp in fingerprints:
+            raise RotenvInputError(f"{fingerprints[fp]} and {x} hold the same records (copies of one run?); pooling "
+                                   f"them would count every pair twice: give each run once")
+        fingerprints[fp] = str(x)
         if not df["axis"].isin(AXES).any():
             found = ", ".join(sorted(map(str, pd.unique(df["axis"])))) or "(no rows)"
             note = (f"{x}: skipped, it holds no roll/pitch/yaw sweep records (axis: {found}; a replay has its own "
@@ -162,12 +171,28 @@ def write_report(inputs: Sequence[str | Path], out_dir: str | Path = DEFAULT_REP
             else:
                 on_skip(note)
             continue
+        for c in SETTING_COLUMNS:  # records from before a setting was recorded: never pooled with those that have it
+            if c not in df:
+                df[c] = NOT_RECORDED
+        df["run"] = str(x)
         frames.append(df)
         used.append(str(x))
     if not frames:
         raise RotenvInputError(f"none of {', '.join(map(str, inputs))} holds roll/pitch/yaw sweep records; "
                                f"expected folders written by `rotenv sweep` (or `rotenv study`)")
     return write_study_report(pd.concat(frames, ignore_index=True), out, title=title, sources=used, skipped=skipped)
+
+
+def records_fingerprint(df: pd.DataFrame) -> str:
+    """A hash of a run's records, timing columns aside: two inputs with the same one are copies of one run
+    (sweeps are deterministic, so a rerun of one configuration is a copy too)."""
+    import hashlib
+
+    d = df.drop(columns=[c for c in ("step_ms", "run") if c in df])
+    d = d[sorted(d.columns)].reset_index(drop=True)
+    h = hashlib.sha256(",".join(d.columns).encode())
+    h.update(pd.util.hash_pandas_object(d.astype(str), index=False).values.tobytes())
+    return h.hexdigest()
 
 
 def write_sweep_report(df: pd.DataFrame, out: Path, title: str) -> tuple[Path, Path | None]:

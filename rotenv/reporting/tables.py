@@ -105,7 +105,7 @@ def pde_table(df: pd.DataFrame, col: str = "tilt_err_deg") -> pd.DataFrame:
     if not has_values(df, col):
         return pd.DataFrame(columns=list(PDE_COLUMNS))
     rows = []
-    series_keys = [k for k in ("scene", "seed", "episode", "object") if k in df]
+    series_keys = [k for k in ("run", "scene", "seed", "episode", "object") if k in df]
     for meta, g in pipeline_groups(df):
         variants = [(False, col)] + ([(True, f"gar_{col}")] if has_values(g, f"gar_{col}") else [])
         for with_gar, c in variants:

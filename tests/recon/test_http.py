@@ -9,13 +9,14 @@ import pytest
 
 from helpers import SMALL, axis_action, free_port, make_env, same_info
 from rotenv.agents.sweep import SweepConfig, run_sweep
+from rotenv.errors import NothingMeasuredError
 from rotenv.remote.server import serve_in_thread
 
 #: slow: sweeps through an HTTP server
 pytestmark = pytest.mark.slow
 
 
-IDENTITY_COLS = ("reconstructor", "reconstructor_kwargs", "depth", "step_ms")
+IDENTITY_COLS = ("reconstructor", "reconstructor_kwargs", "depth", "served", "step_ms")
 
 
 def _sweep_cfg(**env) -> SweepConfig:
@@ -47,7 +48,9 @@ def test_resume_retries_views_that_failed_in_transit(served, tmp_path):
     cfg = _sweep_cfg(reconstructor="http",
                      reconstructor_kwargs={"url": f"http://127.0.0.1:{port}", "retries": 0})
     out = tmp_path / "sweep"
-    first = pd.read_parquet(run_sweep(cfg, out, progress=False)["records_parquet"])
+    with pytest.raises(NothingMeasuredError, match="transport") as e:  # loud, with its records written
+        run_sweep(cfg, out, progress=False)
+    first = pd.read_parquet(e.value.paths["records_parquet"])
     assert not first["valid"].any() and first["error"].str.contains("TransportError:").any()  # nothing lost
     journal = [json.loads(x) for x in (out / "records.journal").read_text().splitlines()]
     assert len(journal) == 5 and all(e.get("retry") for e in journal)
