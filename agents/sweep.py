@@ -51,6 +51,8 @@ class EpisodeTask:
     seed: int
     views: tuple[View, ...]
     served: str = ""  # the run's served components (config.json "served", as JSON; "" for none)
+    #: the in-process registrations the env needs, ``(family, Entry)``: a spawned worker registers them too
+    registrations: tuple = ()
 
 
 # -- records
@@ -133,10 +135,66 @@ def _env_key(cfg: SweepConfig, scene: str) -> tuple:
     return (scene, json.dumps(cfg.env_kwargs, sort_keys=True, default=str), cfg.max_rotation_deg)
 
 
+def in_process_registrations(env) -> tuple:
+    """``(family, Entry)`` of each component ``env`` uses that was registered in this process
+    (:meth:`rotenv.registry.Registry.register`, not an installed entry point): what a spawned worker, which
+    sees only entry points, must register too (:func:`check_registrations_reach_workers`)."""
+    from rotenv import registry
+
+    p = env.pipeline_config
+    used = ((registry.DEPTH_SOURCES, p.depth), (registry.RECONSTRUCTORS, p.reconstructor),
+            (registry.POSE_STAGES, p.pose_stage), (registry.GRAVITY_CUES, p.gravity),
+            (registry.ROTATION_PROTOCOLS, env.source_settings.get("rotation_mode")))
+    out = []
+    for reg, name in used:
+        if name is None:
+            continue
+        e = reg.entry(name)
+        if e.source == "user":
+            out.append((reg.family, e))
+    return tuple(out)
+
+
+def check_registrations_reach_workers(registrations: tuple, executor: str) -> None:
+    """A spawned worker gets each in-process registration by pickling it: a ``"module:attr"`` target always
+    travels, a factory only when it can be imported by name (defined at the top of a module or script). Any
+    other is refused here, before the sweep starts, naming the component and the ways out."""
+    import pickle
+
+    if executor != "process":  # in this process, or Ray (which pickles by value)
+        return
+    from rotenv.errors import UsageError
+
+    for family, e in registrations:
+        try:
+            pickle.loads(pickle.dumps(e))
+        except Exception as err:  # noqa: BLE001 - any reason it cannot travel
+            raise UsageError(
+                f"{family} {e.name!r} is registered in this process with {e.target!r}, which the {executor} "
+                f"executor's worker processes cannot import ({type(err).__name__}: {err}): in-process "
+                f"registrations reach other processes only as a name they can import. Register it as "
+                f"\"module:attr\" (e.g. register({e.name!r}, \"my_package.models:MyModel\")) or from a factory "
+                f"defined at the top level of a module, declare it as an entry point (docs/models.md), or run "
+                f"with workers=1") from None
+
+
+def _register_in_worker(registrations: tuple) -> None:
+    from rotenv import registry
+
+    regs = {r.family: r for r in (registry.DEPTH_SOURCES, registry.RECONSTRUCTORS, registry.POSE_STAGES,
+                                  registry.GRAVITY_CUES, registry.ROTATION_PROTOCOLS)}
+    for family, e in registrations:
+        reg = regs[family]
+        if e.name not in reg or reg.entry(e.name) != e:
+            reg.register(e.name, e.target, summary=e.summary, requires=e.requires, install=e.install, source=e.source)
+
+
 def run_episode(task: EpisodeTask, emit: Callable, envs: dict | None = None) -> None:
     """The unit of work: reset on the episode's seed, run its views, ``emit((key, rows, retry))`` per view."""
     envs = _WORKER_ENVS if envs is None else envs
     cfg = task.cfg
+    if task.registrations:
+        _register_in_worker(task.registrations)
     ek = _env_key(cfg, task.scene)
     env = envs.get(ek)
     if env is None:
@@ -215,14 +273,24 @@ def _check_same_sweep(cfg: SweepConfig, out: Path, cfg_path: Path, served: dict 
                                  f"component, or use another --out")
 
 
-def _checked_envs(cfg: SweepConfig, executor: str, served: dict | None = None) -> dict:
+def _checked_envs(cfg: SweepConfig, executor: str, served: dict | None = None,
+                  registrations: list | None = None) -> dict:
     """Build each scene's env here, in this process, so a bad env setting or scene is one clear error (not
     one per worker). Serial runs keep the envs (keyed as :func:`run_episode` looks them up); others close them.
-    ``served`` (filled in): the identity of each served component (:func:`served_identity`)."""
+    ``served`` (filled in): the identity of each served component (:func:`served_identity`); ``registrations``
+    (filled in): the in-process registrations the envs use (:func:`in_process_registrations`)."""
     envs: dict = {}
     try:
         for sc in cfg.scene_list:
             env = make_env(cfg, sc)
+            if registrations is not None:
+                regs = in_process_registrations(env)
+                try:
+                    check_registrations_reach_workers(regs, executor)
+                except BaseException:
+                    env.close()
+                    raise
+                registrations.extend(r for r in regs if r not in registrations)
             if served is not None:
                 for k, v in served_identity(env).items():
                     served[k] = v if served.get(k) is None else served[k]
@@ -275,7 +343,8 @@ def run_sweep(cfg: SweepConfig, out_dir: str | Path, progress: bool = True, *, m
     # every check before anything is written: a bad setting leaves no folder behind
     EXECUTORS[executor].check()  # e.g. Ray installed?
     served: dict = {}
-    envs = _checked_envs(cfg, executor, served)
+    registrations: list = []
+    envs = _checked_envs(cfg, executor, served, registrations)
     try:
         _check_same_sweep(cfg, out, cfg_path, served)  # a server that now serves another component
         out.mkdir(parents=True, exist_ok=True)
@@ -294,9 +363,9 @@ def run_sweep(cfg: SweepConfig, out_dir: str | Path, progress: bool = True, *, m
         tasks: list[EpisodeTask] = []
         for sc, ep, seed, v in todo:
             if tasks and (tasks[-1].scene, tasks[-1].episode) == (sc, ep):
-                tasks[-1] = EpisodeTask(cfg, sc, ep, seed, tasks[-1].views + (v,), served_text)
+                tasks[-1] = EpisodeTask(cfg, sc, ep, seed, tasks[-1].views + (v,), served_text, tuple(registrations))
             else:
-                tasks.append(EpisodeTask(cfg, sc, ep, seed, (v,), served_text))
+                tasks.append(EpisodeTask(cfg, sc, ep, seed, (v,), served_text, tuple(registrations)))
         n_done = sum(k in done for k in plan_keys)
         bar = tqdm(total=len(plan), initial=n_done, desc="sweep", unit="view", disable=not progress,
                    dynamic_ncols=True, smoothing=0.1)

@@ -130,7 +130,9 @@ class Registry:
                  overwrite: bool = True) -> None:
         """Add (or, with ``overwrite``, replace) component ``name`` in this process. ``target`` is the factory or
         ``"module:attr"``; ``summary``, ``requires`` and ``install`` override the factory's own (:class:`Entry`).
-        Spawned sweep workers see only entry points and what they register themselves."""
+        A sweep hands the registrations its env uses to its spawned workers by pickling them: a
+        ``"module:attr"`` target, or a factory importable by name (defined at the top of a module or script);
+        it refuses any other before it starts (:func:`rotenv.agents.sweep.check_registrations_reach_workers`)."""
         if not isinstance(name, str) or not name:
             raise InvalidConfigError(f"a {self.family} name must be a non-empty string, got {name!r}")
         self._scan_entry_points()

@@ -114,3 +114,48 @@ def test_refused_resume_prints_only_the_keys_that_differ(tmp_path):
     assert "step_deg: 30.0 -> 15.0" in msg and 'env.gravity: "(unset)" -> "plane"' in msg
     diff = msg.split("Differs (existing -> requested): ")[1]
     assert diff == 'env.gravity: "(unset)" -> "plane"; step_deg: 30.0 -> 15.0'  # nothing else
+
+
+def test_in_process_registrations_reach_spawned_workers(tmp_path):
+    """Item 5: a reconstructor registered in this process runs in a 2-worker sweep, with the serial records."""
+    from rotenv.agents.sweep import records_equal
+    from rotenv.registry import RECONSTRUCTORS
+    from user_plugins import GeometricCopy
+
+    RECONSTRUCTORS.register("geometric_copy_t21", GeometricCopy)
+    RECONSTRUCTORS.register("geometric_str_t21", "user_plugins:GeometricCopy")
+    try:
+        cfg = SweepConfig(axes=("roll",), step_deg=30.0, seeds=(4, 5), env_kwargs={**TINY, "reconstructor": "geometric_copy_t21"})
+        a = pd.read_parquet(run_sweep(cfg, tmp_path / "serial", progress=False)["records_parquet"])
+        b = pd.read_parquet(run_sweep(dataclasses.replace(cfg, workers=2), tmp_path / "two",
+                                      progress=False)["records_parquet"])
+        assert records_equal(a, b)
+        cfg2 = dataclasses.replace(cfg, workers=2, env_kwargs={**TINY, "reconstructor": "geometric_str_t21"})
+        c = pd.read_parquet(run_sweep(cfg2, tmp_path / "str", progress=False)["records_parquet"])
+        assert records_equal(a.drop(columns="reconstructor"), c.drop(columns="reconstructor"))
+    finally:
+        RECONSTRUCTORS.unregister("geometric_copy_t21")
+        RECONSTRUCTORS.unregister("geometric_str_t21")
+
+
+def test_a_registration_workers_cannot_import_is_refused_up_front(tmp_path):
+    from rotenv.errors import UsageError
+    from rotenv.registry import RECONSTRUCTORS
+
+    class Local:  # defined in a function: a spawned worker cannot import it
+        def __init__(self):
+            self.inner = RECONSTRUCTORS.make("geometric")
+
+        def reconstruct(self, obs, i):
+            return self.inner.reconstruct(obs, i)
+
+    RECONSTRUCTORS.register("local_t21", Local)
+    try:
+        cfg = SweepConfig(axes=("roll",), step_deg=30.0, seeds=(4, 5), workers=2,
+                          env_kwargs={**TINY, "reconstructor": "local_t21"})
+        with pytest.raises(UsageError, match=r"reconstructor 'local_t21' is registered in this process.*\"module:attr\""):
+            run_sweep(cfg, tmp_path / "out", progress=False)
+        assert not (tmp_path / "out").exists()
+        run_sweep(dataclasses.replace(cfg, workers=1), tmp_path / "out", progress=False)  # one process: fine
+    finally:
+        RECONSTRUCTORS.unregister("local_t21")
