@@ -141,7 +141,9 @@ def add_pipeline_args(p: argparse.ArgumentParser, simulated: bool = True) -> Non
     g.add_argument("--gar", action=argparse.BooleanOptionalAction, default=pc.gar,
                    help="run Gravity-Aware Refinement")
     g.add_argument("--gar-kwargs", type=json_dict, default={}, metavar="JSON", help="options for GAR")
-    g.add_argument("--gravity", default=pc.gravity, help=f"gravity cue for GAR: {_names('gravity cue')} (rotenv list)")
+    g.add_argument("--gravity", default=None, help=f"gravity cue for GAR: {_names('gravity cue')} (rotenv list); "
+                   f"default {pc.gravity!r} in simulation, with --frames the best cue the folder carries (truth, "
+                   "then measured, then plane; the records' gravity column says which)")
     g.add_argument("--gravity-kwargs", type=json_dict, default={}, metavar="JSON",
                    help="options for the gravity cue, e.g. '{\"distance_m\": 0.01}' for plane")
     g.add_argument("--rotation-kwargs", type=json_dict, default={}, metavar="JSON",
@@ -165,7 +167,7 @@ def env_kwargs_from_args(a: argparse.Namespace) -> dict:
         kw["pose_stage_kwargs"] = a.pose_stage_kwargs
     if getattr(a, "num_objects", None) is not None:
         kw["num_objects"] = a.num_objects
-    if a.gravity != "gt":
+    if a.gravity is not None and (a.gravity != "gt" or getattr(a, "frames", None)):  # frames: gt is no default
         kw["gravity"] = a.gravity
     for k in ("gravity_kwargs", "rotation_kwargs"):
         if getattr(a, k, None):

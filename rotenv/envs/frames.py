@@ -133,6 +133,17 @@ class RecordedFrames:
         self.protocol.close()
 
 
+def best_gravity_cue(folder: FrameFolder) -> str:
+    """The best gravity cue every frame of ``folder`` carries: the truth (``gt``: ``T_world_cam`` and
+    ``gravity_world``), else a measured gravity (``imu``: ``gravity_cam``), else the table plane (``plane``)."""
+    n = len(folder)
+    if all(folder.true_gravity_cam(i) is not None for i in range(n)):
+        return "gt"
+    if all(e.gravity_cam is not None for e in folder.entries):
+        return "imu"
+    return "plane"
+
+
 #: the frames env's own keyword arguments (the rest are the settings of every env, rotenv.envs.settings)
 FRAMES_KWARGS = ("frames", "rotation_mode", "rotation_kwargs")
 
@@ -144,14 +155,21 @@ def make_frames_env(frames: str | Path | None = None, rotation_mode: str = "fram
     ``rotation_mode``: a registered rotation protocol for recorded frames (``frames``: the constant-FOV crop),
     with ``rotation_kwargs`` its options (``frames``: ``target_hfov_deg`` or ``target``). ``settings``: the
     pipeline and env settings every rotation env takes (:mod:`rotenv.envs.settings`; ``docs/env.md``);
-    ``width`` x ``height`` is the target crop's size.
+    ``width`` x ``height`` is the target crop's size. Without ``gravity`` (or with ``gravity=None``) GAR uses the
+    best cue the folder carries (:func:`best_gravity_cue`: truth, then measured, then plane); the one used is
+    ``env.pipeline_config.gravity`` (a sweep records it).
     """
     if frames is None:
         raise InvalidConfigError("rotenv/RecordedFrames-v0 needs frames=DIR, a frame folder (docs/frames.md); make one "
                                  "with `rotenv frames import` or `rotenv frames write-sim`")
     ROTATION_PROTOCOLS.entry(rotation_mode)
-    pipeline_config, env_settings = split_settings(settings, FRAMES_KWARGS)
+    if settings.get("gravity", "") is None:
+        settings = {k: v for k, v in settings.items() if k != "gravity"}
+    split_settings(settings, FRAMES_KWARGS)  # every setting checked before the folder is read
     folder = read_frame_folder(frames)
+    if "gravity" not in settings:  # no real recording has the truth: the best cue this folder carries
+        settings = {**settings, "gravity": best_gravity_cue(folder)}
+    pipeline_config, env_settings = split_settings(settings, FRAMES_KWARGS)
     render = RenderConfig(width=env_settings.width, height=env_settings.height)
     protocol = ROTATION_PROTOCOLS.make(rotation_mode, context={"render": render, "control": "camera"},
                                        **dict(rotation_kwargs or {}))
@@ -171,4 +189,4 @@ def make_frames_env(frames: str | Path | None = None, rotation_mode: str = "fram
 make_frames_env.metadata = RotationEnv.metadata
 
 
-__all__ = ["FRAMES_KWARGS", "RecordedFrames", "frame_truth", "make_frames_env"]
+__all__ = ["FRAMES_KWARGS", "RecordedFrames", "best_gravity_cue", "frame_truth", "make_frames_env"]

@@ -73,7 +73,7 @@ def test_frames_without_truth_give_consistency_metrics_only(sim_frames_small, tm
             for f in frames]
     write_frame_folder(tmp_path / "bare", bare)
     with pytest.raises(ValueError, match="gravity='gt' needs the true gravity"):
-        make_frames_env(tmp_path / "bare", width=320, height=240).reset()
+        make_frames_env(tmp_path / "bare", width=320, height=240, gravity="gt").reset()
     env = make_frames_env(tmp_path / "bare", width=320, height=240, gravity="plane")
     env.reset()
     _, _, _, _, info = env.step(np.radians([10.0, 0.0, 0.0]))
