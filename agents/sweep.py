@@ -202,8 +202,10 @@ def run_episode(task: EpisodeTask, emit: Callable, envs: dict | None = None) -> 
     env.reset(seed=task.seed, options=cfg.reset_options(task.seed))
     for v in task.views:
         _, _, _, _, info = env.step(np.radians(np.asarray(v.rpy_deg, dtype=np.float64)))
-        rows = rows_from_info(info, record_context(env.pipeline_config, task.scene, task.episode, task.seed, v, env,
-                                                   task.served))
+        ctx = record_context(env.pipeline_config, task.scene, task.episode, task.seed, v, env, task.served)
+        if "frame_id" in info:  # a frames sweep: which frame of the folder the episode is
+            ctx["frame_id"] = str(info["frame_id"])
+        rows = rows_from_info(info, ctx)
         emit((view_key(task.scene, task.episode, v.axis, v.label), rows, retry_later(env)))
 
 
@@ -302,6 +304,11 @@ def _checked_envs(cfg: SweepConfig, executor: str, served: dict | None = None,
                     raise InvalidConfigError(f"frames sweep: seed(s) {bad[:5]} are not frames of {cfg.frames}, "
                                              f"which has {n} (frame indices 0..{n - 1}); check --seeds / "
                                              "--episodes / --seed")
+                try:  # every frame of the sweep readable, plausible and wide enough before the first view
+                    env.source.validate(cfg.seed_list)
+                except BaseException:
+                    env.close()
+                    raise
             if EXECUTORS[executor].in_process:
                 envs[_env_key(cfg, sc)] = env
             else:

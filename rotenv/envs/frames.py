@@ -90,6 +90,36 @@ class RecordedFrames:
                 raise InvalidConfigError(f"gravity={cue!r} needs each frame's gravity_cam, which frame {e.frame_id!r} "
                                          f"of {self.frames_dir} does not have; use gravity='plane'")
 
+    def validate(self, indices=None) -> None:
+        """Read and check the frames ``indices`` (default: all) before the first view, so that a bad frame is one
+        error up front, not a failure in the middle of a sweep: every file readable with the documented shapes,
+        the depth plausible for a tabletop (the error names the depth unit), and the target crop inside every
+        frame's field of view (the error names the widest crop they all allow)."""
+        from rotenv.protocols.crop import fov_deg
+
+        idx = range(len(self.folder)) if indices is None else indices
+        fits = getattr(self.protocol, "source_intrinsics", None)
+        t = self.protocol.intrinsics
+        narrow, widest = [], 180.0
+        for i in idx:
+            fr = self.folder.load(int(i))
+            if fits is None:
+                continue
+            h, w = fr.depth_m.shape
+            fs_h, fs_v = fov_deg(w, float(fr.K[0, 0])), fov_deg(h, float(fr.K[1, 1]))
+            # the widest hfov of a square-pixel crop of the target's aspect that fits this frame both ways
+            widest = min(widest, fs_h, float(np.degrees(2 * np.arctan(t.width / t.height * np.tan(np.radians(fs_v) / 2)))))
+            try:
+                fits(fr)
+            except InvalidConfigError:
+                narrow.append(fr.frame_id)
+        if narrow:
+            raise InvalidConfigError(
+                f"the target crop ({fov_deg(t.width, t.fx):.2f} x {fov_deg(t.height, t.fy):.2f} deg at {t.width}x{t.height}) "
+                f"does not fit {len(narrow)} frame(s) of {self.frames_dir} ({', '.join(map(repr, narrow[:5]))}"
+                f"{', ...' if len(narrow) > 5 else ''}): the widest crop every frame allows is target_hfov_deg < "
+                f"{widest:.2f}; e.g. rotation_kwargs={{'target_hfov_deg': {np.floor(widest * 10) / 10 - 0.1:.1f}}}")
+
     def action_space(self, max_rotation_rad: np.ndarray) -> gym.spaces.Box:
         return rotation_action_space(max_rotation_rad)
 

@@ -33,7 +33,7 @@ import cv2
 import numpy as np
 
 from rotenv import so3
-from rotenv.errors import RotenvInputError
+from rotenv.io.frame_images import FrameFolderError, check_depth_plausible, read_depth, read_png
 
 FORMAT_NAME = "rotenv-frames"
 FORMAT_VERSION = 1
@@ -41,10 +41,6 @@ INDEX_FILE = "frames.json"
 DEPTH_FORMATS = ("png", "npy")
 #: default unit of 16-bit depth PNGs (metres per count): 1 mm, as RealSense, ADT and BOP store depth
 DEFAULT_DEPTH_UNIT_M = 0.001
-
-
-class FrameFolderError(RotenvInputError):
-    """A frame folder (or a source being converted into one) that cannot be read: names the file and field."""
 
 
 @dataclass(frozen=True)
@@ -236,9 +232,10 @@ class FrameFolder:
                                    f"{len(self.entries)} frames (0..{len(self.entries) - 1})")
         e = self.entries[i]
         where = f"{self.root / INDEX_FILE} frames[{i}] ({e.frame_id!r})"
-        rgb = _read_png(self.root / e.rgb, f"{where}.rgb", color=True)
-        depth = _read_depth(self.root / e.depth, f"{where}.depth", self.depth_unit_m)
-        mask = _read_png(self.root / e.mask, f"{where}.mask", color=False)
+        rgb = read_png(self.root / e.rgb, f"{where}.rgb", color=True)
+        depth = read_depth(self.root / e.depth, f"{where}.depth", self.depth_unit_m)
+        check_depth_plausible(depth, f"{where}.depth", None if e.depth.lower().endswith(".npy") else self.depth_unit_m)
+        mask = read_png(self.root / e.mask, f"{where}.mask", color=False)
         for name, img in (("rgb", rgb), ("depth", depth), ("mask", mask)):
             if img.shape[:2] != (e.height, e.width):
                 raise FrameFolderError(f"{where}.{name}: image is {img.shape[1]}x{img.shape[0]} px, the intrinsics "
@@ -249,38 +246,6 @@ class FrameFolder:
         return FrameData(rgb=rgb, depth_m=depth, instance=mask.astype(np.int32), K=e.K, objects=objs,
                          T_world_cam=e.T_world_cam, gravity_cam=e.gravity_cam, frame_id=e.frame_id,
                          timestamp_ns=e.timestamp_ns).check(where)
-
-
-def _read_png(path: Path, where: str, color: bool) -> np.ndarray:
-    if not path.is_file():
-        raise FrameFolderError(f"{where}: file {path} not found")
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR if color else cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise FrameFolderError(f"{where}: {path} is not a readable image")
-    if color:
-        return np.ascontiguousarray(img[..., ::-1])
-    if img.ndim != 2 or img.dtype not in (np.uint8, np.uint16):
-        raise FrameFolderError(f"{where}: {path} must be a single-channel 8- or 16-bit PNG, got shape {img.shape} "
-                               f"{img.dtype}")
-    return img
-
-
-def _read_depth(path: Path, where: str, unit_m: float) -> np.ndarray:
-    if path.suffix.lower() == ".npy":
-        if not path.is_file():
-            raise FrameFolderError(f"{where}: file {path} not found")
-        try:
-            d = np.load(path, allow_pickle=False)
-        except (ValueError, OSError) as e:
-            raise FrameFolderError(f"{where}: {path} is not a readable .npy array ({e})") from None
-        if d.ndim != 2 or d.dtype.kind != "f":
-            raise FrameFolderError(f"{where}: {path} must hold an (H, W) float array of metres, got {d.shape} {d.dtype}")
-        d = d.astype(np.float32)
-        return np.where(np.isfinite(d) & (d > 0), d, np.float32(0.0)).astype(np.float32)
-    raw = _read_png(path, where, color=False)
-    if raw.dtype != np.uint16:
-        raise FrameFolderError(f"{where}: depth PNG {path} must be 16-bit (counts of {unit_m} m), got {raw.dtype}")
-    return (raw.astype(np.float64) * unit_m).astype(np.float32)
 
 
 def _object_from_json(d, where: str) -> FrameObject:

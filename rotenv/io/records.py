@@ -285,7 +285,8 @@ class Journal:
         self._append(key, retry=True)
 
     def _append(self, key: tuple, retry: bool) -> None:
-        entry = {"key": list(key), "csv_bytes": self.csv_path.stat().st_size}
+        # a step with no rows (a frame without objects) before any was written: the CSV does not exist yet
+        entry = {"key": list(key), "csv_bytes": self.csv_path.stat().st_size if self.csv_path.exists() else 0}
         if retry:
             entry["retry"] = True
         with self.path.open("a") as f:
