@@ -24,10 +24,11 @@ Method (``run_search``), for an evaluation budget ``B``:
 3. **Baselines on the same env and scene, same budget**: uniform random search (seeded) and, with
    ``grid_baseline=True``, the best point of a regular grid (``grid_shape``: the grid with the most points
    <= B, endpoints included, ties broken by the smallest largest spacing).
-4. **Landscape** (only with ``out_dir``): three 2-D slices through the worst rotation (roll-pitch at the
+4. **Landscape** (opt-in: ``landscape_grid`` > 0, and only with ``out_dir``): three 2-D slices through the worst rotation (roll-pitch at the
    worst yaw, roll-yaw at the worst pitch, pitch-yaw at the worst roll), each a ``landscape_grid`` x
-   ``landscape_grid`` grid spanning the bounds: ``3 * landscape_grid**2`` extra evaluations (0 turns the
-   slices off), recorded in the trace as method ``"landscape"``.
+   ``landscape_grid`` grid spanning the bounds: ``3 * landscape_grid**2`` extra evaluations (the default 0
+   draws none, so a search costs its budget and its baselines' only), recorded in the trace as method
+   ``"landscape"``.
 
 Why the corners: a failure that grows with the rotation angle peaks on corners of the box (for
 ``prior_bias``, on 4 of the 8: 43.4 deg of total rotation; the other 4, 38.3 deg, are local maxima), and a
@@ -51,7 +52,7 @@ One env instance and one ``reset(seed=episode_seed)``: the action is the absolut
 reference view and the view noise is keyed by the action, so evaluations are independent of their order.
 
 Outputs in ``out_dir``: ``worst.json``, ``trace.parquet`` and ``trace.csv`` (every evaluation) and
-``landscape.png``.
+``landscape.png`` (the slices where computed, the evaluated rotations projected on the three planes).
 """
 from __future__ import annotations
 
@@ -96,7 +97,7 @@ class SearchConfig:
     cma_patience: int = 3                 # restart after this many generations not improving the run (0: off)
     random_baseline: bool = True          # same-budget uniform random search
     grid_baseline: bool = False           # same-budget regular-grid best (``--best-grid``)
-    landscape_grid: int = 7               # points per axis of each landscape slice (0: no slices)
+    landscape_grid: int = 0               # points per axis of each landscape slice (0: no slices; opt-in)
     invalid_value: float = 0.0            # value of a view where the metric is undefined
     min_valid: int = 1                    # fewer valid objects than this: the view counts invalid_value
 

@@ -89,7 +89,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="open a Sobol warm start with the 8 corners of the action box (the largest rotations)")
     se.add_argument("--warm-start-fraction", type=fraction, default=0.35, help="share of --budget spent on the "
                     "warm start; CMA-ES refines with the rest")
-    se.add_argument("--landscape-grid", type=grid_points, default=7, help="grid per slice of landscape.png (0: no plot)")
+    se.add_argument("--landscape-grid", type=grid_points, default=0, help="N: fill landscape.png's three planes "
+                    "through the worst rotation with N x N grids of the metric (3 N^2 evaluations more, outside the "
+                    "budget; 0: none, the planes show the evaluated rotations only)")
     se.add_argument("--min-valid", type=positive_int, default=1, help="views with fewer valid objects score 0")
     se.add_argument("--best-grid", action="store_true", help="also run a same-budget regular grid")
     se.add_argument("--out", default="runs/search", help="output folder: worst.json, trace.parquet/.csv, "
