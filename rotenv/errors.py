@@ -46,9 +46,10 @@ class InvalidConfigError(RotenvInputError):
 class UnknownNameError(InvalidConfigError):
     """A name that is not registered (a component, a scene, a reward, ...); lists the known ones."""
 
-    def __init__(self, family: str, given: str, known: Iterable[str], hint: str = "") -> None:
+    def __init__(self, family: str, given: str, known: Iterable[str], hint: str = "", plural: str = "") -> None:
         known = sorted(known)
-        msg = f"unknown {family} {given!r}; known {family}s: {', '.join(known) if known else '(none)'}"
+        plural = plural or (family if family.endswith("s") else f"{family}s")
+        msg = f"unknown {family} {given!r}; known {plural}: {', '.join(known) if known else '(none)'}"
         if hint:
             msg += f" ({hint})"
         super().__init__(msg)

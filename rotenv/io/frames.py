@@ -273,8 +273,9 @@ def read_frame_folder(root: str | os.PathLike) -> FrameFolder:
     root = Path(root)
     index = root / INDEX_FILE
     if not index.is_file():
-        what = "a folder without" if root.is_dir() else "no folder"
-        raise FrameFolderError(f"{root}: {what} {INDEX_FILE}; a frame folder holds {INDEX_FILE} (see docs/frames.md; "
+        what = f"a folder without {INDEX_FILE}" if root.is_dir() else ("a file, not a folder" if root.exists()
+                                                                         else "no such folder")
+        raise FrameFolderError(f"{root}: {what}; a frame folder holds {INDEX_FILE} (see docs/frames.md; "
                                "make one with `rotenv frames import` or `rotenv frames write-sim`)")
     try:
         d = json.loads(index.read_text())

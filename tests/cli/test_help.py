@@ -1,0 +1,62 @@
+"""Words that cannot drift from the code (issue 21, item 9): help strings and the example config list every
+registered component (they are built from the registry, or checked against it here); defaults print as a
+user types them; messages read as English."""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from rotenv.cli.main import build_parser
+from rotenv.errors import UnknownNameError
+from rotenv.registry import DEPTH_SOURCES, GRAVITY_CUES, POSE_STAGES, RECONSTRUCTORS
+
+REPO = Path(__file__).resolve().parents[2]
+FAMILIES = {"--reconstructor": RECONSTRUCTORS, "--depth": DEPTH_SOURCES, "--gravity": GRAVITY_CUES,
+            "--pose-stage": POSE_STAGES}
+
+
+def _sub(command: str):
+    return build_parser()._subparsers._group_actions[0].choices[command]
+
+
+def _help(command: str) -> str:
+    return re.sub(r"\s+", " ", _sub(command).format_help())
+
+
+@pytest.mark.parametrize("command", ["sweep", "search", "export"])
+def test_help_lists_every_registered_component(command):
+    actions = {o: a for a in _sub(command)._actions for o in a.option_strings}
+    for flag, reg in FAMILIES.items():
+        text = actions[flag].help
+        for name in reg.names():
+            assert re.search(rf"\b{re.escape(name)}\b", text), (command, flag, name, text)
+
+
+@pytest.mark.parametrize("command", ["sweep", "export", "search", "report", "replay"])
+def test_defaults_print_as_a_user_types_them(command):
+    text = _help(command)
+    assert not re.search(r"\(default: [(\[]", text), text  # no Python tuples or lists
+
+
+def test_the_example_config_lists_every_registered_component():
+    toml = (REPO / "docs" / "sweep_config_example.toml").read_text()
+    for key, reg in (("reconstructor", RECONSTRUCTORS), ("depth", DEPTH_SOURCES), ("gravity", GRAVITY_CUES),
+                     ("pose_stage", POSE_STAGES)):
+        line = next(x for x in toml.splitlines() if re.match(rf"#? ?{key} = ", x))
+        listed = set(re.findall(r"[a-z_0-9]+", line.split("#", 2)[-1]))
+        assert set(reg.names()) <= listed, (key, sorted(set(reg.names()) - listed))
+
+
+def test_messages_read_as_english(tmp_path):
+    from rotenv.io.frames import FrameFolderError, read_frame_folder
+    from rotenv.learned.weights import resolve
+
+    with pytest.raises(UnknownNameError) as e:
+        resolve("depth", "no_such_weights")
+    assert "weightss" not in str(e.value) and "known shipped depth weights:" in str(e.value)
+    assert "known reconstructors:" in str(UnknownNameError("reconstructor", "x", ["a"]))
+    with pytest.raises(FrameFolderError) as e:
+        read_frame_folder(tmp_path / "missing")
+    assert "no such folder" in str(e.value) and "no folder frames.json" not in str(e.value)
