@@ -231,8 +231,22 @@ def summarise(df: pd.DataFrame, traj: Trajectory, full: Trajectory) -> dict:
     return s
 
 
+def _floor_limits(ax, y, floor: float) -> None:
+    """A panel whose values are all within ``floor`` of 0 (float noise, e.g. 1e-15) is drawn on +-``floor``:
+    autoscaling would blow the noise up into a signal."""
+    y = np.asarray(y, dtype=np.float64)
+    y = y[np.isfinite(y)]
+    if len(y) and np.abs(y).max() < floor:
+        ax.set_ylim(-floor, floor)
+
+
 def plot_drift(df: pd.DataFrame, out_dir: Path, title: str = "replay") -> Path:
     """``drift.png``: achieved camera motion, ICP-C (layout and GAR) and translation drift over time."""
+    return save_figure(drift_figure(df, title), Path(out_dir) / "drift.png", dpi=110)
+
+
+def drift_figure(df: pd.DataFrame, title: str = "replay"):
+    """The figure of :func:`plot_drift`."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -258,9 +272,11 @@ def plot_drift(df: pd.DataFrame, out_dir: Path, title: str = "replay") -> Path:
     ax = axs[2]
     ax.plot(t, pf["trans_drift_median"], color="tab:brown", label="trans drift (median, / L_diag)")
     ax.set_ylabel("translation drift")
+    _floor_limits(ax, pf["trans_drift_median"], 1e-4)
     ax2 = ax.twinx()
     ax2.plot(t, pf["cam_translation_mm"], color="tab:cyan", lw=0.8, ls=":", label="camera translation (mm)")
     ax2.set_ylabel("camera translation (mm)")
+    _floor_limits(ax2, pf["cam_translation_mm"], 1e-3)
     h1, l1 = ax.get_legend_handles_labels()
     h2, l2 = ax2.get_legend_handles_labels()
     ax.legend(h1 + h2, l1 + l2, loc="upper right", fontsize=8)
@@ -270,7 +286,7 @@ def plot_drift(df: pd.DataFrame, out_dir: Path, title: str = "replay") -> Path:
     rec = ", ".join(sorted(set(df["reconstructor"].astype(str))))
     fig.suptitle(f"{title}: drift against the first frame after FK compensation ({rec}, "
                  f"{', '.join(sorted(set(df['depth'].astype(str))))} depth)", fontsize=10)
-    return save_figure(fig, Path(out_dir) / "drift.png", dpi=110)
+    return fig
 
 
 def _fmt(x, f=".4f") -> str:

@@ -326,7 +326,9 @@ def run_search(cfg: SearchConfig, out_dir: str | Path | None = None, progress: b
                        "corners": int(sources.get("corner", 0)), "sobol": int(sources.get("sobol", 0)),
                        "grid": int(sources.get("grid", 0)), "note": note},
         "cache_hits": rec.cache_hits, "cma": cma_info,
-        "bounds_deg": {"low": np.degrees(lo).tolist(), "high": np.degrees(hi).tolist()},
+        # the action space holds float32 bounds: 30 deg reads 30.000000834826057; say what was set
+        "bounds_deg": {"low": [round(float(x), 4) for x in np.degrees(lo)],
+                       "high": [round(float(x), 4) for x in np.degrees(hi)]},
         "scene": kw.get("scene", "tabletop"), "episode_seed": cfg.episode_seed, "seed": cfg.seed,
         "invalid_value": cfg.invalid_value, "min_valid": cfg.min_valid,
         "config": json.loads(json.dumps(asdict(cfg), default=list)),

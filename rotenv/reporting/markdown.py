@@ -14,7 +14,9 @@ def md_table(df: pd.DataFrame, floatfmt: str = ".4f", bold_min: tuple[str, ...] 
     if df is None or not len(df):
         return f"_(no data: {why})_" if why else "_(no data)_"
     cols = list(df.columns)
-    best = {c: df[c].min() for c in bold_min if c in df and df[c].notna().any()}
+    # bold marks the best of several different values: not a table of one row, not a column of equal values
+    best = {c: df[c].min() for c in bold_min if c in df and df[c].notna().any() and len(df) > 1
+            and df[c].dropna().nunique() > 1}
     lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
     for _, r in df.iterrows():
         cells = []
@@ -29,6 +31,32 @@ def md_table(df: pd.DataFrame, floatfmt: str = ".4f", bold_min: tuple[str, ...] 
             cells.append(s)
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def gravity_md(df: pd.DataFrame) -> list[str]:
+    """The gravity cue's section of a summary: its error against the true gravity where the records have it
+    (``gravity_err_deg``, one value per view), and the views where it gave no estimate (``gravity_error``)."""
+    if "gravity_err_deg" not in df or "gravity" not in df:
+        return []
+    keys = [c for c in ("run", "scene", "seed", "episode", "axis", "view") if c in df]
+    views = df.drop_duplicates(keys)
+    err = pd.to_numeric(views["gravity_err_deg"], errors="coerce")
+    none = views["gravity_error"].fillna("").astype(str) if "gravity_error" in views else pd.Series([""] * len(views))
+    cues = ", ".join(f"`{c}`" for c in sorted(set(views["gravity"].astype(str))))
+    fin = err[np.isfinite(err)]
+    if not len(fin) and not (none != "").any():
+        return []
+    lines = ["## Gravity cue", ""]
+    if len(fin):
+        lines.append(f"Gravity cue {cues}: error against the true gravity, median {fin.median():.3f} deg, max "
+                     f"{fin.max():.3f} deg over {len(fin)} of {len(views)} views.")
+    else:
+        lines.append(f"Gravity cue {cues}: the true gravity is unknown, so its error is not measured.")
+    k = int((none != "").sum())
+    if k:
+        top = none[none != ""].value_counts().index[0]
+        lines.append(f"No estimate in {k} view(s) (GAR skipped there), e.g. {top}.")
+    return lines + [""]
 
 
 def why_no_rows(df: pd.DataFrame, table: str) -> str:

@@ -14,7 +14,7 @@ from rotenv.camera import AXES
 from rotenv.reporting.findings import findings_table, training_comparison
 from rotenv.reporting.grouping import (NOT_RECORDED, SETTING_COLUMNS, pipeline_groups, pipeline_label, rotated_views,
                                        with_pipeline_settings)
-from rotenv.reporting.markdown import coverage_line, findings_md, md_table, propagation_md, why_no_rows
+from rotenv.reporting.markdown import coverage_line, findings_md, gravity_md, md_table, propagation_md, why_no_rows
 from rotenv.reporting.plots import plot_icp_c, plot_icp_c_families, plot_mde_canonical
 from rotenv.reporting.tables import layout_table, mde_table, pde_table, per_axis_table, propagation_tables
 
@@ -36,7 +36,8 @@ def write_summary(df: pd.DataFrame, out_dir: Path, title: str = "rotenv sweep") 
             "views of PenRate(rotated) - PenRate(reference). Lower is better; best in bold.", "",
             md_table(lt, bold_min=("rot_icp_c_deg", "rot_err_deg", "trans_drift", "scale_drift", "pen_rate_delta"),
                      why=why_no_rows(df, "layout")), "",
-            "## Per axis (medians)", "", md_table(per_axis_table(df), why=why_no_rows(df, "layout")), ""]
+            "## Per axis (medians)", "", md_table(per_axis_table(df), why=why_no_rows(df, "layout")), "",
+            *gravity_md(df)]
     path = out_dir / "summary.md"
     path.write_text("\n".join(text))
     return path
