@@ -110,26 +110,49 @@ def plot_mde_canonical(df: pd.DataFrame, out_dir: Path) -> Path | None:
     return save_figure(fig, Path(out_dir) / "fig5_mde_canonical.png")
 
 
+#: at most this many pipelines share a Fig. 6 panel (each draws two lines: without and with GAR)
+MAX_PIPELINES_PER_PANEL = 4
+
+
+def pipeline_colours(labels) -> dict:
+    """One colour per pipeline name: the 20 colours of matplotlib's ``tab20`` (its dark ten, then its light
+    ten), repeated only beyond 20 pipelines (and never within one Fig. 6 panel, which holds
+    :data:`MAX_PIPELINES_PER_PANEL`)."""
+    cmap = matplotlib.colormaps["tab20"]
+    order = list(range(0, 20, 2)) + list(range(1, 20, 2))
+    return {lab: cmap(order[k % 20]) for k, lab in enumerate(sorted(labels))}
+
+
 def plot_icp_c_families(df: pd.DataFrame, out_dir: Path) -> Path:
-    """Fig. 6 style: ICP-C against angle; rows one-stage / two-stage, one line per pipeline (+ GAR dashed)."""
+    """Fig. 6 style: ICP-C against angle; rows one-stage / two-stage (small multiples of at most
+    :data:`MAX_PIPELINES_PER_PANEL` pipelines each), one colour per pipeline (:func:`pipeline_colours`), solid
+    without GAR and dashed with it; each row's legend outside its panels, on the right."""
     axes_present = sweep_axes(df)
-    stages = [s for s in ("one-stage", "two-stage") if any(stage_label(m) == s for m, _ in pipeline_groups(df))]
-    fig, axs = plt.subplots(len(stages), len(axes_present), figsize=(4.2 * len(axes_present), 3.2 * len(stages)),
-                            squeeze=False)
+    groups = list(pipeline_groups(df))
     v = df[df["valid"]]
-    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for k, (meta, g) in enumerate(pipeline_groups(v)):
-        r = stages.index(stage_label(meta))
-        for j, axis in enumerate(axes_present):
-            d, _ = _panel(g, df, axis)
-            _median_band(axs[r][j], d, "icp_c_deg", pipeline_label(meta, False), colours[k % 10])
-            _median_band(axs[r][j], d, "gar_icp_c_deg", pipeline_label(meta, True), colours[k % 10], style="--s")
-    for r, stage in enumerate(stages):
-        axs[r][0].set_ylabel(f"{stage}: ICP-C (deg)")
+    colours = pipeline_colours({pipeline_label(m, False) for m, _ in groups})
+    rows = []  # (stage, [pipeline metas])
+    for stage in ("one-stage", "two-stage"):
+        metas = [m for m, _ in groups if stage_label(m) == stage]
+        for i in range(0, len(metas), MAX_PIPELINES_PER_PANEL):
+            rows.append((stage, metas[i:i + MAX_PIPELINES_PER_PANEL]))
+    fig, axs = plt.subplots(max(1, len(rows)), len(axes_present), figsize=(4.2 * len(axes_present) + 3.2,
+                                                                            3.2 * max(1, len(rows))), squeeze=False)
+    valid = {pipeline_label(m, False): g for m, g in pipeline_groups(v)}
+    for r, (stage, metas) in enumerate(rows):
+        for meta in metas:
+            lab = pipeline_label(meta, False)
+            g = valid.get(lab, v.iloc[0:0])
+            for j, axis in enumerate(axes_present):
+                d, _ = _panel(g, df, axis)
+                _median_band(axs[r][j], d, "icp_c_deg", lab, colours[lab])
+                _median_band(axs[r][j], d, "gar_icp_c_deg", pipeline_label(meta, True), colours[lab], style="--s")
+        part = f" ({sum(1 for s, _ in rows[:r] if s == stage) + 1})" if sum(s == stage for s, _ in rows) > 1 else ""
+        axs[r][0].set_ylabel(f"{stage}{part}: ICP-C (deg)")
         for j, axis in enumerate(axes_present):
             axs[r][j].grid(alpha=0.3)
-            axs[r][j].set_title(f"{stage}, {axis} sweep", fontsize=9)
+            axs[r][j].set_title(f"{stage}{part}, {axis} sweep", fontsize=9)
             axs[r][j].set_xlabel(f"{axis} angle (deg)")
             _no_data(axs[r][j], _panel(v, df, axis)[1])
-        _legend(axs[r], fontsize=6)
+        _legend(axs[r], fontsize=6, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0)
     return save_figure(fig, Path(out_dir) / "fig6_icp_c.png")
