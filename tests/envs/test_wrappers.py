@@ -150,7 +150,14 @@ def test_docs_example_trains_a_small_ppo_policy(capsys):
     assert n_params == ns["n_params"] < 100_000
     assert n_raw > 100 * n_params
     assert model.num_timesteps >= 256 and model._n_updates > 0
-    assert "parameters: MlpPolicy on the compact observation" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "parameters: MlpPolicy on the compact observation" in printed
+    # what the page says it prints is what it prints (the rewards of the three steps included)
+    m = re.search(r"It prints [^\n]*:\n\n```text\n(.*?)```", DOCS.read_text(), re.S)
+    assert m, f"no printed output block in {DOCS}"
+    documented = [x for x in m.group(1).splitlines() if x.startswith(("parameters:", "rotation"))]
+    got = [x for x in printed.splitlines() if x.startswith(("parameters:", "rotation"))]
+    assert got == documented
 
 
 class _StubEnv(gym.Env):
