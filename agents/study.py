@@ -96,4 +96,18 @@ def run_study(cfg: StudyConfig, out_dir: str | Path, progress: bool = True) -> d
     paths = write_study_report(pd.concat(frames, ignore_index=True), out,
                                title=f"rotenv {cfg.suite}: {len(plan)} pipelines, {cfg.episodes} scene(s), "
                                      f"{cfg.step_deg:g} deg steps")
+    if cfg.suite == "demo":  # the README's caption of the demo figure, from the numbers this run measured
+        paths["caption"] = out / "caption.md"
+        paths["caption"].write_text(demo_caption(pd.read_csv(paths["table2_layout"]), cfg.episodes) + "\n")
     return paths
+
+
+def demo_caption(table2, episodes: int = 2) -> str:
+    """The caption of the demo figure (README), with the ICP-C medians of ``table2`` (``table2_layout.csv``
+    of ``rotenv demo``): the README states these numbers, and a test holds it to the demo's table."""
+    icp = dict(zip(table2["pipeline"], table2["rot_icp_c_deg"]))
+    return (f"*From `make demo` ({episodes} scenes, medians over rotated views): the reconstructor trained on upright "
+            "views (orange) fails like the hand rule (blue): its layout follows the image, so ICP-C grows with the "
+            f"angle ({icp['GTdep-learned']:.1f} deg); GAR pulls it back to {icp['GTdep-learned-GAR']:.1f} deg. On its "
+            f"own monocular depth (green) it is worse ({icp['LEARNEDdep-learned']:.1f} deg) and GAR helps less "
+            f"({icp['LEARNEDdep-learned-GAR']:.1f} deg).*")
