@@ -30,7 +30,7 @@ import rotenv
 from rotenv import so3
 from rotenv.sim import assets
 from rotenv.camera import AXES, rot_from_action
-from rotenv.agents.sweep import record_context
+from rotenv.agents.sweep import config_diff, record_context
 from rotenv.agents.sweep_config import View
 from rotenv.errors import InvalidConfigError
 from rotenv.reporting.plots import save_figure
@@ -99,7 +99,8 @@ def _check_same_replay(out: Path, cfg: dict) -> None:
         old = json.loads(cfg_path.read_text())
         if old != cfg:
             raise InvalidConfigError(f"{out} holds a replay with a different configuration ({cfg_path}); use "
-                                     f"another --out or delete it. Existing: {old}; requested: {cfg}")
+                                     f"another --out or delete it. Differs (existing -> requested): "
+                                     f"{config_diff(old, json.loads(json.dumps(cfg, default=str)))}")
 
 
 def _open_output(out: Path, cfg: dict) -> tuple[RecordWriter, Journal, set]:

@@ -50,7 +50,7 @@ class EpisodeTask:
     episode: int
     seed: int
     views: tuple[View, ...]
-    served: str = ""  # the run's served components (config.json "served", as JSON; "" for none)
+    served: str = "{}"  # the run's served components (config.json "served", as JSON; "{}" for none)
     #: the in-process registrations the env needs, ``(family, Entry)``: a spawned worker registers them too
     registrations: tuple = ()
 
@@ -61,7 +61,7 @@ def _js(d) -> str:
 
 
 def record_context(pipeline: PipelineConfig, scene: str, episode: int, seed: int, view: View, env=None,
-                   served: str = "") -> dict:
+                   served: str = "{}") -> dict:
     """The columns every record row of one view starts with: where it is in the plan (scene, episode, seed,
     axis, view, angles) and which pipeline made it (as the env resolved its settings). With ``env``, also every
     other setting that changes the numbers (:func:`env_settings_context`, ``served`` the run's served
@@ -78,14 +78,15 @@ def record_context(pipeline: PipelineConfig, scene: str, episode: int, seed: int
     return ctx
 
 
-def env_settings_context(env, served: str = "") -> dict:
+def env_settings_context(env, served: str = "{}") -> dict:
     """The record columns of the settings, beyond the pipeline's name, that change an env's numbers
     (:data:`rotenv.reporting.grouping.SETTING_COLUMNS`): frames or simulation, the rotation protocol and its
     options, the image size, the visibility threshold, every component's options, and the identity of served
-    components (``served``: :func:`served_identity` of the run as JSON; ``""`` for none)."""
+    components (``served``: :func:`served_identity` of the run as JSON; ``"{}"`` for none)."""
     pipe, st, src = env.pipeline_config, env.settings, env.source_settings
     return {"source": str(src.get("source", "")), "rotation_mode": str(src.get("rotation_mode", "")),
-            "rotation_kwargs": _js(src.get("rotation_kwargs", {})), "render_profile": str(src.get("render_profile", "")),
+            "rotation_kwargs": _js(src.get("rotation_kwargs", {})),
+            "render_profile": str(src.get("render_profile", "none")),
             "width": int(st.width), "height": int(st.height), "min_visible_pixels": int(st.min_visible_pixels),
             "depth_kwargs": _js(pipe.depth_kwargs), "pose_stage_kwargs": _js(pipe.pose_stage_kwargs),
             "gar_kwargs": _js(pipe.gar_kwargs), "gravity_kwargs": _js(pipe.gravity_kwargs),
@@ -366,7 +367,7 @@ def run_sweep(cfg: SweepConfig, out_dir: str | Path, progress: bool = True, *, m
         if max_views is not None:
             todo = todo[: max(0, int(max_views))]
         run_served = json.loads(cfg_path.read_text()).get("served") or {}
-        served_text = _js(run_served) if run_served else ""
+        served_text = _js(run_served)  # "{}" for none (a column of text, never empty)
         tasks: list[EpisodeTask] = []
         for sc, ep, seed, v in todo:
             if tasks and (tasks[-1].scene, tasks[-1].episode) == (sc, ep):

@@ -33,6 +33,10 @@ def test_records_carry_every_setting_that_changes_the_numbers(tmp_path):
         ("simulation", "homography", 160, 120, "plane")
     assert json.loads(row["rotation_kwargs"]) == {"target_hfov_deg": 60.0} and row["min_visible_pixels"] == 40
     assert row["render_profile"] == "fast" and json.loads(row["gravity_kwargs"]) == {}
+    # no setting column is empty (an empty text column reads back as float NaN and looks like a metric)
+    from rotenv.reporting.grouping import SETTING_COLUMNS
+
+    assert df[list(SETTING_COLUMNS)].notna().all().all() and row["served"] == "{}"
 
 
 def test_server_down_sweep_fails_with_the_transport_reason(tmp_path, capsys):
@@ -159,3 +163,13 @@ def test_a_registration_workers_cannot_import_is_refused_up_front(tmp_path):
         run_sweep(dataclasses.replace(cfg, workers=1), tmp_path / "out", progress=False)  # one process: fine
     finally:
         RECONSTRUCTORS.unregister("local_t21")
+
+
+def test_a_refused_replay_resume_prints_only_the_keys_that_differ(tmp_path):
+    from rotenv.agents.replay import run_replay
+
+    env = {**TINY, "reconstructor": "oracle", "gar": False}
+    run_replay(out_dir=tmp_path / "r", env_kwargs=env, max_frames=1, progress=False)
+    with pytest.raises(InvalidConfigError) as e:
+        run_replay(out_dir=tmp_path / "r", env_kwargs=env, max_frames=2, progress=False)
+    assert str(e.value).split("Differs (existing -> requested): ")[1] == "max_frames: 1 -> 2"
