@@ -218,7 +218,7 @@ def _one_line_warnings(command: str):
 
 
 def main(argv: list[str] | None = None) -> int:
-    from rotenv.errors import RotenvInputError
+    from rotenv.errors import NothingMeasuredError, RotenvInputError
 
     args = build_parser().parse_args(argv)
     args.argv = sys.argv[1:] if argv is None else list(argv)
@@ -230,6 +230,9 @@ def main(argv: list[str] | None = None) -> int:
     except (RotenvInputError, FileNotFoundError) as e:  # bad user input: one clear line, no traceback
         print(f"rotenv {args.command}: error: {e}", file=sys.stderr)
         return 2
+    except NothingMeasuredError as e:  # a run (a study's sweep, say) whose results are all invalid: say why
+        print(f"rotenv {args.command}: error: {e}", file=sys.stderr)
+        return 1
     except BrokenPipeError:  # the output went into a pipe that closed early (e.g. `| head`)
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 1

@@ -60,3 +60,12 @@ def test_messages_read_as_english(tmp_path):
     with pytest.raises(FrameFolderError) as e:
         read_frame_folder(tmp_path / "missing")
     assert "no such folder" in str(e.value) and "no folder frames.json" not in str(e.value)
+
+
+def test_rotenv_list_shows_the_options_of_homography_with_defaults(capsys):
+    from helpers import run_main
+
+    rc, out, _ = run_main(["list"], capsys)
+    assert rc == 0
+    line = next(i for i, x in enumerate(out.splitlines()) if x.strip().startswith("homography"))
+    assert "target_hfov_deg=None" in out.splitlines()[line + 1]
