@@ -100,7 +100,8 @@ def coverage_line(df: pd.DataFrame, rot: pd.DataFrame) -> str:
     from rotenv.reporting.validity import reason_of, validity_text
 
     if len(rot):
-        visible = 1.0 - float(np.mean([reason_of(e, v) == "visibility" for e, v in zip(rot["error"], rot["valid"])]))
+        errors = rot["error"] if "error" in rot else [""] * len(rot)
+        visible = 1.0 - float(np.mean([reason_of(e, v) == "visibility" for e, v in zip(errors, rot["valid"])]))
         passing = (f"{100 * visible:.1f} % of (object, rotated view) pairs pass the visibility filter; "
                    + validity_text(rot, "(object, rotated view) pairs"))
     else:
