@@ -350,6 +350,7 @@ class SweepConfig:
         if not isinstance(data, Mapping):
             raise InvalidConfigError(f"{source}: expected a table of settings at the top level, got {type(data).__name__}")
         data = dict(data)
+        data.pop("served", None)  # a sweep's config.json records what its servers served: not a setting
         if overrides:
             ov = dict(overrides)
             # explicit seeds and a count + first seed are two spellings of one setting: an override of

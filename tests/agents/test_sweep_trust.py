@@ -100,6 +100,7 @@ def test_resume_refuses_a_server_that_now_serves_another_component(served, tmp_p
     assert conf["served"]["reconstructor"]["name"] == "geometric" and "version" in conf["served"]["reconstructor"]
     rec = pd.read_csv(out / "records.csv")
     assert json.loads(rec["served"].iloc[0])["reconstructor"]["name"] == "geometric"
+    assert SweepConfig.from_file(out / "config.json").identity() == cfg.identity()  # config.json reads back
     srv.shutdown()
     srv.server_close()
     served("reconstructor", "oracle", port=port)  # restarted with another model
