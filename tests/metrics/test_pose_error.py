@@ -227,7 +227,7 @@ def test_bop19_recalls_by_hand():
     # strictness: an error equal to the threshold is not correct
     assert pe.recalls(np.array([5.0]), np.array([5.0]))[0] == 0.0
     # MSPD: thresholds scale with the image width (1280 px: 10..100 px)
-    np.testing.assert_allclose(pe.mspd_recalls([9.0], 1280), [0] + [1] * 9)
+    np.testing.assert_allclose(pe.mspd_recalls([9.0], 1280), [1] * 10)
     np.testing.assert_allclose(pe.mspd_recalls([9.0], 640), [0] + [1] * 9)
     np.testing.assert_allclose(pe.mspd_recalls([9.0], 320), [0, 0, 0, 1, 1, 1, 1, 1, 1, 1])
     # VSD: one recall per (tau, threshold): 100 of them
