@@ -18,17 +18,41 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import json
+
 import numpy as np
 from tqdm.auto import tqdm
 
 from rotenv.errors import InvalidConfigError, InvalidOutputError
 from rotenv.io import bop
+from rotenv.io.ply import write_ply
 from rotenv.io.records import check_output_dir
 
 EXPORT_FILE = "rotenv_export.json"
 VIEWS_FILE = "rotenv_views.json"
 FORMAT = "rotenv-bop-export/1"
 SPLIT = "test"
+TARGETS_FILE = "test_targets_bop19.json"
+#: BOP 2019 targets: instances at least this visible (scripts/enumerate_test_targets.py, min_visib_fract)
+MIN_VISIB_FRACT = 0.1
+#: models_eval/: longest edge, as a fraction of the diameter (BOP's eval models are resampled surfaces)
+EVAL_MAX_EDGE = 0.05
+DATASET_INFO = """# rotenv export
+
+A BOP dataset written by `rotenv export DIR --format bop` (rotenv; the format: github thodan/bop_toolkit
+docs/bop_datasets_format.md). {n_scenes} test scene(s), {width}x{height} px images, simulated (MuJoCo) views of a
+wrist camera rotating over a table: image 0 of each scene is the reference view, images 1..N the sweep's views.
+
+- Units: mm (models, translations); depth_mm = depth png * depth_scale (0.1).
+- Every object of a scene is a model of its own (obj_ids unique across the dataset), annotated in every image.
+- mask_visib/ is the renderer's segmentation (exact visibility, not BOP's depth test with delta);
+  mask/ and scene_gt_info.json follow scripts/calc_gt_info.py (full silhouette on a 3x canvas).
+- models_eval/: the models' surfaces subdivided to edges of at most 5 % of the diameter.
+- test_targets_bop19.json: every instance with visib_fract >= 0.1.
+- rotenv_export.json and test/*/rotenv_views.json are rotenv's own (the sweep, the views' rotations).
+
+Sweep: `{sweep}`
+"""
 
 
 def _write_image(d: Path, im_id: int, obs: dict, env, obj_ids: list[int], cams: dict, gts: dict,
@@ -42,22 +66,62 @@ def _write_image(d: Path, im_id: int, obs: dict, env, obj_ids: list[int], cams: 
     cams[str(im_id)] = bop.camera_entry(K, R_wc.T, -R_wc.T @ p_wc)
     gts[str(im_id)], infos[str(im_id)] = [], []
     shape = obs["segmentation"].shape
+    large_shape, origin = bop.canvas(shape)
     for i, o in enumerate(env.last_truth):
         mesh = o.canonical_mesh
         v_cam = o.scale_m * np.asarray(mesh.vertices) @ o.R_cam_obj.T + o.t_cam_obj
-        mask = bop.silhouette(v_cam, mesh.faces, K, shape)
+        # the whole silhouette on BOP's enlarged canvas (calc_gt_info.py), the image part is mask/
+        large = bop.silhouette(v_cam, mesh.faces, K, large_shape, origin)
+        mask = bop.crop_canvas(large, shape)
         visib = obs["segmentation"] == i + 1
         bop.write_mask_png(d / "mask" / f"{im_id:06d}_{i:06d}.png", mask)
         bop.write_mask_png(d / "mask_visib" / f"{im_id:06d}_{i:06d}.png", visib)
         gts[str(im_id)].append(bop.gt_entry(obj_ids[i], o.R_cam_obj, o.t_cam_obj))
-        infos[str(im_id)].append(bop.gt_info_entry(mask, visib, depth))
+        infos[str(im_id)].append(bop.gt_info_entry(large, visib, depth))
+
+
+def _write_model(out: Path, obj_id: int, o) -> dict:
+    """``models/obj_{obj_id}.ply`` (the canonical mesh at its size, mm, vertex normals) and its
+    ``models_eval/`` twin (the same surface, subdivided to edges of at most :data:`EVAL_MAX_EDGE` of the
+    diameter); returns the ``models_info.json`` entry."""
+    import trimesh
+
+    v_mm = np.asarray(o.canonical_mesh.vertices, dtype=np.float64) * o.scale_m * bop.MM_PER_M
+    f = np.asarray(o.canonical_mesh.faces)
+    info = bop.model_info(v_mm, o.symmetry)
+    write_ply(out / "models" / f"obj_{obj_id:06d}.ply", v_mm, f)
+    v_e, f_e = trimesh.remesh.subdivide_to_size(v_mm, f, max_edge=EVAL_MAX_EDGE * info["diameter"], max_iter=12)
+    m = trimesh.Trimesh(v_e, f_e, process=False)
+    m.merge_vertices()
+    write_ply(out / "models_eval" / f"obj_{obj_id:06d}.ply", m.vertices, m.faces)
+    return info
+
+
+def _write_root_files(out: Path, K: np.ndarray, shape: tuple[int, int], infos_by_scene: dict, gts_by_scene: dict,
+                      cfg) -> None:
+    """``camera.json``, ``test_targets_bop19.json`` (``scripts/enumerate_test_targets.py``: per image and
+    obj_id the instances with ``visib_fract >= 0.1``) and ``dataset_info.md``."""
+    h, w = shape
+    bop.write_json(out / "camera.json", {"cx": float(K[0, 2]), "cy": float(K[1, 2]), "depth_scale": bop.DEPTH_SCALE_MM,
+                                         "fx": float(K[0, 0]), "fy": float(K[1, 1]), "height": int(h), "width": int(w)})
+    targets = []
+    for scene_id in sorted(gts_by_scene):
+        gts, infos = gts_by_scene[scene_id], infos_by_scene[scene_id]
+        for im in sorted(gts, key=int):
+            count: dict[int, int] = {}
+            for g, gi in zip(gts[im], infos[im]):
+                if gi["visib_fract"] >= MIN_VISIB_FRACT:
+                    count[g["obj_id"]] = count.get(g["obj_id"], 0) + 1
+            targets += [{"im_id": int(im), "inst_count": n, "obj_id": oid, "scene_id": scene_id}
+                        for oid, n in count.items()]
+    bop.write_json(out / TARGETS_FILE, targets)
+    (out / "dataset_info.md").write_text(DATASET_INFO.format(n_scenes=len(gts_by_scene), width=w, height=h,
+                                                             sweep=json.dumps(cfg.to_dict(), sort_keys=True)))
 
 
 def export_bop(cfg, out_dir: str | Path, progress: bool = True) -> dict:
     """Write every episode of sweep ``cfg`` (:class:`rotenv.agents.sweep_config.SweepConfig`) as a BOP scene into
     ``out_dir`` (a new or empty folder); returns the paths written."""
-    import trimesh
-
     from dataclasses import replace
 
     from rotenv.agents.sweep import make_env
@@ -78,6 +142,9 @@ def export_bop(cfg, out_dir: str | Path, progress: bool = True) -> dict:
     episodes = [(sc, ep, seed) for sc in cfg.scene_list for ep, seed in enumerate(cfg.seed_list)]
     models_info: dict[str, dict] = {}
     scenes, next_obj_id = [], 1
+    gts_by_scene: dict = {}
+    infos_by_scene: dict = {}
+    K_first, shape = np.eye(3), (0, 0)
     bar = tqdm(total=len(episodes) * (len(views) + 1), desc="export", unit="image", disable=not progress)
     envs: dict = {}
     try:
@@ -89,11 +156,7 @@ def export_bop(cfg, out_dir: str | Path, progress: bool = True) -> dict:
             objects = []
             for i, o in enumerate(env.last_truth):
                 obj_id = obj_ids[i]
-                v_mm = np.asarray(o.canonical_mesh.vertices, dtype=np.float64) * o.scale_m * bop.MM_PER_M
-                m = trimesh.Trimesh(v_mm, np.asarray(o.canonical_mesh.faces), process=False)
-                (out / "models").mkdir(parents=True, exist_ok=True)
-                m.export(out / "models" / f"obj_{obj_id:06d}.ply")
-                models_info[str(obj_id)] = bop.model_info(v_mm, o.symmetry)
+                models_info[str(obj_id)] = _write_model(out, obj_id, o)
                 objects.append({"gt_idx": i, "obj_id": obj_id, "name": o.name, "kind": o.kind,
                                 "symmetry": o.symmetry, "scale_m": float(o.scale_m)})
             next_obj_id += len(env.last_truth)
@@ -114,6 +177,9 @@ def export_bop(cfg, out_dir: str | Path, progress: bool = True) -> dict:
                                   "R_cur_ref": bop._rows(motion.R_cur_ref),
                                   "t_cur_ref": bop._rows(motion.t_cur_ref * bop.MM_PER_M)}
                 bar.update()
+            gts_by_scene[scene_id], infos_by_scene[scene_id] = gts, infos
+            K_first = np.asarray(env.intrinsics.K, dtype=np.float64)
+            shape = obs["segmentation"].shape
             bop.write_json(d / "scene_camera.json", cams)
             bop.write_json(d / "scene_gt.json", gts)
             bop.write_json(d / "scene_gt_info.json", infos)
@@ -126,6 +192,8 @@ def export_bop(cfg, out_dir: str | Path, progress: bool = True) -> dict:
         for env in envs.values():
             env.close()
     bop.write_json(out / "models" / "models_info.json", models_info)
+    bop.write_json(out / "models_eval" / "models_info.json", models_info)
+    _write_root_files(out, K_first, shape, infos_by_scene, gts_by_scene, cfg)
     bop.write_json(out / EXPORT_FILE, {"format": FORMAT, "sweep": cfg.to_dict(), "scenes": scenes,
                                        "depth_scale_mm": bop.DEPTH_SCALE_MM})
     return {"export": out / EXPORT_FILE, "models": out / "models", "scenes": out / SPLIT}

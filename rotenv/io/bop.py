@@ -94,40 +94,55 @@ def gt_entry(obj_id: int, R_m2c: np.ndarray, t_m2c_m: np.ndarray) -> dict:
     return {"obj_id": int(obj_id), "cam_R_m2c": _rows(R_m2c), "cam_t_m2c": _rows(np.asarray(t_m2c_m) * MM_PER_M)}
 
 
-def _bbox(mask: np.ndarray) -> list[int]:
+def calc_2d_bbox(mask: np.ndarray, origin: tuple[int, int] = (0, 0)) -> list[int]:
+    """``[x, y, w, h]`` of the set pixels as bop_toolkit's ``misc.calc_2d_bbox`` (unclipped): ``w = xmax -
+    xmin``, ``h = ymax - ymin`` (a one-pixel mask is 0 wide); ``[-1, -1, -1, -1]`` for an empty mask (as
+    ``scripts/calc_gt_info.py``). ``origin = (u0, v0)``: the image pixel of ``mask[0, 0]`` (an enlarged canvas)."""
     ys, xs = np.nonzero(mask)
     if not len(xs):
-        return [-1, -1, 0, 0]  # bop_toolkit's value for an empty mask
-    return [int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1)]
+        return [-1, -1, -1, -1]
+    x0, y0 = int(xs.min()) + origin[0], int(ys.min()) + origin[1]
+    return [x0, y0, int(xs.max() - xs.min()), int(ys.max() - ys.min())]
 
 
-def gt_info_entry(mask: np.ndarray, mask_visib: np.ndarray, depth_m: np.ndarray) -> dict:
-    """One object of a ``scene_gt_info.json`` image (boxes ``[x, y, w, h]`` of the masks inside the image)."""
-    n_all, n_vis = int(mask.sum()), int(mask_visib.sum())
-    return {"bbox_obj": _bbox(mask), "bbox_visib": _bbox(mask_visib), "px_count_all": n_all,
+def canvas(shape: tuple[int, int]) -> tuple[tuple[int, int], tuple[int, int]]:
+    """BOP's enlarged canvas for an (H, W) image (``calc_gt_info.py``: 3 W x 3 H, the image in the middle):
+    ``(shape (3H, 3W), origin (-W, -H))`` for :func:`rotenv.sim.raster.rasterize_depth`."""
+    h, w = shape
+    return (3 * h, 3 * w), (-w, -h)
+
+
+def crop_canvas(large: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """The image part (H, W) of a :func:`canvas` array."""
+    h, w = shape
+    return large[h:2 * h, w:2 * w]
+
+
+def gt_info_entry(mask_large: np.ndarray, mask_visib: np.ndarray, depth_m: np.ndarray) -> dict:
+    """One object of a ``scene_gt_info.json`` image, as ``calc_gt_info.py`` computes it: ``mask_large`` the
+    full silhouette on the :func:`canvas` (3H, 3W), ``mask_visib`` (H, W) its visible part, ``depth_m`` the
+    image's depth (0 = none). ``px_count_all`` counts the silhouette also outside the image, ``bbox_obj`` is
+    its unclipped box (``[-1]*4`` when nothing is visible, as the toolkit), ``px_count_valid`` the silhouette's
+    in-image pixels with depth, ``visib_fract = px_count_visib / px_count_all``."""
+    shape = np.shape(mask_visib)
+    mask = crop_canvas(mask_large, shape)
+    n_all, n_vis = int(mask_large.sum()), int(mask_visib.sum())
+    h, w = shape
+    return {"bbox_obj": calc_2d_bbox(mask_large, (-w, -h)) if n_vis else [-1, -1, -1, -1],
+            "bbox_visib": calc_2d_bbox(mask_visib), "px_count_all": n_all,
             "px_count_valid": int((mask & (np.asarray(depth_m) > 0)).sum()), "px_count_visib": n_vis,
             "visib_fract": float(n_vis / n_all) if n_all else 0.0}
 
 
-def silhouette(vertices_cam: np.ndarray, faces: np.ndarray, K: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """(H, W) bool silhouette of a mesh in the camera frame (metres, z > 0): every projected triangle filled
-    (cv2.fillConvexPoly), occlusion ignored, as BOP's ``mask/`` is. Pixel centres at integer coordinates."""
-    import cv2
+def silhouette(vertices_cam: np.ndarray, faces: np.ndarray, K: np.ndarray, shape: tuple[int, int],
+               origin: tuple[int, int] = (0, 0)) -> np.ndarray:
+    """(H, W) bool silhouette of a mesh in the camera frame (z > 0), occlusion ignored, as BOP's ``mask/``:
+    the pixels whose centres (integer coordinates) a projected triangle covers, as the renderer's
+    segmentation (``mask_visib/``) rasterises; ``origin``: the image pixel of ``[0, 0]`` (see
+    :func:`rotenv.sim.raster.rasterize_depth`)."""
+    from rotenv.sim.raster import silhouette as raster
 
-    v = np.asarray(vertices_cam, dtype=np.float64)
-    z = np.maximum(v[:, 2], 1e-6)
-    uv = (v[:, :2] / z[:, None]) * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
-    tris = uv[np.asarray(faces)]
-    front = (v[np.asarray(faces)][..., 2] > 1e-6).all(axis=1)
-    h, w = shape
-    out = np.zeros((h, w), np.uint8)
-    shift = 4  # 1/16 px sub-pixel vertex precision
-    pts = np.round(tris[front] * (1 << shift)).astype(np.int32)
-    pts = np.clip(pts, -(1 << 28), 1 << 28)
-    # one triangle at a time: fillPoly of many polygons at once fills by the even-odd rule (overlaps cancel)
-    for tri in pts:
-        cv2.fillConvexPoly(out, tri, 1, lineType=cv2.LINE_8, shift=shift)
-    return out.astype(bool)
+    return raster(vertices_cam, faces, K, shape, origin)
 
 
 def model_info(vertices_mm: np.ndarray, symmetry: str = "none") -> dict:
@@ -322,5 +337,5 @@ def read_scene(scene_dir: str | Path, models_dir: str | Path | None = None, *, l
 
 
 __all__ = ["BopFormatError", "BopImage", "BopModel", "BopObject", "BopScene", "DEPTH_SCALE_MM", "MM_PER_M",
-           "camera_entry", "gt_entry", "gt_info_entry", "model_info", "read_models", "read_scene", "silhouette",
+           "calc_2d_bbox", "camera_entry", "canvas", "crop_canvas", "gt_entry", "gt_info_entry", "model_info", "read_models", "read_scene", "silhouette",
            "write_depth_png", "write_json", "write_mask_png", "write_rgb_png"]
