@@ -15,9 +15,10 @@ from rotenv.agents.bop_export import export_bop
 from rotenv.agents.sweep import SweepConfig
 
 
-# measured on this export (seed 4, 4 objects, 6 images), worst object of all: 0.9967 of the projected
-# model points in `mask` (points on the outline rounded to the pixel beside it), 0.984 of the points the
-# depth image sees in `mask_visib` (edge pixels of the renderer's segmentation)
+# measured on this export (seed 4, 4 objects, 6 images), worst object of all: 1.0 of the projected
+# model points in `mask` or a pixel beside it (mask/ holds the pixels whose centres the silhouette covers:
+# points on the outline round to a pixel just outside), 0.984 of the points the depth image sees in
+# `mask_visib` (edge pixels of the renderer's segmentation)
 MIN_IN_MASK = 0.99
 MIN_VISIBLE_IN_MASK_VISIB = 0.95
 
@@ -80,11 +81,16 @@ def test_export_follows_the_bop_conventions(export):
             mask = cv2.imread(str(d / "mask" / stem), cv2.IMREAD_GRAYSCALE) > 127
             visib = cv2.imread(str(d / "mask_visib" / stem), cv2.IMREAD_GRAYSCALE) > 127
             gi = infos[im][gt_idx]
-            assert gi["px_count_all"] == mask.sum() and gi["px_count_visib"] == visib.sum()
+            # px_count_all counts the silhouette outside the image too (calc_gt_info.py's enlarged canvas)
+            bx, by, bw, bh = gi["bbox_obj"]
+            in_image = bx >= 0 and by >= 0 and bx + bw < w and by + bh < h
+            assert gi["px_count_all"] >= mask.sum() and gi["px_count_visib"] == visib.sum()
+            assert gi["px_count_all"] == mask.sum() or not in_image
             if inside.sum() < 100:
                 continue
             p = px[inside]
-            worst_mask = min(worst_mask, mask[p[:, 1], p[:, 0]].mean())
+            near_mask = cv2.dilate(mask.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0  # outline points round out
+            worst_mask = min(worst_mask, near_mask[p[:, 1], p[:, 0]].mean())
             # the points the depth image sees (within 3 mm) are the visible part: inside mask_visib
             seen = np.abs(depth_mm[p[:, 1], p[:, 0]] - x[inside, 2]) < 3.0
             if gi["px_count_visib"] >= 150:
