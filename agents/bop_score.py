@@ -34,6 +34,7 @@ import trimesh
 
 from rotenv.errors import InvalidConfigError, InvalidOutputError
 from rotenv.io import bop
+from rotenv.agents import bop_eval
 from rotenv.agents.bop_export import VIEWS_FILE, read_export
 from rotenv.recon.base import ObjectRecon
 from rotenv.errors import ReconstructionFailed
@@ -193,9 +194,22 @@ def _check_reference(env, gt: list, scene_dir: Path) -> None:
                                      "rotenv version or scene files")
 
 
-def score_results(results: str | Path, views_dir: str | Path, out_dir: str | Path, progress: bool = True) -> dict:
+def _image_width(views: Path, scene: dict) -> int:
+    """The images' width (px): ``camera.json``, else the first depth image of the first scene."""
+    if (views / "camera.json").is_file():
+        return int(json.loads((views / "camera.json").read_text())["width"])
+    import cv2
+
+    d = views / scene["path"] / "depth"
+    return int(bop._read_png(sorted(d.glob("*.png"))[0], cv2.IMREAD_UNCHANGED).shape[1])
+
+
+def score_results(results: str | Path, views_dir: str | Path, out_dir: str | Path, progress: bool = True,
+                  vsd: bool = True) -> dict:
     """Score ``results`` against the export in ``views_dir``; writes ``records.csv`` / ``records.parquet``,
-    ``summary.md``, ``icp_c.png``, ``config.json`` and ``score.json`` into ``out_dir``; returns their paths."""
+    ``summary.md``, ``icp_c.png``, ``config.json``, ``score.json`` and ``bop_errors.csv`` (BOP's own pose
+    errors per instance, :mod:`rotenv.agents.bop_eval`; their BOP 2019 recalls go into ``summary.md`` and
+    ``score.json["bop19"]``; ``vsd=False`` skips VSD's depth renders) into ``out_dir``; returns their paths."""
     from tqdm.auto import tqdm
 
     from rotenv.agents.sweep import SweepConfig, make_env, record_context, sort_records, view_key, write_reports
@@ -257,13 +271,18 @@ def score_results(results: str | Path, views_dir: str | Path, out_dir: str | Pat
     df = sort_records(df, plan_keys)
     df.to_parquet(writer.parquet_path, index=False)
     summary, plot = write_reports(df, out, score_cfg)
+    rows = bop_eval.bop_errors(table, views, meta["scenes"], vsd=vsd)
+    bop_scores = bop_eval.bop19_scores(rows, models, _image_width(views, meta["scenes"][0]))
+    bop_csv = bop_eval.write_errors_csv(rows, out / "bop_errors.csv")
+    with Path(summary).open("a") as f:
+        f.write(bop_eval.markdown(bop_scores))
     write_json(out / "config.json", score_cfg.to_dict())
     unused = sorted(set(table) - used)
     write_json(out / "score.json", {"results": str(results.resolve()), "format": kind, "views": str(views.resolve()),
                                     "n_results": len(table), "n_unused": len(unused),
-                                    "unused_examples": [list(k) for k in unused[:10]]})
+                                    "unused_examples": [list(k) for k in unused[:10]], "bop19": bop_scores})
     paths = {"records_csv": writer.csv_path, "records_parquet": writer.parquet_path, "summary": summary,
-             "plot": plot, "config": out / "config.json", "score": out / "score.json"}
+             "plot": plot, "config": out / "config.json", "score": out / "score.json", "bop_errors": bop_csv}
     return {k: v for k, v in paths.items() if v is not None}
 
 

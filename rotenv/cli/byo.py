@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import argparse
 import errno
+import json
+from pathlib import Path
 
 from rotenv.camera import AXES
 
@@ -57,8 +59,12 @@ def cmd_score(a: argparse.Namespace) -> int:
     from rotenv.cli.args import print_outputs
     from rotenv.agents.bop_score import score_results
 
-    paths = score_results(a.results, a.views, a.out, progress=not a.quiet)
+    paths = score_results(a.results, a.views, a.out, progress=not a.quiet, vsd=not a.no_vsd)
     print_outputs(f"rotenv score wrote {a.out}/:", paths, paths["summary"])
+    b = json.loads(Path(paths["score"]).read_text())["bop19"]
+    fmt = lambda x: "-" if x is None else f"{x:.3f}"  # noqa: E731
+    print(f"BOP 2019 ({b['n_targets']} targets): AR {fmt(b['ar'])}  AR_VSD {fmt(b['ar_vsd'])}  "
+          f"AR_MSSD {fmt(b['ar_mssd'])}  AR_MSPD {fmt(b['ar_mspd'])}  ADD(-S) 0.1d {fmt(b['add_s_recall_0.1d'])}")
     return 0
 
 
@@ -101,6 +107,8 @@ def add_parsers(sub) -> None:
     sc.add_argument("--views", required=True, metavar="DIR", help="the folder `rotenv export` wrote")
     sc.add_argument("--out", default="runs/score", help="output folder")
     sc.add_argument("--quiet", action="store_true", help="no progress bar")
+    sc.add_argument("--no-vsd", action="store_true", help="skip BOP's VSD (its depth renders of each model at the "
+                    "estimated and the true pose); AR_BOP19 then stays empty")
     sc.set_defaults(func=cmd_score)
 
 
