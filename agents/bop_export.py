@@ -11,8 +11,13 @@ annotated in every image (``gt_idx`` = its object index). Beside the BOP files:
   numbers and ``t_cur_ref`` (mm) with ``x_cur = R_cur_ref x_ref + t_cur_ref``; per object its name, kind,
   symmetry, ``scale_m`` (largest extent) and ``obj_id``.
 
-Depth is the configured depth source's (default ``gt``: the rendered depth); masks are the renderer's
-segmentation (``mask_visib``) and the projected model silhouette (``mask``).
+Depth is the configured depth source's (default ``gt``: the rendered depth); ``mask_visib`` is the renderer's
+segmentation, ``mask`` the model's silhouette rasterised at pixel centres (occlusion ignored) and
+``scene_gt_info.json`` is computed as bop_toolkit's ``scripts/calc_gt_info.py`` does (the whole silhouette on
+a canvas three times the image, so ``px_count_all`` and the unclipped ``bbox_obj`` include what lies outside
+the image). Root files as the toolkit expects them: ``camera.json``, ``test_targets_bop19.json``,
+``dataset_info.md``; per scene ``scene_gt_coco.json``; ``models/`` and ``models_eval/`` as ASCII PLY with
+vertex normals.
 """
 from __future__ import annotations
 
@@ -25,6 +30,7 @@ from tqdm.auto import tqdm
 
 from rotenv.errors import InvalidConfigError, InvalidOutputError
 from rotenv.io import bop
+from rotenv.io.bop_coco import scene_coco
 from rotenv.io.ply import write_ply
 from rotenv.io.records import check_output_dir
 
@@ -56,7 +62,7 @@ Sweep: `{sweep}`
 
 
 def _write_image(d: Path, im_id: int, obs: dict, env, obj_ids: list[int], cams: dict, gts: dict,
-                 infos: dict) -> None:
+                 infos: dict, coco: list) -> None:
     K = np.asarray(env.intrinsics.K, dtype=np.float64)
     motion = env.last_camera_motion
     R_wc, p_wc = motion.R_world_cam, motion.p_world_cam
@@ -67,6 +73,7 @@ def _write_image(d: Path, im_id: int, obs: dict, env, obj_ids: list[int], cams: 
     gts[str(im_id)], infos[str(im_id)] = [], []
     shape = obs["segmentation"].shape
     large_shape, origin = bop.canvas(shape)
+    instances = []
     for i, o in enumerate(env.last_truth):
         mesh = o.canonical_mesh
         v_cam = o.scale_m * np.asarray(mesh.vertices) @ o.R_cam_obj.T + o.t_cam_obj
@@ -78,6 +85,11 @@ def _write_image(d: Path, im_id: int, obs: dict, env, obj_ids: list[int], cams: 
         bop.write_mask_png(d / "mask_visib" / f"{im_id:06d}_{i:06d}.png", visib)
         gts[str(im_id)].append(bop.gt_entry(obj_ids[i], o.R_cam_obj, o.t_cam_obj))
         infos[str(im_id)].append(bop.gt_info_entry(large, visib, depth))
+        instances.append({"obj_id": obj_ids[i], "mask": mask, "mask_visib": visib,
+                          "visib_fract": infos[str(im_id)][-1]["visib_fract"]})
+    if any(e["visib_fract"] >= MIN_VISIB_FRACT for e in instances):  # a target image (calc_gt_coco.py)
+        coco.append({"im_id": im_id, "file_name": f"rgb/{im_id:06d}.png", "width": shape[1], "height": shape[0],
+                     "instances": instances})
 
 
 def _write_model(out: Path, obj_id: int, o) -> dict:
@@ -163,14 +175,15 @@ def export_bop(cfg, out_dir: str | Path, progress: bool = True) -> dict:
             cams: dict = {}
             gts: dict = {}
             infos: dict = {}
-            _write_image(d, 0, obs, env, obj_ids, cams, gts, infos)
+            coco: list = []
+            _write_image(d, 0, obs, env, obj_ids, cams, gts, infos, coco)
             images = {"0": {"ref_im_id": 0, "reference": True, "axis": "", "view": "reference",
                             "rpy_deg": [0.0, 0.0, 0.0], "angle_deg": 0.0, "R_cur_ref": bop._rows(np.eye(3)),
                             "t_cur_ref": [0.0, 0.0, 0.0]}}
             bar.update()
             for k, v in enumerate(views, start=1):
                 obs, *_ = env.step(np.radians(np.asarray(v.rpy_deg, dtype=np.float64)))
-                _write_image(d, k, obs, env, obj_ids, cams, gts, infos)
+                _write_image(d, k, obs, env, obj_ids, cams, gts, infos, coco)
                 motion = env.last_camera_motion
                 images[str(k)] = {"ref_im_id": 0, "reference": False, "axis": v.axis, "view": v.label,
                                   "rpy_deg": list(v.rpy_deg), "angle_deg": float(v.angle_deg),
@@ -183,6 +196,9 @@ def export_bop(cfg, out_dir: str | Path, progress: bool = True) -> dict:
             bop.write_json(d / "scene_camera.json", cams)
             bop.write_json(d / "scene_gt.json", gts)
             bop.write_json(d / "scene_gt_info.json", infos)
+            # compact: the RLE runs would take a line each
+            (d / "scene_gt_coco.json").write_text(json.dumps(scene_coco(coco, obj_ids, f"rotenv export, scene "
+                                                                        f"{scene_id:06d}"), sort_keys=True) + "\n")
             bop.write_json(d / VIEWS_FILE, {"scene": sc, "episode": ep, "seed": seed, "objects": objects,
                                             "images": images})
             scenes.append({"scene_id": scene_id, "scene": sc, "episode": ep, "seed": seed,
