@@ -13,6 +13,8 @@ import numpy as np
 
 #: pixel candidates tested per batch (bounded memory: ~10 float64 arrays of this length)
 _BATCH = 2_000_000
+#: barycentric slack on the edges (a fraction of the triangle)
+_EDGE_EPS = 1e-9
 
 
 def rasterize_depth(vertices_cam: np.ndarray, faces: np.ndarray, K: np.ndarray, shape: tuple[int, int],
@@ -66,7 +68,9 @@ def rasterize_depth(vertices_cam: np.ndarray, faces: np.ndarray, K: np.ndarray, 
             l0 = ((b[:, 0] - pu) * (c[:, 1] - pv) - (b[:, 1] - pv) * (c[:, 0] - pu)) / area
             l1 = ((c[:, 0] - pu) * (a[:, 1] - pv) - (c[:, 1] - pv) * (a[:, 0] - pu)) / area
         l2 = 1.0 - l0 - l1
-        inside = (area != 0) & (l0 >= 0) & (l1 >= 0) & (l2 >= 0)
+        # a centre on an edge is covered; the slack keeps one on a shared edge from falling between the two
+        # triangles by rounding
+        inside = (area != 0) & (l0 >= -_EDGE_EPS) & (l1 >= -_EDGE_EPS) & (l2 >= -_EDGE_EPS)
         zz = tz[sl][idx[inside]]
         inv = l0[inside] / zz[:, 0] + l1[inside] / zz[:, 1] + l2[inside] / zz[:, 2]
         flat = (pv[inside] - v0) * w + (pu[inside] - u0)

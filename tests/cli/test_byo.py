@@ -38,9 +38,18 @@ def test_cli_export_and_score(tmp_path, capsys):
     res.write_text("scene_id,im_id,obj_id,score,R,t,time\n" + "".join(
         f"0,{im},{o['obj_id']},1,{' '.join(map(repr, o['cam_R_m2c']))},{' '.join(map(repr, o['cam_t_m2c']))},-1\n"
         for im, objs in gts.items() for o in objs))
+    capsys.readouterr()
     assert main(["score", str(res), "--views", str(views), "--out", str(tmp_path / "s"), "--quiet"]) == 0
     df = pd.read_parquet(tmp_path / "s" / "records.parquet")
     assert len(df) == 9 and df.loc[df["valid"], "icp_c_deg"].abs().max() < 1e-6
+    # BOP's own errors next to rotenv's: the true poses are correct under every threshold
+    assert "AR 1.000  AR_VSD 1.000  AR_MSSD 1.000  AR_MSPD 1.000" in capsys.readouterr().out
+    assert "| 1.000 | 1.000 | 1.000 | 1.000 | 1.000 |" in (tmp_path / "s" / "summary.md").read_text()
+    assert (tmp_path / "s" / "bop_errors.csv").is_file()
+    assert main(["score", str(res), "--views", str(views), "--out", str(tmp_path / "s_novsd"), "--quiet",
+                 "--no-vsd"]) == 0
+    b = json.loads((tmp_path / "s_novsd" / "score.json").read_text())["bop19"]
+    assert b["ar"] is None and b["ar_vsd"] is None and b["ar_mssd"] == 1.0
     capsys.readouterr()
     # clear errors: a folder that is not empty, results that do not exist, views that are not an export
     assert main(["export", str(views), *flags]) == 2
