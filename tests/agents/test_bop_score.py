@@ -81,8 +81,16 @@ def test_score_of_an_oracle_csv_equals_the_oracle_sweep(export, oracle_sweep, tm
     a = pd.read_parquet(paths["records_parquet"])
     _compare(a, oracle_sweep)
     assert (a["reconstructor"] == "imported").all()
-    assert json.loads(paths["score"].read_text())["n_unused"] == 0  # every exported image and object was scored
+    score = json.loads(paths["score"].read_text())
+    assert score["n_unused"] == 0  # every exported image and object was scored
     assert paths["summary"].read_text().startswith("# rotenv sweep") and paths["plot"].exists()
+    # BOP's own errors next to rotenv's: the true poses are correct under every BOP 2019 threshold
+    b = score["bop19"]
+    assert b["n_targets"] == len(json.loads((export / "views" / "test_targets_bop19.json").read_text())) > 0
+    assert b["ar"] == b["ar_vsd"] == b["ar_mssd"] == b["ar_mspd"] == 1.0
+    assert "## BOP 2019 pose errors" in paths["summary"].read_text()
+    errs = pd.read_csv(paths["bop_errors"])
+    assert len(errs) == 6 * 4 and errs["mssd_mm"].abs().max() < 1e-6 and errs["te_mm"].abs().max() < 1e-6
 
 
 def test_score_of_a_reconstruction_json_equals_the_oracle_sweep(export, oracle_sweep, tmp_path):
@@ -100,8 +108,10 @@ def test_score_of_a_reconstruction_json_equals_the_oracle_sweep(export, oracle_s
                             "R": o["cam_R_m2c"], "t_m": [x / 1000 for x in o["cam_t_m2c"]], "s_m": scale[o["obj_id"]]})
     res = tmp_path / "recon.json"
     res.write_text(json.dumps({"format": "rotenv-recon-results/1", "results": results}))
-    a = pd.read_parquet(score_results(res, export / "views", tmp_path / "score", progress=False)["records_parquet"])
-    _compare(a, oracle_sweep)
+    paths = score_results(res, export / "views", tmp_path / "score", progress=False)
+    _compare(pd.read_parquet(paths["records_parquet"]), oracle_sweep)
+    # a reconstruction's pose (R, t_m) is the model's: the truth is correct everywhere
+    assert json.loads(paths["score"].read_text())["bop19"]["ar"] == 1.0
 
 
 def test_missing_results_and_bad_files_are_named(export, tmp_path):
@@ -109,7 +119,10 @@ def test_missing_results_and_bad_files_are_named(export, tmp_path):
     lines = csv.read_text().splitlines()
     partial = tmp_path / "partial.csv"
     partial.write_text("\n".join(l for l in lines if not l.startswith("0,2,")) + "\n")  # noqa: E741
-    a = pd.read_parquet(score_results(partial, export / "views", tmp_path / "s", progress=False)["records_parquet"])
+    paths = score_results(partial, export / "views", tmp_path / "s", progress=False)
+    a = pd.read_parquet(paths["records_parquet"])
+    b = json.loads(paths["score"].read_text())["bop19"]  # image 2's targets have no estimate: not correct
+    assert b["n_estimated"] < b["n_targets"] and b["ar_mssd"] == pytest.approx(b["n_estimated"] / b["n_targets"])
     bad = a[a["error"].str.contains("no result for scene_id=0, im_id=2, obj_id=")]  # image 2 = the 2nd view
     assert set(bad["view"]) == {"roll=-15,pitch=+0,yaw=+0"} and not bad["valid"].any()
     assert a.loc[a["view"] != "roll=-15,pitch=+0,yaw=+0", "error"].str.contains("no result").sum() == 0
