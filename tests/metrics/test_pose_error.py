@@ -165,12 +165,13 @@ def test_continuous_symmetry_is_within_the_discretisation_of_a_dense_brute_force
         got = pe.mssd(R_e, t_e, R_g, t_g, pts, syms)
         assert got >= brute - 1e-9
         worst = max(worst, got - brute)
-    assert worst <= 0.01 * diam / 2  # half a step at most
+    assert worst <= 0.01 * diam / 2  # half a step at most (measured 0.16 mm of a 0.45 mm bound)
 
 
 def test_float32_rounded_inputs_give_the_same_errors():
-    # a BOP round trip stores R, t and the model as float32: measured max change over 50 random poses (the
-    # box): 4e-5 mm MSSD, 3e-5 px MSPD, 5e-5 deg re (re near 0 is sqrt-sensitive: tested away from 0)
+    # a BOP round trip may store R, t and the model as float32: measured max change over 50 random poses of
+    # the box (mm, at 800 mm): 4.2e-5 mm MSSD, 1.8e-5 mm ADD, 7.9e-6 px MSPD, 8.3e-6 deg re (re near 0 is
+    # sqrt-sensitive: tested from 3 deg on); tolerances about 3x
     rng = np.random.default_rng(4)
     syms = pe.symmetry_transformations(Z2)
     d_mssd = d_mspd = d_re = d_add = 0.0
@@ -185,7 +186,7 @@ def test_float32_rounded_inputs_give_the_same_errors():
         d_mspd = max(d_mspd, abs(pe.mspd(*args64, K, BOX, syms) - pe.mspd(*args32, K, box32, syms)))
         d_add = max(d_add, abs(pe.add(*args64, BOX) - pe.add(*args32, box32)))
         d_re = max(d_re, abs(pe.re_deg(R_e, R_g) - pe.re_deg(args32[0], args32[2])))
-    assert d_mssd < 2e-4 and d_add < 2e-4 and d_mspd < 2e-4 and d_re < 2e-4, (d_mssd, d_mspd, d_add, d_re)
+    assert d_mssd < 1.5e-4 and d_add < 1e-4 and d_mspd < 3e-5 and d_re < 3e-5, (d_mssd, d_mspd, d_add, d_re)
 
 
 def test_vsd_closed_forms():
