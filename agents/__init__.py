@@ -10,7 +10,8 @@
 * :mod:`~rotenv.agents.replay` -- replay of recorded Franka trajectories.
 * :mod:`~rotenv.agents.study` -- the study's pipelines and report (``rotenv study``, ``rotenv demo``).
 * :mod:`~rotenv.agents.bop_export`, :mod:`~rotenv.agents.bop_score` -- a sweep's views as BOP scenes, and a
-  method's results scored back; :mod:`~rotenv.agents.sim_frames` -- rotenv's renders as a frame folder.
+  method's results scored back (with BOP's own pose errors and recalls, :mod:`~rotenv.agents.bop_eval`);
+  :mod:`~rotenv.agents.sim_frames` -- rotenv's renders as a frame folder.
 * :mod:`~rotenv.agents.bench` -- ``rotenv bench``.
 
 They use rotenv's public API only (``gymnasium.make`` on the registered ids, :mod:`rotenv.io`,
