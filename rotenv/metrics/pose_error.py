@@ -110,12 +110,42 @@ def _sym_poses(R_gt, t_gt, syms):
 def _max_over_syms(a: np.ndarray, R_g: np.ndarray, t_g: np.ndarray, pts: np.ndarray, project=None) -> np.ndarray:
     """Per symmetry, the largest distance of ``a`` (N, 2|3) to the points at the symmetric true pose."""
     out = np.empty(len(R_g))
-    for i0 in range(0, len(R_g), 64):  # bounded memory: 64 x N x 3 at a time
-        x = np.einsum("sij,nj->sni", R_g[i0:i0 + 64], pts) + t_g[i0:i0 + 64, None, :]
+    n = len(pts)
+    for i0 in range(0, len(R_g), 32):  # bounded memory: N x 32 x 3 at a time, one matrix product (BLAS)
+        R = R_g[i0:i0 + 32]
+        x = (pts @ R.reshape(-1, 3).T).reshape(n, len(R), 3) + t_g[None, i0:i0 + 32]
         if project is not None:
             x = project(x)
-        out[i0:i0 + 64] = np.linalg.norm(x - a[None], axis=2).max(axis=1)
+        d2 = np.square(x - a[:, None, :]).sum(axis=2)  # (N, s)
+        out[i0:i0 + 32] = np.sqrt(d2.max(axis=0))
     return out
+
+
+def _extreme_points(pts: np.ndarray) -> np.ndarray:
+    """Indices of the convex hull's vertices of ``pts`` (all points when there are few, or they are flat)."""
+    if len(pts) <= 64:
+        return np.arange(len(pts))
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        return ConvexHull(pts).vertices
+    except (QhullError, ValueError):
+        return np.arange(len(pts))
+
+
+def _min_of_max(a: np.ndarray, R_g: np.ndarray, t_g: np.ndarray, pts: np.ndarray, project=None) -> float:
+    """``min_s max_n |a_n - x_s(pts_n)|``, exactly, by branch and bound: the largest distance over the hull's
+    vertices bounds each symmetry's from below (for MSSD it is its value: the distance between two rigid
+    motions of a point is convex in the point), so only the symmetries whose bound is below the best value
+    found so far are evaluated on all points."""
+    idx = _extreme_points(pts)
+    lower = _max_over_syms(a[idx], R_g, t_g, pts[idx], project)
+    best = np.inf
+    for s in np.argsort(lower, kind="stable"):
+        if lower[s] >= best:
+            break
+        best = min(best, float(_max_over_syms(a, R_g[s:s + 1], t_g[s:s + 1], pts, project)[0]))
+    return best
 
 
 def mssd(R_est, t_est, R_gt, t_gt, pts: np.ndarray, syms: tuple[np.ndarray, np.ndarray]) -> float:
@@ -123,7 +153,7 @@ def mssd(R_est, t_est, R_gt, t_gt, pts: np.ndarray, syms: tuple[np.ndarray, np.n
     model-point distance between the estimated and the symmetric true pose; unit of ``pts``."""
     pts = np.asarray(pts, dtype=np.float64)
     R_g, t_g = _sym_poses(R_gt, t_gt, syms)
-    return float(_max_over_syms(_transform(pts, R_est, t_est), R_g, t_g, pts).min())
+    return _min_of_max(_transform(pts, R_est, t_est), R_g, t_g, pts)
 
 
 def mspd(R_est, t_est, R_gt, t_gt, K: np.ndarray, pts: np.ndarray, syms: tuple[np.ndarray, np.ndarray]) -> float:
@@ -131,7 +161,7 @@ def mspd(R_est, t_est, R_gt, t_gt, K: np.ndarray, pts: np.ndarray, syms: tuple[n
     pts = np.asarray(pts, dtype=np.float64)
     R_g, t_g = _sym_poses(R_gt, t_gt, syms)
     a = _project(_transform(pts, R_est, t_est), K)
-    return float(_max_over_syms(a, R_g, t_g, pts, project=lambda x: _project(x, K)).min())
+    return _min_of_max(a, R_g, t_g, pts, project=lambda x: _project(x, K))
 
 
 def distance_image(depth: np.ndarray, K: np.ndarray) -> np.ndarray:

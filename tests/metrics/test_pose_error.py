@@ -125,8 +125,9 @@ def test_mspd_of_a_sideways_shift_is_f_dx_over_z():
 
 
 def test_mssd_and_mspd_equal_the_naive_loops_over_the_same_symmetries():
+    # 150 points: more than the hull's vertices, so the branch and bound over the hull is what is compared
     rng = np.random.default_rng(2)
-    pts = rng.uniform(-50, 50, (60, 3))
+    pts = rng.uniform(-50, 50, (150, 3))
     info = {"symmetries_discrete": Z2["symmetries_discrete"],
             "symmetries_continuous": [{"axis": [0.2, 0.1, 1.0], "offset": [3.0, -2.0, 1.0]}]}
     R_s, t_s = pe.symmetry_transformations(info, 0.2)
@@ -239,3 +240,24 @@ def test_bop19_recalls_by_hand():
     assert np.isnan(pe.average_recall(pe.mssd_recalls([], [])))
     np.testing.assert_allclose(pe.MSSD_THRESHOLDS, [0.05 * k for k in range(1, 11)])
     np.testing.assert_allclose(pe.MSPD_THRESHOLDS_PX, [5.0 * k for k in range(1, 11)])
+
+
+def test_the_hull_bound_search_equals_the_full_minimum_on_a_dense_model():
+    # MSSD and MSPD search the symmetries bounded by the hull's vertices; here against all points and all
+    # 315 symmetries, on a solid of revolution with points inside and on its surface
+    rng = np.random.default_rng(5)
+    ang, rad, z = rng.uniform(0, 2 * np.pi, 3000), 40 * np.sqrt(rng.uniform(0, 1, 3000)), rng.uniform(-30, 30, 3000)
+    pts = np.c_[rad * np.cos(ang), rad * np.sin(ang), z]
+    R_s, t_s = pe.symmetry_transformations(AXIAL_Z, 0.01)
+    for _ in range(6):
+        R_g, t_g = _random_rotation(rng), rng.uniform(-80, 80, 3) + [0, 0, 600]
+        R_e = R_g @ _rz(rng.uniform(0, 2 * np.pi)) @ pe.axis_angle_matrix(rng.normal(size=3), rng.uniform(0, 0.3))
+        t_e = t_g + rng.normal(size=3) * 5
+        x_e = pts @ R_e.T + t_e
+        x_g = np.einsum("sij,nj->sni", R_g @ R_s, pts) + (t_s @ R_g.T + t_g)[:, None, :]
+        full = np.linalg.norm(x_g - x_e[None], axis=2).max(axis=1).min()
+        assert pe.mssd(R_e, t_e, R_g, t_g, pts, (R_s, t_s)) == pytest.approx(full, rel=1e-12)
+        p_e = x_e @ K.T
+        p_g = x_g @ K.T
+        full_px = np.linalg.norm(p_g[..., :2] / p_g[..., 2:] - (p_e[:, :2] / p_e[:, 2:])[None], axis=2).max(axis=1).min()
+        assert pe.mspd(R_e, t_e, R_g, t_g, K, pts, (R_s, t_s)) == pytest.approx(full_px, rel=1e-12)
