@@ -10,7 +10,11 @@ keeps at its boundary (rotenv's own code works in metres):
 * ``x_cam = R_m2c @ x_model + t_m2c`` and ``s [u, v, 1]^T = K (R_m2c x + t_m2c)``;
 * depth PNGs are 16-bit; ``depth_mm = png * depth_scale``; 0 = no reading;
 * masks are ``mask/{im_id:06d}_{gt_idx:06d}.png`` (the silhouette) and ``mask_visib/`` (its visible part),
-  255 inside; ``gt_idx`` is the object's position in ``scene_gt.json[im_id]``.
+  255 inside; ``gt_idx`` is the object's position in ``scene_gt.json[im_id]``;
+* ``scene_gt_info.json`` as the toolkit's ``scripts/calc_gt_info.py``: boxes ``[x, y, xmax - xmin, ymax -
+  ymin]`` (``misc.calc_2d_bbox``), ``[-1, -1, -1, -1]`` when nothing is visible, ``px_count_all`` and
+  ``bbox_obj`` of the whole silhouette on a canvas three times the image (unclipped), ``visib_fract =
+  px_count_visib / px_count_all``.
 
 Reader API (for any BOP scene folder, not only rotenv's exports)::
 
