@@ -61,3 +61,26 @@ def sim_frames_small(tmp_path_factory):
     d = tmp_path_factory.mktemp("frames") / "sim320"
     write_sim_frames(d, (0, 1, 2, 3), width=320, height=240)
     return d
+
+
+@pytest.fixture(scope="session")
+def bop_export(tmp_path_factory):
+    """:func:`helpers.bop_sweep_config` exported as BOP under ``<root>/views`` (read-only: exported once for the
+    export, reader and score tests)."""
+    from helpers import bop_sweep_config
+    from rotenv.agents.bop_export import export_bop
+
+    root = tmp_path_factory.mktemp("bop")
+    export_bop(bop_sweep_config(), root / "views", progress=False)
+    return root
+
+
+@pytest.fixture()
+def perturbed_stage1():
+    """The name of :class:`helpers.PerturbedTruth`, registered as a reconstructor for the test."""
+    from helpers import PerturbedTruth
+    from rotenv.registry import RECONSTRUCTORS
+
+    RECONSTRUCTORS.register("perturbed_truth", PerturbedTruth, source="tests")
+    yield "perturbed_truth"
+    RECONSTRUCTORS.unregister("perturbed_truth")

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 
 import gymnasium as gym
 import numpy as np
+import trimesh
 
 import rotenv  # registers the env id
 
@@ -102,11 +103,12 @@ def free_port() -> int:
 # ------------------------------------------------------------------------------------------ the command line
 
 def run_main(argv, capsys) -> tuple[int, str, str]:
-    """``main(argv)`` in this process: (exit code, stdout, stderr); argparse's exit is caught too."""
+    """``main(argv)`` in this process: (exit code, stdout, stderr); argparse's exit is caught too. Paths in
+    ``argv`` are passed as strings."""
     from rotenv.cli.main import main
 
     try:
-        rc = main(argv)
+        rc = main([str(a) for a in argv])
     except SystemExit as e:
         rc = e.code
     out, err = capsys.readouterr()
@@ -168,3 +170,130 @@ def to_sam3d_output(C: np.ndarray, faces: np.ndarray, R: np.ndarray, t: np.ndarr
             "translation": torch.tensor(t_sam[None], dtype=torch.float64),
             "scale": torch.tensor([[s_sam] * 3], dtype=torch.float64), "glb": glb,
             "coords": torch.zeros((1, 4), dtype=torch.int64), "downsample_factor": 1.0}
+
+
+def bop_sweep_config():
+    """The small oracle sweep the BOP tests export and score: seed 4, 4 objects, roll in 15 deg steps, 320x240."""
+    from rotenv.agents.sweep import SweepConfig
+
+    return SweepConfig(axes=("roll",), step_deg=15.0, seeds=(4,),
+                       env_kwargs={**SMALL, "num_objects": 4, "reconstructor": "oracle"})
+
+
+def bop_scene_files(export):
+    """(scene folder, scene_camera, scene_gt, scene_gt_info, rotenv_views) of the ``bop_export`` fixture's scene."""
+    import json
+
+    d = export / "views" / "test" / "000000"
+    load = lambda name: json.loads((d / name).read_text())  # noqa: E731
+    return d, load("scene_camera.json"), load("scene_gt.json"), load("scene_gt_info.json"), load("rotenv_views.json")
+
+
+#: the depth-adapter tests' view: 160 x 120 px, f = 150 px, principal point at the image centre
+DEPTH_H, DEPTH_W = 120, 160
+DEPTH_K = np.array([[150.0, 0.0, (DEPTH_W - 1) / 2], [0.0, 150.0, (DEPTH_H - 1) / 2], [0.0, 0.0, 1.0]])
+
+
+def depth_observation(depth_m=None):
+    """A seeded (DEPTH_H, DEPTH_W) RGB view with some structure (a darker left half), no objects, ``DEPTH_K``."""
+    from rotenv.observation import Observation
+
+    rng = np.random.default_rng(7)
+    rgb = (rng.random((DEPTH_H, DEPTH_W, 3)) * 255).astype(np.uint8)
+    rgb[:, : DEPTH_W // 2] //= 3  # some structure
+    return Observation(rgb=rgb, instance=np.zeros((DEPTH_H, DEPTH_W), np.int32), K=DEPTH_K, n_objects=0,
+                       depth_m=depth_m)
+
+
+def privileged_depth(depth_gt):
+    """Privileged data holding only a true depth image (no objects, the reference view, gravity +y)."""
+    from rotenv.observation import Privileged
+
+    return Privileged(truth=(), R_cur_ref=np.eye(3), t_cur_ref=np.zeros(3), gravity_cam=np.array([0.0, 1.0, 0.0]),
+                      depth_gt_m=depth_gt)
+
+
+#: the stage-1 perturbation of the true pose (deg, mm) that the pose-stage tests ask a stage to undo
+PERTURB_DEG, PERTURB_MM = 3.0, 4.0
+
+
+class PerturbedTruth:
+    """Stage 1 for the pose-stage tests: the true mesh and scale, the true pose turned by PERTURB_DEG about a
+    seeded axis and shifted by PERTURB_MM (reads the truth, so declares it). The ``perturbed_stage1`` fixture
+    registers it."""
+
+    uses_privileged = True
+
+    def reconstruct(self, observation, i, privileged):
+        from rotenv.recon.base import ObjectRecon
+
+        o = privileged.truth[i]
+        return ObjectRecon(o.canonical_mesh, *perturb(o, i), float(o.scale_m))
+
+
+def perturb(o, i):
+    """(R, t) of truth ``o`` (object index ``i``) turned by PERTURB_DEG about, and shifted by PERTURB_MM along,
+    seeded directions."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(100 + i)
+    ax = rng.normal(size=3)
+    d = rng.normal(size=3)
+    R = Rotation.from_rotvec(np.radians(PERTURB_DEG) * ax / np.linalg.norm(ax)).as_matrix() @ o.R_cam_obj
+    return R, o.t_cam_obj + PERTURB_MM * 1e-3 * d / np.linalg.norm(d)
+
+
+# ------------------------------------------------------------------------------------------ view results by hand
+
+#: canonical box of unequal extents (no symmetry of revolution), inside [-0.5, 0.5]^3, and 500 seeded samples of
+#: its surface (shared by the views a test compares)
+BOX = trimesh.creation.box(extents=(1.0, 0.6, 0.3))
+BOX_SAMPLES = trimesh.sample.sample_surface(BOX, 500, seed=1)[0]
+
+
+def box_result(R, t, s, C=BOX_SAMPLES, gar_R=None):
+    """A pipeline ObjectResult of :data:`BOX` at layout (R camera <- canonical, t m, s m), canonical points C."""
+    from rotenv.metrics.physics import convex_hull3
+    from rotenv.pipeline import pipeline
+    from rotenv.recon.base import ObjectRecon
+
+    return pipeline.ObjectResult(ObjectRecon(BOX, np.asarray(R, float), np.asarray(t, float), float(s)),
+                                 canonical_points=C, canonical_hull=convex_hull3(BOX.vertices), gar_R=gar_R,
+                                 segment_points=np.zeros((0, 3)), observed_points=np.zeros((0, 3)))
+
+
+def view_result(objs):
+    """A pipeline ViewResult holding ``objs`` (ObjectResults) over an empty 2 x 2 point map."""
+    from rotenv.observation import PointMap
+    from rotenv.pipeline import pipeline
+
+    return pipeline.ViewResult(PointMap(np.zeros((2, 2, 3), np.float32), np.zeros((2, 2), bool), np.eye(3)),
+                               list(objs), {})
+
+
+def depth_only_view(depth, K):
+    """(Observation, Privileged) of a view without a depth channel (as in simulation) whose truth holds
+    ``depth`` (H, W) metres; no objects, intrinsics ``K``."""
+    from rotenv.observation import Observation, Privileged
+
+    h, w = depth.shape
+    obs = Observation(rgb=np.zeros((h, w, 3), np.uint8), instance=np.zeros((h, w), np.int32), K=K, n_objects=0)
+    return obs, Privileged(truth=(), R_cur_ref=np.eye(3), t_cur_ref=np.zeros(3), gravity_cam=np.array([0, 1.0, 0]),
+                           depth_gt_m=depth)
+
+
+def unit(v) -> np.ndarray:
+    """``v`` divided by its norm (float64)."""
+    v = np.asarray(v, dtype=float)
+    return v / np.linalg.norm(v)
+
+
+def asymmetric_cloud(n: int = 1500, seed: int = 0) -> np.ndarray:
+    """(~4n/3, 3) surface samples of an asymmetric object (a box with an off-centre block on top), centred near
+    the origin, ~0.4 m."""
+    from rotenv.metrics.pointcloud import sample_surface
+
+    body = trimesh.creation.box((0.30, 0.18, 0.10))
+    knob = trimesh.creation.box((0.08, 0.06, 0.12))
+    knob.apply_translation((0.09, 0.04, 0.11))
+    return np.vstack([sample_surface(body, n, seed), sample_surface(knob, n // 3, seed + 1)])

@@ -7,12 +7,9 @@ import json
 
 import cv2
 import numpy as np
-import pytest
 import trimesh
 
-from helpers import SMALL
-from rotenv.agents.bop_export import export_bop
-from rotenv.agents.sweep import SweepConfig
+from helpers import bop_scene_files
 
 
 # measured on this export (seed 4, 4 objects, 6 images), worst object of all: 0.9967 of the projected
@@ -22,27 +19,9 @@ MIN_IN_MASK = 0.99
 MIN_VISIBLE_IN_MASK_VISIB = 0.95
 
 
-def _cfg() -> SweepConfig:
-    return SweepConfig(axes=("roll",), step_deg=15.0, seeds=(4,),
-                       env_kwargs={**SMALL, "num_objects": 4, "reconstructor": "oracle"})
-
-
-@pytest.fixture(scope="module")
-def export(tmp_path_factory):
-    root = tmp_path_factory.mktemp("bop")
-    export_bop(_cfg(), root / "views", progress=False)
-    return root
-
-
-def _scene(export):
-    d = export / "views" / "test" / "000000"
-    load = lambda name: json.loads((d / name).read_text())  # noqa: E731
-    return d, load("scene_camera.json"), load("scene_gt.json"), load("scene_gt_info.json"), load("rotenv_views.json")
-
-
-def test_export_follows_the_bop_conventions(export):
-    d, cams, gts, infos, views = _scene(export)
-    models_info = json.loads((export / "views" / "models" / "models_info.json").read_text())
+def test_export_follows_the_bop_conventions(bop_export):
+    d, cams, gts, infos, views = bop_scene_files(bop_export)
+    models_info = json.loads((bop_export / "views" / "models" / "models_info.json").read_text())
     assert sorted(cams) == sorted(gts) == sorted(infos) == [str(i) for i in range(6)]  # reference + 5 views
     samples, worst_mask, worst_visib, world = {}, 1.0, 1.0, {}
     for im, objs in gts.items():
@@ -58,7 +37,7 @@ def test_export_follows_the_bop_conventions(export):
         for gt_idx, o in enumerate(objs):
             oid = o["obj_id"]
             if oid not in samples:
-                model = trimesh.load(export / "views" / "models" / f"obj_{oid:06d}.ply", process=False)
+                model = trimesh.load(bop_export / "views" / "models" / f"obj_{oid:06d}.ply", process=False)
                 v = np.asarray(model.vertices)
                 info = models_info[str(oid)]
                 np.testing.assert_allclose([info["min_x"], info["min_y"], info["min_z"]], v.min(0), atol=1e-3)

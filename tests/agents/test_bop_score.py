@@ -10,10 +10,9 @@ import pandas as pd
 import pytest
 import trimesh
 
-from helpers import SMALL
-from rotenv.agents.bop_export import export_bop
+from helpers import bop_scene_files, bop_sweep_config
 from rotenv.agents.bop_score import ResultsFormatError, score_results
-from rotenv.agents.sweep import SweepConfig, run_sweep
+from rotenv.agents.sweep import run_sweep
 from rotenv.io.bop import BopFormatError, read_scene
 
 #: slow: an export and an oracle sweep
@@ -25,27 +24,9 @@ pytestmark = pytest.mark.slow
 METRIC_TOL = 2e-5
 
 
-def _cfg() -> SweepConfig:
-    return SweepConfig(axes=("roll",), step_deg=15.0, seeds=(4,),
-                       env_kwargs={**SMALL, "num_objects": 4, "reconstructor": "oracle"})
-
-
-@pytest.fixture(scope="module")
-def export(tmp_path_factory):
-    root = tmp_path_factory.mktemp("bop")
-    export_bop(_cfg(), root / "views", progress=False)
-    return root
-
-
-def _scene(export):
-    d = export / "views" / "test" / "000000"
-    load = lambda name: json.loads((d / name).read_text())  # noqa: E731
-    return d, load("scene_camera.json"), load("scene_gt.json"), load("scene_gt_info.json"), load("rotenv_views.json")
-
-
-def _oracle_csv(export, path: Path) -> Path:
+def _oracle_csv(bop_export, path: Path) -> Path:
     """A pose-only method that is perfect: the exported truth, as a BOP results CSV."""
-    _, _, gts, _, _ = _scene(export)
+    _, _, gts, _, _ = bop_scene_files(bop_export)
     lines = ["scene_id,im_id,obj_id,score,R,t,time"]
     for im, objs in gts.items():
         for o in objs:
@@ -72,11 +53,11 @@ def _compare(a: pd.DataFrame, b: pd.DataFrame) -> None:
 @pytest.fixture(scope="module")
 def oracle_sweep(tmp_path_factory):
     out = tmp_path_factory.mktemp("sweep")
-    return pd.read_parquet(run_sweep(_cfg(), out, progress=False)["records_parquet"])
+    return pd.read_parquet(run_sweep(bop_sweep_config(), out, progress=False)["records_parquet"])
 
 
-def test_score_of_an_oracle_csv_equals_the_oracle_sweep(export, oracle_sweep, tmp_path):
-    paths = score_results(_oracle_csv(export, tmp_path / "oracle.csv"), export / "views", tmp_path / "score",
+def test_score_of_an_oracle_csv_equals_the_oracle_sweep(bop_export, oracle_sweep, tmp_path):
+    paths = score_results(_oracle_csv(bop_export, tmp_path / "oracle.csv"), bop_export / "views", tmp_path / "score",
                           progress=False)
     a = pd.read_parquet(paths["records_parquet"])
     _compare(a, oracle_sweep)
@@ -85,13 +66,13 @@ def test_score_of_an_oracle_csv_equals_the_oracle_sweep(export, oracle_sweep, tm
     assert paths["summary"].read_text().startswith("# rotenv sweep") and paths["plot"].exists()
 
 
-def test_score_of_a_reconstruction_json_equals_the_oracle_sweep(export, oracle_sweep, tmp_path):
-    _, _, gts, _, views = _scene(export)
+def test_score_of_a_reconstruction_json_equals_the_oracle_sweep(bop_export, oracle_sweep, tmp_path):
+    _, _, gts, _, views = bop_scene_files(bop_export)
     scale = {o["obj_id"]: o["scale_m"] for o in views["objects"]}
     (tmp_path / "meshes").mkdir()
     results = []
     for oid, s in scale.items():  # the canonical mesh: the model in rotenv's canonical units
-        m = trimesh.load(export / "views" / "models" / f"obj_{oid:06d}.ply", process=False)
+        m = trimesh.load(bop_export / "views" / "models" / f"obj_{oid:06d}.ply", process=False)
         m.vertices = np.asarray(m.vertices) / (1000 * s)
         m.export(tmp_path / "meshes" / f"{oid}.ply")
     for im, objs in gts.items():
@@ -100,28 +81,28 @@ def test_score_of_a_reconstruction_json_equals_the_oracle_sweep(export, oracle_s
                             "R": o["cam_R_m2c"], "t_m": [x / 1000 for x in o["cam_t_m2c"]], "s_m": scale[o["obj_id"]]})
     res = tmp_path / "recon.json"
     res.write_text(json.dumps({"format": "rotenv-recon-results/1", "results": results}))
-    a = pd.read_parquet(score_results(res, export / "views", tmp_path / "score", progress=False)["records_parquet"])
+    a = pd.read_parquet(score_results(res, bop_export / "views", tmp_path / "score", progress=False)["records_parquet"])
     _compare(a, oracle_sweep)
 
 
-def test_missing_results_and_bad_files_are_named(export, tmp_path):
-    csv = _oracle_csv(export, tmp_path / "o.csv")
+def test_missing_results_and_bad_files_are_named(bop_export, tmp_path):
+    csv = _oracle_csv(bop_export, tmp_path / "o.csv")
     lines = csv.read_text().splitlines()
     partial = tmp_path / "partial.csv"
     partial.write_text("\n".join(l for l in lines if not l.startswith("0,2,")) + "\n")  # noqa: E741
-    a = pd.read_parquet(score_results(partial, export / "views", tmp_path / "s", progress=False)["records_parquet"])
+    a = pd.read_parquet(score_results(partial, bop_export / "views", tmp_path / "s", progress=False)["records_parquet"])
     bad = a[a["error"].str.contains("no result for scene_id=0, im_id=2, obj_id=")]  # image 2 = the 2nd view
     assert set(bad["view"]) == {"roll=-15,pitch=+0,yaw=+0"} and not bad["valid"].any()
     assert a.loc[a["view"] != "roll=-15,pitch=+0,yaw=+0", "error"].str.contains("no result").sum() == 0
     broken = tmp_path / "broken.csv"
     broken.write_text("scene_id,im_id,obj_id,score,R,t\n")
     with pytest.raises(ResultsFormatError, match="header lacks time"):
-        score_results(broken, export / "views", tmp_path / "s2", progress=False)
+        score_results(broken, bop_export / "views", tmp_path / "s2", progress=False)
     short = tmp_path / "short.csv"
     short.write_text(lines[0] + "\n0,1,1,1,1 0 0 0 1 0,0 0 1,0\n")
     with pytest.raises(ResultsFormatError, match=r"line 2: field 'R' has 6 numbers, expected 9"):
-        score_results(short, export / "views", tmp_path / "s3", progress=False)
+        score_results(short, bop_export / "views", tmp_path / "s3", progress=False)
     with pytest.raises(BopFormatError, match="rotenv_export.json: missing"):
-        score_results(csv, export / "views" / "test", tmp_path / "s4", progress=False)
+        score_results(csv, bop_export / "views" / "test", tmp_path / "s4", progress=False)
     with pytest.raises(BopFormatError, match="scene_camera.json: missing"):
-        read_scene(export / "views" / "models")
+        read_scene(bop_export / "views" / "models")

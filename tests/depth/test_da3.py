@@ -11,11 +11,12 @@ pytest.importorskip("depth_anything_3")
 pytest.importorskip("omegaconf")
 
 import tiny_models  # noqa: E402
+from helpers import privileged_depth as _priv  # noqa: E402
 from rotenv.errors import (
     InvalidConfigError,  # noqa: E402
     MissingWeightsError,  # noqa: E402
 )
-from rotenv.observation import Observation, Privileged, uses_privileged  # noqa: E402
+from rotenv.observation import Observation, uses_privileged  # noqa: E402
 from rotenv.registry import DEPTH_SOURCES  # noqa: E402
 
 #: slow: a Depth Anything 3 network built and run
@@ -41,11 +42,6 @@ def _obs() -> Observation:
     rgb = (rng.random((H, W, 3)) * 255).astype(np.uint8)
     rgb[:, : W // 2] //= 3
     return Observation(rgb=rgb, instance=np.zeros((H, W), np.int32), K=K, n_objects=0)
-
-
-def _priv(depth_gt) -> Privileged:
-    return Privileged(truth=(), R_cur_ref=np.eye(3), t_cur_ref=np.zeros(3), gravity_cam=np.array([0.0, 1.0, 0.0]),
-                      depth_gt_m=depth_gt)
 
 
 def test_da3_loads_the_folder_and_matches_the_network_called_directly(src, da3_folder):

@@ -10,26 +10,16 @@ import pytest
 pytest.importorskip("transformers")
 
 import tiny_models  # noqa: E402
+from helpers import DEPTH_H, DEPTH_K, DEPTH_W  # noqa: E402
+from helpers import depth_observation as _obs  # noqa: E402
+from helpers import privileged_depth as _priv  # noqa: E402
 from rotenv.depth.align import fit_alignment  # noqa: E402
 from rotenv.errors import InvalidConfigError, MissingWeightsError  # noqa: E402
-from rotenv.observation import Observation, Privileged, uses_privileged  # noqa: E402
+from rotenv.observation import uses_privileged  # noqa: E402
 from rotenv.registry import DEPTH_SOURCES  # noqa: E402
 
 
-H, W = 120, 160
-K = np.array([[150.0, 0.0, (W - 1) / 2], [0.0, 150.0, (H - 1) / 2], [0.0, 0.0, 1.0]])
-
-
-def _obs(depth_m=None) -> Observation:
-    rng = np.random.default_rng(7)
-    rgb = (rng.random((H, W, 3)) * 255).astype(np.uint8)
-    rgb[:, : W // 2] //= 3  # some structure
-    return Observation(rgb=rgb, instance=np.zeros((H, W), np.int32), K=K, n_objects=0, depth_m=depth_m)
-
-
-def _priv(depth_gt) -> Privileged:
-    return Privileged(truth=(), R_cur_ref=np.eye(3), t_cur_ref=np.zeros(3), gravity_cam=np.array([0.0, 1.0, 0.0]),
-                      depth_gt_m=depth_gt)
+H, W, K = DEPTH_H, DEPTH_W, DEPTH_K
 
 
 def _hf_reference(folder, obs, **extra):

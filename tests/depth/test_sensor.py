@@ -3,17 +3,9 @@ stated statistics (z-squared noise, quantisation, edge dropout), seeded."""
 import numpy as np
 import pytest
 
+from helpers import depth_only_view
 from rotenv.depth.sensor import SensorNoiseConfig, d435_sensor_depth
-from rotenv.observation import Observation, Privileged
 from rotenv.registry import DEPTH_SOURCES
-
-
-def _view(depth: np.ndarray, K: np.ndarray) -> tuple[Observation, Privileged]:
-    """An observation without a depth channel (as in simulation) and the view's truth holding the depth."""
-    h, w = depth.shape
-    obs = Observation(rgb=np.zeros((h, w, 3), np.uint8), instance=np.zeros((h, w), np.int32), K=K, n_objects=0)
-    return obs, Privileged(truth=(), R_cur_ref=np.eye(3), t_cur_ref=np.zeros(3), gravity_cam=np.array([0, 1.0, 0]),
-                           depth_gt_m=depth)
 
 
 K_TEST = np.array([[50.0, 0.0, 5.5], [0.0, 52.0, 4.5], [0.0, 0.0, 1.0]])
@@ -21,7 +13,7 @@ K_TEST = np.array([[50.0, 0.0, 5.5], [0.0, 52.0, 4.5], [0.0, 0.0, 1.0]])
 
 def test_sensor_source_is_the_noise_model_on_the_camera_depth():
     d = np.random.default_rng(1).uniform(0.3, 1, (30, 40)).astype(np.float32)
-    obs, priv = _view(d, K_TEST)
+    obs, priv = depth_only_view(d, K_TEST)
     pm = DEPTH_SOURCES.make("sensor")(obs, np.random.default_rng(5), privileged=priv)
     np.testing.assert_array_equal(pm.depth_m, d435_sensor_depth(d, np.random.default_rng(5), SensorNoiseConfig()))
     np.testing.assert_array_equal(pm.valid, pm.depth_m > 0)

@@ -5,16 +5,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from rotenv.observation import Observation, PointMap, Privileged, uses_privileged
+from helpers import depth_only_view
+from rotenv.observation import PointMap, uses_privileged
 from rotenv.registry import DEPTH_SOURCES
-
-
-def _view(depth: np.ndarray, K: np.ndarray) -> tuple[Observation, Privileged]:
-    """An observation without a depth channel (as in simulation) and the view's truth holding the depth."""
-    h, w = depth.shape
-    obs = Observation(rgb=np.zeros((h, w, 3), np.uint8), instance=np.zeros((h, w), np.int32), K=K, n_objects=0)
-    return obs, Privileged(truth=(), R_cur_ref=np.eye(3), t_cur_ref=np.zeros(3), gravity_cam=np.array([0, 1.0, 0]),
-                           depth_gt_m=depth)
 
 
 K_TEST = np.array([[50.0, 0.0, 5.5], [0.0, 52.0, 4.5], [0.0, 0.0, 1.0]])
@@ -23,7 +16,7 @@ K_TEST = np.array([[50.0, 0.0, 5.5], [0.0, 52.0, 4.5], [0.0, 0.0, 1.0]])
 def test_gt_source_back_projects_the_camera_depth_with_its_intrinsics():
     d = np.random.default_rng(0).uniform(0.3, 1, (10, 12)).astype(np.float32)
     d[2, 3] = 0.0  # no reading
-    obs, priv = _view(d, K_TEST)
+    obs, priv = depth_only_view(d, K_TEST)
     pm = DEPTH_SOURCES.make("gt")(obs, np.random.default_rng(0), privileged=priv)
     assert isinstance(pm, PointMap) and pm.is_metric
     np.testing.assert_array_equal(pm.K_used, K_TEST)
@@ -36,7 +29,7 @@ def test_gt_source_back_projects_the_camera_depth_with_its_intrinsics():
 
 
 def test_gt_and_sensor_declare_that_they_read_the_true_depth():
-    obs, priv = _view(np.ones((4, 4), np.float32), K_TEST)
+    obs, priv = depth_only_view(np.ones((4, 4), np.float32), K_TEST)
     for name in ("gt", "sensor"):
         src = DEPTH_SOURCES.make(name)
         assert uses_privileged(src)

@@ -14,38 +14,18 @@ import cv2
 import gymnasium as gym
 import numpy as np
 import pytest
-import trimesh
 from gymnasium.wrappers import RecordVideo
 from scipy.spatial.transform import Rotation
 
 import rotenv
-from helpers import SMALL, axis_action
+from helpers import SMALL, axis_action, box_result, view_result
 from rotenv.envs import overlay
-from rotenv.metrics.physics import convex_hull3
-from rotenv.observation import PointMap
 from rotenv.pipeline import pipeline
-from rotenv.recon.base import ObjectRecon
 
 
 def _rot(axis, deg: float) -> np.ndarray:
     a = np.asarray(axis, dtype=np.float64)
     return Rotation.from_rotvec(np.radians(deg) * a / np.linalg.norm(a)).as_matrix()
-
-
-#: canonical box of unequal extents (no symmetry of revolution), inside [-0.5, 0.5]^3
-_BOX = trimesh.creation.box(extents=(1.0, 0.6, 0.3))
-_C = trimesh.sample.sample_surface(_BOX, 500, seed=1)[0]  # canonical samples, shared by both views
-
-
-def _result(R, t, s, C=_C, gar_R=None) -> pipeline.ObjectResult:
-    return pipeline.ObjectResult(ObjectRecon(_BOX, np.asarray(R, float), np.asarray(t, float), float(s)),
-                                 canonical_points=C, canonical_hull=convex_hull3(_BOX.vertices), gar_R=gar_R,
-                                 segment_points=np.zeros((0, 3)), observed_points=np.zeros((0, 3)))
-
-
-def _view(objs) -> pipeline.ViewResult:
-    return pipeline.ViewResult(PointMap(np.zeros((2, 2, 3), np.float32), np.zeros((2, 2), bool), np.eye(3)),
-                               list(objs), {})
 
 
 R0 = _rot((0.3, -1.0, 0.4), 35.0)
@@ -59,13 +39,13 @@ def test_draw_layouts_draws_the_boxes_where_the_layouts_project():
     rgb = np.full((240, 320, 3), 10, np.uint8)
     before = rgb.copy()
     R_a = _rot((0.0, 1.0, 0.0), 4.0)
-    ref = _view([_result(np.eye(3), (0.0, 0.0, 1.0), 0.2)])
-    cur = _view([_result(R0, (0.25, 0.1, 1.5), 0.25)])  # apart from the reference box: no outline overlaps
+    ref = view_result([box_result(np.eye(3), (0.0, 0.0, 1.0), 0.2)])
+    cur = view_result([box_result(R0, (0.25, 0.1, 1.5), 0.25)])  # apart from the reference box: no outline overlaps
     img = overlay.draw_layouts(rgb, K, ref, cur, R_a, np.zeros(3), np.array([True]))
     assert np.array_equal(rgb, before)
 
     def corners(R, t, s):
-        c = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.3, 0.3) for z in (-0.15, 0.15)])  # _BOX bounds
+        c = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.3, 0.3) for z in (-0.15, 0.15)])  # BOX bounds
         X = s * c @ R.T + t
         return np.stack([K[0, 0] * X[:, 0] / X[:, 2] + K[0, 2], K[1, 1] * X[:, 1] / X[:, 2] + K[1, 2]], axis=1)
 
@@ -89,7 +69,7 @@ def test_draw_layouts_draws_the_boxes_where_the_layouts_project():
 
     grey = overlay.draw_layouts(rgb, K, None, cur, np.eye(3), np.zeros(3), np.array([False]))
     assert all(near(grey, p, (150, 150, 150)) and not near(grey, p, overlay.RED) for p in red)
-    failed = overlay.draw_layouts(rgb, K, ref, _view([pipeline.ObjectResult(None, error="x")]), np.eye(3),
+    failed = overlay.draw_layouts(rgb, K, ref, view_result([pipeline.ObjectResult(None, error="x")]), np.eye(3),
                                   np.zeros(3), np.array([True]))
     assert np.array_equal(failed, before)
 

@@ -20,13 +20,13 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from helpers import axis_action, make_env, sweep_rows
+from helpers import BOX, BOX_SAMPLES, axis_action, box_result, make_env, sweep_rows, view_result
 from rotenv.camera import R_rot_ref_from_action
 from rotenv.errors import ReconstructionFailed
 from rotenv.evaluation import pair as evaluation
 from rotenv.evaluation.pair import SC_NIOD_ALIGN_POINTS
 from rotenv.metrics.mde import sc_niod
-from rotenv.metrics.physics import DEFAULT_PEN_THRESHOLD, convex_hull3, pairwise_penetration
+from rotenv.metrics.physics import DEFAULT_PEN_THRESHOLD, pairwise_penetration
 from rotenv.metrics.pointcloud import sample_surface
 from rotenv.observation import ObjectTruth, Observation, PointMap
 from rotenv.pipeline import pipeline
@@ -46,22 +46,6 @@ def _angle_deg(u: np.ndarray, v: np.ndarray) -> float:
     return float(np.degrees(np.arctan2(np.linalg.norm(np.cross(u, v)), u @ v)))
 
 
-#: canonical box of unequal extents (no symmetry of revolution), inside [-0.5, 0.5]^3
-_BOX = trimesh.creation.box(extents=(1.0, 0.6, 0.3))
-_C = trimesh.sample.sample_surface(_BOX, 500, seed=1)[0]  # canonical samples, shared by both views
-
-
-def _result(R, t, s, C=_C, gar_R=None) -> pipeline.ObjectResult:
-    return pipeline.ObjectResult(ObjectRecon(_BOX, np.asarray(R, float), np.asarray(t, float), float(s)),
-                                 canonical_points=C, canonical_hull=convex_hull3(_BOX.vertices), gar_R=gar_R,
-                                 segment_points=np.zeros((0, 3)), observed_points=np.zeros((0, 3)))
-
-
-def _view(objs) -> pipeline.ViewResult:
-    return pipeline.ViewResult(PointMap(np.zeros((2, 2, 3), np.float32), np.zeros((2, 2), bool), np.eye(3)),
-                               list(objs), {})
-
-
 R0 = _rot((0.3, -1.0, 0.4), 35.0)
 T0 = (np.array([0.12, 0.0, 1.0]), np.array([-0.12, 0.05, 1.1]))
 S0 = (0.10, 0.08)
@@ -70,12 +54,12 @@ T_A = np.array([0.01, -0.02, 0.005])       # and a small camera translation (rob
 
 
 def _ref_view() -> pipeline.ViewResult:
-    return _view([_result(R0, T0[k], S0[k]) for k in range(2)])
+    return view_result([box_result(R0, T0[k], S0[k]) for k in range(2)])
 
 
 def test_compare_views_zero_for_layouts_that_follow_the_camera():
     """A reconstruction that moves exactly with the camera has zero drift in every channel."""
-    cur = _view([_result(R_A @ R0, R_A @ T0[k] + T_A, S0[k], C=_C.copy()) for k in range(2)])
+    cur = view_result([box_result(R_A @ R0, R_A @ T0[k] + T_A, S0[k], C=BOX_SAMPLES.copy()) for k in range(2)])
     m = evaluation.compare_views(_ref_view(), cur, np.array([True, True]), R_A, T_A, n_slots=2)
     assert m["valid"].tolist() == [True, True]
     # measured: rot_err 4e-15 deg, icp_c 3e-14 deg, trans_drift 8e-16, rot_can 2e-16 deg
@@ -90,17 +74,17 @@ def test_compare_views_stuck_layout_scores_the_camera_rotation():
     """A layout stuck to the image (R, t and s unchanged in camera coordinates while the camera turns by
     12 deg) scores 12 deg of rotation error and ICP-C, and a translation drift |t_0 - R_a^T (t_0 - t_a)| /
     L_diag, with L_diag computed here from the reference cloud."""
-    cur = _view([_result(R0, T0[k], S0[k]) for k in range(2)])
+    cur = view_result([box_result(R0, T0[k], S0[k]) for k in range(2)])
     m = evaluation.compare_views(_ref_view(), cur, np.array([True, True]), R_A, T_A, n_slots=2)
     for k in range(2):
         assert m["rot_err_deg"][k] == pytest.approx(12.0, abs=1e-9)   # measured error 2e-15 deg
         assert m["icp_c_deg"][k] == pytest.approx(12.0, abs=1e-9)     # measured 2e-14 deg (paired samples)
-        X0 = S0[k] * _C @ R0.T + T0[k]
+        X0 = S0[k] * BOX_SAMPLES @ R0.T + T0[k]
         L = np.linalg.norm(X0.max(axis=0) - X0.min(axis=0))
         expect = np.linalg.norm(T0[k] - R_A.T @ (T0[k] - T_A)) / L
         assert m["trans_drift"][k] == pytest.approx(expect, rel=1e-12)
         assert m["scale_drift"][k] == 0.0
-    grown = _view([_result(R_A @ R0, R_A @ T0[k] + T_A, S0[k] * 1.25) for k in range(2)])
+    grown = view_result([box_result(R_A @ R0, R_A @ T0[k] + T_A, S0[k] * 1.25) for k in range(2)])
     m = evaluation.compare_views(_ref_view(), grown, np.array([True, True]), R_A, T_A, n_slots=2)
     np.testing.assert_allclose(m["scale_drift"], [0.25, 0.25], atol=1e-12)
     np.testing.assert_allclose(m["rot_err_deg"], [0.0, 0.0], atol=1e-9)
@@ -112,9 +96,9 @@ def test_compare_views_accuracy_and_gar_channels():
     R_true = [R_A @ R0, R_A @ R0]
     tilt = _rot((1.0, 0.0, 0.0), 7.0)  # a 7 deg turn about an axis orthogonal to the object's upright axis
     R_pred = R_A @ R0 @ tilt
-    ref = _view([_result(R0, T0[k], S0[k], gar_R=R0) for k in range(2)])
-    cur = _view([_result(R_pred, R_A @ T0[k] + T_A, S0[k], gar_R=R_true[k]) for k in range(2)])
-    truth = tuple(ObjectTruth("box", "box", "none", _BOX, S0[k], R_true[k], R_A @ T0[k] + T_A) for k in range(2))
+    ref = view_result([box_result(R0, T0[k], S0[k], gar_R=R0) for k in range(2)])
+    cur = view_result([box_result(R_pred, R_A @ T0[k] + T_A, S0[k], gar_R=R_true[k]) for k in range(2)])
+    truth = tuple(ObjectTruth("box", "box", "none", BOX, S0[k], R_true[k], R_A @ T0[k] + T_A) for k in range(2))
     m = evaluation.compare_views(ref, cur, np.array([True, True]), R_A, T_A, n_slots=2, truth_cur=truth)
     expect = _angle_deg(R_pred[:, 2], R_true[0][:, 2])
     assert expect == pytest.approx(7.0, abs=1e-9)
@@ -127,8 +111,8 @@ def test_compare_views_accuracy_and_gar_channels():
 def test_compare_views_invalid_and_padded_slots_are_nan():
     """An object the visibility filter rejected, one whose reconstruction failed and the padding slots get NaN
     (and valid False); PenRate needs two valid objects."""
-    ref = _view([_result(R0, T0[0], S0[0]), _result(R0, T0[1], S0[1]), _result(R0, T0[1], S0[1])])
-    cur = _view([_result(R_A @ R0, R_A @ T0[0], S0[0]), _result(R_A @ R0, R_A @ T0[1], S0[1]),
+    ref = view_result([box_result(R0, T0[0], S0[0]), box_result(R0, T0[1], S0[1]), box_result(R0, T0[1], S0[1])])
+    cur = view_result([box_result(R_A @ R0, R_A @ T0[0], S0[0]), box_result(R_A @ R0, R_A @ T0[1], S0[1]),
                  pipeline.ObjectResult(None, error="boom")])
     m = evaluation.compare_views(ref, cur, np.array([True, False, True]), R_A, np.zeros(3), n_slots=5)
     assert m["valid"].tolist() == [True, False, False, False, False]
@@ -140,10 +124,10 @@ def test_compare_views_invalid_and_padded_slots_are_nan():
 def test_compare_views_pen_rate_delta_is_current_minus_reference():
     """Two boxes apart in the reference view and interpenetrating in the current one: PenRate 1 now, 0 before,
     delta +1 (a penetration the rotation introduced); the GAR versions follow gar_R."""
-    ref = _view([_result(np.eye(3), (0.0, 0.0, 1.0), 0.1, gar_R=np.eye(3)),
-                 _result(np.eye(3), (0.3, 0.0, 1.0), 0.1, gar_R=np.eye(3))])
-    cur = _view([_result(np.eye(3), (0.0, 0.0, 1.0), 0.1, gar_R=np.eye(3)),
-                 _result(np.eye(3), (0.05, 0.0, 1.0), 0.1, gar_R=np.eye(3))])  # 50 % of 0.1 m overlap along x
+    ref = view_result([box_result(np.eye(3), (0.0, 0.0, 1.0), 0.1, gar_R=np.eye(3)),
+                 box_result(np.eye(3), (0.3, 0.0, 1.0), 0.1, gar_R=np.eye(3))])
+    cur = view_result([box_result(np.eye(3), (0.0, 0.0, 1.0), 0.1, gar_R=np.eye(3)),
+                 box_result(np.eye(3), (0.05, 0.0, 1.0), 0.1, gar_R=np.eye(3))])  # 50 % of 0.1 m overlap along x
     m = evaluation.compare_views(ref, cur, np.array([True, True]), np.eye(3), np.zeros(3), n_slots=2)
     assert (m["pen_rate"], m["pen_rate_ref"], m["pen_rate_delta"]) == (1.0, 0.0, 1.0)
     assert (m["gar_pen_rate"], m["gar_pen_rate_ref"], m["gar_pen_rate_delta"]) == (1.0, 0.0, 1.0)

@@ -1,22 +1,7 @@
 """rotenv.io.records: folders and files that hold no records are one clear line from ``rotenv report``."""
 from __future__ import annotations
 
-from rotenv.cli.main import main
-
-
-def _run(argv, capsys) -> tuple[int, str, str]:
-    try:
-        rc = main([str(a) for a in argv])
-    except SystemExit as e:
-        rc = e.code
-    out, err = capsys.readouterr()
-    return rc, out, err
-
-
-def _one_error_line(err: str) -> str:
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert len(lines) == 1 and lines[0].startswith("rotenv report: error: ") and "Traceback" not in err, err
-    return lines[0]
+from helpers import one_error_line, run_main
 
 
 # ------------------------------------------------------------------------------------------- bad inputs
@@ -44,9 +29,9 @@ def test_folders_and_files_without_records_are_one_clear_line(tmp_path, capsys):
              ("file.txt", ["is not a records file", ".txt"]),
              ("missing", ["no such file or folder"])]
     for name, fragments in cases:
-        rc, _, err = _run(["report", tmp_path / name, "--out", out], capsys)
+        rc, _, err = run_main(["report", tmp_path / name, "--out", out], capsys)
         assert rc == 2, name
-        line = _one_error_line(err)
+        line = one_error_line(err, "report")
         for f in fragments:
             assert f in line, (name, f, line)
     assert not out.exists()  # nothing written by any of them

@@ -14,7 +14,7 @@ import trimesh
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from helpers import axis_action, make_env
+from helpers import asymmetric_cloud, axis_action, make_env, unit
 from rotenv import so3
 from rotenv.errors import ReconstructionFailed
 from rotenv.evaluation.pair import ICP_POINTS
@@ -30,25 +30,12 @@ from rotenv.sim import objects as O
 from rotenv.sim.shapes import OBJECT_KINDS
 
 
-def _unit(v) -> np.ndarray:
-    v = np.asarray(v, dtype=float)
-    return v / np.linalg.norm(v)
-
-
-def _asymmetric_cloud(n: int = 1500, seed: int = 0) -> np.ndarray:
-    """An asymmetric object (a box with an off-centre block on top), centred near the origin, ~0.4 m."""
-    body = trimesh.creation.box((0.30, 0.18, 0.10))
-    knob = trimesh.creation.box((0.08, 0.06, 0.12))
-    knob.apply_translation((0.09, 0.04, 0.11))
-    return np.vstack([sample_surface(body, n, seed), sample_surface(knob, n // 3, seed + 1)])
-
-
 ICP_EXACT_DEG = 1e-10
 
 
 def _canonical_cloud() -> np.ndarray:
     """An asymmetric canonical cloud (largest extent 1, centred at its bounding-box centre)."""
-    C = _asymmetric_cloud(1200, seed=5)
+    C = asymmetric_cloud(1200, seed=5)
     C = C - 0.5 * (C.max(axis=0) + C.min(axis=0))
     return C / np.max(C.max(axis=0) - C.min(axis=0))
 
@@ -62,7 +49,7 @@ def test_rot_can_zero_for_identical_clouds() -> None:
 def test_rot_can_recovers_the_rotation(theta_deg: float) -> None:
     C = _canonical_cloud()
     rng = np.random.default_rng(int(theta_deg))
-    R = so3.exp(_unit(rng.normal(size=3)) * np.radians(theta_deg))
+    R = so3.exp(unit(rng.normal(size=3)) * np.radians(theta_deg))
     assert rot_can_deg(C, C @ R.T) == pytest.approx(theta_deg, abs=ICP_EXACT_DEG)
     assert rot_can_deg(C @ R.T, C) == pytest.approx(theta_deg, abs=ICP_EXACT_DEG)
 

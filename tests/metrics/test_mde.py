@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import trimesh
 
+from helpers import asymmetric_cloud, unit
 from rotenv import so3
 from rotenv.metrics.mde import (
     Sim3,
@@ -15,24 +15,10 @@ from rotenv.metrics.mde import (
     sc_niod,
     sim3_align,
 )
-from rotenv.metrics.pointcloud import sample_surface
-
-
-def _unit(v) -> np.ndarray:
-    v = np.asarray(v, dtype=float)
-    return v / np.linalg.norm(v)
-
-
-def _asymmetric_cloud(n: int = 1500, seed: int = 0) -> np.ndarray:
-    """An asymmetric object (a box with an off-centre block on top), centred near the origin, ~0.4 m."""
-    body = trimesh.creation.box((0.30, 0.18, 0.10))
-    knob = trimesh.creation.box((0.08, 0.06, 0.12))
-    knob.apply_translation((0.09, 0.04, 0.11))
-    return np.vstack([sample_surface(body, n, seed), sample_surface(knob, n // 3, seed + 1)])
 
 
 def _random_sim3(rng: np.random.Generator, max_deg: float = 20.0) -> Sim3:
-    w = _unit(rng.normal(size=3)) * np.radians(rng.uniform(0.3, 1.0) * max_deg)
+    w = unit(rng.normal(size=3)) * np.radians(rng.uniform(0.3, 1.0) * max_deg)
     return Sim3(so3.exp(w), rng.normal(scale=0.05, size=3), float(rng.uniform(0.8, 1.25)))
 
 
@@ -64,7 +50,7 @@ def test_sim3_helpers_roundtrip() -> None:
 
 def test_sim3_align_recovers_known_similarity() -> None:
     rng = np.random.default_rng(1)
-    P = _asymmetric_cloud() + OBJ_CENTRE
+    P = asymmetric_cloud() + OBJ_CENTRE
     for _ in range(3):
         T = _random_sim3(rng)
         Q = T.apply(P)
@@ -78,7 +64,7 @@ def test_sim3_align_recovers_known_similarity() -> None:
 
 def test_sc_niod_zero_for_a_similar_copy() -> None:
     rng = np.random.default_rng(2)
-    P = _asymmetric_cloud() + OBJ_CENTRE
+    P = asymmetric_cloud() + OBJ_CENTRE
     for _ in range(4):
         T = _random_sim3(rng)
         value, A = sc_niod(P, T.apply(P))
@@ -88,7 +74,7 @@ def test_sc_niod_zero_for_a_similar_copy() -> None:
 
 def test_sc_niod_grows_with_anisotropic_stretch() -> None:
     rng = np.random.default_rng(3)
-    P = _asymmetric_cloud() + OBJ_CENTRE
+    P = asymmetric_cloud() + OBJ_CENTRE
     c = P.mean(axis=0)
     T = _random_sim3(rng)
     values = []
@@ -101,7 +87,7 @@ def test_sc_niod_grows_with_anisotropic_stretch() -> None:
 
 
 def test_sc_niod_subsampling_and_validation() -> None:
-    P = _asymmetric_cloud() + OBJ_CENTRE
+    P = asymmetric_cloud() + OBJ_CENTRE
     value, _ = sc_niod(P, P, max_points=500)
     assert value < 0.05  # different random subsets of the same surface
     assert sc_niod(P, P, max_points=None)[0] == pytest.approx(0.0, abs=EXACT)
@@ -128,7 +114,7 @@ def test_abs_rel_hand_computed() -> None:
 
 def _plane_point_map(normal, dist: float, H: int = 24, W: int = 32, f: float = 30.0) -> np.ndarray:
     """Point map (H, W, 3) of the plane ``{x : n . x = -dist}`` (n unit, pointing towards the camera)."""
-    n = _unit(normal)
+    n = unit(normal)
     u, v = np.meshgrid(np.arange(W, dtype=float), np.arange(H, dtype=float))
     rays = np.stack([(u - (W - 1) / 2) / f, (v - (H - 1) / 2) / f, np.ones_like(u)], axis=2)
     lam = -dist / (rays @ n)
@@ -136,7 +122,7 @@ def _plane_point_map(normal, dist: float, H: int = 24, W: int = 32, f: float = 3
 
 
 def test_normals_of_a_plane_equal_its_normal() -> None:
-    n = _unit([0.3, -0.2, -1.0])  # towards the camera (n . x < 0 for points in front)
+    n = unit([0.3, -0.2, -1.0])  # towards the camera (n . x < 0 for points in front)
     P = _plane_point_map(n, dist=1.5)
     N = normals_from_point_map(P)
     assert np.all(np.isnan(N[0])) and np.all(np.isnan(N[:, -1]))  # border undefined
@@ -158,7 +144,7 @@ def test_normals_of_a_plane_equal_its_normal() -> None:
 
 @pytest.mark.parametrize("angle_deg", [10.0, 30.0])
 def test_normal_error_of_two_planes_is_their_angle(angle_deg: float) -> None:
-    n1 = _unit([0.0, 0.0, -1.0])
+    n1 = unit([0.0, 0.0, -1.0])
     a = np.radians(angle_deg)
     n2 = np.array([np.sin(a), 0.0, -np.cos(a)])
     P1, P2 = _plane_point_map(n1, 2.0), _plane_point_map(n2, 1.0)

@@ -5,35 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
-from scipy.spatial.transform import Rotation
 
-from helpers import axis_action, make_env
+from helpers import axis_action, make_env, perturb
 from rotenv.errors import ReconstructionFailed
 from rotenv.observation import Observation, PointMap
 from rotenv.recon.base import ObjectRecon
-from rotenv.registry import RECONSTRUCTORS
-
-
-DEG, MM = 3.0, 4.0  # the stage-1 perturbation of the true pose
-
-
-class PerturbedTruth:
-    """Stage 1 for the tests: the true mesh and scale, the true pose turned by DEG about a seeded axis and
-    shifted by MM (reads the truth, so declares it)."""
-
-    uses_privileged = True
-
-    def reconstruct(self, observation, i, privileged):
-        o = privileged.truth[i]
-        return ObjectRecon(o.canonical_mesh, *perturb(o, i), float(o.scale_m))
-
-
-def perturb(o, i):
-    rng = np.random.default_rng(100 + i)
-    ax = rng.normal(size=3)
-    d = rng.normal(size=3)
-    R = Rotation.from_rotvec(np.radians(DEG) * ax / np.linalg.norm(ax)).as_matrix() @ o.R_cam_obj
-    return R, o.t_cam_obj + MM * 1e-3 * d / np.linalg.norm(d)
 
 
 def adds_m(o, R, t) -> float:
@@ -41,13 +17,6 @@ def adds_m(o, R, t) -> float:
     truth (symmetric objects are not penalised for an equivalent pose)."""
     P = o.scale_m * np.asarray(o.canonical_mesh.vertices)
     return float(cKDTree(P @ o.R_cam_obj.T + o.t_cam_obj).query(P @ R.T + t)[0].mean())
-
-
-@pytest.fixture()
-def perturbed_stage1():
-    RECONSTRUCTORS.register("perturbed_truth", PerturbedTruth, source="tests")
-    yield "perturbed_truth"
-    RECONSTRUCTORS.unregister("perturbed_truth")
 
 
 @pytest.mark.slow

@@ -4,43 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
 
 from helpers import axis_action, make_env
 from rotenv.errors import MissingDependencyError, MissingWeightsError, ReconstructionFailed
 from rotenv.observation import Observation, PointMap
 from rotenv.pose.foundationpose import FoundationPoseStage
 from rotenv.recon.base import ObjectRecon
-from rotenv.registry import POSE_STAGES, RECONSTRUCTORS
-
-
-DEG, MM = 3.0, 4.0  # the stage-1 perturbation of the true pose
-
-
-class PerturbedTruth:
-    """Stage 1 for the tests: the true mesh and scale, the true pose turned by DEG about a seeded axis and
-    shifted by MM (reads the truth, so declares it)."""
-
-    uses_privileged = True
-
-    def reconstruct(self, observation, i, privileged):
-        o = privileged.truth[i]
-        return ObjectRecon(o.canonical_mesh, *perturb(o, i), float(o.scale_m))
-
-
-def perturb(o, i):
-    rng = np.random.default_rng(100 + i)
-    ax = rng.normal(size=3)
-    d = rng.normal(size=3)
-    R = Rotation.from_rotvec(np.radians(DEG) * ax / np.linalg.norm(ax)).as_matrix() @ o.R_cam_obj
-    return R, o.t_cam_obj + MM * 1e-3 * d / np.linalg.norm(d)
-
-
-@pytest.fixture()
-def perturbed_stage1():
-    RECONSTRUCTORS.register("perturbed_truth", PerturbedTruth, source="tests")
-    yield "perturbed_truth"
-    RECONSTRUCTORS.unregister("perturbed_truth")
+from rotenv.registry import POSE_STAGES
 
 
 class StandInFoundationPose:

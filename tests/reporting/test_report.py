@@ -16,7 +16,7 @@ import pandas as pd
 import pytest
 
 from rotenv.agents.sweep import SweepConfig, run_sweep
-from rotenv.cli.main import main
+from helpers import one_error_line, run_main
 from rotenv.io.records import load_records
 from rotenv.reporting.report import write_study_report
 
@@ -104,21 +104,6 @@ def _hashes(root: Path) -> dict:
             for p in sorted(root.rglob("*")) if p.is_file()}
 
 
-def _run(argv, capsys) -> tuple[int, str, str]:
-    try:
-        rc = main([str(a) for a in argv])
-    except SystemExit as e:
-        rc = e.code
-    out, err = capsys.readouterr()
-    return rc, out, err
-
-
-def _one_error_line(err: str) -> str:
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert len(lines) == 1 and lines[0].startswith("rotenv report: error: ") and "Traceback" not in err, err
-    return lines[0]
-
-
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     """Two sweep folders: ground-truth depth (no MDE metrics) with a 25 deg step, so pitch and yaw (+-20) hold
@@ -143,13 +128,13 @@ def test_report_leaves_its_inputs_byte_identical(inputs, tmp_path, capsys, monke
     """Every file in every input folder hashes the same before and after, with an --out and with the
     default (runs/report under the working directory)."""
     before = _hashes(inputs)
-    rc, text, _ = _run(["report", inputs / "gt", inputs / "sensor" / "records.parquet", "--out", tmp_path / "rep"],
-                       capsys)
+    rc, text, _ = run_main(["report", inputs / "gt", inputs / "sensor" / "records.parquet", "--out",
+                            tmp_path / "rep"], capsys)
     assert rc == 0
     assert _hashes(inputs) == before
     assert (tmp_path / "rep" / "report.md").exists() and str(tmp_path / "rep" / "report.md") in text
     monkeypatch.chdir(tmp_path)
-    rc, _, _ = _run(["report", inputs / "gt"], capsys)
+    rc, _, _ = run_main(["report", inputs / "gt"], capsys)
     assert rc == 0 and (tmp_path / "runs" / "report" / "report.md").exists()
     assert _hashes(inputs) == before
     # nothing but the report's own files in --out
@@ -165,9 +150,9 @@ def test_out_in_an_input_folder_is_refused_and_nothing_is_written(where, inputs,
               "the records file's folder": gt}[where]
     args = [gt / "records.csv"] if where == "the records file's folder" else [gt]
     before = _hashes(inputs)
-    rc, _, err = _run(["report", *args, inputs / "sensor", "--out", target], capsys)
+    rc, _, err = run_main(["report", *args, inputs / "sensor", "--out", target], capsys)
     assert rc == 2
-    line = _one_error_line(err)
+    line = one_error_line(err, "report")
     assert f"--out {target}" in line and str(gt) in line and "never writes into its inputs" in line
     assert _hashes(inputs) == before and not (gt / "report").exists() and not (gt / "a").exists()
 
@@ -175,7 +160,7 @@ def test_out_in_an_input_folder_is_refused_and_nothing_is_written(where, inputs,
 def test_out_above_the_inputs_is_allowed(inputs, capsys):
     """The study's layout: the pooled report beside the pipeline folders, in their parent."""
     before = _hashes(inputs)
-    rc, _, _ = _run(["report", inputs / "gt", inputs / "sensor", "--out", inputs], capsys)
+    rc, _, _ = run_main(["report", inputs / "gt", inputs / "sensor", "--out", inputs], capsys)
     assert rc == 0 and (inputs / "report.md").exists()
     after = _hashes(inputs)
     assert {k: v for k, v in after.items() if k in before} == before  # every input file unchanged
@@ -184,7 +169,7 @@ def test_out_above_the_inputs_is_allowed(inputs, capsys):
 def test_empty_tables_are_headers_and_the_markdown_says_why(inputs, tmp_path, capsys):
     """Ground-truth depth without mde_metrics has no Table I and no Table III: their CSVs are the header
     alone (not a 1-byte file) and report.md says why; pitch holds the reference view only."""
-    rc, _, _ = _run(["report", inputs / "gt", "--out", tmp_path / "rep"], capsys)
+    rc, _, _ = run_main(["report", inputs / "gt", "--out", tmp_path / "rep"], capsys)
     assert rc == 0
     rep = tmp_path / "rep"
     for name, cols in (("table1_mde", MDE_COLUMNS), ("table3_propagation", PROPAGATION_COLUMNS)):
@@ -221,10 +206,10 @@ def test_reference_only_layout_table_is_a_header_with_the_reason(tmp_path):
 def test_out_that_is_a_file_and_the_same_run_twice(inputs, tmp_path, capsys):
     f = tmp_path / "taken"
     f.write_text("x")
-    rc, _, err = _run(["report", inputs / "gt", "--out", f], capsys)
-    assert rc == 2 and "is an existing file" in _one_error_line(err) and f.read_text() == "x"
-    rc, _, err = _run(["report", inputs / "gt", inputs / "gt" / "records.csv", "--out", tmp_path / "r"], capsys)
-    assert rc == 2 and "records of one run" in _one_error_line(err) and not (tmp_path / "r").exists()
+    rc, _, err = run_main(["report", inputs / "gt", "--out", f], capsys)
+    assert rc == 2 and "is an existing file" in one_error_line(err, "report") and f.read_text() == "x"
+    rc, _, err = run_main(["report", inputs / "gt", inputs / "gt" / "records.csv", "--out", tmp_path / "r"], capsys)
+    assert rc == 2 and "records of one run" in one_error_line(err, "report") and not (tmp_path / "r").exists()
 
 
 def test_replay_records_are_skipped_by_name_and_alone_are_an_error(inputs, tmp_path, capsys):
@@ -232,9 +217,9 @@ def test_replay_records_are_skipped_by_name_and_alone_are_an_error(inputs, tmp_p
     rp.mkdir()
     df = pd.read_parquet(inputs / "gt" / "records.parquet").assign(axis="replay")
     df.to_csv(rp / "records.csv", index=False)
-    rc, text, _ = _run(["report", inputs / "gt", rp, "--out", tmp_path / "rep"], capsys)
+    rc, text, _ = run_main(["report", inputs / "gt", rp, "--out", tmp_path / "rep"], capsys)
     assert rc == 0 and f"{rp}: skipped" in text and "pooled 1 run(s)" in text
     assert f"{rp}: skipped" in (tmp_path / "rep" / "report.md").read_text()
-    rc, _, err = _run(["report", rp, "--out", tmp_path / "rep2"], capsys)
-    assert rc == 2 and "holds roll/pitch/yaw sweep records" in _one_error_line(err)
+    rc, _, err = run_main(["report", rp, "--out", tmp_path / "rep2"], capsys)
+    assert rc == 2 and "holds roll/pitch/yaw sweep records" in one_error_line(err, "report")
     assert not (tmp_path / "rep2").exists()
