@@ -10,10 +10,9 @@ import pandas as pd
 import pytest
 import trimesh
 
-from helpers import SMALL
-from rotenv.agents.bop_export import export_bop
+from helpers import bop_scene_files, bop_sweep_config
 from rotenv.agents.bop_score import ResultsFormatError, score_results
-from rotenv.agents.sweep import SweepConfig, run_sweep
+from rotenv.agents.sweep import run_sweep
 from rotenv.io.bop import BopFormatError, read_scene
 
 #: slow: an export and an oracle sweep
@@ -25,27 +24,9 @@ pytestmark = pytest.mark.slow
 METRIC_TOL = 2e-5
 
 
-def _cfg() -> SweepConfig:
-    return SweepConfig(axes=("roll",), step_deg=15.0, seeds=(4,),
-                       env_kwargs={**SMALL, "num_objects": 4, "reconstructor": "oracle"})
-
-
-@pytest.fixture(scope="module")
-def export(tmp_path_factory):
-    root = tmp_path_factory.mktemp("bop")
-    export_bop(_cfg(), root / "views", progress=False)
-    return root
-
-
-def _scene(export):
-    d = export / "views" / "test" / "000000"
-    load = lambda name: json.loads((d / name).read_text())  # noqa: E731
-    return d, load("scene_camera.json"), load("scene_gt.json"), load("scene_gt_info.json"), load("rotenv_views.json")
-
-
-def _oracle_csv(export, path: Path) -> Path:
+def _oracle_csv(bop_export, path: Path) -> Path:
     """A pose-only method that is perfect: the exported truth, as a BOP results CSV."""
-    _, _, gts, _, _ = _scene(export)
+    _, _, gts, _, _ = bop_scene_files(bop_export)
     lines = ["scene_id,im_id,obj_id,score,R,t,time"]
     for im, objs in gts.items():
         for o in objs:
@@ -72,11 +53,11 @@ def _compare(a: pd.DataFrame, b: pd.DataFrame) -> None:
 @pytest.fixture(scope="module")
 def oracle_sweep(tmp_path_factory):
     out = tmp_path_factory.mktemp("sweep")
-    return pd.read_parquet(run_sweep(_cfg(), out, progress=False)["records_parquet"])
+    return pd.read_parquet(run_sweep(bop_sweep_config(), out, progress=False)["records_parquet"])
 
 
-def test_score_of_an_oracle_csv_equals_the_oracle_sweep(export, oracle_sweep, tmp_path):
-    paths = score_results(_oracle_csv(export, tmp_path / "oracle.csv"), export / "views", tmp_path / "score",
+def test_score_of_an_oracle_csv_equals_the_oracle_sweep(bop_export, oracle_sweep, tmp_path):
+    paths = score_results(_oracle_csv(bop_export, tmp_path / "oracle.csv"), bop_export / "views", tmp_path / "score",
                           progress=False)
     a = pd.read_parquet(paths["records_parquet"])
     _compare(a, oracle_sweep)
@@ -86,20 +67,20 @@ def test_score_of_an_oracle_csv_equals_the_oracle_sweep(export, oracle_sweep, tm
     assert paths["summary"].read_text().startswith("# rotenv sweep") and paths["plot"].exists()
     # BOP's own errors next to rotenv's: the true poses are correct under every BOP 2019 threshold
     b = score["bop19"]
-    assert b["n_targets"] == len(json.loads((export / "views" / "test_targets_bop19.json").read_text())) > 0
+    assert b["n_targets"] == len(json.loads((bop_export / "views" / "test_targets_bop19.json").read_text())) > 0
     assert b["ar"] == b["ar_vsd"] == b["ar_mssd"] == b["ar_mspd"] == 1.0
     assert "## BOP 2019 pose errors" in paths["summary"].read_text()
     errs = pd.read_csv(paths["bop_errors"])
     assert len(errs) == 6 * 4 and errs["mssd_mm"].abs().max() < 1e-6 and errs["te_mm"].abs().max() < 1e-6
 
 
-def test_score_of_a_reconstruction_json_equals_the_oracle_sweep(export, oracle_sweep, tmp_path):
-    _, _, gts, _, views = _scene(export)
+def test_score_of_a_reconstruction_json_equals_the_oracle_sweep(bop_export, oracle_sweep, tmp_path):
+    _, _, gts, _, views = bop_scene_files(bop_export)
     scale = {o["obj_id"]: o["scale_m"] for o in views["objects"]}
     (tmp_path / "meshes").mkdir()
     results = []
     for oid, s in scale.items():  # the canonical mesh: the model in rotenv's canonical units
-        m = trimesh.load(export / "views" / "models" / f"obj_{oid:06d}.ply", process=False)
+        m = trimesh.load(bop_export / "views" / "models" / f"obj_{oid:06d}.ply", process=False)
         m.vertices = np.asarray(m.vertices) / (1000 * s)
         m.export(tmp_path / "meshes" / f"{oid}.ply")
     for im, objs in gts.items():
@@ -108,18 +89,18 @@ def test_score_of_a_reconstruction_json_equals_the_oracle_sweep(export, oracle_s
                             "R": o["cam_R_m2c"], "t_m": [x / 1000 for x in o["cam_t_m2c"]], "s_m": scale[o["obj_id"]]})
     res = tmp_path / "recon.json"
     res.write_text(json.dumps({"format": "rotenv-recon-results/1", "results": results}))
-    paths = score_results(res, export / "views", tmp_path / "score", progress=False)
+    paths = score_results(res, bop_export / "views", tmp_path / "score", progress=False)
     _compare(pd.read_parquet(paths["records_parquet"]), oracle_sweep)
     # a reconstruction's pose (R, t_m) is the model's: the truth is correct everywhere
     assert json.loads(paths["score"].read_text())["bop19"]["ar"] == 1.0
 
 
-def test_missing_results_and_bad_files_are_named(export, tmp_path):
-    csv = _oracle_csv(export, tmp_path / "o.csv")
+def test_missing_results_and_bad_files_are_named(bop_export, tmp_path):
+    csv = _oracle_csv(bop_export, tmp_path / "o.csv")
     lines = csv.read_text().splitlines()
     partial = tmp_path / "partial.csv"
     partial.write_text("\n".join(l for l in lines if not l.startswith("0,2,")) + "\n")  # noqa: E741
-    paths = score_results(partial, export / "views", tmp_path / "s", progress=False)
+    paths = score_results(partial, bop_export / "views", tmp_path / "s", progress=False)
     a = pd.read_parquet(paths["records_parquet"])
     b = json.loads(paths["score"].read_text())["bop19"]  # image 2's targets have no estimate: not correct
     assert b["n_estimated"] < b["n_targets"] and b["ar_mssd"] == pytest.approx(b["n_estimated"] / b["n_targets"])
@@ -129,12 +110,12 @@ def test_missing_results_and_bad_files_are_named(export, tmp_path):
     broken = tmp_path / "broken.csv"
     broken.write_text("scene_id,im_id,obj_id,score,R,t\n")
     with pytest.raises(ResultsFormatError, match="header lacks time"):
-        score_results(broken, export / "views", tmp_path / "s2", progress=False)
+        score_results(broken, bop_export / "views", tmp_path / "s2", progress=False)
     short = tmp_path / "short.csv"
     short.write_text(lines[0] + "\n0,1,1,1,1 0 0 0 1 0,0 0 1,0\n")
     with pytest.raises(ResultsFormatError, match=r"line 2: field 'R' has 6 numbers, expected 9"):
-        score_results(short, export / "views", tmp_path / "s3", progress=False)
+        score_results(short, bop_export / "views", tmp_path / "s3", progress=False)
     with pytest.raises(BopFormatError, match="rotenv_export.json: missing"):
-        score_results(csv, export / "views" / "test", tmp_path / "s4", progress=False)
+        score_results(csv, bop_export / "views" / "test", tmp_path / "s4", progress=False)
     with pytest.raises(BopFormatError, match="scene_camera.json: missing"):
-        read_scene(export / "views" / "models")
+        read_scene(bop_export / "views" / "models")
