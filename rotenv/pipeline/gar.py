@@ -29,12 +29,22 @@ Solver (no autograd), in :func:`refine_rotation`:
    built once (a rotation preserves distances, so data->model neighbours are found by rotating ``Y - t``
    into the canonical axes instead of rebuilding a tree on the moving model); ``n_points`` of each are the
    query points whose nearest-neighbour distances are averaged.
-2. Gauss-Newton on SO(3) with the left perturbation ``R' = Exp(w) R``: nearest-neighbour pairs both ways,
-   IRLS weights ``~ 1 / distance`` so that weighted squared distances stand for the non-squared means, and
-   the gravity residual ``sqrt(lambda) (u' x g)``, whose squared norm is ``lambda (1 - (u'^T g)^2)``.
-3. A step is accepted only if the exact subsampled objective decreases; the step length adapts (the
-   Chamfer loss grows about linearly with the rotation error, so raw Gauss-Newton steps are too short far
-   from the minimum); stop when the predicted or achieved improvement falls below ``ftol`` of the loss.
+2. The nearest-neighbour distance is replaced by a *soft* minimum over the ``soft_neighbours`` (8) nearest
+   points, ``-h log sum_j exp(-d_j / h)``, with ``h`` a quarter (``soft_scale``) of the target cloud's mean
+   point spacing. Why: the hard minimum switches neighbour as the model turns, which puts ripples into the
+   loss of about 1e-6 of its value at the scale of the point spacing; along the turn about gravity, which
+   the loss barely constrains, they are as deep as the bowl within a degree of its bottom and make a
+   dozen local minima. Which one a solver stopped in then hung on its path, so a float32 rounding of the
+   inputs moved the result by up to 18 deg (docs/metrics.md). The soft minimum is smooth at that scale,
+   lies within ``h log k`` (~0.5 of the point spacing) below the hard one, and ``soft_neighbours=1`` gives
+   the hard minimum back (the exact subsampled Chamfer distance).
+3. Gauss-Newton on SO(3) with the left perturbation ``R' = Exp(w) R``: softmax-weighted neighbour pairs
+   both ways, IRLS weights ``~ 1 / distance`` so that weighted squared distances stand for the non-squared
+   means, and the gravity residual ``sqrt(lambda) (u' x g)``, whose squared norm is ``lambda (1 - (u'^T g)^2)``.
+4. Each iteration tries the full Gauss-Newton step (at most ``_MAX_STEP_RAD``) and halves it until the
+   subsampled objective decreases; no state but R is carried between iterations. It runs to convergence:
+   until the full step turns by less than ``xtol_rad`` or promises less than ``ftol`` of the loss, so
+   where it stops is the minimum of the basin it starts in, not a point its path happened to reach.
    The returned rotation is never worse than the start on the subsampled objective.
 """
 from __future__ import annotations
@@ -52,29 +62,36 @@ __all__ = ["GARConfig", "GARResult", "gar_loss", "refine_rotation"]
 
 #: How far the gravity cue may be from unit length, | |g| - 1 |, to count as valid.
 _UNIT_TOL = 1e-3
-#: Multiplier alpha of the Gauss-Newton step, kept across iterations: x2 (at most 16) after an accepted step
-#: that achieved more than 0.9 of its first-order predicted decrease, x1/2 below 0.3, x1/4 after a rejected
-#: step. Tuned on 24 bumped boxes, mugs and blobs, full and partial noisy views, 10-15 deg starts (median 4-7
-#: steps, against 9 for a plain grow-on-accept rule and 25-30 for undamped Gauss-Newton).
-_GROW, _SHRINK, _ALPHA_MAX = 2.0, 0.25, 16.0
-_RHO_GROW, _RHO_SHRINK = 0.9, 0.3
-#: Largest rotation (radians) of one step; guards directions the data barely constrains (symmetric shapes).
-_MAX_STEP_RAD = 0.5
+#: Largest rotation (radians, ~11 deg) of one step; guards directions the data barely constrains (symmetric
+#: shapes) and keeps the solver in the basin it starts in.
+_MAX_STEP_RAD = 0.2
 _EYE3 = np.eye(3)
+#: Points over which a cloud's mean point spacing (the soft minimum's temperature scale) is measured.
+_SPACING_POINTS = 512
 
 
 class _NearestNeighbours:
-    """Exact 1-nearest-neighbour queries into a fixed (n, 3) float64 cloud, by pykdtree's KD-tree (OpenMP
+    """Exact k-nearest-neighbour queries into a fixed (n, 3) float64 cloud, by pykdtree's KD-tree (OpenMP
     queries over ``OMP_NUM_THREADS`` threads). On GAR's sizes (512 queries into 500-1500 points) it gives the
     same neighbours and distances as open3d's nanoflann search (``open3d.core.nns``) at about the same query
     time and builds its tree ~4x faster (docs/performance.md)."""
 
     def __init__(self, points: np.ndarray) -> None:
-        self._tree = KDTree(np.ascontiguousarray(points, np.float64), leafsize=32)  # 32: the fastest of 16-64 on GAR's sizes
+        self._points = np.ascontiguousarray(points, np.float64)
+        self._tree = KDTree(self._points, leafsize=32)  # 32: the fastest of 16-64 on GAR's sizes
 
-    def query(self, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(distances (m,), indices (m,)) of each query row's nearest point."""
-        return self._tree.query(np.ascontiguousarray(queries, np.float64), k=1)
+    def query(self, queries: np.ndarray, k: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """(distances, indices) of each query row's k nearest points, nearest first: shape (m,) for k = 1,
+        else (m, min(k, number of points))."""
+        return self._tree.query(np.ascontiguousarray(queries, np.float64), k=min(int(k), len(self._points)))
+
+    def spacing(self) -> float:
+        """Mean distance (metres) from a point of the cloud to its nearest other point, over at most
+        ``_SPACING_POINTS`` points (fixed seed); 0 for a single point."""
+        if len(self._points) < 2:
+            return 0.0
+        d, _ = self._tree.query(subsample(self._points, _SPACING_POINTS, seed=0), k=2)
+        return float(d[:, 1].mean())
 
 
 @dataclass(frozen=True)
@@ -106,33 +123,44 @@ class GARConfig:
             targets than query points make each directed mean an unbiased, low-noise estimate of the full
             one (with 512-point trees instead, the spread above roughly doubles); the cap only bounds the
             cost for very large clouds.
-        max_iters: most Gauss-Newton steps tried (accepted or rejected); 0 returns the start.
-        ftol: stop when the predicted or the achieved decrease of the subsampled loss is below
-            ``ftol * loss``. At 1e-4 the solver ended within 0.03% of the loss of a run to convergence
-            (about 3x more steps), a few tenths of a degree away at most, below the subsampling spread.
-        xtol_rad: stop when a step rotates by less than this angle (radians).
+        max_iters: most evaluations of a trial step (accepted or rejected); 0 returns the start. 60: the
+            median refinement of a sweep of 672 object views took 15, a few in 100 reach the cap.
+        ftol: stop when the full Gauss-Newton step promises a decrease below ``ftol * |loss|``. Tiny on
+            purpose: the loss is flat along the turn about gravity (1e-5 of the loss within 1 deg), so a
+            relative tolerance such as 1e-4 stops anywhere in that valley (the cause of the float32
+            sensitivity before 0.2).
+        xtol_rad: stop when the full Gauss-Newton step turns by at most this angle (radians; 2e-5 is
+            0.001 deg), or when no step longer than it along the Gauss-Newton direction decreases the loss.
         irls_eps: floor of a pair's distance in the IRLS weight, relative to ``L_diag(Y)``; keeps the
             weights finite where points coincide.
         seed: seed of the subsampling (fixed, so a refinement is deterministic).
+        soft_neighbours: neighbours k over which the soft minimum of each query's distances is taken
+            (int >= 1); 1 is the hard nearest-neighbour distance, i.e. the exact subsampled Chamfer loss.
+        soft_scale: the soft minimum's temperature ``h`` as a fraction of the target cloud's mean point
+            spacing (>= 0; 0 is the hard minimum). At 0.25 the 8th neighbour's weight is a few 1e-3, so
+            the neighbour set changing leaves no kink that matters; 0.5 left kinks that stopped the solver
+            (float32 changes up to 0.13 deg), 0.25 gave <= 0.001 deg on the same 123 views.
     """
 
     lambda_grav: float = 0.5
     n_points: int = 512
     n_tree_points: int = 4096
-    max_iters: int = 30
-    ftol: float = 1e-4
-    xtol_rad: float = 1e-6
+    max_iters: int = 60
+    ftol: float = 1e-10
+    xtol_rad: float = 2e-5
     irls_eps: float = 1e-6
     seed: int = 0
+    soft_neighbours: int = 8
+    soft_scale: float = 0.25
 
     def __post_init__(self) -> None:
-        for name in ("lambda_grav", "ftol", "xtol_rad", "irls_eps"):
+        for name in ("lambda_grav", "ftol", "xtol_rad", "irls_eps", "soft_scale"):
             v = getattr(self, name)
             ok = not isinstance(v, bool) and isinstance(v, (int, float, np.floating, np.integer))
             if not ok or not np.isfinite(v) or v < 0 or (name == "irls_eps" and v == 0):
                 bound = "> 0" if name == "irls_eps" else ">= 0"
                 raise InvalidConfigError(f"GARConfig.{name} must be a finite number {bound}, got {v!r}")
-        for name, lo in (("n_points", 1), ("n_tree_points", 1), ("max_iters", 0), ("seed", 0)):
+        for name, lo in (("n_points", 1), ("n_tree_points", 1), ("max_iters", 0), ("seed", 0), ("soft_neighbours", 1)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
                 raise InvalidConfigError(f"GARConfig.{name} must be an int >= {lo}, got {v!r}")
@@ -144,10 +172,11 @@ class GARResult:
 
     Attributes:
         R: (3, 3) float64 refined rotation, camera <- canonical (``X = s R C + t``).
-        loss_init: GAR loss (dimensionless) of the starting rotation on the solver's subsampled points;
-            the exact :func:`gar_loss` when neither cloud has more than ``n_points`` points.
+        loss_init: the solver's objective (dimensionless) at the starting rotation: the GAR loss on its
+            subsampled points with soft-minimum distances; with ``soft_neighbours=1`` and neither cloud
+            above ``n_points`` points, the exact :func:`gar_loss`.
         loss_final: the same loss of ``R``; always ``<= loss_init``.
-        iterations: Gauss-Newton steps tried (accepted and rejected), ``<= max_iters``.
+        iterations: trial steps evaluated (accepted and rejected), ``<= max_iters``.
     """
 
     R: np.ndarray
@@ -242,13 +271,13 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 class _Problem:
-    """The subsampled objective of one object, in camera axes with the origin at ``t``.
+    """The subsampled, smoothed objective of one object, in camera axes with the origin at ``t``.
 
     Trees hold up to ``n_tree_points`` of ``s C`` (canonical axes) and of ``Y - t``; the loss averages the
-    two directed means, each over ``n_points`` query points, of the distance to the other cloud's tree
-    points, so each directed mean is an unbiased estimate of the full one. Model->data neighbours: the tree
-    on ``Y - t`` queried with ``R (s C_q)``. Data->model neighbours: the tree on ``s C`` queried with
-    ``R^T (Y_q - t)``, which has the same distances as querying the rotated model.
+    two directed means, each over ``n_points`` query points, of the *soft* nearest-neighbour distance to the
+    other cloud's tree points (:meth:`_soft_min`), so each directed mean estimates the full one.
+    Model->data neighbours: the tree on ``Y - t`` queried with ``R (s C_q)``. Data->model neighbours: the
+    tree on ``s C`` queried with ``R^T (Y_q - t)``, which has the same distances as querying the rotated model.
     """
 
     def __init__(self, t, s, C, Y, g, diag: float, cfg: GARConfig) -> None:
@@ -260,36 +289,64 @@ class _Problem:
         self.Q = subsample(self.Q_tree, cfg.n_points, seed=cfg.seed + 3)
         self.g, self.lam, self.diag = g, float(cfg.lambda_grav), diag
         self.eps = cfg.irls_eps * diag
+        self.k = int(cfg.soft_neighbours)
+        # temperatures (metres): a fraction of each target cloud's own point spacing, which sets the scale of
+        # the ripples that nearest-neighbour switching puts into the loss; 0 -> the hard minimum
+        self.h_Q = cfg.soft_scale * self.tree_Q.spacing() if self.k > 1 else 0.0
+        self.h_P = cfg.soft_scale * self.tree_P.spacing() if self.k > 1 else 0.0
         n1, n2 = len(self.Pc), len(self.Q)
-        # weight c of each pair in the loss: half of a mean over its direction, divided by L_diag
+        # weight c of each query in the loss: half of a mean over its direction, divided by L_diag
         self.c = np.concatenate([np.full(n1, 0.5 / (n1 * diag)), np.full(n2, 0.5 / (n2 * diag))])
 
+    @staticmethod
+    def _soft_min(d: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+        """Soft minimum ``-h log sum_j exp(-d_j / h)`` of each row of ``d`` (m, k) (sorted ascending, as
+        KD-tree queries return them) and its softmax weights (m, k); the hard minimum when ``h == 0``."""
+        if h <= 0 or d.shape[1] == 1:
+            w = np.zeros_like(d)
+            w[:, 0] = 1.0
+            return d[:, 0], w
+        e = np.exp((d[:, :1] - d) / h)
+        S = e.sum(axis=1)
+        return d[:, 0] - h * np.log(S), e / S[:, None]
+
     def evaluate(self, R: np.ndarray) -> tuple[float, tuple]:
-        """Exact subsampled loss of R, and the state to linearise at R."""
+        """Exact subsampled (smoothed) loss of R, and the state to linearise at R."""
         P = self.Pc @ R.T
-        d1, i1 = self.tree_Q.query(P)
-        d2, i2 = self.tree_P.query(self.Q @ R)
-        loss = 0.5 * (d1.mean() + d2.mean()) / self.diag + self.lam * _gravity_term(R, self.g)
-        return float(loss), (R, P, d1, i1, d2, i2)
+        d1, i1 = (a.reshape(len(P), -1) for a in self.tree_Q.query(P, self.k))
+        d2, i2 = (a.reshape(len(self.Q), -1) for a in self.tree_P.query(self.Q @ R, self.k))
+        s1, w1 = self._soft_min(d1, self.h_Q)
+        s2, w2 = self._soft_min(d2, self.h_P)
+        loss = 0.5 * (s1.mean() + s2.mean()) / self.diag + self.lam * _gravity_term(R, self.g)
+        return float(loss), (R, P, d1, i1, w1, d2, i2, w2)
+
+    def _directions(self, offsets: np.ndarray, d: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Softmax-weighted unit offsets (m, 3) and weighted mean distances (m,) of each query."""
+        rho = np.maximum(d, self.eps)
+        v = np.einsum("mk,mkc->mc", w / rho, offsets)
+        return v, np.einsum("mk,mk->m", w, rho)
 
     def linearise(self, state: tuple) -> tuple[np.ndarray, np.ndarray]:
         """Gradient (3,) and IRLS Gauss-Newton matrix (3, 3) for the left perturbation ``R' = Exp(w) R``.
 
         A matched pair (model point p about t, offset r = x - y, distance rho = |r|) contributes
-        ``c rho(w)`` with ``r(w) = r - p x w`` to first order, so its gradient is ``c q`` with
-        ``q = p x r / rho``. IRLS writes ``c rho = a rho^2`` with ``a = c / rho``; Gauss-Newton on the
-        residual ``sqrt(a) rho`` gives ``H = sum a q q^T``. The weights are floored at the mean distance,
-        ``a = c / max(rho, mean rho)``: pairs that nearly coincide would otherwise make H far too stiff
-        (the summed distances grow like |angle|, not angle^2, there). The gravity residual
+        ``c rho(w)`` with ``r(w) = r - p x w`` to first order, so its gradient is ``c p x r / rho``; a soft
+        minimum's gradient is the softmax-weighted sum over its neighbours, ``q = p x v`` with
+        ``v = sum_j w_j r_j / rho_j`` (for data->model pairs ``p_j = y + r_j``, so ``p_j x r_j = y x r_j``).
+        IRLS writes ``c rho = a rho^2`` with ``a = c / rho``; Gauss-Newton on the residual ``sqrt(a) rho``
+        gives ``H = sum a q q^T``, with rho the query's weighted mean distance. The weights are floored at
+        the mean distance, ``a = c / max(rho, mean rho)``: pairs that nearly coincide would otherwise make H
+        far too stiff (the summed distances grow like |angle|, not angle^2, there). The gravity residual
         ``e = sqrt(lam) (u x g)`` with ``|e|^2 = lam (1 - (u.g)^2)`` has Jacobian
         ``sqrt(lam) (u g^T - (g.u) I)`` and adds its own Gauss-Newton terms.
         """
-        R, P, d1, i1, d2, i2 = state
-        P2 = self.Pc_tree[i2] @ R.T
-        p = np.concatenate([P, P2])
-        r = np.concatenate([P - self.Q_tree[i1], P2 - self.Q])
-        rho = np.maximum(np.concatenate([d1, d2]), self.eps)
-        q = _cross(p, r / rho[:, None])
+        R, P, d1, i1, w1, d2, i2, w2 = state
+        k = d1.shape[1]
+        v1, rho1 = self._directions(P[:, None, :] - self.Q_tree[i1.reshape(-1)].reshape(-1, k, 3), d1, w1)
+        P2 = (self.Pc_tree[i2.reshape(-1)] @ R.T).reshape(-1, k, 3)
+        v2, rho2 = self._directions(P2 - self.Q[:, None, :], d2, w2)
+        q = np.concatenate([_cross(P, v1), _cross(self.Q, v2)])
+        rho = np.concatenate([rho1, rho2])
         grad = self.c @ q
         a = self.c / np.maximum(rho, rho.mean())
         H = (q * a[:, None]).T @ q
@@ -303,42 +360,38 @@ class _Problem:
 
 
 def _minimise(prob: _Problem, R: np.ndarray, cfg: GARConfig) -> tuple[np.ndarray, float, float, int]:
-    """Downhill-only Gauss-Newton from R; returns (R_best, loss at R, loss at R_best, steps tried)."""
+    """Gauss-Newton with a backtracking line search from R, run to convergence; returns (R_best, loss at R,
+    loss at R_best, steps tried).
+
+    Every iteration starts from the full Gauss-Newton step (at most ``_MAX_STEP_RAD``) and halves it until
+    the loss decreases; nothing is carried from one iteration to the next but R, so where it stops depends
+    on the objective near the minimum, not on the path: it stops when the full step turns by at most
+    ``xtol_rad`` or promises less than ``ftol`` of the loss, or when no step longer than ``xtol_rad`` along
+    it decreases the loss.
+    """
     loss0, state = prob.evaluate(R)
     loss = loss0
-    alpha = 1.0  # step-length multiplier, kept across iterations
     it = 0
-    d = None
     while it < cfg.max_iters:
-        if d is None:
-            grad, H = prob.linearise(state)
-            d = -np.linalg.solve(H, grad)
-            if -0.5 * float(grad @ d) <= cfg.ftol * loss:
-                break  # the quadratic model promises less than ftol: converged
-        it += 1
-        w = alpha * d
-        angle = float(np.linalg.norm(w))
-        if angle > _MAX_STEP_RAD:
-            w, angle = w * (_MAX_STEP_RAD / angle), _MAX_STEP_RAD
-        R_new = so3.exp(w) @ R
-        loss_new, state_new = prob.evaluate(R_new)
-        if loss_new < loss:
-            improvement = loss - loss_new
-            # achieved / first-order-predicted decrease: ~1 where the loss is still linear in the angle
-            # (far from the minimum, Gauss-Newton steps too short: lengthen), 1/2 for an exact Newton
-            # step on a quadratic, small where the model over-promised (shorten)
-            rho = improvement / max(-float(grad @ w), 1e-300)
-            if rho > _RHO_GROW:
-                alpha = min(alpha * _GROW, _ALPHA_MAX)
-            elif rho < _RHO_SHRINK:
-                alpha *= 0.5
-            R, loss, state, d = R_new, loss_new, state_new, None
-            if improvement <= cfg.ftol * loss:
+        grad, H = prob.linearise(state)
+        d = -np.linalg.solve(H, grad)
+        n = float(np.linalg.norm(d))
+        if n <= cfg.xtol_rad or -0.5 * float(grad @ d) <= cfg.ftol * abs(loss):
+            break  # converged: the full step is negligible
+        if n > _MAX_STEP_RAD:
+            d, n = d * (_MAX_STEP_RAD / n), _MAX_STEP_RAD
+        step, accepted = 1.0, False
+        while it < cfg.max_iters and step * n > cfg.xtol_rad:
+            it += 1
+            R_new = so3.exp(step * d) @ R
+            loss_new, state_new = prob.evaluate(R_new)
+            if loss_new < loss:
+                accepted = True
                 break
-        else:
-            alpha *= _SHRINK
-        if angle <= cfg.xtol_rad:
-            break
+            step *= 0.5
+        if not accepted:
+            break  # no decrease along the step down to xtol: a minimum to within xtol
+        R, loss, state = R_new, loss_new, state_new
     return R, loss0, loss, it
 
 
