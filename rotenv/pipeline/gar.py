@@ -32,10 +32,10 @@ Solver (no autograd), in :func:`refine_rotation`:
 2. The nearest-neighbour distance is replaced by a *soft* minimum over the ``soft_neighbours`` (8) nearest
    points, ``-h log sum_j exp(-d_j / h)``, with ``h`` a quarter (``soft_scale``) of the target cloud's mean
    point spacing. Why: the hard minimum switches neighbour as the model turns, which puts ripples into the
-   loss of about 1e-6 of its value at the scale of the point spacing; along the turn about gravity, which
-   the loss barely constrains, they are as deep as the bowl within a degree of its bottom and make a
-   dozen local minima. Which one a solver stopped in then hung on its path, so a float32 rounding of the
-   inputs moved the result by up to 18 deg (docs/metrics.md). The soft minimum is smooth at that scale,
+   loss at the scale of the point spacing (a few 1e-6 on losses of 0.07-0.1); along the turn about gravity,
+   which the loss barely constrains, they are as deep as the bowl within a degree of its bottom and make
+   local minima about a degree apart. Which one a solver stopped in then hung on its path, so a float32
+   rounding of the inputs moved the result by up to 20 deg (docs/metrics.md, "GAR stability"). The soft minimum is smooth at that scale,
    lies within ``h log k`` (~0.5 of the point spacing) below the hard one, and ``soft_neighbours=1`` gives
    the hard minimum back (the exact subsampled Chamfer distance).
 3. Gauss-Newton on SO(3) with the left perturbation ``R' = Exp(w) R``: softmax-weighted neighbour pairs
@@ -116,19 +116,21 @@ class GARConfig:
             (single-image estimators such as GeoCalib are off by 1-3 deg); raise it when the cue is exact
             (the paper's ground-truth gravity) and the point map poor, lower it for estimated gravity.
         n_points: query points drawn from each of ``C`` and ``Y`` (at most; without replacement, fixed
-            seed); the time grows about linearly with it. With 2000 + 2000-point objects the result lies
-            within a median 0.2-0.4 deg (90th percentile 0.6-1.1 deg) of the full-point optimum at 512,
-            0.3-0.6 (1.1-1.4) at 256 for ~0.7x the time, 0.1-0.2 (0.2-0.6) at 1024 for ~1.8x.
+            seed); the time grows about linearly with it. Another sample is another estimate of the
+            Chamfer means, so single objects move between nearby minima: on the sweep in docs/metrics.md
+            2048 points moved ``gar_icp_c_deg`` by a median 1.2 deg from 512 on ``geometric`` (0.11 on
+            ``oracle``), 256 two to three times more, while the median over the sweep agreed within 0.11
+            deg (512 vs 2048).
         n_tree_points: points of each cloud kept in the KD-trees (the nearest-neighbour targets). More
             targets than query points make each directed mean an unbiased, low-noise estimate of the full
             one (with 512-point trees instead, the spread above roughly doubles); the cap only bounds the
             cost for very large clouds.
-        max_iters: most evaluations of a trial step (accepted or rejected); 0 returns the start. 60: the
-            median refinement of a sweep of 672 object views took 15, a few in 100 reach the cap.
+        max_iters: most evaluations of a trial step (accepted or rejected); 0 returns the start. 60: on
+            the 246 refinements of the sweep in docs/metrics.md ("GAR stability") the median took 16 and
+            the 90th percentile 38; 10 reached the cap (still within 0.005 deg under float32 rounding).
         ftol: stop when the full Gauss-Newton step promises a decrease below ``ftol * |loss|``. Tiny on
             purpose: the loss is flat along the turn about gravity (1e-5 of the loss within 1 deg), so a
-            relative tolerance such as 1e-4 stops anywhere in that valley (the cause of the float32
-            sensitivity before 0.2).
+            relative tolerance such as 1e-4 (the old default) stops anywhere in that valley.
         xtol_rad: stop when the full Gauss-Newton step turns by at most this angle (radians; 2e-5 is
             0.001 deg), or when no step longer than it along the Gauss-Newton direction decreases the loss.
         irls_eps: floor of a pair's distance in the IRLS weight, relative to ``L_diag(Y)``; keeps the

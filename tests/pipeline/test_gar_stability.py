@@ -4,8 +4,9 @@ The cases imitate what broke before: the ``geometric`` reconstructor's boxes (an
 points, so a model of the wrong shape) refined against a partial, noisy view of the real object, with the
 gravity cue fixing the tilt and leaving the turn about gravity to the point map, where the loss is flat.
 Rounding the inputs to float32 (as BOP files, PLY and HTTP hand them back) moved the old solver's result by up
-to 18 deg on such views; the bound here is a few times what the current solver shows (max 0.0006 deg on the
-cases below, 0.001 deg over a sweep of 672 object views).
+to 20 deg on such views (0.24 deg on the cases below); the bound here is a few times what the current solver
+shows (max 0.0011 deg on the cases below, 0.0046 deg over the 488 GAR calls of scripts/gar_stability.py's
+sweep).
 """
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ from rotenv import so3
 from rotenv.metrics.pointcloud import sample_surface
 from rotenv.pipeline.gar import GARConfig, refine_rotation
 
-#: deg; the largest change the float32 rounding may make to a refined rotation (measured max: 0.0006)
+#: deg; the largest change the float32 rounding may make to a refined rotation (measured max: 0.0011)
 F32_BOUND_DEG = 0.005
 N_CASES = 24
 
