@@ -35,9 +35,9 @@ Solver (no autograd), in :func:`refine_rotation`:
    loss at the scale of the point spacing (a few 1e-6 on losses of 0.07-0.1); along the turn about gravity,
    which the loss barely constrains, they are as deep as the bowl within a degree of its bottom and make
    local minima about a degree apart. Which one a solver stopped in then hung on its path, so a float32
-   rounding of the inputs moved the result by up to 20 deg (docs/metrics.md, "GAR stability"). The soft minimum is smooth at that scale,
-   lies within ``h log k`` (~0.5 of the point spacing) below the hard one, and ``soft_neighbours=1`` gives
-   the hard minimum back (the exact subsampled Chamfer distance).
+   rounding of the inputs moved the result by up to 20 deg (docs/metrics.md, "GAR stability"). The soft
+   minimum is smooth at that scale, lies within ``h log k`` (~0.5 of the point spacing) below the hard
+   one, and ``soft_neighbours=1`` gives the hard minimum back (the exact subsampled Chamfer distance).
 3. Gauss-Newton on SO(3) with the left perturbation ``R' = Exp(w) R``: softmax-weighted neighbour pairs
    both ways, IRLS weights ``~ 1 / distance`` so that weighted squared distances stand for the non-squared
    means, and the gravity residual ``sqrt(lambda) (u' x g)``, whose squared norm is ``lambda (1 - (u'^T g)^2)``.
@@ -129,7 +129,7 @@ class GARConfig:
             the 246 refinements of the sweep in docs/metrics.md ("GAR stability") the median took 16 and
             the 90th percentile 38; 10 reached the cap (still within 0.005 deg under float32 rounding).
         ftol: stop when the full Gauss-Newton step promises a decrease below ``ftol * |loss|``. Tiny on
-            purpose: the loss is flat along the turn about gravity (1e-5 of the loss within 1 deg), so a
+            purpose: the loss is flat along the turn about gravity (it rises ~5e-6 within 1 deg), so a
             relative tolerance such as 1e-4 (the old default) stops anywhere in that valley.
         xtol_rad: stop when the full Gauss-Newton step turns by at most this angle (radians; 2e-5 is
             0.001 deg), or when no step longer than it along the Gauss-Newton direction decreases the loss.
@@ -139,9 +139,9 @@ class GARConfig:
         soft_neighbours: neighbours k over which the soft minimum of each query's distances is taken
             (int >= 1); 1 is the hard nearest-neighbour distance, i.e. the exact subsampled Chamfer loss.
         soft_scale: the soft minimum's temperature ``h`` as a fraction of the target cloud's mean point
-            spacing (>= 0; 0 is the hard minimum). At 0.25 the 8th neighbour's weight is a few 1e-3, so
-            the neighbour set changing leaves no kink that matters; 0.5 left kinks that stopped the solver
-            (float32 changes up to 0.13 deg), 0.25 gave <= 0.001 deg on the same 123 views.
+            spacing (>= 0; 0 is the hard minimum). At 0.25 the 8th neighbour's weight averages 0.014, so
+            the neighbour set changing leaves only small kinks; at 0.5 they were larger and stopped the
+            solver early (float32 changes up to 0.13 deg on 123 GAR calls of a sweep; 0.25: <= 0.001 deg).
     """
 
     lambda_grav: float = 0.5
