@@ -21,7 +21,8 @@ pytestmark = pytest.mark.slow
 
 
 # scoring loads the models from their PLY files (float32 mm): GAR then sees canonical samples ~1e-7
-# relative off, measured max 1.8e-6 deg on the GAR metrics and 2e-14 elsewhere
+# relative off, measured max 3.1e-6 deg on the GAR metrics and 2e-14 elsewhere (GAR is built to move by
+# <= 0.005 deg under such rounding: tests/pipeline/test_gar_stability.py)
 METRIC_TOL = 2e-5
 
 
