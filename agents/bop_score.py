@@ -257,8 +257,8 @@ def score_results(results: str | Path, views_dir: str | Path, out_dir: str | Pat
                                              "exported sweep (the file was edited?)")
                 imported.select(sid, k, vmeta["objects"])
                 _, _, _, _, info = env.step(np.radians(np.asarray(v.rpy_deg, dtype=np.float64)))
-                context = record_context(replace(env.pipeline_config, reconstructor="imported", reconstructor_kwargs=label),
-                                         s["scene"], int(s["episode"]), int(s["seed"]), v)
+                context = record_context(env, s["scene"], int(s["episode"]), int(s["seed"]), v, pipeline=replace(
+                    env.pipeline_config, reconstructor="imported", reconstructor_kwargs=label))
                 writer.append(rows_from_info(info, context))
                 used.update((sid, k, int(o["obj_id"])) for o in vmeta["objects"])
                 bar.update()

@@ -58,7 +58,7 @@ def _context(env, seed: int, traj_name: str, frame: int, time_s: float, info: di
     a = np.asarray(info["camera_rotation_rad"], dtype=np.float64)
     roll, pitch, yaw = np.degrees(a) + 0.0  # no -0.0 in the records
     view = View("replay", (float(roll), float(pitch), float(yaw)), so3.angle_deg(rot_from_action(a)))
-    ctx = record_context(env.pipeline_config, env.source.spec.name, 0, seed, view)
+    ctx = record_context(env, env.source.spec.name, 0, seed, view)
     ctx["view"] = f"frame={int(frame)}"
     ctx.update(frame=int(frame), time_s=float(time_s),
                cam_translation_mm=float(1e3 * np.linalg.norm(info["camera_translation_m"])), trajectory=traj_name)

@@ -62,12 +62,13 @@ def _js(d) -> str:
     return json.dumps(d, sort_keys=True, default=str)
 
 
-def record_context(pipeline: PipelineConfig, scene: str, episode: int, seed: int, view: View, env=None,
-                   served: str = "{}") -> dict:
+def record_context(env, scene: str, episode: int, seed: int, view: View, served: str = "{}",
+                   pipeline: PipelineConfig | None = None) -> dict:
     """The columns every record row of one view starts with: where it is in the plan (scene, episode, seed,
-    axis, view, angles) and which pipeline made it (as the env resolved its settings). With ``env``, also every
-    other setting that changes the numbers (:func:`env_settings_context`, ``served`` the run's served
-    components), so that a report never pools runs that differ in one."""
+    axis, view, angles), which pipeline made it (``pipeline``, by default the env's as it resolved its
+    settings) and every other setting of ``env`` that changes the numbers (:func:`env_settings_context`,
+    ``served`` the run's served components), so that a report never pools runs that differ in one."""
+    pipeline = env.pipeline_config if pipeline is None else pipeline
     r, p, y = view.rpy_deg
     ctx = {"scene": scene, "episode": episode, "seed": seed, "axis": view.axis, "view": view.label,
            "angle_deg": float(view.angle_deg), "roll_deg": r, "pitch_deg": p, "yaw_deg": y,
@@ -75,8 +76,7 @@ def record_context(pipeline: PipelineConfig, scene: str, episode: int, seed: int
            "reconstructor_kwargs": json.dumps(pipeline.reconstructor_kwargs, sort_keys=True),
            "depth": pipeline.depth, "gar": bool(pipeline.gar), "gravity": pipeline.gravity,
            "pose_stage": str(pipeline.pose_stage or "")}
-    if env is not None:
-        ctx.update(env_settings_context(env, served))
+    ctx.update(env_settings_context(env, served))
     return ctx
 
 
@@ -135,7 +135,7 @@ def run_episode(task: EpisodeTask, emit: Callable, envs: dict | None = None) -> 
     env.reset(seed=task.seed, options=cfg.reset_options(task.seed))
     for v in task.views:
         _, _, _, _, info = env.step(np.radians(np.asarray(v.rpy_deg, dtype=np.float64)))
-        ctx = record_context(env.pipeline_config, task.scene, task.episode, task.seed, v, env, task.served)
+        ctx = record_context(env, task.scene, task.episode, task.seed, v, task.served)
         if "frame_id" in info:  # a frames sweep: which frame of the folder the episode is
             ctx["frame_id"] = str(info["frame_id"])
         rows = rows_from_info(info, ctx)

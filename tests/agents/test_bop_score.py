@@ -14,6 +14,7 @@ from helpers import bop_scene_files, bop_sweep_config
 from rotenv.agents.bop_score import ResultsFormatError, score_results
 from rotenv.agents.sweep import run_sweep
 from rotenv.io.bop import BopFormatError, read_scene
+from rotenv.reporting.grouping import SETTING_COLUMNS
 
 #: slow: an export and an oracle sweep
 pytestmark = pytest.mark.slow
@@ -63,6 +64,10 @@ def test_score_of_an_oracle_csv_equals_the_oracle_sweep(bop_export, oracle_sweep
     a = pd.read_parquet(paths["records_parquet"])
     _compare(a, oracle_sweep)
     assert (a["reconstructor"] == "imported").all()
+    # the scored records carry every setting of the sweep they score, as the sweep's own records do
+    settings = list(SETTING_COLUMNS)
+    assert a[settings].notna().all().all()
+    pd.testing.assert_frame_equal(a[settings].astype(str), oracle_sweep[settings].astype(str))
     score = json.loads(paths["score"].read_text())
     assert score["n_unused"] == 0  # every exported image and object was scored
     assert paths["summary"].read_text().startswith("# rotenv sweep") and paths["plot"].exists()

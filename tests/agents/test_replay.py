@@ -52,6 +52,11 @@ def test_replay_of_sample_processes_every_frame(oracle_replay, sample_path):
                 "scale_drift", "pen_rate_delta", "frame", "time_s", "cam_translation_mm"):
         assert col in df.columns, col
     assert set(df["axis"]) == {"replay"}
+    # every setting that changes the numbers, as a sweep records it (a report never pools runs that differ)
+    from rotenv.reporting.grouping import SETTING_COLUMNS
+
+    assert set(SETTING_COLUMNS) <= set(df.columns) and df[list(SETTING_COLUMNS)].notna().all().all()
+    assert (df["width"] == 320).all() and (df["source"] == "simulation").all()
     assert result["summary"]["frames_replayed"] == len(traj)
     # the sample really rotates the camera, and the first frame is the reference
     f0 = df[df["frame"] == 0].iloc[0]
