@@ -198,6 +198,12 @@ FAULTS: tuple[Fault, ...] = (
           (Edit("rotenv/metrics/pointcloud.py", "return float(0.5 * (d_ab.mean() + d_ba.mean()))",
                 "return float(0.5 * ((d_ab ** 2).mean() + (d_ba ** 2).mean()))"),),
           ("tests/pipeline/test_gar.py", "tests/metrics/test_mde.py", "tests/metrics/test_pointcloud.py")),
+    Fault("findings_ignore_interval", "a finding reproduces on the sign of the change alone, whatever its interval",
+          (Edit("rotenv/reporting/findings.py", "    if not d.excludes_zero():",
+                "    if not np.isfinite(d.estimate) or d.estimate == 0:"),
+           Edit("rotenv/reporting/findings.py", "    return (d.low > 0) == (sign > 0)",
+                "    return (d.estimate > 0) == (sign > 0)"),),
+          ("tests/reporting/test_findings.py",)),
 )
 
 

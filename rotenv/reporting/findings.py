@@ -14,7 +14,11 @@ The study (arXiv 2606.22987; SAM 3D Objects, MoGe point maps, FoundationPose, on
 
 :func:`findings_table` evaluates each on one reconstructor's pipelines (default ``learned``: ground-truth
 depth ``gt`` vs a monocular depth source, default ``learned``; one-stage vs the ``icp`` pose stage; with and
-without GAR), from the same pooled medians as Table II (:func:`rotenv.reporting.tables.layout_table`). A comparison
+without GAR). It shows the same pooled medians as Table II (:func:`rotenv.reporting.tables.layout_table`) and,
+for each comparison, the change over scenes with its paired bootstrap 95 % interval
+(:mod:`rotenv.reporting.intervals`: per scene, the median over its valid rotated views; the interval resamples
+scenes). A direction *reproduces* ("yes") only where that interval excludes zero on the study's side; "no" where
+it excludes zero on the other side, "inconclusive" where it holds zero (or there is one scene). A comparison
 whose pipelines are missing says so ("no data") instead of guessing.
 """
 from __future__ import annotations
@@ -22,7 +26,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from rotenv.reporting.grouping import pipeline_label
+from rotenv.reporting.grouping import pipeline_groups, pipeline_label, rotated_views
+from rotenv.reporting.intervals import Interval, paired_difference, scene_interval, scene_values
 from rotenv.reporting.tables import layout_table
 
 #: the study's Table II (ADT layout): pipeline -> (ICP-C deg, normalised translation drift, scale drift)
@@ -34,7 +39,7 @@ STUDY_TABLE2 = {
 }
 #: the study's Table I, MoGe: raw SC-nIoD medians per axis (pitch, roll, yaw)
 STUDY_MOGE_SC_NIOD = {"pitch": 0.0099, "roll": 0.0160, "yaw": 0.0104}
-FINDINGS_COLUMNS = ("finding", "comparison", "study", "rotenv", "reproduces")
+FINDINGS_COLUMNS = ("finding", "comparison", "study", "rotenv", "change_95ci", "reproduces")
 _METRICS = (("rot_icp_c_deg", "ICP-C"), ("trans_drift", "trans"), ("scale_drift", "scale"))
 
 
@@ -52,6 +57,21 @@ def _fmt(x: float, nd: int = 3) -> str:
     return "n/a" if x is None or not np.isfinite(x) else f"{x:.{nd}f}"
 
 
+def _direction(d: Interval, sign: int):
+    """The verdict of a change ``d`` whose study direction is ``sign`` (+1: it grows, -1: it falls)."""
+    if d.n_scenes == 0:
+        return None
+    if not d.excludes_zero():
+        return "inconclusive" if d.n_scenes > 1 else "inconclusive (1 scene)"
+    return (d.low > 0) == (sign > 0)
+
+
+def _interval_text(d: Interval | None, nd: int = 3) -> str:
+    if d is None or d.n_scenes == 0:
+        return "n/a"
+    return f"{d.format(nd)} (n={d.n_scenes})"
+
+
 def findings_table(df: pd.DataFrame, reconstructor: str = "learned", mde_depth: str = "learned",
                    gt_depth: str = "gt") -> pd.DataFrame:
     """One row per comparison of the five findings (columns :data:`FINDINGS_COLUMNS`), from pooled records
@@ -65,14 +85,26 @@ def findings_table(df: pd.DataFrame, reconstructor: str = "learned", mde_depth: 
     med = {r["pipeline"]: r for _, r in t2.iterrows()}
     rows: list[dict] = []
 
+    # valid rotated rows of each pipeline, by its name without GAR (the GAR variant is the gar_ columns)
+    groups = {pipeline_label(meta, False): g[g["valid"]] for meta, g in pipeline_groups(rotated_views(sub))} \
+        if len(sub) else {}
+
     def get(depth: str, stage: bool, gar: bool, col: str) -> float:
         r = med.get(_label(depth, reconstructor, stage, gar))
         return float(r[col]) if r is not None and pd.notna(r[col]) else np.nan
 
-    def add(finding: str, comparison: str, study: str, ours: str, ok) -> None:
+    def per_scene(depth: str, stage: bool, gar: bool, col: str) -> pd.Series | None:
+        g = groups.get(_label(depth, reconstructor, stage, False))
+        col = ("gar_" if gar else "") + col
+        return None if g is None or not len(g) or col not in g else scene_values(g, col)
+
+    def change(a: pd.Series | None, b: pd.Series | None) -> Interval | None:
+        return None if a is None or b is None else paired_difference(a, b)
+
+    def add(finding: str, comparison: str, study: str, ours: str, ok, ci: str = "n/a") -> None:
         verdict = "no data" if ok is None else ("yes" if ok is True else ("no" if ok is False else ok))
         rows.append({"finding": finding, "comparison": comparison, "study": study, "rotenv": ours,
-                     "reproduces": verdict})
+                     "change_95ci": ci, "reproduces": verdict})
 
     # 1. MDE object distortion grows with the angle
     f1 = "1. MDE object distortion grows with the angle"
@@ -86,8 +118,14 @@ def findings_table(df: pd.DataFrame, reconstructor: str = "learned", mde_depth: 
     elif len(mde) >= 3 and mde["sc_niod"].nunique() > 1:
         rho, p = spearmanr(mde["angle_deg"].abs(), mde["sc_niod"])
         meds = "/".join(_fmt(mde.loc[mde["axis"] == a, "sc_niod"].median(), 4) for a in ("pitch", "roll", "yaw"))
+        # per scene: its own rank correlation; the interval is of their mean over scenes
+        keys = [c for c in ("scene", "episode", "seed") if c in mde]
+        rhos = [spearmanr(g["angle_deg"].abs(), g["sc_niod"])[0] for _, g in mde.groupby(keys)
+                if g["angle_deg"].abs().nunique() > 1 and g["sc_niod"].nunique() > 1]
+        d = scene_interval(rhos)
         add(f1, f"{mde_depth} depth: Spearman rho(abs(angle), SC-nIoD)", study,
-            f"rho {rho:+.3f} (p {p:.1e}, n {len(mde)}); medians p/r/y {meds}", bool(rho > 0 and p < 0.05))
+            f"rho {rho:+.3f} (p {p:.1e}, n {len(mde)}); medians p/r/y {meds}", _direction(d, +1),
+            "per-scene rho " + _interval_text(d))
     else:
         add(f1, f"{mde_depth} depth: Spearman rho(abs(angle), SC-nIoD)", study, "no SC-nIoD records", None)
 
@@ -99,8 +137,9 @@ def findings_table(df: pd.DataFrame, reconstructor: str = "learned", mde_depth: 
             if "pose_stage" in v else v
         if "rot_can_deg" in v and v["rot_can_deg"].notna().any():
             can, icp = float(v["rot_can_deg"].median()), float(v["icp_c_deg"].median())
+            d = paired_difference(scene_values(v, "rot_can_deg"), scene_values(v, "icp_c_deg"))
             add(f2, f"{depth} depth, one-stage: median Rot_can vs ICP-C (deg)", "Rot_can < 2 vs ICP-C 2.2-7.5",
-                f"{_fmt(can)} vs {_fmt(icp)}", bool(can < icp))
+                f"{_fmt(can)} vs {_fmt(icp)}", _direction(d, +1), "ICP-C - Rot_can " + _interval_text(d))
         else:
             add(f2, f"{depth} depth, one-stage: median Rot_can vs ICP-C (deg)", "Rot_can < 2 vs ICP-C 2.2-7.5",
                 "no rot_can records", None)
@@ -110,8 +149,10 @@ def findings_table(df: pd.DataFrame, reconstructor: str = "learned", mde_depth: 
     for depth, is_mde in ((gt_depth, False), (mde_depth, True)):
         one, two = get(depth, False, False, "rot_icp_c_deg"), get(depth, True, False, "rot_icp_c_deg")
         s1, s2 = _study(is_mde, False, False)[0], _study(is_mde, True, False)[0]
+        d = change(per_scene(depth, False, False, "icp_c_deg"), per_scene(depth, True, False, "icp_c_deg"))
         add(f3, f"{depth} depth: ICP-C one-stage -> two-stage (deg)", f"{s1:.3f} -> {s2:.3f}",
-            f"{_fmt(one)} -> {_fmt(two)}", None if np.isnan(one) or np.isnan(two) else bool(two < one))
+            f"{_fmt(one)} -> {_fmt(two)}", None if np.isnan(one) or np.isnan(two) else _direction(d, -1),
+            _interval_text(d))
 
     # 4. GAR helps one-stage, hurts two-stage
     f4 = "4. GAR helps one-stage, hurts two-stage"
@@ -120,9 +161,10 @@ def findings_table(df: pd.DataFrame, reconstructor: str = "learned", mde_depth: 
             a, b = get(depth, stage, False, "rot_icp_c_deg"), get(depth, stage, True, "rot_icp_c_deg")
             sa, sb = _study(is_mde, stage, False)[0], _study(is_mde, stage, True)[0]
             want = "helps" if not stage else "hurts"
-            ok = None if np.isnan(a) or np.isnan(b) else bool(b < a if not stage else b > a)
+            d = change(per_scene(depth, stage, False, "icp_c_deg"), per_scene(depth, stage, True, "icp_c_deg"))
+            ok = None if np.isnan(a) or np.isnan(b) else _direction(d, +1 if stage else -1)
             add(f4, f"{depth} depth, {'two' if stage else 'one'}-stage: ICP-C without -> with GAR (deg), GAR {want}",
-                f"{sa:.3f} -> {sb:.3f}", f"{_fmt(a)} -> {_fmt(b)}", ok)
+                f"{sa:.3f} -> {sb:.3f}", f"{_fmt(a)} -> {_fmt(b)}", ok, _interval_text(d))
 
     # 5. MDE point maps worsen the layout
     f5 = "5. MDE point maps worsen layout"
@@ -132,10 +174,24 @@ def findings_table(df: pd.DataFrame, reconstructor: str = "learned", mde_depth: 
         sg, sm = _study(False, stage, False), _study(True, stage, False)
         study = "; ".join(f"{n} {a:g} -> {b:g}" for (_, n), a, b in zip(_METRICS, sg, sm))
         ours = "; ".join(f"{n} {_fmt(a, 4)} -> {_fmt(b, 4)}" for (_, n), a, b in zip(_METRICS, gt, md))
-        pairs = [(a, b) for a, b in zip(gt, md) if np.isfinite(a) and np.isfinite(b)]
-        worse = sum(b > a for a, b in pairs)
-        ok = None if not pairs else (True if worse == len(pairs) else (False if worse == 0 else f"partly ({worse}/{len(pairs)})"))
-        add(f5, f"{'two' if stage else 'one'}-stage: {gt_depth} -> {mde_depth} depth", study, ours, ok)
+        col = {"rot_icp_c_deg": "icp_c_deg"}
+        ds = [change(per_scene(gt_depth, stage, False, col.get(c, c)), per_scene(mde_depth, stage, False, col.get(c, c)))
+              for c, _ in _METRICS]
+        ds = [(n, d) for (_, n), a, b, d in zip(_METRICS, gt, md, ds) if np.isfinite(a) and np.isfinite(b) and d]
+        verdicts = [_direction(d, +1) for _, d in ds]
+        worse, better = sum(v is True for v in verdicts), sum(v is False for v in verdicts)
+        if not ds:
+            ok = None
+        elif worse == len(ds):
+            ok = True
+        elif better == len(ds):
+            ok = False
+        elif worse == better == 0:
+            ok = "inconclusive" if any(d.n_scenes > 1 for _, d in ds) else "inconclusive (1 scene)"
+        else:
+            ok = f"partly ({worse}/{len(ds)})"
+        add(f5, f"{'two' if stage else 'one'}-stage: {gt_depth} -> {mde_depth} depth", study, ours, ok,
+            "; ".join(f"{n} {_interval_text(d, 4)}" for n, d in ds) or "n/a")
     return pd.DataFrame(rows, columns=list(FINDINGS_COLUMNS))
 
 

@@ -119,13 +119,18 @@ def findings_md(df: pd.DataFrame, found: pd.DataFrame, trained: pd.DataFrame) ->
     if not (df["reconstructor"] == "learned").any():
         return ["## Findings", "", "The findings table compares the study's five findings with rotenv's `learned` "
                 "pipelines; these records have none (run `rotenv study`).", ""]
-    table = ["| finding | comparison | study | rotenv | reproduces |", "|---|---|---|---|---|"] + [
-        f"| {r.finding} | {r.comparison} | {r.study} | {r.rotenv} | **{r.reproduces}** |" for r in found.itertuples()]
+    table = ["| finding | comparison | study | rotenv | change over scenes [95 % CI] | reproduces |",
+             "|---|---|---|---|---|---|"] + [
+        f"| {r.finding} | {r.comparison} | {r.study} | {r.rotenv} | {r.change_95ci} | **{r.reproduces}** |"
+        for r in found.itertuples()]
     out = ["## Findings: the study's five, with rotenv's learned models", "",
            "Study numbers: arXiv 2606.22987 (SAM 3D Objects, MoGe, FoundationPose on Aria Digital Twin). rotenv: its "
            "`learned` reconstructor trained on upright views, on ground-truth depth (`gt`) and on its own monocular "
-           "depth network (`learned`), one-stage and with the `icp` pose stage; medians as in Table II. "
-           "'reproduces' is about the direction only.", "", *table, ""]
+           "depth network (`learned`), one-stage and with the `icp` pose stage; medians as in Table II. The change is "
+           "the mean over scenes of each scene's change in its median, with a paired bootstrap 95 % interval over "
+           "scenes; 'reproduces' is about the direction only: **yes** where the interval excludes zero on the "
+           "study's side, **no** where it excludes zero on the other, **inconclusive** where it holds zero.", "",
+           *table, ""]
     if len(trained):
         out += ["## Beyond the study: trained on upright vs rotated views", "",
                 "The `learned` reconstructor with its upright weights and with `weights=augmented` (trained on the "

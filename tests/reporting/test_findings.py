@@ -2,6 +2,7 @@
 upright- vs augmented-training table."""
 from __future__ import annotations
 
+import itertools
 import json
 
 import numpy as np
@@ -13,26 +14,33 @@ from rotenv.reporting.findings import FINDINGS_COLUMNS, findings_table, training
 ANGLES = (-20.0, -10.0, 0.0, 10.0, 20.0)
 
 
-def _records(values: dict, sc_niod_slope: float = 1e-3, rot_can: float = 0.5, kwargs: dict | None = None):
-    """Records of the learned pipelines: ``values[(depth, stage)] = (icp_c, gar_icp_c, trans, scale)`` on every
-    valid rotated pair (0 at the reference view); SC-nIoD = slope * |angle| for the learned depth."""
+#: scenes (episodes) of the records; scene e scales every value by SCENE_SCALE[e], so scenes differ but every
+#: change between two pipelines has one sign on all of them
+SCENE_SCALE = (0.8, 0.9, 1.0, 1.1, 1.25)
+
+
+def _records(values: dict, sc_niod_slope: float = 1e-3, rot_can: float = 0.5, kwargs: dict | None = None,
+             scales=SCENE_SCALE):
+    """Records of the learned pipelines: ``values[(depth, stage)] = (icp_c, gar_icp_c, trans, scale)`` times a
+    scene's scale on every valid rotated pair (0 at the reference view); SC-nIoD = slope * |angle| for the
+    learned depth."""
     rows = []
-    for (depth, stage), (icp, gar_icp, trans, scale) in values.items():
-        for axis in ("roll", "pitch", "yaw"):
-            for angle in ANGLES:
-                for obj in range(3):
-                    rot = angle != 0
-                    rows.append({
-                        "scene": "tabletop", "seed": 0, "episode": 0, "axis": axis, "view": f"{axis}{angle}",
-                        "angle_deg": angle, "object": f"o{obj}", "valid": True, "depth": depth,
-                        "reconstructor": "learned", "reconstructor_kwargs": json.dumps(kwargs or {}),
-                        "pose_stage": stage,
-                        "icp_c_deg": icp * rot, "gar_icp_c_deg": gar_icp * rot, "rot_err_deg": icp * rot,
-                        "gar_rot_err_deg": gar_icp * rot, "trans_drift": trans * rot, "gar_trans_drift": trans * rot,
-                        "scale_drift": scale * rot, "gar_scale_drift": scale * rot, "pen_rate_delta": 0.0,
-                        "gar_pen_rate_delta": 0.0, "rot_can_deg": rot_can * rot, "tilt_err_deg": 1.0 + abs(angle) / 10,
-                        "sc_niod": sc_niod_slope * abs(angle) + 1e-4 * obj if depth == "learned" else 0.003,
-                    })
+    for (depth, stage), base in values.items():
+        for episode, f in enumerate(scales):
+            icp, gar_icp, trans, scale = (f * x for x in base)
+            for axis, angle, obj in itertools.product(("roll", "pitch", "yaw"), ANGLES, range(3)):
+                rot = angle != 0
+                rows.append({
+                    "scene": "tabletop", "seed": episode, "episode": episode, "axis": axis, "view": f"{axis}{angle}",
+                    "angle_deg": angle, "object": f"o{obj}", "valid": True, "depth": depth,
+                    "reconstructor": "learned", "reconstructor_kwargs": json.dumps(kwargs or {}),
+                    "pose_stage": stage,
+                    "icp_c_deg": icp * rot, "gar_icp_c_deg": gar_icp * rot, "rot_err_deg": icp * rot,
+                    "gar_rot_err_deg": gar_icp * rot, "trans_drift": trans * rot, "gar_trans_drift": trans * rot,
+                    "scale_drift": scale * rot, "gar_scale_drift": scale * rot, "pen_rate_delta": 0.0,
+                    "gar_pen_rate_delta": 0.0, "rot_can_deg": rot_can * rot, "tilt_err_deg": 1.0 + abs(angle) / 10,
+                    "sc_niod": sc_niod_slope * abs(angle) + 1e-4 * obj if depth == "learned" else 0.003,
+                })
     return pd.DataFrame(rows)
 
 
@@ -49,6 +57,25 @@ def test_every_finding_reproduces_on_study_like_records():
     assert (t["reproduces"] == "yes").all(), t[["comparison", "rotenv", "reproduces"]].to_string()
     row = t[t["comparison"].str.startswith("gt depth: ICP-C one-stage")].iloc[0]
     assert row["rotenv"] == "4.000 -> 2.000" and row["study"] == "4.148 -> 2.404"
+    # the change per scene is -2 x its scale: mean -2.02 over the five scenes, an interval inside the scales' range
+    lo, hi = (float(x) for x in row["change_95ci"].split("[")[1].split("]")[0].split(","))
+    assert row["change_95ci"].startswith("-2.020 [") and -2.5 <= lo < -2.02 < hi <= -1.6 and "(n=5)" in row["change_95ci"]
+
+
+def test_a_change_whose_interval_holds_zero_is_inconclusive():
+    # scene by scene the two-stage pipeline is better on some scenes and worse on others (by 1 deg either way)
+    df = _records(STUDY_LIKE)
+    two = (df["depth"] == "gt") & (df["pose_stage"] == "icp") & (df["angle_deg"] != 0)
+    one = df[(df["depth"] == "gt") & df["pose_stage"].isna()].set_index(["episode", "axis", "view", "object"])
+    flip = df.loc[two, "episode"].map({0: 1.0, 1: -1.0, 2: 1.0, 3: -1.0, 4: 0.0})
+    key = pd.MultiIndex.from_frame(df.loc[two, ["episode", "axis", "view", "object"]])
+    df.loc[two, "icp_c_deg"] = one.loc[key, "icp_c_deg"].to_numpy() + flip.to_numpy()
+    t = findings_table(df)
+    row = t[t["comparison"] == "gt depth: ICP-C one-stage -> two-stage (deg)"].iloc[0]
+    assert row["reproduces"] == "inconclusive", row.to_dict()
+    # one scene: no interval, so no verdict on the direction
+    t1 = findings_table(_records(STUDY_LIKE, scales=(1.0,)))
+    assert (t1["reproduces"] == "inconclusive (1 scene)").all(), t1[["comparison", "reproduces"]].to_string()
 
 
 def test_every_finding_fails_on_opposite_records():
@@ -92,7 +119,7 @@ def test_training_comparison_medians():
     assert r["icp_c_deg"] == pytest.approx(1.0) and r["gar_icp_c_deg"] == pytest.approx(0.5)
     assert r["tilt_err_deg_at_0"] == pytest.approx(1.0)
     assert r["tilt_err_deg_rotated"] == pytest.approx(np.median([3.0, 2.0, 2.0, 3.0]))
-    assert r["valid_pairs"] == 3 * 4 * 3
+    assert r["valid_pairs"] == 3 * 4 * 3 * len(SCENE_SCALE)
     assert len(training_comparison(up.iloc[:0])) == 0
 
 
