@@ -313,12 +313,15 @@ class Registry:
 
 
 def _option_rows(schema: type) -> list[tuple[str, str]]:
-    """(name, default) of an options dataclass's fields (``"required"`` for a field without a default)."""
+    """(name, default) of an options dataclass's fields (``"required"`` for a field without a default; a
+    field's ``metadata["default_text"]`` where its default value, e.g. None, stands for something else)."""
     rows = []
     for f in dataclasses.fields(schema):
         if f.name == "name" or not f.init:
             continue
-        if f.default is not dataclasses.MISSING:
+        if "default_text" in f.metadata:
+            rows.append((f.name, str(f.metadata["default_text"])))
+        elif f.default is not dataclasses.MISSING:
             rows.append((f.name, repr(f.default)))
         elif f.default_factory is not dataclasses.MISSING:
             rows.append((f.name, repr(f.default_factory())))

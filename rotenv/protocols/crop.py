@@ -33,7 +33,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -193,8 +193,9 @@ class CropOptions:
             size). Give ``target`` or ``target_hfov_deg``, not both.
     """
 
-    target_hfov_deg: float | None = None
-    target: dict | None = None
+    target_hfov_deg: float | None = field(default=None, metadata={
+        "default_text": "56.87 (the paper's f = 1300 px at 1408 px)"})
+    target: dict | None = field(default=None, metadata={"default_text": "(from target_hfov_deg)"})
 
     def __post_init__(self) -> None:
         if self.target is not None and self.target_hfov_deg is not None:
@@ -212,7 +213,8 @@ class HomographyOptions(CropOptions):
             focal 610.94/1300 of the target's).
     """
 
-    source: dict | None = None
+    source: dict | None = field(default=None, metadata={
+        "default_text": "(the paper's 98.1 deg square view, focal 610.94/1300 of the target's)"})
 
 
 def crop_target(options: CropOptions, width: int, height: int) -> Intrinsics:

@@ -67,5 +67,16 @@ def test_rotenv_list_shows_the_options_of_homography_with_defaults(capsys):
 
     rc, out, _ = run_main(["list"], capsys)
     assert rc == 0
-    line = next(i for i, x in enumerate(out.splitlines()) if x.strip().startswith("homography"))
-    assert "target_hfov_deg=None" in out.splitlines()[line + 1]
+    lines = out.splitlines()
+    line = next(i for i, x in enumerate(lines) if x.strip().startswith("homography"))
+    options = " ".join(lines[line + 1:line + 3])
+    # the defaults the None values stand for, spelled out (and true: the paper's crop is f = 1300 px at 1408 px)
+    assert "target_hfov_deg=56.87 (the paper's" in options and "source=(the paper's 98.1 deg" in options
+    assert "=None" not in options
+    import math
+
+    from rotenv.protocols.crop import paper_target
+
+    t = paper_target(640, 480)
+    assert math.degrees(2 * math.atan(t.width / 2 / t.fx)) == pytest.approx(2 * math.degrees(math.atan(704 / 1300)))
+    assert f"{2 * math.degrees(math.atan(704 / 1300)):.2f}" == "56.87"
