@@ -283,7 +283,29 @@ def score_results(results: str | Path, views_dir: str | Path, out_dir: str | Pat
                                     "unused_examples": [list(k) for k in unused[:10]], "bop19": bop_scores})
     paths = {"records_csv": writer.csv_path, "records_parquet": writer.parquet_path, "summary": summary,
              "plot": plot, "config": out / "config.json", "score": out / "score.json", "bop_errors": bop_csv}
-    return {k: v for k, v in paths.items() if v is not None}
+    paths = {k: v for k, v in paths.items() if v is not None}
+    _check_matched(df, table, unused, results, out, paths)
+    return paths
+
+
+def _check_matched(df, table: dict, unused: list, results: Path, out: Path, paths: dict) -> None:
+    """Say loudly when a score measured less than it seems to: results that match no exported image and object
+    (all: :class:`~rotenv.errors.NothingMeasuredError`; some: a warning), and no valid pair at all (with the
+    reasons, as a sweep does)."""
+    import warnings
+
+    from rotenv.agents.sweep_checks import check_measured
+    from rotenv.errors import NothingMeasuredError
+
+    examples = ", ".join(f"(scene_id={a}, im_id={b}, obj_id={c})" for a, b, c in unused[:3])
+    if table and len(unused) == len(table):
+        raise NothingMeasuredError(f"none of the {len(table)} results in {results} matches an exported image and "
+                                   f"object (e.g. {examples}): are they for this export? The records and "
+                                   f"score.json are written to {out}", paths)
+    if unused:
+        warnings.warn(f"{len(unused)} of the {len(table)} results in {results} match no exported image and object "
+                      f"(e.g. {examples}); they are not scored (score.json: unused_examples)", stacklevel=3)
+    check_measured(df, out, paths, what="score")
 
 
 __all__ = ["CSV_COLUMNS", "ImportedLayouts", "ImportedResult", "RECON_FORMAT", "ResultsFormatError",

@@ -101,8 +101,9 @@ def register_in_worker(registrations: tuple) -> None:
             reg.register(e.name, e.target, summary=e.summary, requires=e.requires, install=e.install, source=e.source)
 
 
-def check_measured(df, out: Path, paths: dict | None = None) -> None:
-    """Say loudly when a sweep's records ``df`` (in ``out``) measured less than they seem to: no valid pair at all
+def check_measured(df, out: Path, paths: dict | None = None, what: str = "sweep") -> None:
+    """Say loudly when the records ``df`` of a sweep (or a ``what``: ``"score"``) in ``out`` measured less than
+    they seem to: no valid pair at all
     raises :class:`~rotenv.errors.NothingMeasuredError` with the reasons; pairs that failed for a reason other
     than the visibility filter (a model, a server) warn (``UserWarning``) with the reasons."""
     import warnings
@@ -111,11 +112,11 @@ def check_measured(df, out: Path, paths: dict | None = None) -> None:
 
     text = validity_text(df)
     if not df["valid"].any():
-        raise NothingMeasuredError(f"the sweep in {out} measured nothing: {text}. Its records and summary are "
+        raise NothingMeasuredError(f"the {what} in {out} measured nothing: {text}. Its records and summary are "
                                    "written; a rerun into the same folder runs again the views that failed in "
                                    "transit", paths)
     if failed_pairs(df):
-        warnings.warn(f"the sweep in {out} has pairs that failed: {text}", stacklevel=3)
+        warnings.warn(f"the {what} in {out} has pairs that failed: {text}", stacklevel=3)
 
 
 __all__ = ["check_measured", "check_registrations_reach_workers", "config_diff", "in_process_registrations",

@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import errno
 import json
+import sys
 from pathlib import Path
 
 from rotenv.camera import AXES
@@ -59,7 +60,14 @@ def cmd_score(a: argparse.Namespace) -> int:
     from rotenv.cli.args import print_outputs
     from rotenv.agents.bop_score import score_results
 
-    paths = score_results(a.results, a.views, a.out, progress=not a.quiet, vsd=not a.no_vsd)
+    from rotenv.errors import NothingMeasuredError
+
+    try:
+        paths = score_results(a.results, a.views, a.out, progress=not a.quiet, vsd=not a.no_vsd)
+    except NothingMeasuredError as e:  # records and score.json are written, but they hold no valid pair
+        print_outputs(f"rotenv score wrote {a.out}/:", e.paths, e.paths["summary"])
+        print(f"rotenv score: error: {e}", file=sys.stderr)
+        return 1
     print_outputs(f"rotenv score wrote {a.out}/:", paths, paths["summary"])
     b = json.loads(Path(paths["score"]).read_text())["bop19"]
     fmt = lambda x: "-" if x is None else f"{x:.3f}"  # noqa: E731

@@ -18,7 +18,8 @@ without GAR). It shows the same pooled medians as Table II (:func:`rotenv.report
 for each comparison, the change over scenes with its paired bootstrap 95 % interval
 (:mod:`rotenv.reporting.intervals`: per scene, the median over its valid rotated views; the interval resamples
 scenes). A direction *reproduces* ("yes") only where that interval excludes zero on the study's side; "no" where
-it excludes zero on the other side, "inconclusive" where it holds zero (or there is one scene). A comparison
+it excludes zero on the other side, "inconclusive" where it holds zero or where there are fewer than
+:data:`~rotenv.reporting.intervals.MIN_SCENES` scenes (an interval over few scenes covers less than its level). A comparison
 whose pipelines are missing says so ("no data") instead of guessing.
 """
 from __future__ import annotations
@@ -27,7 +28,7 @@ import numpy as np
 import pandas as pd
 
 from rotenv.reporting.grouping import pipeline_groups, pipeline_label, rotated_views
-from rotenv.reporting.intervals import Interval, paired_difference, scene_interval, scene_values
+from rotenv.reporting.intervals import MIN_SCENES, Interval, paired_difference, scene_interval, scene_values
 from rotenv.reporting.tables import layout_table
 
 #: the study's Table II (ADT layout): pipeline -> (ICP-C deg, normalised translation drift, scale drift)
@@ -61,8 +62,10 @@ def _direction(d: Interval, sign: int):
     """The verdict of a change ``d`` whose study direction is ``sign`` (+1: it grows, -1: it falls)."""
     if d.n_scenes == 0:
         return None
+    if d.n_scenes < MIN_SCENES:
+        return f"inconclusive ({d.n_scenes} scene{'s' if d.n_scenes > 1 else ''}; a verdict needs >= {MIN_SCENES})"
     if not d.excludes_zero():
-        return "inconclusive" if d.n_scenes > 1 else "inconclusive (1 scene)"
+        return "inconclusive"
     return (d.low > 0) == (sign > 0)
 
 
@@ -187,7 +190,8 @@ def findings_table(df: pd.DataFrame, reconstructor: str = "learned", mde_depth: 
         elif better == len(ds):
             ok = False
         elif worse == better == 0:
-            ok = "inconclusive" if any(d.n_scenes > 1 for _, d in ds) else "inconclusive (1 scene)"
+            few = [v for v in verdicts if isinstance(v, str)]
+            ok = few[0] if len(few) == len(verdicts) and all(v == few[0] for v in few) else "inconclusive"
         else:
             ok = f"partly ({worse}/{len(ds)})"
         add(f5, f"{'two' if stage else 'one'}-stage: {gt_depth} -> {mde_depth} depth", study, ours, ok,

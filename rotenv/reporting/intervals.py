@@ -16,7 +16,7 @@ import pandas as pd
 
 from rotenv.errors import InvalidConfigError
 
-__all__ = ["CONFIDENCE", "Interval", "N_RESAMPLES", "SCENE_KEY", "paired_difference", "scene_interval",
+__all__ = ["CONFIDENCE", "Interval", "MIN_SCENES", "N_RESAMPLES", "SCENE_KEY", "paired_difference", "scene_interval",
            "scene_values"]
 
 #: confidence level of every interval rotenv prints
@@ -24,6 +24,10 @@ CONFIDENCE = 0.95
 #: bootstrap resamples; at this size an interval's ends move by 2-4 % of its width between bootstrap seeds
 #: (the seed is fixed, so a table reproduces exactly)
 N_RESAMPLES = 4000
+#: fewest scenes for an interval to decide a direction: the percentile interval covers less than its level on
+#: few scenes (measured coverage of the nominal 95 %, 300 trials each, normal / skewed (gamma(1)) values: 0.87 /
+#: 0.82 at 5 scenes, 0.90 / 0.85 at 10, 0.92 / 0.89 at 20)
+MIN_SCENES = 10
 #: the record columns that identify one scene of a sweep (a scene file, an episode, its seed)
 SCENE_KEY = ("scene", "episode", "seed")
 

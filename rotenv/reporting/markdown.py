@@ -7,6 +7,7 @@ import numpy as np
 import pandas as pd
 
 from rotenv.reporting.grouping import has_values, rotated_views, sweep_axes
+from rotenv.reporting.intervals import MIN_SCENES
 
 
 def md_table(df: pd.DataFrame, floatfmt: str = ".4f", bold_min: tuple[str, ...] = (), why: str = "") -> str:
@@ -41,7 +42,7 @@ def gravity_md(df: pd.DataFrame) -> list[str]:
     keys = [c for c in ("run", "scene", "seed", "episode", "axis", "view") if c in df]
     views = df.drop_duplicates(keys)
     err = pd.to_numeric(views["gravity_err_deg"], errors="coerce")
-    none = views["gravity_error"].fillna("").astype(str) if "gravity_error" in views else pd.Series([""] * len(views))
+    none = views["gravity_error"].astype(object).where(views["gravity_error"].notna(), "").astype(str) if "gravity_error" in views else pd.Series([""] * len(views))
     cues = ", ".join(f"`{c}`" for c in sorted(set(views["gravity"].astype(str))))
     fin = err[np.isfinite(err)]
     if not len(fin) and not (none != "").any():
@@ -129,7 +130,8 @@ def findings_md(df: pd.DataFrame, found: pd.DataFrame, trained: pd.DataFrame) ->
            "depth network (`learned`), one-stage and with the `icp` pose stage; medians as in Table II. The change is "
            "the mean over scenes of each scene's change in its median, with a paired bootstrap 95 % interval over "
            "scenes; 'reproduces' is about the direction only: **yes** where the interval excludes zero on the "
-           "study's side, **no** where it excludes zero on the other, **inconclusive** where it holds zero.", "",
+           "study's side, **no** where it excludes zero on the other, **inconclusive** where it holds zero or "
+           f"where there are fewer than {MIN_SCENES} scenes.", "",
            *table, ""]
     if len(trained):
         out += ["## Beyond the study: trained on upright vs rotated views", "",

@@ -106,7 +106,8 @@ def test_missing_results_and_bad_files_are_named(bop_export, tmp_path):
     lines = csv.read_text().splitlines()
     partial = tmp_path / "partial.csv"
     partial.write_text("\n".join(l for l in lines if not l.startswith("0,2,")) + "\n")  # noqa: E741
-    paths = score_results(partial, bop_export / "views", tmp_path / "s", progress=False)
+    with pytest.warns(UserWarning, match=r"the score in .* has pairs that failed: .*reconstruction failed"):
+        paths = score_results(partial, bop_export / "views", tmp_path / "s", progress=False)
     a = pd.read_parquet(paths["records_parquet"])
     b = json.loads(paths["score"].read_text())["bop19"]  # image 2's targets have no estimate: not correct
     assert b["n_estimated"] < b["n_targets"] and b["ar_mssd"] == pytest.approx(b["n_estimated"] / b["n_targets"])
@@ -125,3 +126,27 @@ def test_missing_results_and_bad_files_are_named(bop_export, tmp_path):
         score_results(csv, bop_export / "views" / "test", tmp_path / "s4", progress=False)
     with pytest.raises(BopFormatError, match="scene_camera.json: missing"):
         read_scene(bop_export / "views" / "models")
+
+
+def test_results_that_match_nothing_fail_loudly_and_some_unmatched_warn(bop_export, tmp_path, capsys):
+    from helpers import run_main
+    from rotenv.errors import NothingMeasuredError
+
+    lines = _oracle_csv(bop_export, tmp_path / "o.csv").read_text().splitlines()
+    # another export's results: every obj_id shifted, so none matches an exported object
+    other = tmp_path / "other.csv"
+    other.write_text("\n".join([lines[0]] + [",".join([*l.split(",")[:2], str(int(l.split(",")[2]) + 100),
+                                                        *l.split(",")[3:]]) for l in lines[1:]]) + "\n")  # noqa: E741
+    with pytest.raises(NothingMeasuredError, match=r"none of the \d+ results in .*other.csv matches an exported"):
+        score_results(other, bop_export / "views", tmp_path / "s", progress=False)
+    assert (tmp_path / "s" / "score.json").is_file()  # written before the error, as a sweep's records are
+    rc, _, err = run_main(["score", other, "--views", bop_export / "views", "--out", tmp_path / "s_cli", "--quiet", "--no-vsd"],
+                          capsys)
+    assert rc == 1 and "rotenv score: error: none of the" in err and "Traceback" not in err
+    # one stray result beside the right ones: scored, with a warning naming it
+    stray = tmp_path / "stray.csv"
+    stray.write_text("\n".join(lines + ["0,1,999,0.5,1 0 0 0 1 0 0 0 1,0 0 500,0.1"]) + "\n")
+    with pytest.warns(UserWarning, match=r"1 of the \d+ results .* match no exported image and object "
+                                         r"\(e.g. \(scene_id=0, im_id=1, obj_id=999\)\)"):
+        paths = score_results(stray, bop_export / "views", tmp_path / "s2", progress=False)
+    assert json.loads(paths["score"].read_text())["n_unused"] == 1

@@ -16,7 +16,7 @@ ANGLES = (-20.0, -10.0, 0.0, 10.0, 20.0)
 
 #: scenes (episodes) of the records; scene e scales every value by SCENE_SCALE[e], so scenes differ but every
 #: change between two pipelines has one sign on all of them
-SCENE_SCALE = (0.8, 0.9, 1.0, 1.1, 1.25)
+SCENE_SCALE = (0.8, 0.85, 0.9, 0.95, 1.0, 1.0, 1.05, 1.1, 1.15, 1.25)
 
 
 def _records(values: dict, sc_niod_slope: float = 1e-3, rot_can: float = 0.5, kwargs: dict | None = None,
@@ -57,9 +57,9 @@ def test_every_finding_reproduces_on_study_like_records():
     assert (t["reproduces"] == "yes").all(), t[["comparison", "rotenv", "reproduces"]].to_string()
     row = t[t["comparison"].str.startswith("gt depth: ICP-C one-stage")].iloc[0]
     assert row["rotenv"] == "4.000 -> 2.000" and row["study"] == "4.148 -> 2.404"
-    # the change per scene is -2 x its scale: mean -2.02 over the five scenes, an interval inside the scales' range
+    # the change per scene is -2 x its scale: mean -2.01 over the ten scenes, an interval inside the scales' range
     lo, hi = (float(x) for x in row["change_95ci"].split("[")[1].split("]")[0].split(","))
-    assert row["change_95ci"].startswith("-2.020 [") and -2.5 <= lo < -2.02 < hi <= -1.6 and "(n=5)" in row["change_95ci"]
+    assert row["change_95ci"].startswith("-2.010 [") and -2.5 <= lo < -2.01 < hi <= -1.6 and "(n=10)" in row["change_95ci"]
 
 
 def test_a_change_whose_interval_holds_zero_is_inconclusive():
@@ -67,15 +67,17 @@ def test_a_change_whose_interval_holds_zero_is_inconclusive():
     df = _records(STUDY_LIKE)
     two = (df["depth"] == "gt") & (df["pose_stage"] == "icp") & (df["angle_deg"] != 0)
     one = df[(df["depth"] == "gt") & df["pose_stage"].isna()].set_index(["episode", "axis", "view", "object"])
-    flip = df.loc[two, "episode"].map({0: 1.0, 1: -1.0, 2: 1.0, 3: -1.0, 4: 0.0})
+    flip = df.loc[two, "episode"].map(lambda e: (1.0, -1.0)[e % 2])
     key = pd.MultiIndex.from_frame(df.loc[two, ["episode", "axis", "view", "object"]])
     df.loc[two, "icp_c_deg"] = one.loc[key, "icp_c_deg"].to_numpy() + flip.to_numpy()
     t = findings_table(df)
     row = t[t["comparison"] == "gt depth: ICP-C one-stage -> two-stage (deg)"].iloc[0]
     assert row["reproduces"] == "inconclusive", row.to_dict()
-    # one scene: no interval, so no verdict on the direction
+    # few scenes: an interval over them covers less than its level, so no verdict on the direction
     t1 = findings_table(_records(STUDY_LIKE, scales=(1.0,)))
-    assert (t1["reproduces"] == "inconclusive (1 scene)").all(), t1[["comparison", "reproduces"]].to_string()
+    assert (t1["reproduces"] == "inconclusive (1 scene; a verdict needs >= 10)").all(), t1.to_string()
+    t2 = findings_table(_records(STUDY_LIKE, scales=SCENE_SCALE[:9]))
+    assert (t2["reproduces"] == "inconclusive (9 scenes; a verdict needs >= 10)").all(), t2.to_string()
 
 
 def test_every_finding_fails_on_opposite_records():
