@@ -30,7 +30,7 @@ RUN_FIELDS = ("workers", "executor", "ray_address")
 
 
 #: env kwargs the sweep sets itself
-_ENV_KWARGS_OWNED = ("max_rotation_deg", "record_timings", "render_mode")
+_ENV_KWARGS_OWNED = ("max_rotation_deg", "record_timings", "render_mode", "render_view", "scene_dir")
 
 
 def _fmt(x: float) -> str:

@@ -1,6 +1,7 @@
 """Draw reconstructed layouts over the wrist view: the reference layout carried into the current view
 (green), the current layout (red) and the GAR-refined one (blue). Outlines are the canonical meshes'
-bounding boxes placed by each layout; for a consistent reconstruction green and red coincide."""
+bounding boxes placed by each layout; for a consistent reconstruction green and red coincide. The frame of
+``render()`` (:func:`overlay_frame`) carries a legend in its bottom-left corner."""
 from __future__ import annotations
 
 import itertools
@@ -9,9 +10,12 @@ import cv2
 import numpy as np
 
 from rotenv.camera import project
+from rotenv.viz import layers as L
+from rotenv.viz.legend import draw_legend
 
 _EDGES = [(a, b) for a, b in itertools.combinations(range(8), 2) if bin(a ^ b).count("1") == 1]
-GREEN, RED, BLUE = (40, 220, 60), (235, 50, 40), (60, 120, 255)
+GREEN, RED, BLUE = L.REFERENCE.rgb, L.CURRENT.rgb, L.GAR.rgb
+GREY = L.INVALID.rgb
 
 
 def _corners(obj, R=None) -> np.ndarray:
@@ -42,7 +46,7 @@ def draw_layouts(rgb: np.ndarray, K: np.ndarray, ref, cur, R_cur_ref: np.ndarray
             _draw_box(img, _corners(ref.objects[i]) @ R_cur_ref.T + t_cur_ref, K, GREEN, th)
         if o.gar_R is not None:
             _draw_box(img, _corners(o, o.gar_R), K, BLUE, th)
-        _draw_box(img, _corners(o), K, RED if (i < len(valid) and valid[i]) else (150, 150, 150), th)
+        _draw_box(img, _corners(o), K, RED if (i < len(valid) and valid[i]) else GREY, th)
     return img
 
 
@@ -54,10 +58,27 @@ def overlay_frame(rgb: np.ndarray | None, K: np.ndarray, ref_view, last_pair: di
     if rgb is None:
         return None
     if last_pair is None:
-        return draw_layouts(rgb, K, None, ref_view, np.eye(3), np.zeros(3), ref_visible)
+        img = draw_layouts(rgb, K, None, ref_view, np.eye(3), np.zeros(3), ref_visible)
+        return draw_legend(img, legend_entries(ref_view, None, ref_visible), corner="bottom-left")
     o = last_pair
-    return draw_layouts(rgb, K, o["ref"], o["cur"], o["R_cur_ref"], o["t_cur_ref"], o["valid"])
+    img = draw_layouts(rgb, K, o["ref"], o["cur"], o["R_cur_ref"], o["t_cur_ref"], o["valid"])
+    return draw_legend(img, legend_entries(o["cur"], o["ref"], o["valid"]), corner="bottom-left")
+
+
+def legend_entries(cur, ref, valid: np.ndarray) -> list[tuple[str, tuple[int, int, int]]]:
+    """The legend of :func:`draw_layouts`' colours that the frame shows (the reference entry only with ``ref``,
+    the GAR entry only where GAR ran, the grey one only where an object is not valid)."""
+    ok = [i for i, o in enumerate(cur.objects) if o.ok]
+    entries = []
+    if ref is not None and any(ref.objects[i].ok for i in ok):
+        entries.append((L.REFERENCE.label, L.REFERENCE.rgb))
+    entries.append((L.CURRENT.label, L.CURRENT.rgb))
+    if any(cur.objects[i].gar_R is not None for i in ok):
+        entries.append((L.GAR.label, L.GAR.rgb))
+    if any(not (i < len(valid) and valid[i]) for i in ok):
+        entries.append((L.INVALID.label, L.INVALID.rgb))
+    return entries
 
 
 
-__all__ = ["draw_layouts", "overlay_frame"]
+__all__ = ["draw_layouts", "legend_entries", "overlay_frame"]

@@ -85,6 +85,7 @@ class RotationEnv(gym.Env):
         self._last_rgb: np.ndarray | None = None
         self._last_pair: dict | None = None
         self.last_view: ViewResult | None = None
+        self._episode_count, self._view_count = -1, 0  # the GLB names of scene_dir
 
     # -- what the episode is made of
     @property
@@ -114,6 +115,12 @@ class RotationEnv(gym.Env):
         ``reset``): what the evaluation compares with; no model is given it. ``()`` where there is none."""
         self._require_reset()
         return self._view.truth
+
+    @property
+    def last_rgb(self) -> np.ndarray:
+        """(H, W, 3) uint8: the last observed view's image (the reference view after ``reset``)."""
+        self._require_reset()
+        return self._last_rgb
 
     # -- Gymnasium's MuJoCo-env handles (simulated sources)
     @property
@@ -154,6 +161,8 @@ class RotationEnv(gym.Env):
         self.last_timings_ms = {self.source.reset_timing: 1e3 * (t1 - t0), "render": rend_ms, **view.timings_ms}
         if self.record_timings:
             info["timings_ms"] = dict(self.last_timings_ms)
+        self._episode_count, self._view_count = self._episode_count + 1, 0
+        self._save_scene(info)
         return obs, info
 
     def step(self, action):
@@ -179,16 +188,63 @@ class RotationEnv(gym.Env):
         reward = reward_from_info(info, self.reward_name)
         self._last_pair = {"ref": self.evaluator.view, "cur": view, "R_cur_ref": motion.R_cur_ref,
                            "t_cur_ref": motion.t_cur_ref, "valid": info["valid"]}
+        self._view_count += 1
+        self._save_scene(info)
         return obs, reward, False, False, info
 
     #: the documented reward: mean of ``info[name]`` over valid objects, 0 when none is valid
     reward_from_info = staticmethod(reward_from_info)
 
     def render(self):
+        """With ``render_mode="rgb_array"``: (H, W, 3) uint8, by ``render_view``: the view with the layouts drawn
+        over it (a legend in its corner), the third-person picture (:mod:`rotenv.viz.third_person`), or both
+        side by side (H, 2W, 3); None before the first ``reset``."""
         if self.render_mode != "rgb_array":
+            return None
+        wrist = self.overlay_picture()
+        if wrist is None or self.settings.render_view == "wrist":
+            return wrist
+        third = self.third_person_picture(wrist.shape[1], wrist.shape[0])
+        return third if self.settings.render_view == "third_person" else np.hstack([wrist, third])
+
+    def overlay_picture(self) -> np.ndarray | None:
+        """(H, W, 3) uint8: the last view with the layouts drawn over it and a legend (:mod:`rotenv.envs.overlay`),
+        whatever ``render_mode``; None before the first ``reset``."""
+        if self._view is None:
             return None
         return overlay_frame(self._last_rgb, self.intrinsics.K, self.evaluator.view, self._last_pair,
                              self.evaluator.visible)
+
+    def third_person_picture(self, width: int | None = None, height: int | None = None, **kwargs) -> np.ndarray:
+        """(height, width, 3) uint8: the last view's scene from an outside camera, drawn by MuJoCo, with this
+        view's layouts (and, after a step, the reference ones carried into it) as translucent ghosts next to
+        the true objects, and a legend; ``kwargs`` go to :func:`rotenv.viz.third_person.render_third_person`
+        (``layers``, ``camera``, ``profile``). Simulated scenes only."""
+        from rotenv.viz import layers as L
+        from rotenv.viz.third_person import render_third_person
+        from rotenv.viz.view_scene import view_scene_from_env
+
+        scene = self._sim_scene()
+        w, h = self.source.image_size
+        vs = view_scene_from_env(self, self._last_info_valid(), max_points=0)
+        kwargs.setdefault("layers", (L.REFERENCE.name, L.CURRENT.name) if self._last_pair else (L.CURRENT.name,))
+        kwargs.setdefault("profile", getattr(getattr(self.source, "render", None), "profile", "fast"))
+        return render_third_person(scene, vs, width or w, height or h, **kwargs)
+
+    def _last_info_valid(self) -> dict:
+        return {"valid": self._last_pair["valid"] if self._last_pair else self.evaluator.visible}
+
+    def _save_scene(self, info: dict) -> None:
+        """With ``scene_dir``: the view's GLB scene (:mod:`rotenv.viz.glb`)."""
+        if self.settings.scene_dir is None:
+            return
+        from pathlib import Path
+
+        from rotenv.viz.glb import write_glb
+        from rotenv.viz.view_scene import view_scene_from_env
+
+        name = f"episode{self._episode_count:04d}_view{self._view_count:03d}.glb"
+        write_glb(view_scene_from_env(self, info), Path(self.settings.scene_dir) / name)
 
     def close(self) -> None:
         """Release the view source (renderers) and every pipeline component that has a ``close()``."""

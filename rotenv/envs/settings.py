@@ -22,6 +22,8 @@ from rotenv.pipeline.pipeline import PipelineConfig
 #: reward names: the mean over valid objects of one per-object info term (0 when no object is valid)
 REWARDS = PER_OBJECT_METRICS + GAR_METRICS
 RENDER_MODES = ("rgb_array",)
+#: what ``render()`` shows: the wrist view with the 2D overlay, the third-person picture, or both side by side
+RENDER_VIEWS = ("wrist", "third_person", "both")
 
 
 @dataclass(frozen=True)
@@ -36,6 +38,11 @@ class EnvSettings:
         record_timings: add wall-clock ``timings_ms`` to ``info`` (always in ``env.last_timings_ms``).
         mde_metrics: compute the MDE-side metrics; None: on exactly when the depth source is not the truth.
         render_mode: None, or ``"rgb_array"`` (``render()`` draws the layouts over the view).
+        render_view: what ``render()`` returns (:data:`RENDER_VIEWS`): ``wrist`` the view with the layouts
+            drawn over it, ``third_person`` an outside MuJoCo camera with the reconstructed meshes as ghosts
+            (simulated scenes), ``both`` the two side by side (twice the width).
+        scene_dir: None, or a folder: every ``reset`` and ``step`` writes the view's GLB scene there
+            (``episode<k>_view<n>.glb``, :mod:`rotenv.viz.glb`; n = 0 is the reference view).
     """
 
     width: int = 640
@@ -46,6 +53,8 @@ class EnvSettings:
     record_timings: bool = False
     mde_metrics: bool | None = None
     render_mode: str | None = None
+    render_view: str = "wrist"
+    scene_dir: str | None = None
 
     def __post_init__(self) -> None:
         if not (16 <= self.width <= 4096 and 16 <= self.height <= 4096):
@@ -59,6 +68,14 @@ class EnvSettings:
             raise UnknownNameError("reward", self.reward, REWARDS)
         if self.render_mode not in (None,) + RENDER_MODES:
             raise UnknownNameError("render_mode", str(self.render_mode), RENDER_MODES)
+        if self.render_view not in RENDER_VIEWS:
+            raise UnknownNameError("render_view", str(self.render_view), RENDER_VIEWS)
+        if self.scene_dir is not None:
+            from pathlib import Path
+
+            if Path(self.scene_dir).exists() and not Path(self.scene_dir).is_dir():
+                raise InvalidConfigError(f"scene_dir={self.scene_dir!r} is a file; expected a folder (made if missing) "
+                                         "for the views' GLB scenes")
         if self.min_visible_pixels < 1:
             raise InvalidConfigError(f"min_visible_pixels must be >= 1, got {self.min_visible_pixels}")
 
@@ -95,4 +112,4 @@ def split_settings(settings: Mapping, source_kwargs: tuple[str, ...] = ()) -> tu
     return pipeline, env
 
 
-__all__ = ["ENV_SETTINGS", "EnvSettings", "PIPELINE_SETTINGS", "REWARDS", "SETTINGS", "split_settings"]
+__all__ = ["ENV_SETTINGS", "EnvSettings", "PIPELINE_SETTINGS", "RENDER_VIEWS", "REWARDS", "SETTINGS", "split_settings"]

@@ -108,6 +108,9 @@ class Scene:
     settle_time_s: float
     settled: bool
     info: dict = field(default_factory=dict)
+    #: the MjSpec the model was compiled from (a copy of it can be extended and recompiled, e.g. with the
+    #: ghost meshes of :mod:`rotenv.viz.third_person`); not to be changed in place
+    mjspec: mujoco.MjSpec | None = None
 
     def object_pose_world(self, i: int) -> tuple[np.ndarray, np.ndarray]:
         """(R_world_obj (3,3), p_world_obj (3,)) of object i's canonical frame."""
@@ -200,7 +203,7 @@ def build_scene(spec: SceneSpec, rng: np.random.Generator) -> Scene:
     settled, t = _settle(spec, model, data, body_ids, arm_q_adr, arm_v_adr, q_reach)
     return Scene(spec=spec, model=model, data=data, objects=objs, body_ids=body_ids,
                  geom_instance=geom_instance, camera_id=cam_id, arm_qpos=q_reach, settle_time_s=t,
-                 settled=settled)
+                 settled=settled, mjspec=mj)
 
 
 def _settle(spec, model, data, body_ids, arm_q_adr, arm_v_adr, q_arm) -> tuple[bool, float]:
