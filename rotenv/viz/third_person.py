@@ -74,6 +74,11 @@ def _quat(R: np.ndarray) -> np.ndarray:
     return q
 
 
+def ghost_name(layer: str, object_name: str) -> str:
+    """The MuJoCo name of the ghost geom of ``object_name`` placed by ``layer``."""
+    return f"rotenv_ghost_{layer}_{object_name}"
+
+
 def ghost_spec(spec: mujoco.MjSpec, vs: ViewScene, layers: Sequence[str], camera: ThirdPersonCamera,
                look_at: np.ndarray, radius_m: float = 0.2) -> mujoco.MjSpec:
     """A copy of ``spec`` with the ``layers`` of ``vs`` as translucent ghost geoms in the world, the wrist
@@ -85,14 +90,14 @@ def ghost_spec(spec: mujoco.MjSpec, vs: ViewScene, layers: Sequence[str], camera
     wb = ghost.worldbody
     R_wc, p_wc = vs.R_world_cam, vs.p_world_cam
     rgb_of = {lay.name: lay.rgb for lay in L.LAYOUT_LAYERS}
-    for k, m in enumerate(x for x in vs.meshes if x.layer in layers):
+    for m in (x for x in vs.meshes if x.layer in layers):
         R, s = _split_scale(m.T_cam_obj)
-        mesh_name = f"rotenv_ghost{k}_mesh"
+        mesh_name = f"{ghost_name(m.layer, m.object_name)}_mesh"
         me = ghost.add_mesh(name=mesh_name, uservert=(s * np.asarray(m.mesh.vertices, np.float64)).ravel().tolist(),
                             userface=np.asarray(m.mesh.faces, np.int32).ravel().tolist())
         me.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL  # open or flat meshes compile too
         rgb = rgb_of[m.layer] if m.valid else L.INVALID.rgb
-        wb.add_geom(name=f"rotenv_ghost{k}", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=mesh_name,
+        wb.add_geom(name=ghost_name(m.layer, m.object_name), type=mujoco.mjtGeom.mjGEOM_MESH, meshname=mesh_name,
                     pos=(R_wc @ m.T_cam_obj[:3, 3] + p_wc).tolist(), quat=_quat(R_wc @ R).tolist(),
                     rgba=[c / 255 for c in rgb] + [GHOST_ALPHA], contype=0, conaffinity=0, mass=0.0, density=0.0)
     corners = vs.frustum_corners_cam(FRUSTUM_DEPTH_M) @ R_wc.T + p_wc
@@ -150,4 +155,4 @@ def render_third_person(scene, vs: ViewScene, width: int = 640, height: int = 48
     return rgb
 
 
-__all__ = ["CAMERA_NAME", "ThirdPersonCamera", "ghost_spec", "legend_entries", "render_third_person"]
+__all__ = ["CAMERA_NAME", "ThirdPersonCamera", "ghost_name", "ghost_spec", "legend_entries", "render_third_person"]

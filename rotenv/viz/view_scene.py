@@ -55,12 +55,14 @@ class ViewScene:
         return tuple(m for m in self.meshes if m.layer == name)
 
     def frustum_corners_cam(self, depth_m: float | None = None) -> np.ndarray:
-        """(5, 3): the optical centre and the image corners (top-left, top-right, bottom-right, bottom-left)
-        back-projected to planar depth ``depth_m`` (default: the farthest point, at least 0.1 m)."""
+        """(5, 3): the optical centre and the image corners (top-left, top-right, bottom-right, bottom-left: the
+        outer edges of the corner pixels, OpenCV pixel centres at integers) back-projected to planar depth
+        ``depth_m`` (default: the farthest point, at least 0.1 m)."""
         if depth_m is None:
             depth_m = max(0.1, float(self.points_cam[:, 2].max())) if len(self.points_cam) else 0.5
         w, h = self.image_size
-        uv1 = np.array([[0, 0, 1], [w, 0, 1], [w, h, 1], [0, h, 1]], dtype=np.float64)
+        lo_u, lo_v, hi_u, hi_v = -0.5, -0.5, w - 0.5, h - 0.5
+        uv1 = np.array([[lo_u, lo_v, 1], [hi_u, lo_v, 1], [hi_u, hi_v, 1], [lo_u, hi_v, 1]], dtype=np.float64)
         rays = uv1 @ np.linalg.inv(self.K).T
         return np.vstack([np.zeros(3), rays * depth_m])
 
