@@ -55,6 +55,8 @@ class EpisodeTask:
     served: str = "{}"  # the run's served components (config.json "served", as JSON; "{}" for none)
     #: the in-process registrations the env needs, ``(family, Entry)``: a spawned worker registers them too
     registrations: tuple = ()
+    #: where the views' GLB scenes and wrist pictures go (``--save-scenes``; :mod:`rotenv.agents.sweep_viz`); "" for none
+    scene_dir: str = ""
 
 
 # -- records
@@ -132,9 +134,17 @@ def run_episode(task: EpisodeTask, emit: Callable, envs: dict | None = None) -> 
     env = envs.get(ek)
     if env is None:
         env = envs[ek] = make_env(cfg, task.scene)
-    env.reset(seed=task.seed, options=cfg.reset_options(task.seed))
+    _, info0 = env.reset(seed=task.seed, options=cfg.reset_options(task.seed))
+    if task.scene_dir:
+        from rotenv.agents.sweep_viz import reference_stem, save_view
+
+        save_view(env, info0, Path(task.scene_dir), reference_stem(task.scene, task.episode))
     for v in task.views:
         _, _, _, _, info = env.step(np.radians(np.asarray(v.rpy_deg, dtype=np.float64)))
+        if task.scene_dir:
+            from rotenv.agents.sweep_viz import save_view, view_stem
+
+            save_view(env, info, Path(task.scene_dir), view_stem(task.scene, task.episode, v.axis, v.label))
         ctx = record_context(env, task.scene, task.episode, task.seed, v, task.served)
         if "frame_id" in info:  # a frames sweep: which frame of the folder the episode is
             ctx["frame_id"] = str(info["frame_id"])
@@ -251,12 +261,30 @@ def _write_config(cfg_path: Path, cfg: SweepConfig, served: dict) -> None:
     write_json(cfg_path, d)
 
 
-def run_sweep(cfg: SweepConfig, out_dir: str | Path, progress: bool = True, *, max_views: int | None = None) -> dict:
+def _check_rerun_path(rerun: str | Path | None) -> Path | None:
+    if rerun is None:
+        return None
+    from rotenv.viz.rerun_log import import_rerun
+
+    import_rerun("rotenv sweep --rerun")  # installed? before any view runs
+    p = Path(rerun)
+    if p.suffix != ".rrd" or p.is_dir():
+        raise InvalidConfigError(f"--rerun {rerun}: expected a file name ending in .rrd (the recording to write)")
+    return p
+
+
+def run_sweep(cfg: SweepConfig, out_dir: str | Path, progress: bool = True, *, max_views: int | None = None,
+              save_scenes: bool = False, rerun: str | Path | None = None) -> dict:
     """Run (or resume) the sweep into ``out_dir``; returns the paths written.
 
     ``max_views``: run at most this many of the views still to do (in plan order), then write the results
     so far; a later call resumes. The run uses ``cfg.workers`` / ``cfg.executor`` / ``cfg.ray_address``.
+    ``save_scenes``: also write each view's GLB scene and wrist picture into ``scenes/`` and third-person
+    pictures of the worst views into ``worst_views/`` and ``summary.md`` (:mod:`rotenv.agents.sweep_viz`);
+    ``rerun``: also write a rerun recording of the sweep there (implies ``save_scenes``; ``rotenv[rerun]``).
     """
+    rerun_path = _check_rerun_path(rerun)
+    save_scenes = save_scenes or rerun_path is not None
     out = check_output_dir(out_dir)
     cfg_path = out / "config.json"
     _check_same_sweep(cfg, out, cfg_path)
@@ -281,12 +309,14 @@ def run_sweep(cfg: SweepConfig, out_dir: str | Path, progress: bool = True, *, m
             todo = todo[: max(0, int(max_views))]
         run_served = json.loads(cfg_path.read_text()).get("served") or {}
         served_text = _js(run_served)  # "{}" for none (a column of text, never empty)
+        scene_dir = str(out / "scenes") if save_scenes else ""
         tasks: list[EpisodeTask] = []
         for sc, ep, seed, v in todo:
             if tasks and (tasks[-1].scene, tasks[-1].episode) == (sc, ep):
-                tasks[-1] = EpisodeTask(cfg, sc, ep, seed, tasks[-1].views + (v,), served_text, tuple(registrations))
+                tasks[-1] = EpisodeTask(cfg, sc, ep, seed, tasks[-1].views + (v,), served_text, tuple(registrations),
+                                        scene_dir)
             else:
-                tasks.append(EpisodeTask(cfg, sc, ep, seed, (v,), served_text, tuple(registrations)))
+                tasks.append(EpisodeTask(cfg, sc, ep, seed, (v,), served_text, tuple(registrations), scene_dir))
         n_done = sum(k in done for k in plan_keys)
         bar = tqdm(total=len(plan), initial=n_done, desc="sweep", unit="view", disable=not progress,
                    dynamic_ncols=True, smoothing=0.1)
@@ -319,6 +349,16 @@ def run_sweep(cfg: SweepConfig, out_dir: str | Path, progress: bool = True, *, m
              "plot": plot, "config": cfg_path, "journal": journal.path}
     if (out / "grid_table.csv").exists() and cfg.grid:
         paths["grid_table"] = out / "grid_table.csv"
+    if save_scenes:
+        from rotenv.agents.sweep_viz import SCENES_DIR, recorded_views, write_worst_views
+
+        paths["scenes"] = out / SCENES_DIR
+        if write_worst_views(df, out, cfg):
+            paths["worst_views"] = out / "worst_views"
+        if rerun_path is not None:
+            from rotenv.viz.rerun_log import write_recording
+
+            paths["rerun"] = write_recording(recorded_views(df, plan_keys, out / SCENES_DIR), rerun_path)
     paths = {k: v for k, v in paths.items() if v is not None}
     check_measured(df, out, paths)
     return paths

@@ -84,3 +84,23 @@ def perturbed_stage1():
     RECONSTRUCTORS.register("perturbed_truth", PerturbedTruth, source="tests")
     yield "perturbed_truth"
     RECONSTRUCTORS.unregister("perturbed_truth")
+
+
+@pytest.fixture(scope="session")
+def drifting_view(tmp_path_factory):
+    """One drifting view written by the env's ``scene_dir`` (``prior_bias`` alpha 0.5 with GAR, 3 objects, roll
+    20 deg, seed 0, 320x240): ``folder`` (episode0000_view000.glb, ..._view001.glb), the reset and step ``info``
+    (``info0``, ``info``), the step's ``obs``, ``motion``, ``truth``, ``K``, ``size``, the canonical ``meshes``
+    and the env's ``overlay`` picture. Read-only."""
+    from helpers import axis_action, make_env
+
+    folder = tmp_path_factory.mktemp("scenes")
+    env = make_env(num_objects=3, reconstructor="prior_bias", reconstructor_kwargs={"alpha": 0.5}, gar=True,
+                   scene_dir=str(folder))
+    _, info0 = env.reset(seed=0)
+    obs, _, _, _, info = env.step(axis_action("roll", 20.0))
+    out = dict(folder=folder, info0=info0, info=info, obs=obs, motion=env.last_camera_motion,
+               truth=env.last_truth, K=env.intrinsics.K.copy(), size=env.source.image_size,
+               meshes=[o.recon.canonical_mesh for o in env.last_view.objects], overlay=env.overlay_picture())
+    env.close()
+    return out

@@ -57,7 +57,8 @@ def cmd_sweep(a: argparse.Namespace) -> int:
             run_kw["ray_address"] = a.ray_address
         cfg = sweep_config_from_args(a, SWEEP_KEYS, given, seeds, run_kw)
     try:
-        paths = run_sweep(cfg, a.out, progress=not a.quiet, max_views=a.max_views)
+        paths = run_sweep(cfg, a.out, progress=not a.quiet, max_views=a.max_views, save_scenes=a.save_scenes,
+                          rerun=a.rerun)
     except NothingMeasuredError as e:  # records and summary are written, but they hold no valid pair
         print_outputs(f"rotenv sweep wrote {a.out}/:", e.paths, e.paths["summary"])
         print(f"rotenv sweep: error: {e}", file=sys.stderr)

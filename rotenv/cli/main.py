@@ -46,11 +46,17 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default: no limit)")
     s.add_argument("--frames", default=None, metavar="DIR", help="sweep a frame folder (docs/frames.md) instead of "
                    "simulated scenes: one episode per frame (--seeds picks frames by index)")
+    s.add_argument("--save-scenes", action="store_true", help="also write each view's GLB scene and wrist picture "
+                   "into OUT/scenes/ and third-person pictures of the worst views into OUT/worst_views/ and summary.md")
+    s.add_argument("--rerun", default=None, metavar="FILE.rrd", help="also write a rerun recording of the sweep "
+                   "(implies --save-scenes; pip install 'rotenv[rerun]'); open it with rotenv view")
     add_pipeline_args(s)
     s.set_defaults(func=cmd.cmd_sweep)
     from rotenv.cli.frames import add_frames_parser
+    from rotenv.cli.view import add_view_parser
 
     add_frames_parser(sub)
+    add_view_parser(sub)
 
     r = sub.add_parser("report", help="study-style tables (I-III, PDE triple) and figures from sweep folders",
                        formatter_class=HelpFormatter)

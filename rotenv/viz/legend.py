@@ -16,8 +16,9 @@ def draw_legend(img: np.ndarray, entries: Sequence[tuple[str, tuple[int, int, in
     if not entries:
         return img
     h, w = img.shape[:2]
-    scale = max(0.28, h / 1300)
     th = 1
+    widest = max(cv2.getTextSize(t, _FONT, 1.0, th)[0][0] for t, _ in entries)
+    scale = max(0.25, min(h / 1300, 0.7 * w / widest))  # readable, and no wider than 0.7 of the picture
     (_, text_h), base = cv2.getTextSize("Ag", _FONT, scale, th)
     line = text_h + base + max(2, h // 160)
     sw = text_h  # swatch size, pixels

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from helpers import axis_action, make_env
+from helpers import make_env
 from rotenv.errors import InvalidConfigError
 from rotenv.viz import glb
 
@@ -25,29 +25,15 @@ def _T(R, t, s) -> np.ndarray:
     return T
 
 
-@pytest.fixture(scope="module")
-def written(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("scenes")
-    env = make_env(num_objects=3, reconstructor="prior_bias", reconstructor_kwargs={"alpha": 0.5}, gar=True,
-                   scene_dir=str(folder))
-    obs0, info0 = env.reset(seed=0)
-    obs, _, _, _, info = env.step(axis_action("roll", 20.0))
-    out = dict(folder=folder, info0=info0, info=info, obs=obs, motion=env.last_camera_motion,
-               truth=env.last_truth, K=env.intrinsics.K.copy(), size=env.source.image_size,
-               meshes=[o.recon.canonical_mesh for o in env.last_view.objects])
-    env.close()
-    return out
+def test_env_scene_dir_writes_one_glb_per_view(drifting_view):
+    assert sorted(p.name for p in drifting_view["folder"].iterdir()) == ["episode0000_view000.glb", "episode0000_view001.glb"]
 
 
-def test_env_scene_dir_writes_one_glb_per_view(written):
-    assert sorted(p.name for p in written["folder"].iterdir()) == ["episode0000_view000.glb", "episode0000_view001.glb"]
-
-
-def test_node_names_and_transforms_match_info_for_every_object(written):
-    info, info0, m = written["info"], written["info0"], written["motion"]
+def test_node_names_and_transforms_match_info_for_every_object(drifting_view):
+    info, info0, m = drifting_view["info"], drifting_view["info0"], drifting_view["motion"]
     names = [str(n) for n in info["object_names"]]
     assert info["valid"].all() and len(names) == 3
-    scene = glb.read_glb(written["folder"] / "episode0000_view001.glb")
+    scene = glb.read_glb(drifting_view["folder"] / "episode0000_view001.glb")
     expected = {glb.POINT_MAP, glb.FRUSTUM, glb.GRAVITY} | {f"{lay}/{n}" for n in names
                                                          for lay in ("recon", "gar", "reference", "truth")}
     assert set(scene.graph.nodes_geometry) == expected
@@ -58,7 +44,7 @@ def test_node_names_and_transforms_match_info_for_every_object(written):
             "recon": _T(info["layout_R"][i], info["layout_t"][i], info["layout_s"][i]),
             "gar": _T(info["gar_R"][i], info["layout_t"][i], info["layout_s"][i]),
             "reference": T_a @ _T(info0["layout_R"][i], info0["layout_t"][i], info0["layout_s"][i]),
-            "truth": _T(written["truth"][i].R_cam_obj, written["truth"][i].t_cam_obj, written["truth"][i].scale_m),
+            "truth": _T(drifting_view["truth"][i].R_cam_obj, drifting_view["truth"][i].t_cam_obj, drifting_view["truth"][i].scale_m),
         }
         for lay, T in want.items():
             err = np.abs(glb.node_transform(scene, f"{lay}/{n}") - T).max()
@@ -66,15 +52,15 @@ def test_node_names_and_transforms_match_info_for_every_object(written):
         # the recon layout drifts (prior_bias): it is not the truth, so the two checks are not the same
         assert np.abs(want["recon"] - want["truth"]).max() > 1e-3
         for lay in ("recon", "gar"):
-            assert len(scene.geometry[f"{lay}/{n}"].vertices) == len(written["meshes"][i].vertices)
-            assert len(scene.geometry[f"{lay}/{n}"].faces) == len(written["meshes"][i].faces)
-        assert len(scene.geometry[f"truth/{n}"].vertices) == len(written["truth"][i].canonical_mesh.vertices)
+            assert len(scene.geometry[f"{lay}/{n}"].vertices) == len(drifting_view["meshes"][i].vertices)
+            assert len(scene.geometry[f"{lay}/{n}"].faces) == len(drifting_view["meshes"][i].faces)
+        assert len(scene.geometry[f"truth/{n}"].vertices) == len(drifting_view["truth"][i].canonical_mesh.vertices)
 
 
-def test_point_map_points_lie_on_the_observed_depth_with_its_colours(written):
-    scene = glb.read_glb(written["folder"] / "episode0000_view001.glb")
+def test_point_map_points_lie_on_the_observed_depth_with_its_colours(drifting_view):
+    scene = glb.read_glb(drifting_view["folder"] / "episode0000_view001.glb")
     pc = scene.geometry[glb.POINT_MAP]
-    depth, rgb, K = written["obs"]["depth"], written["obs"]["rgb"], written["K"]
+    depth, rgb, K = drifting_view["obs"]["depth"], drifting_view["obs"]["rgb"], drifting_view["K"]
     n_valid = int((depth > 0).sum())
     stride = int(np.ceil(n_valid / 60_000))
     assert len(pc.vertices) == int(np.ceil(n_valid / stride))
@@ -87,23 +73,23 @@ def test_point_map_points_lie_on_the_observed_depth_with_its_colours(written):
     assert np.array_equal(np.asarray(pc.colors)[:, :3], rgb[vi, ui])
 
 
-def test_frustum_reaches_the_image_corners_and_gravity_points_down(written):
-    scene = glb.read_glb(written["folder"] / "episode0000_view001.glb")
+def test_frustum_reaches_the_image_corners_and_gravity_points_down(drifting_view):
+    scene = glb.read_glb(drifting_view["folder"] / "episode0000_view001.glb")
     V = np.asarray(scene.geometry[glb.FRUSTUM].vertices, dtype=np.float64)
-    K, (w, h) = written["K"], written["size"]
+    K, (w, h) = drifting_view["K"], drifting_view["size"]
     far = V[np.linalg.norm(V, axis=1) > 1e-9]
     uv = np.stack([K[0, 0] * far[:, 0] / far[:, 2] + K[0, 2], K[1, 1] * far[:, 1] / far[:, 2] + K[1, 2]], 1)
     corners = np.array([[0, 0], [w, 0], [w, h], [0, h]], float) - 0.5  # outer pixel edges (centres at integers)
     err = max(np.linalg.norm(uv - c, axis=1).min() for c in corners)
     assert err < 2e-5, err  # float32 vertices in the file: measured 4e-6 px
     arrow = np.asarray(scene.geometry[glb.GRAVITY].vertices)
-    g = written["obs"]["gravity"].astype(np.float64)
+    g = drifting_view["obs"]["gravity"].astype(np.float64)
     along = (arrow - arrow.mean(axis=0)) @ (g / np.linalg.norm(g))
     assert 0.14 < along.max() - along.min() < 0.16  # the 0.15 m arrow lies along the gravity cue
 
 
-def test_reference_view_has_no_reference_layer(written):
-    scene = glb.read_glb(written["folder"] / "episode0000_view000.glb")
+def test_reference_view_has_no_reference_layer(drifting_view):
+    scene = glb.read_glb(drifting_view["folder"] / "episode0000_view000.glb")
     assert not any(n.startswith("reference/") for n in scene.graph.nodes_geometry)
     assert any(n.startswith("recon/") for n in scene.graph.nodes_geometry)
 
