@@ -353,12 +353,15 @@ def run_sweep(cfg: SweepConfig, out_dir: str | Path, progress: bool = True, *, m
         from rotenv.agents.sweep_viz import SCENES_DIR, recorded_views, write_worst_views
 
         paths["scenes"] = out / SCENES_DIR
-        if write_worst_views(df, out, cfg):
+        if write_worst_views(df, out, cfg, make_env):
             paths["worst_views"] = out / "worst_views"
         if rerun_path is not None:
             from rotenv.viz.rerun_log import write_recording
 
-            paths["rerun"] = write_recording(recorded_views(df, plan_keys, out / SCENES_DIR), rerun_path)
+            def position(key) -> int:
+                return plan_keys.get(view_key(*key), len(plan_keys))
+
+            paths["rerun"] = write_recording(recorded_views(df, position, out / SCENES_DIR), rerun_path)
     paths = {k: v for k, v in paths.items() if v is not None}
     check_measured(df, out, paths)
     return paths

@@ -7,6 +7,7 @@ the reference view of each episode is ``reference.glb`` / ``reference_wrist.png`
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import cv2
@@ -64,12 +65,11 @@ def worst_views(df, metric: str = "icp_c_deg", k: int = 3) -> list[dict]:
             in zip(tab.index, tab.to_dict("records"))]
 
 
-def write_worst_views(df, out: Path, cfg, k: int = 3, metric: str = "icp_c_deg") -> list[Path]:
+def write_worst_views(df, out: Path, cfg, make_env: Callable, k: int = 3, metric: str = "icp_c_deg") -> list[Path]:
     """Third-person pictures of the ``k`` worst views (:func:`worst_views`), each re-run from its seed (the
-    env is deterministic) next to its wrist overlay, into ``worst_views/``, and a section of ``summary.md``
-    that shows them. Frame sweeps (no MuJoCo scene) get a line saying so instead."""
-    from rotenv.agents.sweep import make_env
-
+    env is deterministic; ``make_env(cfg, scene)`` builds the sweep's env) next to its wrist overlay, into
+    ``worst_views/``, and a section of ``summary.md`` that shows them. Frame sweeps (no MuJoCo scene) get a
+    line saying so instead."""
     summary = out / "summary.md"
     worst = worst_views(df, metric, k)
     if cfg.frames is not None or not worst:
@@ -109,10 +109,10 @@ def write_worst_views(df, out: Path, cfg, k: int = 3, metric: str = "icp_c_deg")
     return paths
 
 
-def recorded_views(df, plan_keys: dict, scenes: Path) -> list:
-    """The :class:`~rotenv.viz.rerun_log.RecordedView` s of a sweep's records in plan order (``plan_keys``: view
-    key -> plan position), with the files ``--save-scenes`` wrote under ``scenes``."""
-    from rotenv.agents.sweep import view_key
+def recorded_views(df, position: Callable, scenes: Path) -> list:
+    """The :class:`~rotenv.viz.rerun_log.RecordedView` s of a sweep's records in plan order (``position((scene,
+    episode, axis, view))``: the view's place in the plan), with the files ``--save-scenes`` wrote under
+    ``scenes``."""
     from rotenv.viz.rerun_log import RecordedView
 
     out = []
@@ -123,7 +123,7 @@ def recorded_views(df, plan_keys: dict, scenes: Path) -> list:
         per_obj = {str(r["object"]): {m: float(r[m]) for m in RECORDED_METRICS if m in rows}
                    for _, r in valid.iterrows()}
         stem = scenes / view_stem(sc, ep, axis, label)
-        out.append((plan_keys.get(view_key(sc, ep, axis, label), len(plan_keys)),
+        out.append((position((sc, ep, axis, label)),
                     RecordedView(0, f"{sc} episode {int(ep)} {label}", stem.with_suffix(".glb"),
                                  stem.parent / f"{stem.name}_wrist.png", metrics, per_obj)))
     out.sort(key=lambda x: x[0])
