@@ -106,8 +106,9 @@ def _points(point_map, rgb: np.ndarray | None, max_points: int) -> tuple[np.ndar
 def view_scene_from_env(env, info: dict, max_points: int = 60_000) -> ViewScene:
     """The :class:`ViewScene` of ``env``'s last observed view (an unwrapped
     :class:`~rotenv.envs.rotation_env.RotationEnv` after ``reset`` or ``step``; ``info`` what that call
-    returned, for ``valid``). The reference layer is there after a step (after ``reset`` the view *is* the
-    reference view); the truth layer where the view has object poses. ``max_points``: at most this many point-map
+    returned, for ``valid``). The layouts of the objects reconstructed in this view (as the 2D overlay draws
+    them); their reference layer after a step (after ``reset`` the view *is* the reference view); the truth
+    of every object where the view has object poses. ``max_points``: at most this many point-map
     points, every k-th valid pixel (0: all)."""
     cur, ref = env.last_view, env.evaluator.view
     motion = env.last_camera_motion
@@ -120,14 +121,15 @@ def view_scene_from_env(env, info: dict, max_points: int = 60_000) -> ViewScene:
     for i, o in enumerate(cur.objects):
         name = names[i] if i < len(names) else f"object{i}"
         ok = bool(i < len(valid) and valid[i])
+        if not o.ok:  # not reconstructed here (not visible in one of the views, or failed): nothing to compare
+            continue
         if is_step and ref is not None and i < len(ref.objects) and ref.objects[i].ok:
             r = ref.objects[i].recon
             meshes.append(PlacedMesh(L.REFERENCE.name, name, r.canonical_mesh, T_cur_ref @ layout_matrix(r.R, r.t, r.s), ok))
-        if o.ok:
-            r = o.recon
-            meshes.append(PlacedMesh(L.CURRENT.name, name, r.canonical_mesh, layout_matrix(r.R, r.t, r.s), ok))
-            if o.gar_R is not None:
-                meshes.append(PlacedMesh(L.GAR.name, name, r.canonical_mesh, layout_matrix(o.gar_R, r.t, r.s), ok))
+        r = o.recon
+        meshes.append(PlacedMesh(L.CURRENT.name, name, r.canonical_mesh, layout_matrix(r.R, r.t, r.s), ok))
+        if o.gar_R is not None:
+            meshes.append(PlacedMesh(L.GAR.name, name, r.canonical_mesh, layout_matrix(o.gar_R, r.t, r.s), ok))
     for tr in truth:
         meshes.append(PlacedMesh(L.TRUTH.name, str(tr.name), tr.canonical_mesh,
                                  layout_matrix(tr.R_cam_obj, tr.t_cam_obj, tr.scale_m), True))
