@@ -1,7 +1,7 @@
 """rotenv.viz.rerun_log, ``rotenv sweep --rerun`` and ``rotenv view``: the recording read back with rerun's own
 Python API (its chunks, as Arrow record batches), and the extra staying optional.
 
-The transform of a mesh entity is compared with the layout in ``info`` (not with the GLB it was read from), a
+Run here with rerun-sdk 0.33 (the test extra, pinned by projectaria-tools) and 0.41. The transform of a mesh entity is compared with the layout in ``info`` (not with the GLB it was read from), a
 scalar with the value handed in (and, for a sweep, with the mean over the records' valid objects)."""
 from __future__ import annotations
 
@@ -24,10 +24,15 @@ rr = pytest.importorskip("rerun", reason="the rerun tests need pip install 'rote
 def read_chunks(path) -> list[tuple[str, dict]]:
     """(entity path, row dict) of every row of every chunk of an .rrd, with rerun's own reader."""
     try:
-        from rerun.experimental import RrdReader
-
+        from rerun.chunk import RrdReader  # rerun-sdk 0.41
+    except ImportError:
+        try:
+            from rerun.experimental import RrdReader  # 0.33
+        except ImportError:
+            RrdReader = None
+    if RrdReader is not None:
         chunks = list(RrdReader(str(path)).stream())
-    except ImportError:  # rerun-sdk before the experimental reader
+    else:  # before the chunk reader
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", DeprecationWarning)
             chunks = list(rr.recording.load_recording(str(path)).chunks())
