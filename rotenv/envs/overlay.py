@@ -80,5 +80,4 @@ def legend_entries(cur, ref, valid: np.ndarray) -> list[tuple[str, tuple[int, in
     return entries
 
 
-
 __all__ = ["draw_layouts", "legend_entries", "overlay_frame"]

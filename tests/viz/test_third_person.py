@@ -60,6 +60,7 @@ def test_ghosts_are_the_layouts_in_the_world_for_every_object():
     env.close()
 
 
+@pytest.mark.slow
 def test_oracle_ghosts_coincide_with_the_true_objects():
     env = make_env(num_objects=3, reconstructor="oracle")
     env.reset(seed=2)
