@@ -226,7 +226,7 @@ class RotationEnv(gym.Env):
 
         scene = self._sim_scene()
         w, h = self.source.image_size
-        vs = view_scene_from_env(self, self._last_info_valid(), max_points=2000)  # the points place the gravity arrow only
+        vs = view_scene_from_env(self, self._last_info_valid(), max_points=2000)  # the picture draws no points
         kwargs.setdefault("layers", (L.REFERENCE.name, L.CURRENT.name) if self._last_pair else (L.CURRENT.name,))
         kwargs.setdefault("profile", getattr(getattr(self.source, "render", None), "profile", "fast"))
         return render_third_person(scene, vs, width or w, height or h, **kwargs)

@@ -160,3 +160,10 @@ def test_sweep_writes_scenes_worst_views_and_a_recording_of_its_records(tmp_path
         assert abs(float(np.ravel(scal[k])[0]) - v["icp_c_deg"].mean()) < 1e-9, lab
     value = {k: float(np.ravel(v)[0]) for k, v in scal.items()}
     assert value[0] > 5.0 and value[1] < 0.5 and value[2] > 5.0  # roll -30 and +30 drift (alpha 0.5), roll 0 not
+
+
+def test_rerun_needs_an_rrd_file_name(tmp_path, capsys):
+    code, _, err = run_main(["sweep", "--out", str(tmp_path / "s"), "--rerun", str(tmp_path / "r.txt"), "--quiet"],
+                            capsys)
+    assert code == 2 and "expected a file name ending in .rrd" in one_error_line(err, "sweep")
+    assert not (tmp_path / "s").exists()
