@@ -43,6 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rotenv.threads import pool
 from rotenv.config import options_config
 from rotenv.errors import InvalidConfigError, RotenvInputError
 from rotenv.depth.adapter import point_map_from_prediction, resolve_align, torch_device
@@ -70,7 +71,7 @@ class DA3Config:
         align: ``"auto"`` or one of :data:`rotenv.depth.align.ALIGN_MODES`.
         process_res: the longest side of the network's input, px (DA3's default 504).
         local_files_only: never reach the network (``snapshot_download``'s ``local_files_only``).
-        threads: ``torch.set_num_threads`` (process-wide), or None to leave it.
+        threads: threads of the forward pass (:func:`rotenv.threads.pool`), or None for this process's cores.
     """
 
     model: str = ""
@@ -125,8 +126,6 @@ class DA3Depth:
         self.config = cfg = options_config(DA3Config, config, options, "depth source 'da3' options")
         self.model_id = cfg.model or os.environ.get(MODEL_ENV, "") or DEFAULT_MODEL
         self.device = torch_device(cfg.device, "depth source 'da3'")
-        if cfg.threads is not None:
-            torch.set_num_threads(cfg.threads)
         folder = self._folder()
         try:
             meta = json.loads((folder / "config.json").read_text())
@@ -201,7 +200,7 @@ class DA3Depth:
         from depth_anything_3.utils.io.output_processor import OutputProcessor
 
         x = self.preprocess(np.asarray(observation.rgb))
-        with torch.inference_mode():
+        with pool(self.config.threads), torch.inference_mode():
             if self.device.type == "cuda":  # api.py's DepthAnything3.forward
                 dtype = torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
                 with torch.autocast(device_type="cuda", dtype=dtype):

@@ -37,6 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rotenv.threads import pool
 from rotenv.config import options_config
 from rotenv.errors import InvalidConfigError, RotenvInputError
 from rotenv.depth.adapter import OUTPUT_KINDS, point_map_from_prediction, resolve_align, torch_device
@@ -65,7 +66,7 @@ class HFDepthConfig:
         prompt: Prompt Depth Anything's prompt depth, one of :data:`PROMPTS` (other models: ``"auto"`` or ``"none"``).
         known_focal: DepthPro: convert its inverse depth with the observation's focal length (else its own FOV).
         local_files_only: never reach the network (transformers' ``local_files_only``).
-        threads: ``torch.set_num_threads`` (process-wide), or None to leave it.
+        threads: threads of the forward pass (:func:`rotenv.threads.pool`), or None for this process's cores.
     """
 
     model: str = ""
@@ -132,8 +133,6 @@ class HFDepth:
         self.config = cfg = options_config(HFDepthConfig, config, options, "depth source 'hf' options")
         self.model_id = cfg.model or os.environ.get(MODEL_ENV, "") or DEFAULT_MODEL
         self.device = torch_device(cfg.device, "depth source 'hf'")
-        if cfg.threads is not None:
-            torch.set_num_threads(cfg.threads)
         try:
             self.model = AutoModelForDepthEstimation.from_pretrained(self.model_id, local_files_only=cfg.local_files_only)
             self.processor = AutoImageProcessor.from_pretrained(self.model_id, local_files_only=cfg.local_files_only)
@@ -185,7 +184,7 @@ class HFDepth:
             extra = dict(prompt_depth=self._prompt(observation, rng or np.random.default_rng(0), privileged),
                          prompt_scale_to_meter=1.0)
         inputs = self.processor(images=rgb, return_tensors="pt", **extra).to(self.device)
-        with torch.inference_mode():
+        with pool(self.config.threads), torch.inference_mode():
             out = self.model(**inputs)
         K = np.asarray(observation.K, dtype=np.float64)
         fov = getattr(out, "field_of_view", None)

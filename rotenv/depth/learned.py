@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 import torch
 
+from rotenv.threads import pool
 from rotenv.errors import RotenvInputError, UsageError
 from rotenv.learned.depth_net import FAMILY, DepthUNet, build_model, rgb_to_tensor
 from rotenv.observation import Observation, PointMap
@@ -17,8 +18,8 @@ class LearnedDepth:
     """Point-map source: metric depth from the observation's RGB and K with a trained :class:`DepthUNet`.
 
     ``weights``: a shipped name (``"upright"``), a model folder or a ``.safetensors`` file
-    (:func:`rotenv.learned.weights.load_weights`), loaded and verified once here. ``threads``: if given,
-    ``torch.set_num_threads(threads)`` (process-wide). Reads ``observation.rgb`` (H, W, 3) uint8 and
+    (:func:`rotenv.learned.weights.load_weights`), loaded and verified once here. ``threads``: threads of the forward
+    pass (:func:`rotenv.threads.pool`; None: this process's cores). Reads ``observation.rgb`` (H, W, 3) uint8 and
     ``observation.K`` (3, 3) only; returns a metric :class:`PointMap` at (H, W), ``K_used = observation.K``.
     """
 
@@ -28,10 +29,10 @@ class LearnedDepth:
     def __init__(self, weights: str | Path = "upright", threads: int | None = None) -> None:
         from rotenv.learned.weights import WeightsError, load_weights
 
-        if threads is not None:
-            if not (isinstance(threads, int) and threads >= 1):
-                raise RotenvInputError(f"threads must be a positive integer or None, got {threads!r}")
-            torch.set_num_threads(threads)
+        if threads is not None and not (isinstance(threads, int) and threads >= 1):
+            raise RotenvInputError(f"threads must be a positive integer or None, got {threads!r}")
+        #: threads of the forward pass (:func:`rotenv.threads.pool`; None: this process's cores)
+        self.threads = threads
         state, arch, path = load_weights(FAMILY, weights)
         self.model = build_model(arch)
         try:
@@ -62,7 +63,7 @@ class LearnedDepth:
         h, w = rgb.shape[:2]
         nw, nh = self.arch["net_width"], self.arch["net_height"]
         small = rgb if (w, h) == (nw, nh) else cv2.resize(rgb, (nw, nh), interpolation=cv2.INTER_AREA)
-        with torch.inference_mode():
+        with pool(self.threads), torch.inference_mode():
             log_d = self.model(rgb_to_tensor(small))[0, 0]
             d_net = torch.exp(log_d).numpy().astype(np.float32)
         d = d_net if (w, h) == (nw, nh) else cv2.resize(d_net, (w, h), interpolation=cv2.INTER_LINEAR)

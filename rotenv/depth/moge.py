@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rotenv.threads import pool
 from rotenv.config import options_config
 from rotenv.errors import InvalidConfigError
 from rotenv.depth.adapter import point_map_from_prediction, resolve_align, torch_device
@@ -58,7 +59,7 @@ class MoGeConfig:
         resolution_level: MoGe's 0..9 token budget (ignored when ``num_tokens`` is given).
         num_tokens: ViT tokens, or None for ``resolution_level``.
         use_fp16: mixed precision; None = on CUDA only.
-        threads: ``torch.set_num_threads`` (process-wide), or None.
+        threads: threads of the forward pass (:func:`rotenv.threads.pool`), or None for this process's cores.
     """
 
     model: str = ""
@@ -122,8 +123,6 @@ class MoGe:
         self.config = cfg = options_config(MoGeConfig, config, options, "depth source 'moge' options")
         self.model_id = cfg.model or os.environ.get(MODEL_ENV, "") or DEFAULT_MODEL
         self.device = torch_device(cfg.device, "depth source 'moge'")
-        if cfg.threads is not None:
-            torch.set_num_threads(cfg.threads)
         local = checkpoint_file(self.model_id)
         if local is not None and not local.exists():
             raise MissingWeightsError(f"depth source 'moge': no checkpoint at {local} (model={self.model_id!r}); give "
@@ -163,7 +162,7 @@ class MoGe:
         fov_x = None
         if self.config.fov == "known":
             fov_x = math.degrees(2.0 * math.atan(0.5 * w / float(observation.K[0, 0])))
-        with warnings.catch_warnings():  # MoGe opens a float32 autocast region, which CPU autocast refuses (harmless)
+        with pool(self.config.threads), warnings.catch_warnings():  # MoGe opens a float32 autocast region, which CPU autocast refuses (harmless)
             warnings.filterwarnings("ignore", message="In CPU autocast, but the target dtype is not supported")
             out = self.model.infer(image=image, fov_x=fov_x, resolution_level=self.config.resolution_level,
                                    num_tokens=self.config.num_tokens, apply_mask=True, force_projection=True,

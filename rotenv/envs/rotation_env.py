@@ -15,6 +15,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from rotenv import threads
 from rotenv.envs.overlay import overlay_frame
 from rotenv.envs.settings import EnvSettings
 from rotenv.envs.source import SourceView, ViewSource
@@ -139,6 +140,10 @@ class RotationEnv(gym.Env):
 
     # -- episode
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        with threads.limit():  # per-object work on one thread; learned models open their own pools
+            return self._reset(seed, options)
+
+    def _reset(self, seed: int | None, options: dict | None):
         super().reset(seed=seed)
         t0 = time.perf_counter()
         motion, extras = self.source.reset(self.np_random, options)
@@ -160,6 +165,10 @@ class RotationEnv(gym.Env):
         """One fixed sequence whatever the source: check the action, let the source move to the view,
         observe, reconstruct, compare with the reference view."""
         self._require_reset()
+        with threads.limit():  # per-object work on one thread (rotenv.threads); models open their own pools
+            return self._step(action)
+
+    def _step(self, action):
         t0 = time.perf_counter()
         a = self.source.check_action(action, self.max_rotation_rad)
         motion = self.source.apply(a)

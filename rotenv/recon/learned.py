@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rotenv.threads import pool
 from rotenv.errors import InvalidConfigError
 from rotenv.learned.recon_net import (build_net, import_torch, net_inputs, rot6d_to_matrix_np, scaled_template,
                                       subsample_indices, template_mesh)
@@ -32,8 +33,8 @@ class LearnedReconstructor:
         if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
             raise InvalidConfigError(f"learned threads must be a positive integer or None, got {threads!r}")
         torch = import_torch()
-        if threads is not None:
-            torch.set_num_threads(threads)
+        #: threads of the forward pass (:func:`rotenv.threads.pool`; None: this process's cores)
+        self.threads = threads
         state, arch, path = load_weights("recon", weights)
         try:
             self.net = build_net(**arch)
@@ -70,7 +71,7 @@ class LearnedReconstructor:
         ``prob`` (B, L), ``R`` (B, 3, 3) camera <- canonical, ``t_m`` (B, 3), ``extent_m`` (B, 3)."""
         torch = import_torch()
         feats, view, c = net_inputs(points_cam, rgb, self.arch["norm_m"])
-        with self._lock, torch.no_grad():
+        with self._lock, pool(self.threads), torch.no_grad():
             out = self.net(torch.from_numpy(feats), torch.from_numpy(view))
         prob = torch.softmax(out["logits"], dim=1).numpy().astype(np.float64)
         return {"label": prob.argmax(axis=1), "prob": prob, "R": rot6d_to_matrix_np(out["rot6d"].numpy()),
