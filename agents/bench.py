@@ -25,6 +25,7 @@ import mujoco
 import numpy as np
 
 import rotenv
+from rotenv.agents.bench_busy import BUSY_TARGETS, format_busy_benchmark, run_busy_benchmark
 from rotenv.errors import InvalidConfigError, RotenvInputError
 
 VIEW_SETS = ("sweep", "all-visible")
@@ -113,13 +114,19 @@ def _step_ms(env, actions: np.ndarray) -> float:
 
 
 def run_step_benchmark(steps: int = 20, num_objects: int = 5, width: int = 640, height: int = 480,
-                       seed: int = 0, verbose: bool = True, sweep_episodes: int | None = 2) -> dict:
+                       seed: int = 0, verbose: bool = True, sweep_episodes: int | None = 2,
+                       busy_runs: int | None = 3) -> dict:
     """Median timings per view set (see the module docstring), the homography-mode step against the
-    camera-mode step on the all-visible views, and (unless ``sweep_episodes`` is None)
-    :func:`run_sweep_benchmark`. Returns ``{view_set: {metric: value}, "homography": {...}, "workers": {...},
-    "targets": [{"target", "measured", "goal", "met"}]}``."""
+    camera-mode step on the all-visible views, (unless ``busy_runs`` is None) the all-visible step idle and
+    beside as many busy processes as cores, ``busy_runs`` times (:func:`rotenv.agents.bench_busy.run_busy_benchmark`),
+    and (unless ``sweep_episodes`` is None) :func:`run_sweep_benchmark`. Returns ``{view_set: {metric: value},
+    "homography": {...}, "busy": {...}, "workers": {...}, "targets": [{"target", "measured", "goal", "met"}]}``."""
     if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
         raise InvalidConfigError(f"steps must be an integer >= 1 (env steps timed per view set), got {steps!r}")
+    if busy_runs is not None and (isinstance(busy_runs, bool) or not isinstance(busy_runs, (int, np.integer))
+                                  or busy_runs < 1):
+        raise InvalidConfigError(f"busy_runs must be an integer >= 1 (idle/busy measurements) or None, "
+                                 f"got {busy_runs!r}")
     kw = dict(num_objects=num_objects, width=width, height=height, reconstructor="geometric", gar=True,
               record_timings=True)
     env = gym.make(rotenv.ENV_ID, **kw).unwrapped
@@ -131,6 +138,9 @@ def run_step_benchmark(steps: int = 20, num_objects: int = 5, width: int = 640, 
     try:
         _measure(env, plain, bench_views("all-visible", 3, lim_deg, seed + 1))  # warm-up
         res: dict = {vs: _measure(env, plain, bench_views(vs, steps, lim_deg, seed)) for vs in VIEW_SETS}
+        if busy_runs is not None:
+            res["busy"] = run_busy_benchmark(env, bench_views("all-visible", steps, lim_deg, seed), runs=busy_runs,
+                                             verbose=False)
     finally:
         plain.close()
         env.close()
@@ -148,6 +158,8 @@ def run_step_benchmark(steps: int = 20, num_objects: int = 5, width: int = 640, 
     res["homography"] = {"camera_step_ms": cam_ms, "homography_step_ms": hom_ms}
     res["all-visible"]["homography_over_camera_step"] = hom_ms / cam_ms
     targets = [(label, res["all-visible"][key], op, goal) for label, key, op, goal in STEP_TARGETS]
+    if "busy" in res:
+        targets += [(label, res["busy"][key], op, goal) for label, key, op, goal in BUSY_TARGETS]
     if sweep_episodes is not None:
         res["workers"] = run_sweep_benchmark(episodes=sweep_episodes, width=width, height=height, verbose=False)
         label, key, op, goal = SWEEP_TARGET
@@ -253,6 +265,8 @@ def format_benchmark(res: dict, num_objects: int, size: str) -> str:
         h = res["homography"]
         lines.append(f"  homography-mode step {h['homography_step_ms']:.1f} ms, camera-mode step "
                      f"{h['camera_step_ms']:.1f} ms (all-visible views, same scene)")
+    if "busy" in res:
+        lines.append(format_busy_benchmark(res["busy"]))
     if "workers" in res:
         lines.append(format_sweep_benchmark(res["workers"]))
     if "targets" in res:

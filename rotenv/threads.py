@@ -9,8 +9,11 @@ work is large enough to pay (a learned model's forward pass) opens a pool of its
 The caps hold while rotenv runs and are restored after: a user's own code in the same process keeps its
 settings.
 
-Pools are set through threadpoolctl (every OpenMP / BLAS runtime loaded, bundled copies included) and torch's
-``set_num_threads`` where torch is already imported (this module never imports it).
+Pools are set through threadpoolctl (every OpenMP / BLAS runtime loaded, bundled copies included), and through
+their own settings where threadpoolctl cannot reach them: torch's ``set_num_threads``, open3d's
+``utility.set_max_threads`` (its TBB pool: the metrics' ICP, the plane fit) and OpenCV's ``setNumThreads``
+(its warps and filters), each only where the library is already imported (this module imports none of them). Results do not depend on the count (tests/test_threads.py), so
+it is not one of the settings a record carries.
 """
 from __future__ import annotations
 
@@ -44,22 +47,43 @@ def _threadpools():
     return _controller
 
 
+def _open3d_utility():
+    """open3d's ``utility`` module where open3d is imported and has a thread setting, else None."""
+    o3d = sys.modules.get("open3d")
+    util = getattr(o3d, "utility", None) if o3d is not None else None
+    return util if util is not None and hasattr(util, "set_max_threads") else None
+
+
+def _own_settings() -> list[tuple[str, object, object]]:
+    """(kind, get, set) of the pools threadpoolctl does not reach, for the libraries imported now."""
+    out = []
+    torch, o3d, cv2 = sys.modules.get("torch"), _open3d_utility(), sys.modules.get("cv2")
+    if torch is not None:
+        out.append(("torch", torch.get_num_threads, torch.set_num_threads))
+    if o3d is not None:
+        out.append(("open3d", o3d.get_max_threads, o3d.set_max_threads))
+    if cv2 is not None and hasattr(cv2, "setNumThreads"):
+        out.append(("opencv", cv2.getNumThreads, cv2.setNumThreads))
+    return out
+
+
 @contextlib.contextmanager
 def _set(threads: int) -> Iterator[None]:
-    torch = sys.modules.get("torch")
-    before = torch.get_num_threads() if torch is not None else None
+    own = _own_settings()
+    before = [get() for _, get, _ in own]
     with _threadpools().limit(limits=threads, user_api=None):
-        if torch is not None:
-            torch.set_num_threads(threads)
+        for _, _, put in own:
+            put(threads)
         try:
             yield
         finally:
-            if torch is not None:
-                torch.set_num_threads(before)
+            for (_, _, put), n in zip(own, before):
+                put(n)
 
 
 def limit() -> contextlib.AbstractContextManager:
-    """Every OpenMP / BLAS pool and torch's at one thread inside the ``with`` block (rotenv's per-view work)."""
+    """Every OpenMP / BLAS pool, torch's, open3d's and OpenCV's at one thread inside the ``with`` block
+    (rotenv's per-view work)."""
     return _set(1)
 
 
@@ -70,12 +94,11 @@ def pool(threads: int | None) -> contextlib.AbstractContextManager:
 
 
 def pool_sizes() -> dict[str, int]:
-    """The threads each loaded pool would use now: ``{"openmp": n, "blas": n, "torch": n}`` (the largest per
-    kind; a kind that is not loaded is absent)."""
+    """The threads each loaded pool would use now: ``{"openmp": n, "blas": n, "torch": n, "open3d": n,
+    "opencv": n}`` (the largest per kind; a kind that is not loaded is absent)."""
     out: dict[str, int] = {}
     for lib in _threadpools().lib_controllers:
         out[lib.user_api] = max(out.get(lib.user_api, 0), int(lib.num_threads))
-    torch = sys.modules.get("torch")
-    if torch is not None:
-        out["torch"] = int(torch.get_num_threads())
+    for kind, get, _ in _own_settings():
+        out[kind] = int(get())
     return out

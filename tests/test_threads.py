@@ -1,12 +1,7 @@
 """rotenv.threads: per-object work on one thread while rotenv runs, the user's pools restored after, learned
 models' forward passes on a pool of their own; a step's info does not depend on the process's thread count."""
-import json
-import os
-import subprocess
-import sys
-
+import helpers
 import numpy as np
-import pytest
 
 import rotenv  # noqa: F401  (registers the env ids)
 from rotenv import threads
@@ -22,26 +17,34 @@ def _pools_during(fn):
 
 
 def test_a_step_runs_its_per_object_work_on_one_thread_and_restores_the_pools(monkeypatch):
+    """Inside a step, GAR's queries (pykdtree, OpenMP) and the metrics' ICP (open3d, TBB) see every pool at 1
+    thread; before and after, the pools are the user's 2."""
     import gymnasium as gym
+    import cv2  # noqa: F401  (loaded before the pools are read, as the env and the first step would)
+    import open3d  # noqa: F401
     import pykdtree.kdtree  # noqa: F401  (its OpenMP runtime loaded before the pools are read)
     import torch
 
+    from rotenv.metrics import layout
     from rotenv.pipeline import gar
 
     torch.set_num_threads(2)
     env = gym.make("rotenv/FrankaWristRotation-v0", width=160, height=120).unwrapped
-    query, seen = _pools_during(gar._NearestNeighbours.query)
+    query, in_gar = _pools_during(gar._NearestNeighbours.query)
+    icp, in_icp = _pools_during(layout._icp)
     monkeypatch.setattr(gar._NearestNeighbours, "query", query)
+    monkeypatch.setattr(layout, "_icp", icp)
     with threads.pool(2):
         before = threads.pool_sizes()
         env.reset(seed=0)
         env.step(np.radians([10.0, 0.0, 0.0]))
         after = threads.pool_sizes()
     env.close()
-    assert seen, "GAR ran no nearest-neighbour query"
-    assert {"openmp", "blas", "torch"} <= set(seen[0])
-    assert max(max(s.values()) for s in seen) == 1, seen[:3]
-    assert before == after and before["openmp"] == before["torch"] == 2, (before, after)
+    assert in_gar and in_icp, "GAR ran no nearest-neighbour query or the metrics no ICP"
+    for seen in (in_gar, in_icp):
+        assert {"openmp", "blas", "torch", "open3d", "opencv"} <= set(seen[0]), seen[0]
+        assert max(max(s.values()) for s in seen) == 1, seen[:3]
+    assert before == after and set(before.values()) == {2}, (before, after)
 
 
 def test_a_learned_forward_pass_gets_its_own_pool():
@@ -68,26 +71,25 @@ def test_pool_none_is_the_cores_this_process_may_use():
         assert torch.get_num_threads() == threads.available_cores()
 
 
-_STEP = """
-import json, sys, numpy as np, gymnasium as gym, rotenv
-env = gym.make("rotenv/FrankaWristRotation-v0", width=160, height=120, depth="sensor", pose_stage="icp",
-               gravity="plane", mde_metrics=True)
-_, info0 = env.reset(seed=3)
-out = []
-for a in ([10, 0, 0], [0, -15, 0], [30, 20, 20]):
-    _, r, _, _, info = env.step(np.radians(a))
-    out.append({k: np.asarray(v).tolist() for k, v in sorted(info.items()) if np.asarray(v).dtype.kind in "fiub"})
-print(json.dumps(out))
-"""
+def test_a_steps_info_is_bit_identical_with_one_and_two_threads():
+    """The same episode with every pool of the process at 1 and at 2 threads around reset and step: each
+    info equal bit for bit (the sensor depth, ICP pose stage, plane gravity and MDE metrics add open3d's ICP,
+    plane fit and BLAS work to the geometric pipeline's GAR queries)."""
+    import cv2  # noqa: F401  (every pool loaded before they are set: a runtime loaded later is not capped)
+    import open3d  # noqa: F401
+    import pykdtree.kdtree  # noqa: F401
+    import torch  # noqa: F401
 
-
-@pytest.mark.slow
-def test_a_steps_info_is_bit_identical_with_one_and_two_threads(tmp_path):
     runs = []
-    for n in ("1", "2"):
-        env = {**os.environ, "OMP_NUM_THREADS": n, "OPENBLAS_NUM_THREADS": n, "MKL_NUM_THREADS": n}
-        p = subprocess.run([sys.executable, "-c", _STEP], capture_output=True, text=True, env=env, cwd=tmp_path,
-                           timeout=600)
-        assert p.returncode == 0, p.stderr[-2000:]
-        runs.append(json.loads(p.stdout.strip().splitlines()[-1]))
-    assert runs[0] == runs[1]
+    for n in (1, 2):
+        with threads.pool(n):
+            env = helpers.make_env(width=160, height=120, depth="sensor", pose_stage="icp", gravity="plane",
+                                   mde_metrics=True)
+            infos = [env.reset(seed=3)[1]]
+            infos += [env.step(np.radians(a))[4] for a in ([10, 0, 0], [0, -15, 0], [30, 20, 20])]
+            assert set(threads.pool_sizes().values()) == {n}
+            env.close()
+        runs.append(infos)
+    assert any(np.any(i["valid"]) for i in runs[0][1:]), "no valid object: nothing was compared"
+    for a, b in zip(*runs):
+        helpers.same_info(a, b)

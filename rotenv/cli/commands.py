@@ -184,5 +184,6 @@ def cmd_bench(a: argparse.Namespace) -> int:
         run_learned_benchmark(width=a.width, height=a.height)
         return 0
     run_step_benchmark(steps=a.steps, num_objects=a.num_objects, width=a.width, height=a.height, seed=a.seed,
-                       sweep_episodes=None if a.no_sweep else a.sweep_episodes)
+                       sweep_episodes=None if a.no_sweep else a.sweep_episodes,
+                       busy_runs=None if a.no_busy else a.busy_runs)
     return 0

@@ -169,6 +169,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--sweep-episodes", type=positive_int, default=2, help="episodes of the sweep run serially and "
                    "with 2 workers (a default-size sweep)")
     b.add_argument("--no-sweep", action="store_true", help="skip the serial vs 2-worker sweep")
+    b.add_argument("--busy-runs", type=positive_int, default=3, help="times the step is measured idle and then "
+                   "beside as many busy processes as cores (started and stopped by the benchmark)")
+    b.add_argument("--no-busy", action="store_true", help="skip the idle vs busy-machine measurement")
     b.add_argument("--learned", action="store_true", help="instead: inference time of the learned depth network "
                    "(ms/frame) and reconstructor (ms/object) against their targets")
     b.set_defaults(func=cmd.cmd_bench)

@@ -32,3 +32,29 @@ def test_bench_steps_checked_by_the_library():
 
     with pytest.raises(InvalidConfigError, match=r"steps must be an integer >= 1.*got 0"):
         run_step_benchmark(steps=0)
+
+
+def test_busy_processes_run_inside_the_block_and_are_gone_after():
+    """The busy-machine benchmark's load: n live processes that each keep a core busy, all killed on exit,
+    also when the block raises."""
+    from rotenv.agents.bench_busy import busy_processes
+
+    with busy_processes(2, settle_s=0.0) as procs:
+        assert procs.running() == 2
+        started = list(procs._procs)
+    assert all(p.poll() is not None for p in started) and procs.running() == 0
+    with pytest.raises(RuntimeError, match="boom"):
+        with busy_processes(1, settle_s=0.0) as procs:
+            kept = procs._procs[0]
+            raise RuntimeError("boom")
+    assert kept.poll() is not None
+
+
+def test_busy_benchmark_checks_its_counts_before_work():
+    from rotenv.agents.bench import run_step_benchmark
+    from rotenv.agents.bench_busy import run_busy_benchmark
+
+    with pytest.raises(InvalidConfigError, match=r"runs must be an integer >= 1.*got 0"):
+        run_busy_benchmark(None, np.zeros((1, 3)), runs=0)
+    with pytest.raises(InvalidConfigError, match=r"busy_runs must be an integer >= 1.*got True"):
+        run_step_benchmark(busy_runs=True)

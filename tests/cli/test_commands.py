@@ -220,7 +220,8 @@ def _values(line: str, label: str) -> list[float]:
 
 
 def test_bench_prints_finite_ratio_and_gar_lines(capsys) -> None:
-    rc = main(["bench", "--steps", "2", "--width", "160", "--height", "120", "--sweep-episodes", "1"])
+    rc = main(["bench", "--steps", "2", "--width", "160", "--height", "120", "--sweep-episodes", "1",
+               "--busy-runs", "2"])
     lines = capsys.readouterr().out.splitlines()
     assert rc == 0
     for label, lo in (("step / raw render", 0.0), ("GAR per object", -1e-12)):
@@ -231,9 +232,9 @@ def test_bench_prints_finite_ratio_and_gar_lines(capsys) -> None:
             # ratios of two positive durations are > 0; GAR ms per object >= 0
             assert all(math.isfinite(v) and v > lo for v in vals), ln
     # every target is printed once with a finite measured value and a verdict that matches it
-    from rotenv.agents.bench import STEP_TARGETS, SWEEP_TARGET
+    from rotenv.agents.bench import BUSY_TARGETS, STEP_TARGETS, SWEEP_TARGET
 
-    for label, _, op, goal in STEP_TARGETS + (SWEEP_TARGET,):
+    for label, _, op, goal in STEP_TARGETS + BUSY_TARGETS + (SWEEP_TARGET,):
         hits = [ln for ln in lines if ln.strip().startswith(label) and "goal" in ln]
         assert len(hits) == 1, (label, lines)
         value = float(hits[0].split(label, 1)[1].split()[0])
@@ -244,6 +245,9 @@ def test_bench_prints_finite_ratio_and_gar_lines(capsys) -> None:
     for stage in ("render", "depth", "reconstruct", "pose_stage", "gar", "layout_metrics", "penetration"):
         assert any(ln.split() and ln.split()[0] == stage for ln in lines), (stage, lines)
     assert any("records equal: True" in ln for ln in lines), lines
+    # the busy-machine measurement: one line per run, each with both ratios
+    runs = [ln for ln in lines if ln.strip().startswith("run ") and "busy" in ln]
+    assert len(runs) == 2 and all(ln.count("(x") == 2 for ln in runs), lines
 
 
 def test_study_findings_table_has_a_verdict_wherever_its_pipelines_ran(study) -> None:
