@@ -4,7 +4,7 @@ GAR's nearest-neighbour queries (pykdtree, OpenMP), the metrics' ICP and the pla
 a few hundred points per object: spread over the machine's cores they gain little on an idle machine and, as
 OpenMP threads spin-wait for a core another process holds, cost a scheduling quantum per call on a busy one.
 So :class:`~rotenv.envs.rotation_env.RotationEnv` runs ``reset`` and ``step`` inside :func:`limit` (one
-thread for every OpenMP and BLAS pool loaded in the process, and torch's intra-op pool), and a component whose
+thread for every pool loaded in the process, listed below), and a component whose
 work is large enough to pay (a learned model's forward pass) opens a pool of its own size with :func:`pool`.
 The caps hold while rotenv runs and are restored after: a user's own code in the same process keeps its
 settings.
@@ -12,8 +12,10 @@ settings.
 Pools are set through threadpoolctl (every OpenMP / BLAS runtime loaded, bundled copies included), and through
 their own settings where threadpoolctl cannot reach them: torch's ``set_num_threads``, open3d's
 ``utility.set_max_threads`` (its TBB pool: the metrics' ICP, the plane fit) and OpenCV's ``setNumThreads``
-(its warps and filters), each only where the library is already imported (this module imports none of them). Results do not depend on the count (tests/test_threads.py), so
-it is not one of the settings a record carries.
+(its warps and filters), each only where the library is already imported (this module imports none of them;
+a runtime first loaded inside a ``with`` block keeps its own size until the next block). The per-object work's
+results do not depend on the count (tests/test_threads.py), so the count is not one of the settings a record
+carries.
 """
 from __future__ import annotations
 
@@ -22,7 +24,7 @@ import os
 import sys
 from collections.abc import Iterator
 
-__all__ = ["available_cores", "limit", "pool", "pool_sizes"]
+__all__ = ["available_cores", "limit", "pool", "pool_sizes", "share"]
 
 _controller = None
 _n_modules = -1
@@ -87,10 +89,20 @@ def limit() -> contextlib.AbstractContextManager:
     return _set(1)
 
 
+def share() -> int:
+    """This process's share of the cores: ``OMP_NUM_THREADS`` where it is set to a positive integer (a sweep
+    worker's cap, ``rotenv.agents.executors.worker_env``, or the user's), at most the cores this process may
+    use; else those cores."""
+    n = os.environ.get("OMP_NUM_THREADS", "").strip()
+    return min(int(n), available_cores()) if n.isdigit() and int(n) >= 1 else available_cores()
+
+
 def pool(threads: int | None) -> contextlib.AbstractContextManager:
-    """Pools of ``threads`` threads inside the ``with`` block (None: the cores this process may use), for work
-    large enough to gain from them (a learned model's forward pass)."""
-    return _set(available_cores() if threads is None else int(threads))
+    """Pools of ``threads`` threads inside the ``with`` block (None: :func:`share`, this process's share of
+    the cores), for work large enough to gain from them (a learned model's forward pass). Unlike rotenv's
+    per-object work, a forward pass's last bits may depend on the count (torch's reductions): a learned depth
+    map moved by 1 float32 ulp between 1 and 2 threads."""
+    return _set(share() if threads is None else int(threads))
 
 
 def pool_sizes() -> dict[str, int]:

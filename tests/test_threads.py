@@ -65,10 +65,18 @@ def test_a_learned_forward_pass_gets_its_own_pool():
     assert seen and seen[0]["torch"] == 2, seen
 
 
-def test_pool_none_is_the_cores_this_process_may_use():
+def test_pool_none_is_this_processs_share_of_the_cores(monkeypatch):
+    """None: the cores this process may use, or fewer where OMP_NUM_THREADS caps it (a sweep worker)."""
+    import torch
+
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
     with threads.pool(None):
-        import torch
         assert torch.get_num_threads() == threads.available_cores()
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")
+    with threads.pool(None):
+        assert torch.get_num_threads() == 1
+    monkeypatch.setenv("OMP_NUM_THREADS", "999")
+    assert threads.share() == threads.available_cores()
 
 
 def test_a_steps_info_is_bit_identical_with_one_and_two_threads():

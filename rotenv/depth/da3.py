@@ -71,7 +71,7 @@ class DA3Config:
         align: ``"auto"`` or one of :data:`rotenv.depth.align.ALIGN_MODES`.
         process_res: the longest side of the network's input, px (DA3's default 504).
         local_files_only: never reach the network (``snapshot_download``'s ``local_files_only``).
-        threads: threads of the forward pass (:func:`rotenv.threads.pool`), or None for this process's cores.
+        threads: threads of the forward pass (:func:`rotenv.threads.pool`), or None for this process's share of the cores.
     """
 
     model: str = ""

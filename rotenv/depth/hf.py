@@ -66,7 +66,7 @@ class HFDepthConfig:
         prompt: Prompt Depth Anything's prompt depth, one of :data:`PROMPTS` (other models: ``"auto"`` or ``"none"``).
         known_focal: DepthPro: convert its inverse depth with the observation's focal length (else its own FOV).
         local_files_only: never reach the network (transformers' ``local_files_only``).
-        threads: threads of the forward pass (:func:`rotenv.threads.pool`), or None for this process's cores.
+        threads: threads of the forward pass (:func:`rotenv.threads.pool`), or None for this process's share of the cores.
     """
 
     model: str = ""

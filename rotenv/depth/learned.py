@@ -19,7 +19,7 @@ class LearnedDepth:
 
     ``weights``: a shipped name (``"upright"``), a model folder or a ``.safetensors`` file
     (:func:`rotenv.learned.weights.load_weights`), loaded and verified once here. ``threads``: threads of the forward
-    pass (:func:`rotenv.threads.pool`; None: this process's cores). Reads ``observation.rgb`` (H, W, 3) uint8 and
+    pass (:func:`rotenv.threads.pool`; None: this process's share of the cores). Reads ``observation.rgb`` (H, W, 3) uint8 and
     ``observation.K`` (3, 3) only; returns a metric :class:`PointMap` at (H, W), ``K_used = observation.K``.
     """
 
@@ -31,7 +31,7 @@ class LearnedDepth:
 
         if threads is not None and not (isinstance(threads, int) and threads >= 1):
             raise RotenvInputError(f"threads must be a positive integer or None, got {threads!r}")
-        #: threads of the forward pass (:func:`rotenv.threads.pool`; None: this process's cores)
+        #: threads of the forward pass (:func:`rotenv.threads.pool`; None: this process's share of the cores)
         self.threads = threads
         state, arch, path = load_weights(FAMILY, weights)
         self.model = build_model(arch)

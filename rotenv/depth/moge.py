@@ -59,7 +59,7 @@ class MoGeConfig:
         resolution_level: MoGe's 0..9 token budget (ignored when ``num_tokens`` is given).
         num_tokens: ViT tokens, or None for ``resolution_level``.
         use_fp16: mixed precision; None = on CUDA only.
-        threads: threads of the forward pass (:func:`rotenv.threads.pool`), or None for this process's cores.
+        threads: threads of the forward pass (:func:`rotenv.threads.pool`), or None for this process's share of the cores.
     """
 
     model: str = ""

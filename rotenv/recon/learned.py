@@ -20,7 +20,8 @@ from rotenv.errors import ReconstructionFailed
 class LearnedReconstructor:
     """The learned single-view reconstructor (module docstring). ``weights``: a shipped name (``"upright"``,
     ``"augmented"``), a model folder or a ``.safetensors`` file; ``min_points``: fewer valid mask points fail
-    the object; ``threads``: torch CPU threads (None leaves torch's setting)."""
+    the object; ``threads``: threads of the forward pass (:func:`rotenv.threads.pool`; None: this process's
+    share of the cores)."""
 
     name = "learned"
     summary = 'PointNet over the masked points + RGB: label, 6D rotation, offset, extents; template mesh (trained on upright views)'
@@ -33,7 +34,7 @@ class LearnedReconstructor:
         if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
             raise InvalidConfigError(f"learned threads must be a positive integer or None, got {threads!r}")
         torch = import_torch()
-        #: threads of the forward pass (:func:`rotenv.threads.pool`; None: this process's cores)
+        #: threads of the forward pass (:func:`rotenv.threads.pool`; None: this process's share of the cores)
         self.threads = threads
         state, arch, path = load_weights("recon", weights)
         try:
