@@ -4,8 +4,9 @@ rotenv usually shares its machine (a model server, a training job, a second swee
 spin-wait for a core another process holds cost a scheduling quantum per call, so a step that is fast idle can
 collapse busy; rotenv's thread policy (:mod:`rotenv.threads`) keeps its per-object work on one thread. This
 benchmark starts the busy processes itself (``python -c "while True: pass"``, one per core this process may
-use), times the same views idle and busy back to back, and stops them, ``runs`` times: the slowdown was
-erratic before the policy, so every run must meet the targets (:data:`BUSY_TARGETS`), not their median.
+use, each in a session of its own like another program's), times the same views idle and busy back to back,
+and stops them, ``runs`` times: the slowdown was erratic before the policy, so every run must meet the
+targets (:data:`BUSY_TARGETS`), not their median.
 The machine's 1-minute load average is printed with each run: "idle" means no busy process of ours, and
 other users' work shows there.
 """
@@ -43,8 +44,11 @@ class busy_processes:
     def __enter__(self) -> busy_processes:
         try:
             for _ in range(self.n):
+                # a session of its own, as another program's would be: with the kernel's autogroup scheduling,
+                # a busy process in the benchmark's own session would only split the benchmark's own share
                 self._procs.append(subprocess.Popen([sys.executable, "-c", _SPIN], stdin=subprocess.DEVNULL,
-                                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+                                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                                    start_new_session=True))
             time.sleep(self.settle_s)  # the interpreters started and spinning
         except BaseException:
             self.__exit__(None, None, None)

@@ -18,7 +18,7 @@ from rotenv.agents.bench import bench_views
 from rotenv.agents.bench_busy import format_busy_benchmark, run_busy_benchmark
 
 
-def main(runs: int = 3, steps: int = 12) -> dict:
+def main(runs: int = 3, steps: int = 8) -> dict:
     env = gym.make(rotenv.ENV_ID, num_objects=5, reconstructor="geometric", gar=True, record_timings=True).unwrapped
     env.reset(seed=0)
     actions = bench_views("all-visible", steps, np.degrees(env.max_rotation_rad), seed=0)
