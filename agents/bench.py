@@ -18,6 +18,7 @@ reconstructed, refined and compared), so the views are chosen on purpose and the
 """
 from __future__ import annotations
 
+import os
 import time
 
 import gymnasium as gym
@@ -176,7 +177,6 @@ def _startup_probe(width: int, height: int) -> dict:
     workers are (their thread caps): Python with rotenv's imports, the env (model compile, GL context), the
     first reset (scene build, settling, the reference view's reconstruction); seconds."""
     import json
-    import os
     import subprocess
     import sys
 
@@ -195,12 +195,24 @@ def _startup_probe(width: int, height: int) -> dict:
     return probe
 
 
+def _cpu_s() -> float:
+    """CPU-seconds (user + system) of this process and of its children that have ended (the sweep's workers,
+    once their pool is shut down)."""
+    import resource
+
+    return sum(r.ru_utime + r.ru_stime for r in (resource.getrusage(resource.RUSAGE_SELF),
+                                                  resource.getrusage(resource.RUSAGE_CHILDREN)))
+
+
 def run_sweep_benchmark(episodes: int = 2, workers: int = 2, width: int = 640, height: int = 480,
                         verbose: bool = True) -> dict:
     """Wall time of a default-size sweep (``rotenv sweep``'s defaults: 5 deg steps over each axis,
     ``episodes`` scenes, geometric + GAR) run serially and with ``workers`` processes into temporary
-    folders (their records must agree), and the start-up a fresh worker pays (:func:`_startup_probe`) next
-    to the time of a view: where the rest of the ideal speed-up goes."""
+    folders (their records must agree), the CPU-seconds each run used (workers included), and the start-up a
+    fresh worker pays (:func:`_startup_probe`) next to the time of a view: where the rest of the ideal
+    speed-up goes. On a shared machine the wall times move with the others' load; the CPU-seconds much less:
+    ``workers * serial_cpu_s / workers_cpu_s`` is the most the workers could gain on free cores if the serial
+    run used one core."""
     import dataclasses
     import tempfile
     from pathlib import Path
@@ -213,17 +225,18 @@ def run_sweep_benchmark(episodes: int = 2, workers: int = 2, width: int = 640, h
                       env_kwargs=dict(width=int(width), height=int(height), reconstructor="geometric", gar=True))
     n_views = len(cfg.plan())
     with tempfile.TemporaryDirectory(prefix="rotenv-bench-") as tmp:
-        times = {}
+        times, cpu = {}, {}
         for name, c in (("serial", cfg), ("workers", dataclasses.replace(cfg, workers=int(workers)))):
-            t0 = time.perf_counter()
+            c0, t0 = _cpu_s(), time.perf_counter()
             run_sweep(c, Path(tmp) / name, progress=False)
-            times[name] = time.perf_counter() - t0
+            times[name], cpu[name] = time.perf_counter() - t0, _cpu_s() - c0
         a, b = (pd.read_parquet(Path(tmp) / n / "records.parquet") for n in ("serial", "workers"))
         same = bool(records_equal(a, b))
         step_ms = float(a["step_ms"].median()) if "step_ms" in a else float("nan")
     probe = _startup_probe(width, height)
     res = {"episodes": int(episodes), "workers": int(workers), "views": n_views, "serial_s": times["serial"],
            "workers_s": times["workers"], "speedup": times["serial"] / times["workers"], "records_equal": same,
+           "serial_cpu_s": cpu["serial"], "workers_cpu_s": cpu["workers"], "load_1min": float(os.getloadavg()[0]),
            "median_step_ms": step_ms, **{f"worker_{k}": v for k, v in probe.items()}}
     if verbose:
         print(format_sweep_benchmark(res))
@@ -235,6 +248,9 @@ def format_sweep_benchmark(r: dict) -> str:
     return "\n".join([
         f"  sweep of {r['views']} views ({r['episodes']} episode{'s' if r['episodes'] != 1 else ''}): serial {r['serial_s']:.1f} s, {r['workers']} "
         f"workers {r['workers_s']:.1f} s, x{r['speedup']:.2f}; records equal: {r['records_equal']}",
+        f"  CPU-seconds (workers included): serial {r['serial_cpu_s']:.1f}, {r['workers']} workers "
+        f"{r['workers_cpu_s']:.1f} ({r['workers_cpu_s'] / r['serial_cpu_s']:.2f}x); load average after "
+        f"{r['load_1min']:.2f}",
         f"  a fresh worker's start-up {r['worker_process_total_s']:.2f} s (imports {r['worker_imports_s']:.2f} s, "
         f"env + GL context {r['worker_env_make_s']:.2f} s, first reset {r['worker_first_reset_s']:.2f} s); "
         f"a view {r['median_step_ms']:.0f} ms"])
