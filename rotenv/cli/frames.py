@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from rotenv.cli.args import HelpFormatter as formatter_class
-from rotenv.cli.args import positive_int, seed_list
+from rotenv.cli.args import json_dict, positive_float, positive_int, seed_list
 from rotenv.errors import InvalidConfigError
 
 #: pipeline flags that are not settings of the frame env (they describe a simulated scene)
@@ -29,14 +29,30 @@ def add_frames_parser(sub) -> None:
     w.set_defaults(func=cmd_frames_write_sim)
     i = fs.add_parser("import", help="convert a recording (ADT sequence folder, RealSense .bag/.db3, BOP scene folder) into a frame folder",
                       formatter_class=formatter_class)
-    i.add_argument("source", help="ADT sequence folder, RealSense recording (.bag / .db3) or BOP scene folder")
+    i.add_argument("source", help="ADT sequence folder, RealSense recording (.bag / .db3), BOP scene folder or plain "
+                   "RGB-D folder (colour + depth/ + an intrinsics file)")
     i.add_argument("dir", help="new frame folder")
-    i.add_argument("--kind", default=None, help="source kind (default: detected): adt, realsense, bop")
+    i.add_argument("--kind", default=None, help="source kind (default: detected): adt, realsense, bop, folder")
     i.add_argument("--masks", default=None, help="RealSense: folder of 16-bit instance PNGs, one per colour frame "
                    "(<frame number>.png or in frame order)")
     i.add_argument("--stride", type=positive_int, default=1, help="keep every n-th frame")
     i.add_argument("--max-frames", type=positive_int, default=None, help="stop after this many frames")
+    i.add_argument("--align-to", default=None, choices=["color", "depth"],
+                   help="RealSense: resample depth onto the colour camera (color, default) or colour onto depth")
+    i.add_argument("--depth-unit-m", type=positive_float, default=None,
+                   help="folder: metres per 16-bit depth count (TUM 0.0002, D405 0.0001; default: the intrinsics "
+                   "file's, else 0.001, assumed and checked)")
+    i.add_argument("--intrinsics", default=None, help="folder: the intrinsics file (JSON, 3x3 K or TUM 'fx fy cx cy "
+                   "[k1 k2 p1 p2 k3]'; default: found in the folder)")
     i.set_defaults(func=cmd_frames_import)
+    m = fs.add_parser("masks", help="instance masks (and objects) for the frames of a frame folder that have none, "
+                      "from their depth: what stands on the supporting plane", formatter_class=formatter_class)
+    m.add_argument("dir", help="frame folder (edited in place; overlays in DIR/mask_review/, edits in "
+                   "DIR/mask_edits.json)")
+    m.add_argument("--overwrite", action="store_true", help="also redo frames that have objects")
+    m.add_argument("--mask-kwargs", type=json_dict, default={}, help="JSON settings of "
+                   "rotenv.segment.geometric.GeometricMaskConfig, e.g. '{\"band_max_m\": 0.25}'")
+    m.set_defaults(func=cmd_frames_masks)
 
 
 def cmd_frames_write_sim(a: argparse.Namespace) -> int:
@@ -49,11 +65,36 @@ def cmd_frames_write_sim(a: argparse.Namespace) -> int:
 
 
 def cmd_frames_import(a: argparse.Namespace) -> int:
+    import json
+
     from rotenv.io.frame_import import import_frames
 
+    options = {k: v for k, v in (("align_to", a.align_to), ("depth_unit_m", a.depth_unit_m),
+                                 ("intrinsics", a.intrinsics)) if v is not None}
     path, kind, n = import_frames(a.source, a.dir, kind=a.kind, masks=a.masks, stride=a.stride,
-                                  max_frames=a.max_frames)
+                                  max_frames=a.max_frames, options=options)
     print(f"rotenv frames import: {kind} source {a.source} -> {n} frame(s) in {path}")
+    src = json.loads(path.read_text()).get("source", {})
+    if "depth_unit_from" in src:
+        print(f"  depth unit {src['depth_unit_m']:g} m per count ({src['depth_unit_from']}); "
+              f"{'lens distortion undone' if src.get('undistorted') else 'no lens distortion'}; no masks yet: "
+              f"rotenv frames masks {a.dir}")
+    return 0
+
+
+def cmd_frames_masks(a: argparse.Namespace) -> int:
+    from rotenv.config import config_from_kwargs
+    from rotenv.segment.frame_masks import REVIEW_DIR, make_frame_masks
+    from rotenv.segment.geometric import GeometricMaskConfig
+
+    config = config_from_kwargs(GeometricMaskConfig, a.mask_kwargs, "--mask-kwargs")
+    done = make_frame_masks(a.dir, config, overwrite=a.overwrite)
+    if not done:
+        print(f"rotenv frames masks: every frame of {a.dir} has objects already (--overwrite to redo them)")
+        return 0
+    for fid, k in done:
+        print(f"  {fid}: {k} mask(s)")
+    print(f"rotenv frames masks: {len(done)} frame(s) of {a.dir}; review them in {a.dir}/{REVIEW_DIR}/")
     return 0
 
 
@@ -73,4 +114,4 @@ def frames_sweep_config(a: argparse.Namespace, env_kw: dict, seeds, given: set):
     return SweepConfig(axes=a.axes, step_deg=a.step_deg, env_kwargs=kw, frames=a.frames, **extra, **run_kw)
 
 
-__all__ = ["add_frames_parser", "cmd_frames_import", "cmd_frames_write_sim", "frames_sweep_config"]
+__all__ = ["add_frames_parser", "cmd_frames_import", "cmd_frames_masks", "cmd_frames_write_sim", "frames_sweep_config"]

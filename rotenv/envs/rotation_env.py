@@ -146,7 +146,8 @@ class RotationEnv(gym.Env):
         self._noise_seed = int(self.np_random.integers(2**63 - 1))
         t1 = time.perf_counter()
         n = self.source.n_objects
-        obs, view, visible, reasons, gravity_err, rend_ms = self._observe(motion, np.zeros(3), np.ones(n, dtype=bool))
+        obs, view, visible, reasons, gravity_err, rend_ms = self._observe(motion, np.zeros(3), np.ones(n, dtype=bool),
+                                                                          None)
         self._last_pair = None
         info = self.evaluator.reference_info(view, visible, reasons, self.source.labels, gravity_err,
                                              self._view.frame.depth_m, self.intrinsics.K)
@@ -163,7 +164,9 @@ class RotationEnv(gym.Env):
         t0 = time.perf_counter()
         a = self.source.check_action(action, self.max_rotation_rad)
         motion = self.source.apply(a)
-        obs, view, visible, reasons, gravity_err, rend_ms = self._observe(motion, a, self.evaluator.visible)
+        g_ref = self.evaluator.view.gravity_cam  # the reference view's cue, carried by the known rotation
+        prior = None if g_ref is None or not np.isfinite(g_ref).all() else motion.R_cur_ref @ g_ref
+        obs, view, visible, reasons, gravity_err, rend_ms = self._observe(motion, a, self.evaluator.visible, prior)
         sv = self._view
         info, m_timings = self.evaluator.pair_info(view, visible, reasons, gravity_err, motion, sv.truth,
                                                    sv.frame.depth_m)
@@ -196,10 +199,12 @@ class RotationEnv(gym.Env):
         self.pipeline.close()
 
     # -- one view
-    def _observe(self, motion: CameraMotion, action: np.ndarray, ref_visible: np.ndarray):
+    def _observe(self, motion: CameraMotion, action: np.ndarray, ref_visible: np.ndarray,
+                 gravity_prior_cam: np.ndarray | None):
         """Observe the view, apply the visibility filter and reconstruct the objects that can count in the pair
         (those fully visible here and in the reference view ``ref_visible``; the others are invalid anyway and
-        are skipped). Models get the :class:`Observation`; the truth goes to the components that declare it
+        are skipped); ``gravity_prior_cam``: the reference view's gravity cue turned into this view (None at the
+        reference view). Models get the :class:`Observation`; the truth goes to the components that declare it
         (as :class:`Privileged`) and, kept in ``self._view``, to the evaluation."""
         t0 = time.perf_counter()
         sv = self.source.observe(motion)
@@ -213,7 +218,8 @@ class RotationEnv(gym.Env):
         depth = frame.depth_m.view()
         depth.setflags(write=False)  # the evaluation compares with it: no component may change it
         observation = Observation(rgb=frame.rgb, instance=frame.instance, K=K, n_objects=n,
-                                  depth_m=depth if sv.depth_is_measured else None, measured_gravity_cam=sv.gravity_measured_cam)
+                                  depth_m=depth if sv.depth_is_measured else None, measured_gravity_cam=sv.gravity_measured_cam,
+                                  gravity_prior_cam=gravity_prior_cam)
         g_true = sv.gravity_true_cam
         privileged = Privileged(truth=sv.truth, R_cur_ref=motion.R_cur_ref, t_cur_ref=motion.t_cur_ref,
                                 gravity_cam=g_true if g_true is not None else np.full(3, np.nan), depth_gt_m=depth)

@@ -98,6 +98,9 @@ def view_info(view: ViewResult, layout: dict, valid: np.ndarray, errors: list[st
     ``depth_aligned_to_truth`` when the depth source fits the true depth per frame."""
     info = dict(layout)
     info.update(valid=valid, gravity_err_deg=gravity_err_deg, gravity_error=view.gravity_error, errors=errors)
+    if view.gravity_note:  # what the cue did (e.g. fell back to the reference view's estimate)
+        info["gravity_note"] = view.gravity_note
+    info.update(view.gravity_details)
     if depth_aligned_to_truth:
         info["depth_aligned_to_truth"] = depth_aligned_to_truth
     return info

@@ -79,7 +79,7 @@ def gravity_cue(source: str, g_true_cam: np.ndarray | None, g_measured_cam: np.n
         from rotenv.gravity.plane import PlaneGravityConfig, observation_plane_gravity
 
         cfg = PlaneGravityConfig() if config is None else config
-        return lambda obs: observation_plane_gravity(obs, cfg)
+        return lambda obs: observation_plane_gravity(obs, cfg).gravity_cam
     g = {"gt": g_true_cam, "imu": g_measured_cam}[source]
     if g is None:
         raise RotenvInputError(f"gravity={source!r}: this view has no {'true' if source == 'gt' else 'measured'} gravity")

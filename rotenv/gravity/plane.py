@@ -1,13 +1,26 @@
-"""``gravity="plane"``: gravity without ground truth, from the supporting plane of the point map.
+"""``gravity="plane"``: gravity without ground truth, from the plane the objects stand on.
 
-The objects stand on a table; the largest plane among the *background* points (instance id 0) is that
-table. open3d's RANSAC (``PointCloud.segment_plane``) finds it, least-squares refits (the smallest principal
-axis of the inliers, re-selected by distance to the refit plane until they no longer change) refine the normal, the normal is oriented towards the camera (the camera
-looks down at the table from above it), and gravity is minus that normal: the unit "down" direction in the
-camera frame, the sign convention of the env's ``obs["gravity"]`` (``docs/conventions.md``).
+A view of a table-top holds several planes (the table, the floor, walls, a partition, a robot's base plate).
+The cue takes the one the view's objects (its instance masks) stand on:
 
-A view with too few background points, or whose plane holds too few inliers, has no estimate
-(:class:`PlaneGravityError`); the pipeline then skips GAR for the view (its GAR metrics are NaN).
+1. candidate planes among the *background* points (instance id 0, valid depth; a seeded subsample of at most
+   ``max_points``): :func:`rotenv.segment.planes.candidate_planes`, up to ``max_planes`` planes, each a seeded
+   RANSAC (open3d's ``segment_plane``) refined by least-squares refits that re-select the inliers until they
+   no longer change, its normal turned towards the camera; inlier distance ``distance_m``, or three sigmas of
+   the depth noise at the median depth where that is larger (``noise_sigma0_m + noise_quad_per_m2 z^2``);
+2. the plane that most objects stand on (:func:`rotenv.segment.planes.support_score`: at most 5 % of an
+   object's points more than ``below_m`` under it, its lowest points within ``contact_m`` of it), then the
+   one with the most inliers; with no objects in the view, the largest plane; with objects but none standing
+   on any plane, no estimate;
+3. gravity is minus the chosen normal (the "down" of the env's ``obs["gravity"]``, ``docs/conventions.md``).
+
+Consistency: where the view carries the reference view's estimate turned by the known camera rotation
+(``observation.gravity_prior_cam``), an own estimate more than ``max_disagreement_deg`` from it, or no own
+estimate, gives way to that turned estimate; the note says which and why (``info["gravity_note"]``). The
+chosen plane's inlier count and its offset (the camera's height above it, m) are
+``info["gravity_plane_inliers"]`` / ``info["gravity_plane_offset_m"]`` (NaN after a fallback).
+
+A view without an estimate (:class:`PlaneGravityError`) has GAR skipped (its GAR metrics are NaN).
 """
 from __future__ import annotations
 
@@ -16,8 +29,11 @@ from typing import ClassVar
 
 import numpy as np
 
+from rotenv import so3
 from rotenv.errors import InvalidConfigError, ModelError, RotenvInputError, import_open3d
+from rotenv.gravity.base import GravityEstimate
 from rotenv.observation import Observation
+from rotenv.segment.planes import Plane, candidate_planes, refit_plane, support_score
 
 
 class PlaneGravityError(ModelError):
@@ -26,63 +42,106 @@ class PlaneGravityError(ModelError):
 
 @dataclass(frozen=True)
 class PlaneGravityConfig:
-    """RANSAC plane fit on the background points.
+    """The plane search and the choice among planes (metres, degrees).
 
-    ``max_points``: background points used (a seeded subsample); ``distance_m``: RANSAC inlier distance;
-    ``iterations``: RANSAC iterations; ``min_inliers``: fewest inliers for an estimate; ``seed``: the
-    subsample's and open3d's RANSAC seed (the estimate is deterministic per view)."""
+    ``max_points``: background points used (a seeded subsample); ``distance_m``: the smallest RANSAC inlier
+    distance; ``noise_sigma0_m``, ``noise_quad_per_m2``: the depth noise ``sigma(z)`` whose three sigmas at
+    the median depth widen it; ``iterations``: RANSAC iterations per plane; ``min_inliers``: fewest inliers
+    for a plane; ``max_planes``: candidate planes; ``contact_m``, ``below_m``: an object stands on a plane
+    when its lowest points are within ``contact_m`` of it and at most 5 % of its points ``below_m`` under it;
+    ``max_disagreement_deg``: the largest angle to the reference view's turned estimate an own estimate may
+    have; ``seed``: the subsample's and open3d's RANSAC seed."""
 
     max_points: int = 20000
     distance_m: float = 0.005
+    noise_sigma0_m: float = 0.001
+    noise_quad_per_m2: float = 0.0015
     iterations: int = 300
     min_inliers: int = 500
+    max_planes: int = 4
+    contact_m: float = 0.05
+    below_m: float = 0.01
+    max_disagreement_deg: float = 10.0
     seed: int = 0
 
     def __post_init__(self) -> None:
-        if not (self.max_points >= 3 and self.distance_m > 0 and self.iterations >= 1 and self.min_inliers >= 3):
+        if not (self.max_points >= 3 and self.distance_m > 0 and self.iterations >= 1 and self.min_inliers >= 3
+                and self.max_planes >= 1 and self.contact_m > 0 and self.below_m >= 0 and self.noise_sigma0_m >= 0
+                and self.noise_quad_per_m2 >= 0 and 0 < self.max_disagreement_deg <= 180):
             raise InvalidConfigError(f"PlaneGravityConfig needs max_points >= 3, distance_m > 0, iterations >= 1, "
-                             f"min_inliers >= 3; got {self}")
+                                     f"min_inliers >= 3, max_planes >= 1, contact_m > 0, below_m >= 0, noise terms >= 0, "
+                                     f"0 < max_disagreement_deg <= 180; got {self}")
+
+
+def _subsample(P: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    return P if len(P) <= n else P[np.sort(rng.choice(len(P), n, replace=False))]
+
+
+def supporting_plane(background_cam: np.ndarray, objects_cam: list[np.ndarray],
+                     config: PlaneGravityConfig = PlaneGravityConfig()) -> Plane:
+    """The plane the objects stand on (module docstring, steps 1-2) among the background points
+    ``background_cam`` (N, 3); ``objects_cam``: per object its points (M_i, 3), camera frame, metres."""
+    import_open3d("gravity='plane'")
+    P = np.asarray(background_cam, dtype=np.float64)
+    if len(P) < config.min_inliers:
+        raise PlaneGravityError(f"only {len(P)} background points with depth (need >= {config.min_inliers})")
+    rng = np.random.default_rng(config.seed)
+    P = _subsample(P, config.max_points, rng)
+    z_med = float(np.median(P[:, 2]))
+    dist = max(config.distance_m, 3.0 * (config.noise_sigma0_m + config.noise_quad_per_m2 * z_med ** 2))
+    planes = candidate_planes(P, dist, max_planes=config.max_planes, min_inliers=config.min_inliers,
+                              iterations=config.iterations, seed=config.seed)
+    if not planes:
+        raise PlaneGravityError(f"no plane with >= {config.min_inliers} inliers among {len(P)} background points")
+    objs = [_subsample(np.asarray(o, dtype=np.float64), 2000, rng) for o in objects_cam if len(o)]
+    if not objs:
+        best = planes[0]
+    else:
+        scored = [(support_score(pl, objs, config.contact_m, config.below_m)[0], pl.n_inliers, -k)
+                  for k, pl in enumerate(planes)]
+        top = max(scored)
+        if top[0] == 0:
+            raise PlaneGravityError(f"none of the {len(planes)} planes found supports any of the {len(objs)} objects "
+                                    f"(their lowest points within {config.contact_m} m of it, on its camera side)")
+        best = planes[-top[2]]
+    # refit on all the (subsampled) background points near the chosen plane: the estimate then does not depend
+    # on which of several near-equal RANSAC planes the seeded search returned
+    near = np.abs(best.height_m(P)) < dist
+    return refit_plane(P, np.flatnonzero(near), dist, config.min_inliers) if near.sum() >= 3 else best
 
 
 def plane_gravity(points_cam: np.ndarray, config: PlaneGravityConfig = PlaneGravityConfig()) -> np.ndarray:
-    """(3,) unit gravity in the camera frame from background points ``points_cam`` (N, 3) metres."""
-    o3d = import_open3d("gravity='plane'")
-    P = np.asarray(points_cam, dtype=np.float64)
-    if len(P) < config.min_inliers:
-        raise PlaneGravityError(f"only {len(P)} background points with depth (need >= {config.min_inliers})")
-    if len(P) > config.max_points:
-        idx = np.random.default_rng(config.seed).choice(len(P), config.max_points, replace=False)
-        P = P[np.sort(idx)]
-    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(P))
-    o3d.utility.random.seed(config.seed)
-    _, inliers = pcd.segment_plane(distance_threshold=config.distance_m, ransac_n=3,
-                                   num_iterations=config.iterations)
-    if len(inliers) < config.min_inliers:
-        raise PlaneGravityError(f"the largest plane has {len(inliers)} inliers (need >= {config.min_inliers})")
-    # Least-squares refits, re-selecting the inliers by distance to the refit plane until the set is stable:
-    # the result then no longer depends on which of many near-equal RANSAC planes open3d's parallel search
-    # returned (on noisy depth it varies run to run), so a view's estimate is reproducible.
-    sel = np.zeros(len(P), dtype=bool)
-    sel[np.asarray(inliers)] = True
-    for _ in range(20):
-        c = P[sel].mean(axis=0)
-        n = np.linalg.svd(P[sel] - c, full_matrices=False)[2][2]
-        new = np.abs((P - c) @ n) < config.distance_m
-        if (new == sel).all() or new.sum() < config.min_inliers:
-            break
-        sel = new
-    if n @ (-c) < 0:  # towards the camera (at the origin)
-        n = -n
-    return -n / np.linalg.norm(n)
+    """(3,) unit gravity in the camera frame from background points ``points_cam`` (N, 3) metres, without
+    objects to choose by: minus the normal of the largest plane."""
+    return supporting_plane(points_cam, [], config).gravity_cam
 
 
-def observation_plane_gravity(observation: Observation, config: PlaneGravityConfig = PlaneGravityConfig()) -> np.ndarray:
-    """:func:`plane_gravity` of the observation's point map over its background pixels (instance id 0)."""
+def observation_plane_gravity(observation: Observation, config: PlaneGravityConfig = PlaneGravityConfig()) -> GravityEstimate:
+    """The cue on one view: the supporting plane of its point map (background: instance id 0; objects: ids
+    1..n), checked against ``observation.gravity_prior_cam`` (module docstring)."""
     pm = observation.point_map
     if pm is None:
         raise RotenvInputError("gravity='plane' needs the view's point map (the point-map source runs first)")
     bg = pm.valid & (observation.instance == 0)
-    return plane_gravity(pm.points_cam[bg], config)
+    objects = [observation.object_points(i) for i in range(observation.n_objects)]
+    prior = observation.gravity_prior_cam
+    nan = {"gravity_plane_inliers": float("nan"), "gravity_plane_offset_m": float("nan")}
+    try:
+        plane = supporting_plane(pm.points_cam[bg], objects, config)
+    except PlaneGravityError as e:
+        if prior is None:
+            raise
+        return GravityEstimate(np.asarray(prior, dtype=np.float64), f"no plane of its own ({e}): used the reference "
+                               "view's estimate turned by the known rotation", nan)
+    g = plane.gravity_cam
+    if prior is not None:
+        off = float(so3.vector_angle_deg(g, prior))
+        if off > config.max_disagreement_deg:
+            return GravityEstimate(np.asarray(prior, dtype=np.float64), f"its plane is {off:.1f} deg from the reference "
+                                   f"view's estimate turned by the known rotation (bound {config.max_disagreement_deg:g} "
+                                   "deg): used that", nan)
+    return GravityEstimate(g, "", {"gravity_plane_inliers": float(plane.n_inliers),
+                                   "gravity_plane_offset_m": float(plane.offset_m)})
 
 
 class PlaneGravity:
@@ -90,7 +149,7 @@ class PlaneGravity:
     open3d is imported when the cue is built, so a missing open3d is one error before the first view."""
 
     name = "plane"
-    summary = 'minus the normal of the supporting plane under the objects (RANSAC on the point map)'
+    summary = "minus the normal of the plane the objects stand on (RANSAC on the point map), checked against the reference view's"
     needs: ClassVar[str] = "point_map"
     options = PlaneGravityConfig
 
@@ -98,8 +157,9 @@ class PlaneGravity:
         import_open3d("gravity='plane' (its RANSAC plane fit)")
         self.config = PlaneGravityConfig(**options)
 
-    def __call__(self, observation: Observation, privileged=None) -> np.ndarray:
+    def __call__(self, observation: Observation, privileged=None) -> GravityEstimate:
         return observation_plane_gravity(observation, self.config)
 
 
-__all__ = ["PlaneGravity", "PlaneGravityConfig", "PlaneGravityError", "observation_plane_gravity", "plane_gravity"]
+__all__ = ["PlaneGravity", "PlaneGravityConfig", "PlaneGravityError", "observation_plane_gravity", "plane_gravity",
+           "supporting_plane"]

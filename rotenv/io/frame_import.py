@@ -6,7 +6,9 @@ Kinds (each a lazy ``module:function``, imported only when used):
 * ``realsense`` -- a RealSense ``.bag`` / ``.db3`` recording plus a mask folder (:mod:`rotenv.io.realsense`,
   needs pyrealsense2);
 * ``bop`` -- a BOP scene folder (``scene_camera.json``, ``scene_gt.json``, ``rgb/``, ``depth/``, ``mask_visib/``;
-  :mod:`rotenv.io.bop_frames` over :func:`rotenv.io.bop.read_scene`).
+  :mod:`rotenv.io.bop_frames` over :func:`rotenv.io.bop.read_scene`);
+* ``folder`` -- a plain RGB-D folder (colour + 16-bit depth images and an intrinsics file: TUM, Open3D /
+  Redwood, GraspNet-style; :mod:`rotenv.io.rgbd_folder`), without masks (``rotenv frames masks`` makes them).
 
 Any other source plugs in the same way: produce :class:`rotenv.io.frames.FrameData` per image (rgb, depth in
 metres, instance mask, K, object poses) and pass them to :func:`rotenv.io.frames.write_frame_folder`
@@ -30,7 +32,7 @@ _ADT_MARKERS = ("metadata.json", "gt-metadata.json", "video.vrs", "aria_trajecto
 
 def detect_kind(source: str | Path) -> str:
     """``realsense`` for a ``.bag`` / ``.db3`` file, ``bop`` for a BOP scene folder, ``adt`` for a folder with
-    ADT's files; else an error."""
+    ADT's files, ``folder`` for one with a colour and a ``depth/`` folder; else an error."""
     p = Path(source)
     if p.is_file() and p.suffix.lower() in (".bag", ".db3"):
         return "realsense"
@@ -40,8 +42,13 @@ def detect_kind(source: str | Path) -> str:
             return "bop"
         if len(names & set(_ADT_MARKERS)) >= 2:
             return "adt"
-        raise FrameFolderError(f"{p}: a folder, but not an ADT sequence (fewer than two of {list(_ADT_MARKERS)} in it); "
-                               f"give --kind ({', '.join(IMPORT_KINDS)})")
+        from rotenv.io.rgbd_folder import COLOUR_DIRS, is_rgbd_folder
+
+        if is_rgbd_folder(p):
+            return "folder"
+        raise FrameFolderError(f"{p}: a folder, but not a BOP scene (scene_camera.json + scene_gt.json), an ADT sequence "
+                               f"(two of {list(_ADT_MARKERS)}) or a plain RGB-D folder (depth/ and one of "
+                               f"{'/, '.join(COLOUR_DIRS)}/); give --kind ({', '.join(IMPORT_KINDS)})")
     if not p.exists():
         raise FrameFolderError(f"{p}: source not found")
     raise FrameFolderError(f"{p}: cannot tell the source kind from {p.suffix!r}; give --kind ({', '.join(IMPORT_KINDS)})")
@@ -66,6 +73,9 @@ IMPORTERS = {
                                "RealSense"),
     "bop": FrameImporter("rotenv.io.bop_frames:import_bop", "rotenv.io.bop_frames:BopImportConfig", "BOP",
                          "a BOP scene has its mask_visib/ masks"),
+    "folder": FrameImporter("rotenv.io.rgbd_folder:import_rgbd_folder", "rotenv.io.rgbd_folder:FolderImportConfig",
+                            "RGB-D folder", "a plain RGB-D folder is imported without masks: run `rotenv frames masks "
+                            "DIR` on the result"),
 }
 
 
@@ -78,7 +88,8 @@ def import_frames(source: str | Path, out_dir: str | Path, kind: str | None = No
                   stride: int = 1, max_frames: int | None = None, options: Mapping | None = None) -> tuple[Path, str, int]:
     """Convert ``source`` into the frame folder ``out_dir``; returns (index path, kind, number of frames).
     ``options``: further fields of the kind's import config (:class:`rotenv.io.adt.AdtImportConfig`,
-    :class:`rotenv.io.realsense.RealSenseImportConfig`, :class:`rotenv.io.bop_frames.BopImportConfig`)."""
+    :class:`rotenv.io.realsense.RealSenseImportConfig`, :class:`rotenv.io.bop_frames.BopImportConfig`,
+    :class:`rotenv.io.rgbd_folder.FolderImportConfig`)."""
     kind = detect_kind(source) if kind is None else kind
     if kind not in IMPORTERS:
         raise UnknownNameError("frame source kind", kind, IMPORT_KINDS)

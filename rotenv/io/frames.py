@@ -5,7 +5,8 @@ Layout (``DIR/``)::
 
     frames.json              the index: format, version, camera, gravity_world, source, frames
     rgb/000000.png           (H, W, 3) uint8 RGB
-    depth/000000.png|.npy    planar depth: 16-bit PNG in depth_unit_m (default 1 mm), or float32 NPY in metres
+    depth/000000.png|.npy    planar depth: 16-bit PNG in depth_unit_m (the frame's, else the folder's, default
+                             1 mm), or float32 NPY in metres
     mask/000000.png          16-bit PNG instance ids: 0 background, i + 1 for the frame's object i
     meshes/<name>.obj        canonical object meshes (optional; docs/conventions.md's canonical frame)
 
@@ -78,6 +79,8 @@ class FrameData:
         objects: per instance id - 1, :class:`FrameObject`.
         T_world_cam: (4, 4) camera -> world, or None.  gravity_cam: (3,) measured unit gravity, or None.
         frame_id: the frame's name in the folder.  timestamp_ns: capture time, or None.
+        depth_unit_m: metres per count of this frame's 16-bit depth PNG when written (its sensor's unit: frames
+            of two sensors share a folder), or None for the folder's.
     """
 
     rgb: np.ndarray
@@ -90,6 +93,7 @@ class FrameData:
     frame_id: str = ""
     timestamp_ns: int | None = None
     extra: Mapping = field(default_factory=dict)
+    depth_unit_m: float | None = None
 
     def check(self, where: str = "frame") -> "FrameData":
         """Shapes, dtypes and values as documented, else :class:`FrameFolderError` naming ``where`` and the field."""
@@ -195,6 +199,7 @@ class FrameEntry:
     T_world_cam: np.ndarray | None
     gravity_cam: np.ndarray | None
     timestamp_ns: int | None
+    depth_unit_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -225,6 +230,11 @@ class FrameFolder:
             return None
         return e.T_world_cam[:3, :3].T @ self.gravity_world
 
+    def depth_unit(self, i: int) -> float:
+        """Metres per count of frame ``i``'s 16-bit depth PNG: its own ``depth_unit_m``, else the folder's."""
+        u = self.entries[i].depth_unit_m
+        return self.depth_unit_m if u is None else u
+
     def load(self, i: int) -> FrameData:
         """Frame ``i`` with its images read (depth in metres), checked."""
         if not 0 <= i < len(self.entries):
@@ -233,8 +243,9 @@ class FrameFolder:
         e = self.entries[i]
         where = f"{self.root / INDEX_FILE} frames[{i}] ({e.frame_id!r})"
         rgb = read_png(self.root / e.rgb, f"{where}.rgb", color=True)
-        depth = read_depth(self.root / e.depth, f"{where}.depth", self.depth_unit_m)
-        check_depth_plausible(depth, f"{where}.depth", None if e.depth.lower().endswith(".npy") else self.depth_unit_m)
+        unit = self.depth_unit(i)
+        depth = read_depth(self.root / e.depth, f"{where}.depth", unit)
+        check_depth_plausible(depth, f"{where}.depth", None if e.depth.lower().endswith(".npy") else unit)
         mask = read_png(self.root / e.mask, f"{where}.mask", color=False)
         for name, img in (("rgb", rgb), ("depth", depth), ("mask", mask)):
             if img.shape[:2] != (e.height, e.width):
@@ -245,7 +256,7 @@ class FrameFolder:
                                  str(self.root / o.mesh_path)) for o in e.objects)
         return FrameData(rgb=rgb, depth_m=depth, instance=mask.astype(np.int32), K=e.K, objects=objs,
                          T_world_cam=e.T_world_cam, gravity_cam=e.gravity_cam, frame_id=e.frame_id,
-                         timestamp_ns=e.timestamp_ns).check(where)
+                         timestamp_ns=e.timestamp_ns, depth_unit_m=unit).check(where)
 
 
 def _object_from_json(d, where: str) -> FrameObject:
@@ -292,9 +303,7 @@ def read_frame_folder(root: str | os.PathLike) -> FrameFolder:
     cam_default = None if camera is None else _intrinsics(camera, f"{where}.camera")
     gw = _field(d, "gravity_world", where, None)
     gravity_world = None if gw is None else _unit(gw, f"{where}.gravity_world")
-    unit = _field(d, "depth_unit_m", where, DEFAULT_DEPTH_UNIT_M)
-    if isinstance(unit, bool) or not isinstance(unit, (int, float)) or not unit > 0:
-        raise FrameFolderError(f"{where}.depth_unit_m: expected a positive number of metres, got {unit!r}")
+    unit = _depth_unit(_field(d, "depth_unit_m", where, DEFAULT_DEPTH_UNIT_M), f"{where}.depth_unit_m")
     frames = _field(d, "frames", where)
     if not isinstance(frames, list) or not frames:
         raise FrameFolderError(f"{where}.frames: expected a non-empty list of frames, got {frames!r:.80}")
@@ -319,11 +328,19 @@ def read_frame_folder(root: str | os.PathLike) -> FrameFolder:
         if not isinstance(objs, list):
             raise FrameFolderError(f"{w}.objects: expected a list (object i is mask id i + 1), got {objs!r:.80}")
         ts = _field(f, "timestamp_ns", w, None)
+        fu = _field(f, "depth_unit_m", w, None)
         entries.append(FrameEntry(fid, paths["rgb"], paths["depth"], paths["mask"], K, width, height,
                                   tuple(_object_from_json(o, f"{w}.objects[{j}]") for j, o in enumerate(objs)),
                                   T, None if g is None else _unit(g, f"{w}.gravity_cam"),
-                                  None if ts is None else int(ts)))
+                                  None if ts is None else int(ts),
+                                  None if fu is None else _depth_unit(fu, f"{w}.depth_unit_m")))
     return FrameFolder(root, tuple(entries), gravity_world, float(unit), dict(_field(d, "source", where, {}) or {}))
+
+
+def _depth_unit(unit, where: str) -> float:
+    if isinstance(unit, bool) or not isinstance(unit, (int, float)) or not unit > 0 or not math.isfinite(unit):
+        raise FrameFolderError(f"{where}: expected a positive number of metres per count, got {unit!r}")
+    return float(unit)
 
 
 def _write_png(path: Path, img: np.ndarray) -> None:
@@ -384,7 +401,8 @@ def write_frame_folder(root: str | os.PathLike, frames: Iterable[FrameData], *, 
             np.save(root / depth_rel, z.astype(np.float32))
         else:
             depth_rel = f"depth/{stem}.png"
-            counts = np.rint(z.astype(np.float64) / depth_unit_m)
+            unit = depth_unit_m if fr.depth_unit_m is None else _depth_unit(fr.depth_unit_m, f"frame {fid!r} depth_unit_m")
+            counts = np.rint(z.astype(np.float64) / unit)
             _write_png(root / depth_rel, np.where(counts <= 65535, counts, 0).astype(np.uint16))
         e: dict = {"id": fid, "rgb": rgb_rel, "depth": depth_rel, "mask": mask_rel,
                    "intrinsics": intrinsics_dict(fr.K, w, h),
@@ -395,6 +413,8 @@ def write_frame_folder(root: str | os.PathLike, frames: Iterable[FrameData], *, 
             e["gravity_cam"] = np.asarray(fr.gravity_cam, dtype=np.float64).tolist()
         if fr.timestamp_ns is not None:
             e["timestamp_ns"] = int(fr.timestamp_ns)
+        if depth_format == "png" and fr.depth_unit_m is not None and float(fr.depth_unit_m) != float(depth_unit_m):
+            e["depth_unit_m"] = float(fr.depth_unit_m)
         entries.append(e)
     if not entries:
         raise FrameFolderError(f"no frames to write into {root} (the source gave none)")

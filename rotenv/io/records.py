@@ -23,6 +23,8 @@ if TYPE_CHECKING:  # pandas loads on first use: a sweep worker only appends CSV 
     import pandas as pd
 
 METRIC_COLUMNS = OBJECT_METRICS + SCENE_METRICS + MDE_SCENE_METRICS
+#: the gravity cue's numbers per view that the records keep (``gravity="plane"``: the chosen plane)
+GRAVITY_DETAIL_COLUMNS = ("gravity_plane_inliers", "gravity_plane_offset_m")
 
 
 def rows_from_info(info: dict, context: dict) -> list[dict]:
@@ -45,6 +47,9 @@ def rows_from_info(info: dict, context: dict) -> list[dict]:
                 row[k] = float(info[k])
         if "gravity_error" in info:  # why the view has no gravity cue ("" when it has one)
             row["gravity_error"] = str(info["gravity_error"])
+            row["gravity_note"] = str(info.get("gravity_note", ""))  # what the cue did (a fallback and why)
+            for k in GRAVITY_DETAIL_COLUMNS:  # the plane cue's chosen plane (NaN for other cues, or no plane)
+                row[k] = float(info.get(k, np.nan))
         if "depth_aligned_to_truth" in info:  # the depth was fitted to the true depth (privileged) per frame
             row["depth_aligned_to_truth"] = str(info["depth_aligned_to_truth"])
         row["step_ms"] = float(info.get("timings_ms", {}).get("step_total", np.nan))

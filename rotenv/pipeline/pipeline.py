@@ -17,6 +17,7 @@ import numpy as np
 
 from rotenv.errors import InvalidConfigError, ModelError, RotenvInputError
 from rotenv.config import config_from_kwargs
+from rotenv.gravity.base import GravityEstimate
 from rotenv.pipeline.gar import GARConfig, refine_rotation
 from rotenv.pipeline.results import ObjectResult, ViewResult
 from rotenv.metrics.physics import ConvexHull3, convex_hull3
@@ -128,9 +129,12 @@ class Pipeline:
             point_map = PointMap(np.zeros((h, w, 3), np.float32), np.zeros((h, w), bool), observation.K)
             depth_failure = e
         obs = observation.with_point_map(point_map)
-        gravity_error = ""
+        gravity_error, gravity_note, gravity_details = "", "", {}
         try:
-            gravity_cam = np.asarray(_call(self.gravity, "__call__", obs, privileged=privileged), dtype=np.float64)
+            est = _call(self.gravity, "__call__", obs, privileged=privileged)
+            if isinstance(est, GravityEstimate):
+                est, gravity_note, gravity_details = est.gravity_cam, est.note, dict(est.details)
+            gravity_cam = np.asarray(est, dtype=np.float64)
         except (ValueError, RuntimeError) as e:  # no estimate (PlaneGravityError, open3d on degenerate input): GAR is skipped, the layouts count
             gravity_cam, gravity_error = np.full(3, np.nan), f"{type(e).__name__}: {e}"
         t1 = time.perf_counter()
@@ -177,7 +181,8 @@ class Pipeline:
         t2 = time.perf_counter()
         return ViewResult(point_map, results, timings_ms={
             "depth": 1e3 * (t1 - t0), "reconstruct": 1e3 * (t2 - t1 - t_gar - t_pose),
-            "pose_stage": 1e3 * t_pose, "gar": 1e3 * t_gar}, gravity_cam=gravity_cam, gravity_error=gravity_error)
+            "pose_stage": 1e3 * t_pose, "gar": 1e3 * t_gar}, gravity_cam=gravity_cam, gravity_error=gravity_error,
+            gravity_note=gravity_note, gravity_details=gravity_details)
 
     def close(self) -> None:
         """Close every component that has a ``close()`` (models, worker processes, GPU memory), once; a

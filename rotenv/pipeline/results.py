@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -60,6 +60,10 @@ class ViewResult:
     #: (3,) the gravity cue GAR used (camera frame); NaN where an estimate failed (GAR was then skipped)
     gravity_cam: np.ndarray | None = None
     gravity_error: str = ""
+    #: what the cue says about its estimate (e.g. a fallback to the reference view's), "" when nothing
+    gravity_note: str = ""
+    #: the cue's numbers for the view (``plane``: ``gravity_plane_inliers``, ``gravity_plane_offset_m``)
+    gravity_details: dict = field(default_factory=dict)
 
     @property
     def depth_m(self) -> np.ndarray:
