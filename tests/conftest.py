@@ -84,3 +84,28 @@ def perturbed_stage1():
     RECONSTRUCTORS.register("perturbed_truth", PerturbedTruth, source="tests")
     yield "perturbed_truth"
     RECONSTRUCTORS.unregister("perturbed_truth")
+
+
+@pytest.fixture(scope="session")
+def real_frame_folders(tmp_path_factory):
+    """The real RGB-D frames (tests/data/real_rgbd) as frame folders: imported, masked by `rotenv frames masks`,
+    and given as their truth the hand-fitted table (a camera pose whose world down is the table's down), so
+    that ``info["gravity_err_deg"]`` is the angle to the hand-fitted table turned by the known rotation."""
+    import json
+
+    from helpers import REAL_RGBD_UNITS, hand_table_gravity, import_real_rgbd, pose_with_down
+    from rotenv.io.frames import read_frame_folder
+    from rotenv.segment.frame_masks import make_frame_masks
+
+    root = tmp_path_factory.mktemp("real_frames")
+    out = {}
+    for name in REAL_RGBD_UNITS:
+        index = import_real_rgbd(name, root / name)
+        make_frame_masks(root / name)
+        fr = read_frame_folder(root / name).load(0)
+        d = json.loads(index.read_text())
+        d["gravity_world"] = [0.0, 0.0, -1.0]
+        d["frames"][0]["T_world_cam"] = pose_with_down(hand_table_gravity(fr.depth_m, fr.K, name)[0]).tolist()
+        index.write_text(json.dumps(d))
+        out[name] = root / name
+    return out

@@ -7,6 +7,8 @@ conftest.py a second time as another module. This module is found in every impor
 """
 from __future__ import annotations
 
+import json
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import gymnasium as gym
@@ -297,3 +299,46 @@ def asymmetric_cloud(n: int = 1500, seed: int = 0) -> np.ndarray:
     knob = trimesh.creation.box((0.08, 0.06, 0.12))
     knob.apply_translation((0.09, 0.04, 0.11))
     return np.vstack([sample_surface(body, n, seed), sample_surface(knob, n // 3, seed + 1)])
+
+
+# -- the real RGB-D frames of tests/data/real_rgbd (README there: sources, licences)
+REAL_RGBD = Path(__file__).parent / "data" / "real_rgbd"
+#: per real frame folder, the depth unit its import needs (None: the intrinsics file says it)
+REAL_RGBD_UNITS = {"graspnet_kinect": None, "tum_desk": 0.0002}
+
+
+def real_rgbd_reference() -> dict:
+    """The hand annotation of the real frames (objects' boxes and points, bare-table rectangles)."""
+    return json.loads((REAL_RGBD / "reference_objects.json").read_text())
+
+
+def import_real_rgbd(name: str, out_dir) -> Path:
+    """The real RGB-D folder ``name`` imported into the frame folder ``out_dir`` (no masks); its index path."""
+    from rotenv.io.frame_import import import_frames
+
+    unit = REAL_RGBD_UNITS[name]
+    return import_frames(REAL_RGBD / name, out_dir, options={} if unit is None else {"depth_unit_m": unit})[0]
+
+
+def hand_table_gravity(depth_m: np.ndarray, K: np.ndarray, name: str) -> tuple[np.ndarray, float]:
+    """(down (3,), rms m): minus the normal (towards the camera) of the least-squares plane through the points
+    of the hand-picked bare-table rectangles of frame ``name``, and the plane's rms residual."""
+    from rotenv.camera import backproject
+
+    P = backproject(depth_m, K)
+    pts = np.concatenate([P[v0:v1, u0:u1][depth_m[v0:v1, u0:u1] > 0]
+                          for u0, v0, u1, v1 in real_rgbd_reference()["table_regions"][name]]).astype(np.float64)
+    c = pts.mean(axis=0)
+    n = np.linalg.svd(pts - c, full_matrices=False)[2][2]
+    n = n if n @ -c > 0 else -n
+    return -n, float(np.sqrt(np.mean(((pts - c) @ n) ** 2)))
+
+
+def pose_with_down(g_cam: np.ndarray) -> np.ndarray:
+    """(4, 4) a ``T_world_cam`` whose world gravity (0, 0, -1) is the camera-frame down ``g_cam``."""
+    z = -np.asarray(g_cam, dtype=np.float64)
+    x = np.cross([0.0, 1.0, 0.0], z)
+    x /= np.linalg.norm(x)
+    T = np.eye(4)
+    T[:3, :3] = np.stack([x, np.cross(z, x), z])
+    return T

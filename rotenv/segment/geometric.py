@@ -33,7 +33,7 @@ from scipy import ndimage
 
 from rotenv.camera import backproject
 from rotenv.errors import InvalidConfigError
-from rotenv.segment.planes import Plane, candidate_planes
+from rotenv.segment.planes import Plane, candidate_planes, refit_plane
 
 
 @dataclass(frozen=True)
@@ -153,7 +153,8 @@ def _far_side(z: np.ndarray, ex: np.ndarray, ey: np.ndarray) -> np.ndarray:
 
 
 def _regrow(labels: np.ndarray, left_out: np.ndarray, ex: np.ndarray, ey: np.ndarray) -> np.ndarray:
-    """Give each ``left_out`` pixel the label of a 4-neighbour it has no depth edge to (one pass)."""
+    """Give each ``left_out`` pixel the label of a 4-neighbour it has no depth edge to (one pass), unless it
+    has a depth edge to another pixel of that label."""
     out = labels.copy()
     for dv, du in ((0, 1), (0, -1), (1, 0), (-1, 0)):
         take = left_out & (out == 0)
@@ -169,7 +170,25 @@ def _regrow(labels: np.ndarray, left_out: np.ndarray, ex: np.ndarray, ey: np.nda
             nb[1:, :], ok[1:, :] = labels[:-1, :], ~ey
         sel = take & ok & (nb > 0)
         out[sel] = nb[sel]
+    # a regrown pixel with a depth edge to a pixel of its own component leaves it again: no mask crosses an edge
+    back = left_out & (out > 0)
+    bad = np.zeros(labels.shape, dtype=bool)
+    same_x = ex & (out[:, 1:] == out[:, :-1]) & (out[:, 1:] > 0)
+    bad[:, 1:] |= same_x & back[:, 1:]
+    bad[:, :-1] |= same_x & back[:, :-1]
+    same_y = ey & (out[1:, :] == out[:-1, :]) & (out[1:, :] > 0)
+    bad[1:, :] |= same_y & back[1:, :]
+    bad[:-1, :] |= same_y & back[:-1, :]
+    out[bad] = 0
     return out
+
+
+def _band(plane: Plane, P: np.ndarray, z: np.ndarray, config: GeometricMaskConfig):
+    """``(h, band_min, band)`` (H, W): the height above ``plane`` (-inf without depth), the band's floor (a few
+    noise sigmas) and the pixels in the band."""
+    h = np.where(z > 0, (P.reshape(-1, 3) @ plane.normal_cam + plane.offset_m).reshape(z.shape), -np.inf)
+    band_min = np.maximum(config.band_min_m, config.band_min_sigma * config.sigma_m(z))
+    return h, band_min, (z > 0) & (h > band_min) & (h < config.band_max_m)
 
 
 def _objects_on(plane: Plane, P: np.ndarray, z: np.ndarray, f_px: float, far: np.ndarray, ex, ey,
@@ -178,11 +197,9 @@ def _objects_on(plane: Plane, P: np.ndarray, z: np.ndarray, f_px: float, far: np
     ``other_surfaces`` (H, W) bool: pixels on other planes larger than an object (walls, a partition, a base
     plate), which are never part of an object."""
     valid = z > 0
-    h = np.where(valid, (P.reshape(-1, 3) @ plane.normal_cam + plane.offset_m).reshape(z.shape), -np.inf)
-    tol = 3.0 * config.sigma_m(z)
-    band_min = np.maximum(config.band_min_m, config.band_min_sigma * config.sigma_m(z))
+    h, band_min, band = _band(plane, P, z, config)
     free = valid & ~far & ~other_surfaces
-    band = valid & ~other_surfaces & (h > band_min) & (h < config.band_max_m)
+    band &= ~other_surfaces
     lab, n = ndimage.label(band & ~far)  # 4-connected
     lab = _regrow(lab, band & far, ex, ey)
     if n == 0:
@@ -265,9 +282,8 @@ def geometric_masks(depth_m: np.ndarray, K: np.ndarray, config: GeometricMaskCon
     f_px = 0.5 * (K[0, 0] + K[1, 1])
     P = backproject(z.astype(np.float32), K).astype(np.float64)
     pts = P[valid]
-    rng = np.random.default_rng(config.seed)
-    if len(pts) > config.max_points:
-        pts = pts[np.sort(rng.choice(len(pts), config.max_points, replace=False))]
+    if len(pts) > config.max_points:  # a regular subsample (not a seeded one): the same points whatever the seed
+        pts = pts[:: int(np.ceil(len(pts) / config.max_points))]
     dist = 3.0 * float(config.sigma_m(np.median(z[valid])))
     min_inl = max(50, len(pts) // 50)
     planes = candidate_planes(pts, dist, max_planes=config.max_planes, min_inliers=min_inl,
@@ -278,20 +294,34 @@ def geometric_masks(depth_m: np.ndarray, K: np.ndarray, config: GeometricMaskCon
     far = _far_side(z, ex, ey)
     z_med = float(np.median(z[valid]))
     g = int(np.ceil(4.0 * config.sigma_m(z_med) * f_px / z_med))  # normals' baseline: 4 sigma of the noise
-    surfaces = [_surface(pl, P, z, far, dist, config.max_extent_m) for pl in planes]
+    far_edges = far
+    surfaces = [_surface(pl, P, z, f_px, far_edges, dist, config.max_extent_m) for pl in planes]
+
+    def other_surfaces(plane: Plane, own: np.ndarray) -> np.ndarray:
+        # the other planes' surfaces whose part in this plane's band is larger than an object or touches the
+        # image border (a partition, a base plate), not those that are an object's face (a box's top)
+        band = _band(plane, P, z, config)[2]
+        out = np.zeros(z.shape, dtype=bool)
+        for sj in surfaces:
+            part = sj & band & ~own
+            if not part.any():
+                continue
+            pts = P[part]
+            border = part[0].any() or part[-1].any() or part[:, 0].any() or part[:, -1].any()
+            if border or float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0))) > config.max_extent_m:
+                out |= sj & ~own
+        return out
+
     if g <= config.crease_max_px:  # objects are also cut at concave creases; surfaces only at depth edges
         far = far | concave_creases(P, valid, g, config.crease_deg)
     best = None
     scores = []
     for i, pl in enumerate(planes):
-        others = np.zeros(z.shape, dtype=bool)
-        for j, sj in enumerate(surfaces):
-            if j != i:
-                others |= sj & ~surfaces[i]
         if not surfaces[i].any():  # it only slices through things: nothing can stand on it
             scores.append((0.0, 0))
             continue
-        lab, objs, dropped = _objects_on(pl, P, z, f_px, far, ex, ey, others, surfaces[i], config)
+        lab, objs, dropped = _objects_on(pl, P, z, f_px, far, ex, ey, other_surfaces(pl, surfaces[i]), surfaces[i],
+                                         config)
         # the plane the objects stand on: the most object area standing on it (ring test), then the most objects
         score = (round(sum(float(np.sum(np.square(o[:, 2] / f_px))) for o in objs) * 1e4, 1), len(objs))
         scores.append(score)
@@ -300,12 +330,20 @@ def geometric_masks(depth_m: np.ndarray, K: np.ndarray, config: GeometricMaskCon
     if best is None:
         return MaskResult(np.zeros(z.shape, np.int32), None, len(planes), tuple(scores))
     _, i, lab, dropped = best
-    return MaskResult(_renumber(lab), planes[i], len(planes), tuple(scores), tuple(dropped))
+    # the chosen plane refit on every pixel near it (not the seeded subsample), and the objects found again on
+    # it: the masks then do not depend on the subsample or on which near-equal RANSAC plane was returned
+    allp = P[valid]
+    plane = refit_plane(allp, np.flatnonzero(np.abs(planes[i].height_m(allp)) < dist), dist, 3)
+    own = _surface(plane, P, z, f_px, far_edges, dist, config.max_extent_m)
+    lab, _, dropped = _objects_on(plane, P, z, f_px, far, ex, ey, other_surfaces(plane, own), own, config)
+    return MaskResult(_renumber(lab), plane, len(planes), tuple(scores), tuple(dropped))
 
 
-def _surface(plane: Plane, P: np.ndarray, z: np.ndarray, far: np.ndarray, dist_m: float, max_extent_m: float) -> np.ndarray:
+def _surface(plane: Plane, P: np.ndarray, z: np.ndarray, f_px: float, far: np.ndarray, dist_m: float,
+             max_extent_m: float) -> np.ndarray:
     """(H, W) bool: the plane's surface, the connected regions of pixels within ``dist_m`` of it that span more
-    than ``max_extent_m`` (a table, a wall, a partition, a base plate: larger than any object), cut at depth
+    than ``max_extent_m`` and cover at least ``(max_extent_m / 3)^2`` (a table, a wall, a partition, a base
+    plate: larger than any object), cut at depth
     edges (``far``: their farther pixels). A plane that only slices through objects, or a box's top face, has
     none."""
     on = (z > 0) & (np.abs((P.reshape(-1, 3) @ plane.normal_cam + plane.offset_m).reshape(z.shape)) < dist_m)
@@ -315,8 +353,11 @@ def _surface(plane: Plane, P: np.ndarray, z: np.ndarray, far: np.ndarray, dist_m
     idx = np.arange(1, n + 1)
     lo = np.stack([ndimage.minimum(P[..., k], lab, idx) for k in range(3)], axis=1)
     hi = np.stack([ndimage.maximum(P[..., k], lab, idx) for k in range(3)], axis=1)
+    # large both ways: longer than an object and with the area of a square a third of that on a side (the strip
+    # where a plane that slices through objects meets the table is long but thin)
+    area = ndimage.sum(np.square(z / f_px), lab, idx)
     big = np.zeros(n + 1, dtype=bool)
-    big[1:] = np.linalg.norm(hi - lo, axis=1) > max_extent_m
+    big[1:] = (np.linalg.norm(hi - lo, axis=1) > max_extent_m) & (area > (max_extent_m / 3) ** 2)
     return big[lab]
 
 
