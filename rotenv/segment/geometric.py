@@ -1,28 +1,37 @@
 """Class-agnostic instance masks from a depth image: what stands on the supporting plane (``rotenv frames masks``).
 
-For a frame without masks (a raw sensor recording), :func:`geometric_masks` finds
+For a frame without masks (a raw sensor recording), :func:`geometric_masks`
 
-1. candidate planes of the point map (:func:`rotenv.segment.planes.candidate_planes`; inlier distance three
-   times the sensor's depth noise at the median depth);
-2. per candidate, what stands on it: the pixels in a height band above it (from ``band_min`` -- a few noise
-   sigmas -- to ``band_max_m``), cut at depth edges, grouped into 4-connected components; a component is an
-   object when its area is at least ``min_area_m2``, its extent at most ``max_extent_m`` (furniture, walls and
-   the floor strip under a partition are larger), its lowest points within ``contact_m`` of the band's floor
-   (it stands there, it does not float) and it does not touch the image border (a robot base, furniture cut
-   by the frame: an object cut by the border cannot be reconstructed whole anyway);
-3. the plane with the most objects (then the most object area): the table, not the floor (chair bases are
-   larger than objects), a wall or a partition (what stands in front of them is connected to the table
-   strip under them).
+1. finds candidate planes of the point map (:func:`rotenv.segment.planes.candidate_planes` on a regular
+   subsample; inlier distance three sigmas of the depth noise at the median depth); a plane's *surface* is
+   its inlier regions (cut at depth edges) larger than an object both ways (a table, the floor, a wall, a
+   partition, a robot's base plate);
+2. per candidate with a surface, finds what stands on it: the pixels in a height band above it (from a few
+   noise sigmas, ``band_min``, to ``band_max_m``), minus the surfaces of the other planes that reach into the
+   band larger than an object or cut by the image border (a partition behind the table, a base plate), cut at
+   depth edges and concave creases, grouped into 4-connected components. A component is an object when its
+   area is at least ``min_area_m2``, it does not touch the image border (a robot base, furniture cut by the
+   frame: an object cut by the border cannot be reconstructed whole anyway), its extent is at most
+   ``max_extent_m``, at least ``stand_fraction`` of a ``ring_px`` ring around it is the plane's surface (it
+   stands on it, rather than in front of something else), it does not continue more than ``crossing_m`` below
+   the plane (a chair's back in front of a table) and its lowest points are within ``contact_m`` of the band;
+3. keeps the plane with the most object area (then the most objects): the table, not the floor (what stands
+   on it is larger than an object or a chair's base), a wall or a partition (what stands in front of them is
+   joined to the table strip under them); refits it on every pixel near it and finds its objects again.
 
 Depth edges: neighbouring pixels whose depths differ by more than a surface tilted ``edge_slope_deg`` from the
 line of sight allows (``z / f tan(slope)``), plus the noise of both (``3 sqrt(2) sigma(z)``), are not
-connected: the farther pixel of such a pair leaves the band, so no component crosses the edge, and joins the
-component of a neighbour it has no edge to afterwards. Every threshold scales with depth and the intrinsics:
-``sigma(z) = noise_sigma0_m + noise_quad_per_m2 z^2`` (metres; the defaults are those of structured-light and
-time-of-flight sensors at table-top range, 1.3 mm at 0.45 m and 9.6 mm at 2.4 m), pixel footprints ``z / f``.
+connected: the farther pixel of such a pair leaves the band (so no component crosses the edge) and joins a
+neighbour's component afterwards only if it has no edge to that component. Concave creases (where an object's
+side meets what it stands or leans on: normals ``g`` pixels apart differ by more than ``crease_deg`` and fold
+away from the camera) are cut the same way where the noise allows normals over ``g <= crease_max_px`` pixels
+(``g`` = 4 sigma of the noise in pixels; a Kinect v1 at 2.4 m does not). Every threshold scales with depth and
+the intrinsics: ``sigma(z) = noise_sigma0_m + noise_quad_per_m2 z^2`` (metres; the defaults, 1.3 mm at 0.45 m
+and 9.6 mm at 2.4 m, are those of structured-light and time-of-flight sensors at table-top range), pixel
+footprints ``z / f``.
 
-Frames and units: the camera frame (OpenCV axes), metres, pixels. No learned model; deterministic for a
-frame whatever ``seed`` (the RANSAC seed) within the planes' refit tolerance.
+Frames and units: the camera frame (OpenCV axes), metres, pixels. No learned model; the masks are numbered in
+reading order of their centroids and are the same for any RANSAC ``seed`` up to a few pixels (tested).
 """
 from __future__ import annotations
 
