@@ -12,9 +12,11 @@ from rotenv.io.frames import FrameFolderError, read_frame_folder
 from rotenv.io.realsense import RealSenseImportConfig
 
 
-def _record_realsense(path: Path, frames: list[tuple[np.ndarray, np.ndarray]], fx: float = 50.0) -> None:
+def _record_realsense(path: Path, frames: list[tuple[np.ndarray, np.ndarray]], fx: float = 50.0,
+                      depth_unit_m: float = 0.001) -> None:
     """A recording written by librealsense's own recorder from a software device (no camera needed):
-    a depth (z16, 1 mm) and a colour (rgb8) stream with the same intrinsics, identity extrinsics."""
+    a depth (z16, ``depth_unit_m`` per count) and a colour (rgb8) stream with the same intrinsics, identity
+    extrinsics."""
     import time
 
     import pyrealsense2 as rs
@@ -34,7 +36,7 @@ def _record_realsense(path: Path, frames: list[tuple[np.ndarray, np.ndarray]], f
     ext = rs.extrinsics()
     ext.rotation, ext.translation = [1, 0, 0, 0, 1, 0, 0, 0, 1], [0, 0, 0]
     profiles[0].register_extrinsics_to(profiles[1], ext)
-    s.add_read_only_option(rs.option.depth_units, 0.001)
+    s.add_read_only_option(rs.option.depth_units, depth_unit_m)
     dev.create_matcher(rs.matchers.default)
     rec = rs.recorder(str(path), dev)
     s.open(profiles)
@@ -45,7 +47,7 @@ def _record_realsense(path: Path, frames: list[tuple[np.ndarray, np.ndarray]], f
             f.pixels, f.bpp, f.stride, f.timestamp = np.ascontiguousarray(img), bpp, bpp * w, i * 33.3
             f.domain, f.frame_number, f.profile = rs.timestamp_domain.hardware_clock, i, prof.as_video_stream_profile()
             if bpp == 2:
-                f.depth_units = 0.001
+                f.depth_units = depth_unit_m
             s.on_video_frame(f)
         time.sleep(0.05)
     s.stop()
@@ -116,3 +118,27 @@ def test_realsense_errors_name_file_and_field(tmp_path):
     junk.write_bytes(b"not a recording")
     with pytest.raises(FrameFolderError, match="junk.bag"):
         import_frames(junk, tmp_path / "c", masks=tmp_path / "m")
+
+
+@pytest.mark.slow
+def test_a_d405_unit_recording_imports_in_metres(tmp_path, capsys):
+    """A recording in 0.1 mm counts (a D405's unit) reads in metres: 5000 counts are 0.5 m, not the 5 m a 1 mm
+    assumption would give (and still plausible, so only the unit catches it); through the CLI with --align-to."""
+    pytest.importorskip("pyrealsense2")
+    import cv2
+
+    from helpers import run_main
+
+    h, w = 48, 64
+    bag = tmp_path / "d405.db3"
+    _record_realsense(bag, [(np.full((h, w), 5000, np.uint16), np.zeros((h, w, 3), np.uint8))], depth_unit_m=0.0001)
+    (tmp_path / "m").mkdir()
+    cv2.imwrite(str(tmp_path / "m" / "000000.png"), np.zeros((h, w), np.uint16))
+    code, out, _ = run_main(["frames", "import", str(bag), str(tmp_path / "f"), "--masks", str(tmp_path / "m"),
+                             "--align-to", "depth"], capsys)
+    assert code == 0, out
+    fr = read_frame_folder(tmp_path / "f").load(0)
+    assert np.allclose(fr.depth_m, 0.5, atol=1e-6)
+    import json
+
+    assert json.loads((tmp_path / "f/frames.json").read_text())["source"]["align_to"] == "depth"
