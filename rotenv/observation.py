@@ -85,9 +85,6 @@ class Observation:
         point_map: the point-map source's :class:`PointMap`, or None before it has run.
         measured_gravity_cam: (3,) float64 unit gravity the camera measured itself (a recording's IMU), in this view's
             camera frame, or None (the simulator's truth is :attr:`Privileged.gravity_cam`).
-        gravity_prior_cam: (3,) float64 the gravity cue's estimate at the episode's reference view carried into
-            this view by the known camera rotation (``R_cur_ref @ g_ref``), or None (at the reference view, or
-            where the reference view had no estimate); a cue checks its own estimate against it.
     """
 
     rgb: np.ndarray
@@ -97,7 +94,6 @@ class Observation:
     depth_m: np.ndarray | None = None
     point_map: PointMap | None = field(default=None, repr=False)
     measured_gravity_cam: np.ndarray | None = None
-    gravity_prior_cam: np.ndarray | None = None
 
     def with_point_map(self, point_map: PointMap) -> "Observation":
         """This view as the stages after the point-map source see it: ``point_map`` set and ``depth_m`` its z."""

@@ -204,7 +204,7 @@ class RotationEnv(gym.Env):
         """Observe the view, apply the visibility filter and reconstruct the objects that can count in the pair
         (those fully visible here and in the reference view ``ref_visible``; the others are invalid anyway and
         are skipped); ``gravity_prior_cam``: the reference view's gravity cue turned into this view (None at the
-        reference view). Models get the :class:`Observation`; the truth goes to the components that declare it
+        reference view), for a gravity cue that checks against it (the known rotation goes to no model). Models get the :class:`Observation`; the truth goes to the components that declare it
         (as :class:`Privileged`) and, kept in ``self._view``, to the evaluation."""
         t0 = time.perf_counter()
         sv = self.source.observe(motion)
@@ -218,13 +218,12 @@ class RotationEnv(gym.Env):
         depth = frame.depth_m.view()
         depth.setflags(write=False)  # the evaluation compares with it: no component may change it
         observation = Observation(rgb=frame.rgb, instance=frame.instance, K=K, n_objects=n,
-                                  depth_m=depth if sv.depth_is_measured else None, measured_gravity_cam=sv.gravity_measured_cam,
-                                  gravity_prior_cam=gravity_prior_cam)
+                                  depth_m=depth if sv.depth_is_measured else None, measured_gravity_cam=sv.gravity_measured_cam)
         g_true = sv.gravity_true_cam
         privileged = Privileged(truth=sv.truth, R_cur_ref=motion.R_cur_ref, t_cur_ref=motion.t_cur_ref,
                                 gravity_cam=g_true if g_true is not None else np.full(3, np.nan), depth_gt_m=depth)
         view = self.pipeline.run(observation, privileged, view_rng(self._noise_seed, action),
-                                 only=visible & ref_visible)
+                                 only=visible & ref_visible, gravity_prior_cam=gravity_prior_cam)
         self.last_view = view
         gravity_err = gravity_error_deg(view.gravity_cam, g_true)
         self._last_rgb = frame.rgb

@@ -14,8 +14,8 @@ The cue takes the one the view's objects (its instance masks) stand on:
    on any plane, no estimate;
 3. gravity is minus the chosen normal (the "down" of the env's ``obs["gravity"]``, ``docs/conventions.md``).
 
-Consistency: where the view carries the reference view's estimate turned by the known camera rotation
-(``observation.gravity_prior_cam``), an own estimate more than ``max_disagreement_deg`` from it, or no own
+Consistency: where the pipeline hands the cue the reference view's estimate turned by the known camera
+rotation (``gravity_prior_cam``; the cue declares ``uses_reference_gravity``, and no model sees it), an own estimate more than ``max_disagreement_deg`` from it, or no own
 estimate, gives way to that turned estimate; the note says which and why (``info["gravity_note"]``). The
 chosen plane's inlier count and its offset (the camera's height above it, m) are
 ``info["gravity_plane_inliers"]`` / ``info["gravity_plane_offset_m"]`` (NaN after a fallback).
@@ -116,15 +116,17 @@ def plane_gravity(points_cam: np.ndarray, config: PlaneGravityConfig = PlaneGrav
     return supporting_plane(points_cam, [], config).gravity_cam
 
 
-def observation_plane_gravity(observation: Observation, config: PlaneGravityConfig = PlaneGravityConfig()) -> GravityEstimate:
+def observation_plane_gravity(observation: Observation, config: PlaneGravityConfig = PlaneGravityConfig(),
+                              gravity_prior_cam: np.ndarray | None = None) -> GravityEstimate:
     """The cue on one view: the supporting plane of its point map (background: instance id 0; objects: ids
-    1..n), checked against ``observation.gravity_prior_cam`` (module docstring)."""
+    1..n), checked against ``gravity_prior_cam`` (3,), the reference view's estimate turned into this view
+    (None at the reference view; module docstring)."""
     pm = observation.point_map
     if pm is None:
         raise RotenvInputError("gravity='plane' needs the view's point map (the point-map source runs first)")
     bg = pm.valid & (observation.instance == 0)
     objects = [observation.object_points(i) for i in range(observation.n_objects)]
-    prior = observation.gravity_prior_cam
+    prior = gravity_prior_cam
     nan = {"gravity_plane_inliers": float("nan"), "gravity_plane_offset_m": float("nan")}
     try:
         plane = supporting_plane(pm.points_cam[bg], objects, config)
@@ -151,14 +153,16 @@ class PlaneGravity:
     name = "plane"
     summary = "minus the normal of the plane the objects stand on (RANSAC on the point map), checked against the reference view's"
     needs: ClassVar[str] = "point_map"
+    #: the pipeline hands it the reference view's estimate turned by the known rotation (``gravity_prior_cam``)
+    uses_reference_gravity: ClassVar[bool] = True
     options = PlaneGravityConfig
 
     def __init__(self, **options) -> None:
         import_open3d("gravity='plane' (its RANSAC plane fit)")
         self.config = PlaneGravityConfig(**options)
 
-    def __call__(self, observation: Observation, privileged=None) -> GravityEstimate:
-        return observation_plane_gravity(observation, self.config)
+    def __call__(self, observation: Observation, privileged=None, gravity_prior_cam=None) -> GravityEstimate:
+        return observation_plane_gravity(observation, self.config, gravity_prior_cam)
 
 
 __all__ = ["PlaneGravity", "PlaneGravityConfig", "PlaneGravityError", "observation_plane_gravity", "plane_gravity",

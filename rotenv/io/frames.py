@@ -80,7 +80,8 @@ class FrameData:
         T_world_cam: (4, 4) camera -> world, or None.  gravity_cam: (3,) measured unit gravity, or None.
         frame_id: the frame's name in the folder.  timestamp_ns: capture time, or None.
         depth_unit_m: metres per count of this frame's 16-bit depth PNG when written (its sensor's unit: frames
-            of two sensors share a folder), or None for the folder's.
+            of two sensors share a folder), or None for the writer's ``depth_unit_m``; a loaded frame carries
+            its own ``depth_unit_m`` field (None where it follows the folder's).
     """
 
     rgb: np.ndarray
@@ -256,7 +257,7 @@ class FrameFolder:
                                  str(self.root / o.mesh_path)) for o in e.objects)
         return FrameData(rgb=rgb, depth_m=depth, instance=mask.astype(np.int32), K=e.K, objects=objs,
                          T_world_cam=e.T_world_cam, gravity_cam=e.gravity_cam, frame_id=e.frame_id,
-                         timestamp_ns=e.timestamp_ns, depth_unit_m=unit).check(where)
+                         timestamp_ns=e.timestamp_ns, depth_unit_m=e.depth_unit_m).check(where)
 
 
 def _object_from_json(d, where: str) -> FrameObject:

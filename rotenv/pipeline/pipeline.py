@@ -113,11 +113,13 @@ class Pipeline:
         return res
 
     def run(self, observation: Observation, privileged: Privileged, rng: np.random.Generator,
-            only: np.ndarray | None = None) -> ViewResult:
+            only: np.ndarray | None = None, gravity_prior_cam: np.ndarray | None = None) -> ViewResult:
         """Reconstruct (and refine) every object of ``observation``, or those with ``only[i]`` True (the rest
         are skipped). ``observation`` carries the camera's own depth channel where it has one; ``rng`` is the
         view's generator for the point-map source. The gravity cue runs once the point map exists; if it has no
-        estimate, GAR is skipped for the view and the reason kept in ``ViewResult.gravity_error``."""
+        estimate, GAR is skipped for the view and the reason kept in ``ViewResult.gravity_error``.
+        ``gravity_prior_cam``: the reference view's cue estimate turned into this view by the known camera
+        rotation (None at the reference view), given only to a cue that declares ``uses_reference_gravity``."""
         t0 = time.perf_counter()
         n = observation.n_objects
         todo = [i for i in range(n) if only is None or only[i]]
@@ -131,7 +133,10 @@ class Pipeline:
         obs = observation.with_point_map(point_map)
         gravity_error, gravity_note, gravity_details = "", "", {}
         try:
-            est = _call(self.gravity, "__call__", obs, privileged=privileged)
+            kw = {"privileged": privileged} if uses_privileged(self.gravity) else {}
+            if getattr(self.gravity, "uses_reference_gravity", False):
+                kw["gravity_prior_cam"] = gravity_prior_cam
+            est = self.gravity(obs, **kw)
             if isinstance(est, GravityEstimate):
                 est, gravity_note, gravity_details = est.gravity_cam, est.note, dict(est.details)
             gravity_cam = np.asarray(est, dtype=np.float64)

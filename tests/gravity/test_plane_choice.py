@@ -41,7 +41,7 @@ def test_no_estimate_when_the_objects_stand_on_no_plane():
         supporting_plane(bg, objs, PlaneGravityConfig())
 
 
-def _observation(bg, objs, prior=None, shape=(100, 400)):
+def _observation(bg, objs, shape=(100, 400)):
     pts = np.concatenate([bg] + objs)
     inst = np.concatenate([np.zeros(len(bg), int)] + [np.full(len(o), i + 1) for i, o in enumerate(objs)])
     n = shape[0] * shape[1]
@@ -53,19 +53,20 @@ def _observation(bg, objs, prior=None, shape=(100, 400)):
     valid[:len(pts)] = True
     pm = PointMap(P.reshape(*shape, 3), valid.reshape(shape), np.eye(3))
     return Observation(rgb=np.zeros((*shape, 3), np.uint8), instance=I.reshape(shape), K=np.eye(3),
-                       n_objects=len(objs), gravity_prior_cam=prior).with_point_map(pm)
+                       n_objects=len(objs)).with_point_map(pm)
 
 
 def test_a_view_that_disagrees_with_the_reference_falls_back_and_says_so():
     bg, objs = _scene(np.random.default_rng(2))
-    agree = observation_plane_gravity(_observation(bg, objs, prior=so3.exp(np.radians([3, 0, 0])) @ DOWN))
+    cfg = PlaneGravityConfig()
+    agree = observation_plane_gravity(_observation(bg, objs), cfg, so3.exp(np.radians([3, 0, 0])) @ DOWN)
     assert agree.note == "" and so3.vector_angle_deg(agree.gravity_cam, DOWN) < 0.5
     assert agree.details["gravity_plane_offset_m"] == pytest.approx(0.5, abs=0.005)
     prior = so3.exp(np.radians([15, 0, 0])) @ DOWN  # 15 deg off: beyond the 10 deg bound
-    fell = observation_plane_gravity(_observation(bg, objs, prior=prior))
+    fell = observation_plane_gravity(_observation(bg, objs), cfg, prior)
     off = so3.vector_angle_deg(agree.gravity_cam, prior)  # the view's own estimate is the one above
     assert np.allclose(fell.gravity_cam, prior) and f"{off:.1f} deg from the reference view" in fell.note
     assert np.isnan(fell.details["gravity_plane_inliers"])
     lifted, objs_up = _scene(np.random.default_rng(3), lift_m=0.3)  # no plane of its own: the prior, said so
-    none = observation_plane_gravity(_observation(lifted, objs_up, prior=DOWN))
+    none = observation_plane_gravity(_observation(lifted, objs_up), cfg, DOWN)
     assert np.allclose(none.gravity_cam, DOWN) and none.note.startswith("no plane of its own")
