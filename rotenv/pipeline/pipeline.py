@@ -17,6 +17,7 @@ import numpy as np
 
 from rotenv.errors import InvalidConfigError, ModelError, RotenvInputError
 from rotenv.config import config_from_kwargs
+from rotenv.gravity.base import GravityEstimate
 from rotenv.pipeline.gar import GARConfig, refine_rotation
 from rotenv.pipeline.results import ObjectResult, ViewResult
 from rotenv.metrics.physics import ConvexHull3, convex_hull3
@@ -112,11 +113,13 @@ class Pipeline:
         return res
 
     def run(self, observation: Observation, privileged: Privileged, rng: np.random.Generator,
-            only: np.ndarray | None = None) -> ViewResult:
+            only: np.ndarray | None = None, gravity_prior_cam: np.ndarray | None = None) -> ViewResult:
         """Reconstruct (and refine) every object of ``observation``, or those with ``only[i]`` True (the rest
         are skipped). ``observation`` carries the camera's own depth channel where it has one; ``rng`` is the
         view's generator for the point-map source. The gravity cue runs once the point map exists; if it has no
-        estimate, GAR is skipped for the view and the reason kept in ``ViewResult.gravity_error``."""
+        estimate, GAR is skipped for the view and the reason kept in ``ViewResult.gravity_error``.
+        ``gravity_prior_cam``: the reference view's cue estimate turned into this view by the known camera
+        rotation (None at the reference view), given only to a cue that declares ``uses_reference_gravity``."""
         t0 = time.perf_counter()
         n = observation.n_objects
         todo = [i for i in range(n) if only is None or only[i]]
@@ -128,9 +131,15 @@ class Pipeline:
             point_map = PointMap(np.zeros((h, w, 3), np.float32), np.zeros((h, w), bool), observation.K)
             depth_failure = e
         obs = observation.with_point_map(point_map)
-        gravity_error = ""
+        gravity_error, gravity_note, gravity_details = "", "", {}
         try:
-            gravity_cam = np.asarray(_call(self.gravity, "__call__", obs, privileged=privileged), dtype=np.float64)
+            kw = {"privileged": privileged} if uses_privileged(self.gravity) else {}
+            if getattr(self.gravity, "uses_reference_gravity", False):
+                kw["gravity_prior_cam"] = gravity_prior_cam
+            est = self.gravity(obs, **kw)
+            if isinstance(est, GravityEstimate):
+                est, gravity_note, gravity_details = est.gravity_cam, est.note, dict(est.details)
+            gravity_cam = np.asarray(est, dtype=np.float64)
         except (ValueError, RuntimeError) as e:  # no estimate (PlaneGravityError, open3d on degenerate input): GAR is skipped, the layouts count
             gravity_cam, gravity_error = np.full(3, np.nan), f"{type(e).__name__}: {e}"
         t1 = time.perf_counter()
@@ -177,7 +186,8 @@ class Pipeline:
         t2 = time.perf_counter()
         return ViewResult(point_map, results, timings_ms={
             "depth": 1e3 * (t1 - t0), "reconstruct": 1e3 * (t2 - t1 - t_gar - t_pose),
-            "pose_stage": 1e3 * t_pose, "gar": 1e3 * t_gar}, gravity_cam=gravity_cam, gravity_error=gravity_error)
+            "pose_stage": 1e3 * t_pose, "gar": 1e3 * t_gar}, gravity_cam=gravity_cam, gravity_error=gravity_error,
+            gravity_note=gravity_note, gravity_details=gravity_details)
 
     def close(self) -> None:
         """Close every component that has a ``close()`` (models, worker processes, GPU memory), once; a
