@@ -55,6 +55,9 @@ class EpisodeTask:
     served: str = "{}"  # the run's served components (config.json "served", as JSON; "{}" for none)
     #: the in-process registrations the env needs, ``(family, Entry)``: a spawned worker registers them too
     registrations: tuple = ()
+    #: ``fn(env, info) -> {column: (n_slots,) array}``: extra per-object record columns (a module-level
+    #: function, so it pickles to workers), e.g. the benchmark's pose errors; None for none
+    object_columns: Callable | None = None
 
 
 # -- records
@@ -139,6 +142,11 @@ def run_episode(task: EpisodeTask, emit: Callable, envs: dict | None = None) -> 
         if "frame_id" in info:  # a frames sweep: which frame of the folder the episode is
             ctx["frame_id"] = str(info["frame_id"])
         rows = rows_from_info(info, ctx)
+        if task.object_columns is not None:
+            extra = task.object_columns(env, info)
+            slots = [i for i, name in enumerate(info["object_names"]) if name]  # the rows' object slots
+            for row, i in zip(rows, slots):
+                row.update({k: float(v[i]) for k, v in extra.items()})
         emit((view_key(task.scene, task.episode, v.axis, v.label), rows, retry_later(env)))
 
 
@@ -251,8 +259,12 @@ def _write_config(cfg_path: Path, cfg: SweepConfig, served: dict) -> None:
     write_json(cfg_path, d)
 
 
-def run_sweep(cfg: SweepConfig, out_dir: str | Path, progress: bool = True, *, max_views: int | None = None) -> dict:
+def run_sweep(cfg: SweepConfig, out_dir: str | Path, progress: bool = True, *, max_views: int | None = None,
+              object_columns: Callable | None = None) -> dict:
     """Run (or resume) the sweep into ``out_dir``; returns the paths written.
+
+    ``object_columns``: ``fn(env, info) -> {column: (n_slots,) array}``, extra per-object columns of every
+    record row (see :class:`EpisodeTask`); a resumed sweep must pass the same.
 
     ``max_views``: run at most this many of the views still to do (in plan order), then write the results
     so far; a later call resumes. The run uses ``cfg.workers`` / ``cfg.executor`` / ``cfg.ray_address``.
@@ -284,9 +296,10 @@ def run_sweep(cfg: SweepConfig, out_dir: str | Path, progress: bool = True, *, m
         tasks: list[EpisodeTask] = []
         for sc, ep, seed, v in todo:
             if tasks and (tasks[-1].scene, tasks[-1].episode) == (sc, ep):
-                tasks[-1] = EpisodeTask(cfg, sc, ep, seed, tasks[-1].views + (v,), served_text, tuple(registrations))
+                tasks[-1] = EpisodeTask(cfg, sc, ep, seed, tasks[-1].views + (v,), served_text, tuple(registrations),
+                                        object_columns)
             else:
-                tasks.append(EpisodeTask(cfg, sc, ep, seed, (v,), served_text, tuple(registrations)))
+                tasks.append(EpisodeTask(cfg, sc, ep, seed, (v,), served_text, tuple(registrations), object_columns))
         n_done = sum(k in done for k in plan_keys)
         bar = tqdm(total=len(plan), initial=n_done, desc="sweep", unit="view", disable=not progress,
                    dynamic_ncols=True, smoothing=0.1)

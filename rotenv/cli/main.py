@@ -157,6 +157,9 @@ def build_parser() -> argparse.ArgumentParser:
     from rotenv.cli.byo import add_parsers  # serve, export, score (bring your own model)
 
     add_parsers(sub)
+    from rotenv.cli.benchmark import add_parser as add_benchmark_parser  # benchmark, benchmark compare
+
+    add_benchmark_parser(sub)
 
     b = sub.add_parser("bench", help="step time vs raw render time, per-stage breakdown, homography mode, "
                        "2 workers vs serial; each target with met/MISSED",
