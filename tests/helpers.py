@@ -297,3 +297,58 @@ def asymmetric_cloud(n: int = 1500, seed: int = 0) -> np.ndarray:
     knob = trimesh.creation.box((0.08, 0.06, 0.12))
     knob.apply_translation((0.09, 0.04, 0.11))
     return np.vstack([sample_surface(body, n, seed), sample_surface(knob, n // 3, seed + 1)])
+
+
+# ------------------------------------------------------------------------------------------ benchmark cards
+
+#: the views of :func:`benchmark_records`: (axis, label, angle_deg)
+BENCH_VIEWS = [("roll", "roll=+0,pitch=+0,yaw=+0", 0.0), ("roll", "roll=+10,pitch=+0,yaw=+0", 10.0),
+               ("roll", "roll=-10,pitch=+0,yaw=+0", -10.0), ("pitch", "roll=+0,pitch=+10,yaw=+0", 10.0),
+               ("grid", "roll=+30,pitch=+20,yaw=+20", 43.4)]
+
+
+def benchmark_records(n_scenes=6, seed=0, scale=1.0):
+    """Synthetic benchmark records (:mod:`rotenv.agents.benchmark_card`'s input): 4 objects per view (one
+    asymmetric box, one z2, two axial), random metrics; object 3 fails its reconstruction in one view per
+    scene, object 2 is truncated in another."""
+    import pandas as pd
+
+    from rotenv.agents.benchmark_protocol import RESERVED_SEEDS
+
+    rng = np.random.default_rng(seed)
+    rows = []
+    for s in range(n_scenes):
+        for k, (axis, view, ang) in enumerate(BENCH_VIEWS):
+            for o, sym in enumerate(("none", "z2", "axial_z", "axial_z")):
+                err = ""
+                if o == 3 and k == 1:
+                    err = "reconstruction failed: too few points"
+                if o == 2 and k == 2:
+                    err = "not visible in the rotated view (truncated)"
+                valid = err == ""
+                m = {c: (scale * rng.gamma(2.0, 1.0 + abs(ang) / 10) if valid else np.nan)
+                     for c in ("icp_c_deg", "gar_icp_c_deg", "trans_drift", "gar_trans_drift", "scale_drift",
+                               "gar_scale_drift", "tilt_err_deg", "gar_tilt_err_deg", "rot_can_deg", "rot_err_deg",
+                               "gar_rot_err_deg")}
+                m.update({c: rng.uniform(0, 60) if valid else np.nan
+                          for c in ("mssd_mm", "gar_mssd_mm", "mspd_px", "gar_mspd_px")}, diameter_mm=100.0)
+                rows.append(dict(scene="tabletop", episode=s, seed=RESERVED_SEEDS.start + s, axis=axis, view=view,
+                                 angle_deg=ang, object=f"o{o}", symmetry=sym, valid=valid, error=err, step_ms=100.0 + k,
+                                 pen_rate_delta=0.01 * k, gar_pen_rate_delta=0.005 * k, **m))
+    return pd.DataFrame(rows)
+
+
+def benchmark_card(df, label="a", protocol=None) -> dict:
+    """A complete score card (schema rotenv-card/1) of the records ``df`` on ``protocol`` (default: quick)."""
+    from rotenv.agents.benchmark_card import CARD_SCHEMA, card_figures
+    from rotenv.agents.benchmark_protocol import RESERVED_SEEDS, BenchProtocol
+
+    p = protocol or BenchProtocol.make(quick=True)
+    return {"schema": CARD_SCHEMA, "label": label,
+            "protocol": {"name": p.name, "fingerprint": p.fingerprint(), **p.to_dict(), "views_per_scene": 39},
+            "pipeline": {"reconstructor": "oracle", "depth": "gt", "gar": True},
+            **card_figures(df, 640.0),
+            "worst_case": {"metric": "icp_c_deg", "roll_deg": 30.0, "pitch_deg": -20.0, "yaw_deg": 20.0, "value": 3.0,
+                           "n_valid": 4, "budget": 16, "seed": 0, "episode_seed": RESERVED_SEEDS.start},
+            "provenance": {"rotenv_version": "0.1.0", "components": {}, "weights": {}, "served": {},
+                           "machine": {}, "date_utc": "2026-01-01T00:00:00Z"}}

@@ -4,55 +4,16 @@ import copy
 import numpy as np
 import pandas as pd
 import pytest
+from helpers import BENCH_VIEWS as VIEWS
+from helpers import benchmark_card as make_card
+from helpers import benchmark_records as records
 
-from rotenv.agents.benchmark_card import CARD_SCHEMA, card_figures, gain_interval, per_scene_series
+from rotenv.agents.benchmark_card import card_figures, gain_interval, per_scene_series
 from rotenv.agents.benchmark_compare import leaderboard, paired
-from rotenv.agents.benchmark_protocol import RESERVED_SEEDS, BenchProtocol
+from rotenv.agents.benchmark_protocol import BenchProtocol
 from rotenv.agents.benchmark_report import card_markdown
 from rotenv.agents.benchmark_schema import validate_card
 from rotenv.errors import InvalidConfigError
-
-VIEWS = [("roll", "roll=+0,pitch=+0,yaw=+0", 0.0), ("roll", "roll=+10,pitch=+0,yaw=+0", 10.0),
-         ("roll", "roll=-10,pitch=+0,yaw=+0", -10.0), ("pitch", "roll=+0,pitch=+10,yaw=+0", 10.0),
-         ("grid", "roll=+30,pitch=+20,yaw=+20", 43.4)]
-
-
-def records(n_scenes=6, seed=0, scale=1.0):
-    """Synthetic benchmark records: 4 objects per view (one asymmetric box, one z2, two axial), random metrics;
-    object 3 fails its reconstruction in one view per scene, object 2 is truncated in another."""
-    rng = np.random.default_rng(seed)
-    rows = []
-    for s in range(n_scenes):
-        for k, (axis, view, ang) in enumerate(VIEWS):
-            for o, sym in enumerate(("none", "z2", "axial_z", "axial_z")):
-                err = ""
-                if o == 3 and k == 1:
-                    err = "reconstruction failed: too few points"
-                if o == 2 and k == 2:
-                    err = "not visible in the rotated view (truncated)"
-                valid = err == ""
-                m = {c: (scale * rng.gamma(2.0, 1.0 + abs(ang) / 10) if valid else np.nan)
-                     for c in ("icp_c_deg", "gar_icp_c_deg", "trans_drift", "gar_trans_drift", "scale_drift",
-                               "gar_scale_drift", "tilt_err_deg", "gar_tilt_err_deg", "rot_can_deg", "rot_err_deg",
-                               "gar_rot_err_deg")}
-                m.update({c: rng.uniform(0, 60) if valid else np.nan
-                          for c in ("mssd_mm", "gar_mssd_mm", "mspd_px", "gar_mspd_px")}, diameter_mm=100.0)
-                rows.append(dict(scene="tabletop", episode=s, seed=RESERVED_SEEDS.start + s, axis=axis, view=view,
-                                 angle_deg=ang, object=f"o{o}", symmetry=sym, valid=valid, error=err, step_ms=100.0 + k,
-                                 pen_rate_delta=0.01 * k, gar_pen_rate_delta=0.005 * k, **m))
-    return pd.DataFrame(rows)
-
-
-def make_card(df, label="a", protocol=None):
-    p = protocol or BenchProtocol.make(quick=True)
-    return {"schema": CARD_SCHEMA, "label": label,
-            "protocol": {"name": p.name, "fingerprint": p.fingerprint(), **p.to_dict(), "views_per_scene": 39},
-            "pipeline": {"reconstructor": "oracle", "depth": "gt", "gar": True},
-            **card_figures(df, 640.0),
-            "worst_case": {"metric": "icp_c_deg", "roll_deg": 30.0, "pitch_deg": -20.0, "yaw_deg": 20.0, "value": 3.0,
-                           "n_valid": 4, "budget": 16, "seed": 0, "episode_seed": RESERVED_SEEDS.start},
-            "provenance": {"rotenv_version": "0.1.0", "components": {}, "weights": {}, "served": {},
-                           "machine": {}, "date_utc": "2026-01-01T00:00:00Z"}}
 
 
 def test_headline_is_the_mean_over_scenes_of_rotated_view_medians():
