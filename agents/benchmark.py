@@ -167,10 +167,11 @@ def run_benchmark(run: BenchmarkRun, out_dir: str | Path, progress: bool = True)
     env = make_env(cfg, run.protocol.scene)
     try:
         prov = provenance(env, served)
+        pc = env.pipeline_config  # every setting as the env resolved it, defaults included
+        pipeline = json.loads(json.dumps({k: getattr(pc, k) for k in PIPELINE_KEYS}, default=str))
     finally:
         env.close()
     p = run.protocol
-    pipeline = {k: cfg.env_kwargs[k] for k in PIPELINE_KEYS if k in cfg.env_kwargs}
     card = {"schema": CARD_SCHEMA, "label": run.name,
             "protocol": {"name": p.name, "fingerprint": p.fingerprint(), **p.to_dict(),
                          "views_per_scene": len(cfg.views())},

@@ -22,11 +22,12 @@ CARD_SCHEMA = "rotenv-card/1"
 #: per-object metrics summarised with and without GAR (``gar_`` + name) and those without a GAR version
 PAIRED_METRICS = ("icp_c_deg", "rot_err_deg", "trans_drift", "scale_drift", "tilt_err_deg")
 PLAIN_METRICS = ("rot_can_deg",)
-#: per-scene series stored in the card (what ``compare`` pairs)
 #: GAR's gain is undefined where the ICP-C before GAR is below this (deg): nothing to gain (the oracle's 1e-14)
 GAIN_FLOOR_DEG = 0.01
-PER_SCENE_KEYS = ("icp_c_deg", "gar_icp_c_deg", "ar_mssd_rotated", "gar_ar_mssd_rotated", "ar_mspd_rotated",
-                  "gar_ar_mspd_rotated")
+#: per-scene series stored in the card (what ``compare`` pairs); ``view_angle_deg``: the mean rotation angle of
+#: the rotated views the scene's headline averages over (those with a valid object)
+PER_SCENE_KEYS = ("icp_c_deg", "gar_icp_c_deg", "view_angle_deg", "ar_mssd_rotated", "gar_ar_mssd_rotated",
+                  "ar_mspd_rotated", "gar_ar_mspd_rotated")
 
 
 def _finite(x):
@@ -156,7 +157,9 @@ def card_figures(df: pd.DataFrame, width_px: float) -> dict:
             block[m] = _iv(scene_means(part, m, scenes))
         per_sym[str(sym)] = block
     acc, acc_series = accuracy(df, scenes, width_px)
-    series = {"icp_c_deg": before, "gar_icp_c_deg": after, **acc_series}
+    counted = rot[rot["valid"].astype(bool)].groupby([*SCENE_KEY, "axis", "view"])["angle_deg"].first().abs()
+    view_angle = counted.groupby(level=[0, 1, 2]).mean().reindex(scenes)
+    series = {"icp_c_deg": before, "gar_icp_c_deg": after, "view_angle_deg": view_angle, **acc_series}
     per_scene = {"scene_key": list(SCENE_KEY), "scenes": [[str(s), int(e), int(d)] for s, e, d in scenes],
                  "values": {k: [_finite(x) for x in series[k].to_numpy(np.float64)] for k in PER_SCENE_KEYS}}
     return {"headline": headline, "per_axis": per_axis, "corners": corners, "metrics": metrics,

@@ -108,3 +108,10 @@ def test_compare_pairs_scenes_and_refuses_other_fingerprints():
         leaderboard([a, full])
     text, pairs = leaderboard([a, b, full])  # three cards: each fingerprint its own table, pairs within one
     assert text.count("Protocol **") == 2 and len(pairs) == 2
+
+
+def test_view_angle_counts_the_views_with_a_valid_object():
+    df = records(n_scenes=2)
+    df.loc[(df.episode == 0) & (df.axis == "grid"), ["valid", "error"]] = [False, "not visible in the rotated view"]
+    v = card_figures(df, 640.0)["per_scene"]["values"]["view_angle_deg"]
+    assert v == pytest.approx([(10 + 10 + 10) / 3, (10 + 10 + 10 + 43.4) / 4])

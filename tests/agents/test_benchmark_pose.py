@@ -7,7 +7,7 @@ from rotenv.agents.benchmark_pose import POSE_COLUMNS, pose_error_columns
 
 
 def _step(reconstructor, **kw):
-    env = make_env(reconstructor=reconstructor, gar=True, num_objects=5, **kw)
+    env = make_env(reconstructor=reconstructor, gar=False, num_objects=5, **kw)
     try:
         env.reset(seed=3)
         _, _, _, _, info = env.step(axis_action("roll", 20.0))
