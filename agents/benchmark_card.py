@@ -125,10 +125,11 @@ def failures(df: pd.DataFrame) -> dict:
 
 
 def timing(df: pd.DataFrame) -> dict:
-    """Wall-clock per view (``step_ms``, the env's step: render, pipeline, metrics), median and mean."""
+    """Wall-clock per view (``step_ms``, the env's step: render, pipeline, metrics), median and mean, and their
+    sum over the views (``step_s_total``: what the views cost one process, resets and the search aside)."""
     per_view = df.groupby([*SCENE_KEY, "axis", "view"])["step_ms"].first()
     return {"step_ms_median": _finite(float(per_view.median())), "step_ms_mean": _finite(float(per_view.mean())),
-            "views": int(len(per_view))}
+            "step_s_total": _finite(float(per_view.sum()) / 1e3), "views": int(len(per_view))}
 
 
 def card_figures(df: pd.DataFrame, width_px: float) -> dict:

@@ -66,7 +66,7 @@ def leaderboard(cards: list[dict]) -> tuple[str, list[dict]]:
         lines += [f"Protocol **{p['name']}**, fingerprint `{fp[:19]}`, {len(p['seeds'])} scenes x "
                   f"{p['views_per_scene']} views, {p['width']}x{p['height']}; mean over scenes [95 % bootstrap "
                   "interval over scenes].", ""]
-        header = ["pipeline", *(h for h, _, _ in COLUMNS), "failed (%)", "ms / view"]
+        header = ["pipeline", *(h for h, _, _ in COLUMNS), "failed (%)", "ms / view", "all views (min)"]
         lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
         order = sorted(group, key=lambda c: (np.inf if c["headline"]["gar_icp_c_deg"]["estimate"] is None
                                              else c["headline"]["gar_icp_c_deg"]["estimate"]))
@@ -75,7 +75,7 @@ def leaderboard(cards: list[dict]) -> tuple[str, list[dict]]:
             failed = sum(v["count"] for r, v in f["by_reason"].items() if r != "visibility")
             cells = [c["label"], *(fmt(_get(c, path), nd) for _, path, nd in COLUMNS),
                      f"{100 * failed / f['object_views']:.1f}" if f["object_views"] else "n/a",
-                     f"{c['time']['step_ms_median']:.0f}"]
+                     f"{c['time']['step_ms_median']:.0f}", f"{c['time']['step_s_total'] / 60:.0f}"]
             lines.append("| " + " | ".join(cells) + " |")
         if len(group) >= 2:
             base = group[0]

@@ -66,7 +66,8 @@ def card_markdown(card: dict) -> str:
         lines.append(f"- {r}: {c['count']} ({100 * c['fraction']:.1f} %)")
     lines += ["", "## Time", "",
               f"Per view (env step: render, pipeline, metrics): median {t['step_ms_median']:.0f} ms, "
-              f"mean {t['step_ms_mean']:.0f} ms over {t['views']} views."]
+              f"mean {t['step_ms_mean']:.0f} ms over {t['views']} views ({t['step_s_total'] / 60:.1f} min in all, one "
+              "process; resets and the search aside)."]
     pv = card["provenance"]
     lines += ["", "## Provenance", "",
               f"rotenv {pv['rotenv_version']}, commit {pv.get('git_commit') or 'unknown'}"

@@ -33,7 +33,7 @@ SCHEMA: dict = {
     "accuracy": {w: {f"{p}{k}": "interval" for p in ("", "gar_") for k in ("ar_mssd", "ar_mspd", "ar")}
                  for w in ("reference", "rotated")},
     "failures": {"object_views": int, "valid": int, "by_reason": dict},
-    "time": {"step_ms_median": OPT_NUM, "step_ms_mean": OPT_NUM, "views": int},
+    "time": {"step_ms_median": OPT_NUM, "step_ms_mean": OPT_NUM, "step_s_total": OPT_NUM, "views": int},
     "per_scene": {"scene_key": [str], "scenes": [list], "values": {k: [OPT_NUM] for k in PER_SCENE_KEYS}},
     "worst_case": {"metric": str, "roll_deg": NUM, "pitch_deg": NUM, "yaw_deg": NUM, "value": NUM, "budget": int},
     "provenance": {"rotenv_version": str, "components": dict, "weights": dict, "served": dict, "machine": dict,

@@ -132,3 +132,20 @@ def test_quick_cards_reproduce_and_prior_bias_icp_c_is_analytic(tmp_path):
             assert np.allclose(card["per_scene"]["values"]["icp_c_deg"][:2], analytic, rtol=0, atol=1e-10)
         finally:
             env.close()
+
+
+def test_docs_gar_points_figures_are_the_scripts():
+    """docs/benchmark.md's n_points 512 vs 2048 figures are benchmarks/gar_points_geometric.json's (written by
+    scripts/benchmark_gar_points.py), and its 512 run is the geometric card's first scenes, run again."""
+    r = json.loads((ROOT / "benchmarks" / "gar_points_geometric.json").read_text())
+    text = " ".join((ROOT / "docs" / "benchmark.md").read_text().split())
+    f = lambda d: f"{d['estimate']:.2f} deg [{d['low']:.2f}, {d['high']:.2f}]"  # noqa: E731
+    for n in ("512", "2048"):
+        assert f"{f(r['n_points'][n]['gar_icp_c_deg'])} at {n}" in text
+    assert f"(2048 - 512) is {f(r['difference'])} over the {len(r['scenes'])} scenes" in text
+    assert r["agree_within_interval"] and not r["difference"]["low"] > 0 and not r["difference"]["high"] < 0
+    card = _card("geometric")
+    n = len(r["scenes"])
+    assert [s[2] for s in card["per_scene"]["scenes"][:n]] == r["scenes"]
+    first = np.mean(card["per_scene"]["values"]["gar_icp_c_deg"][:n])
+    assert abs(first - r["n_points"]["512"]["gar_icp_c_deg"]["estimate"]) < 1e-9

@@ -12,7 +12,7 @@ from rotenv.errors import InvalidConfigError
 ROOT = Path(__file__).resolve().parents[2]
 #: files that may name seeds of the block: the protocol that defines it, the docs that document it, the
 #: committed cards (they list their seeds) and this test
-ALLOWED = ("agents/benchmark_protocol.py", "docs/benchmark.md", "benchmarks/cards/",
+ALLOWED = ("agents/benchmark_protocol.py", "docs/benchmark.md", "benchmarks/cards/", "benchmarks/gar_points_",
            "tests/agents/test_benchmark_protocol.py")
 
 
