@@ -78,7 +78,7 @@ def _git(root: Path, *args: str) -> str | None:
 
 
 def provenance(env, served: dict) -> dict:
-    """What made a card: rotenv's version and commit (``dirty`` when the source tree has uncommitted changes),
+    """What made a card: rotenv's version and commit (``git_dirty`` when its code or assets had uncommitted changes),
     each component's name and options, the weights' SHA-256, what served components' ``GET /info`` said
     (``served``, from the sweep's ``config.json``), the machine and the date (UTC)."""
     import rotenv
@@ -86,15 +86,18 @@ def provenance(env, served: dict) -> dict:
 
     root = Path(rotenv.__file__).resolve().parent
     commit = _git(root, "rev-parse", "HEAD")
-    status = _git(root, "status", "--porcelain", "--untracked-files=no") if commit else None
+    # uncommitted changes to the code and assets (not to cards or docs, which a card run itself may rewrite)
+    status = (_git(root, "status", "--porcelain", "--untracked-files=no", "--", ":/rotenv", ":/agents", ":/robots",
+                   ":/scenes", ":/pyproject.toml") if commit else None)
     pipe = env.pipeline
     weights = {}
     for role, comp in (("depth", pipe.depth_source), ("reconstructor", pipe.reconstructor),
                        ("pose_stage", pipe.pose_stage)):
         path = getattr(comp, "weights_path", None)
         if path is not None and Path(path).is_file():
-            weights[role] = {"path": Path(path).name if root in Path(path).resolve().parents else str(path),
-                             "sha256": sha256(path)}
+            full = Path(path).resolve()
+            shown = full.relative_to(root).as_posix() if root in full.parents else str(full)  # shipped: in rotenv/
+            weights[role] = {"path": shown, "sha256": sha256(path)}
     pc = env.pipeline_config
     components = {"depth": {"name": pc.depth, "options": pc.depth_kwargs},
                   "reconstructor": {"name": pc.reconstructor, "options": pc.reconstructor_kwargs},
