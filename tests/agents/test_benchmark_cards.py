@@ -144,6 +144,8 @@ def test_docs_gar_points_figures_are_the_scripts():
         assert f"{f(r['n_points'][n]['gar_icp_c_deg'])} at {n}" in text
     assert f"(2048 - 512) is {f(r['difference'])} over the {len(r['scenes'])} scenes" in text
     assert r["agree_within_interval"] and not r["difference"]["low"] > 0 and not r["difference"]["high"] < 0
+    ms = [r["n_points"][n]["step_ms_median"] / 1e3 for n in ("512", "2048")]
+    assert f"the median step was {ms[0]:.1f} s at 512 and {ms[1]:.1f} s at 2048" in text
     card = _card("geometric")
     n = len(r["scenes"])
     assert [s[2] for s in card["per_scene"]["scenes"][:n]] == r["scenes"]
