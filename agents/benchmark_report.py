@@ -60,7 +60,7 @@ def card_markdown(card: dict) -> str:
     lines += ["", "## Worst case", "",
               f"Seeded search (budget {wc['budget']}, seed {wc['seed']}, scene seed {wc['episode_seed']}) for the "
               f"largest mean {wc['metric']}: {wc['value']:.2f} at roll {wc['roll_deg']:+.1f}, pitch "
-              f"{wc['pitch_deg']:+.1f}, yaw {wc['yaw_deg']:+.1f} deg ({wc['n_valid']} valid objects).", "",
+              f"{wc['pitch_deg']:+.1f}, yaw {wc['yaw_deg']:+.1f} deg ({wc['n_valid']} valid object(s)).", "",
               "## Failures", "", f"{f['valid']} of {f['object_views']} object views valid."]
     for r, c in f["by_reason"].items():
         lines.append(f"- {r}: {c['count']} ({100 * c['fraction']:.1f} %)")

@@ -115,3 +115,32 @@ def test_view_angle_counts_the_views_with_a_valid_object():
     df.loc[(df.episode == 0) & (df.axis == "grid"), ["valid", "error"]] = [False, "not visible in the rotated view"]
     v = card_figures(df, 640.0)["per_scene"]["values"]["view_angle_deg"]
     assert v == pytest.approx([(10 + 10 + 10) / 3, (10 + 10 + 10 + 43.4) / 4])
+
+
+def _intervals(d, path=""):
+    if isinstance(d, dict) and "estimate" in d and "n_scenes" in d:
+        yield path, d
+    elif isinstance(d, dict):
+        for k, v in d.items():
+            yield from _intervals(v, f"{path}.{k}")
+    elif isinstance(d, list):
+        for i, v in enumerate(d):
+            yield from _intervals(v, f"{path}[{i}]")
+
+
+def test_float32_records_move_no_figure_past_a_tenth_of_its_interval():
+    """Records read back as float32 (as through a PLY, HTTP or a BOP file) change no interval's estimate or ends
+    by more than a tenth of its width (checked on every interval of the card)."""
+    df = records()
+    cols = [c for c in df.columns if df[c].dtype == np.float64 and c not in ("angle_deg",)]
+    df32 = df.copy()
+    df32[cols] = df32[cols].astype(np.float32).astype(np.float64)
+    a, b = dict(_intervals(card_figures(df, 640.0))), dict(_intervals(card_figures(df32, 640.0)))
+    assert a.keys() == b.keys() and len(a) > 30
+    for k in a:
+        if a[k]["estimate"] is None:
+            continue
+        width = (a[k]["high"] - a[k]["low"]) if a[k]["high"] is not None else 0.0
+        for end in ("estimate", "low", "high"):
+            if a[k][end] is not None:
+                assert abs(a[k][end] - b[k][end]) <= max(0.1 * width, 1e-6 * abs(a[k][end])), (k, end)
