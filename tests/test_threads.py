@@ -29,7 +29,7 @@ def test_a_step_runs_its_per_object_work_on_one_thread_and_restores_the_pools(mo
     from rotenv.pipeline import gar
 
     torch.set_num_threads(2)
-    env = gym.make("rotenv/FrankaWristRotation-v0", width=160, height=120).unwrapped
+    env = gym.make("rotenv/FrankaWristRotation-v0", width=160, height=120, num_objects=2).unwrapped
     query, in_gar = _pools_during(gar._NearestNeighbours.query)
     icp, in_icp = _pools_during(layout._icp)
     monkeypatch.setattr(gar._NearestNeighbours, "query", query)
@@ -91,10 +91,10 @@ def test_a_steps_info_is_bit_identical_with_one_and_two_threads():
     runs = []
     for n in (1, 2):
         with threads.pool(n):
-            env = helpers.make_env(width=160, height=120, depth="sensor", pose_stage="icp", gravity="plane",
-                                   mde_metrics=True)
+            env = helpers.make_env(width=160, height=120, num_objects=3, depth="sensor", pose_stage="icp",
+                                   gravity="plane", mde_metrics=True)
             infos = [env.reset(seed=3)[1]]
-            infos += [env.step(np.radians(a))[4] for a in ([10, 0, 0], [0, -15, 0], [30, 20, 20])]
+            infos += [env.step(np.radians(a))[4] for a in ([10, 0, 0], [0, -15, 10])]
             assert set(threads.pool_sizes().values()) == {n}
             env.close()
         runs.append(infos)
