@@ -13,6 +13,7 @@ BAD_FLAGS = [
     (["bench", "--steps", "-3"], "--steps", "-3"),
     (["bench", "--num-objects", "0"], "--num-objects", "0"),
     (["bench", "--seed", "-1"], "--seed", "-1"),
+    (["bench", "--busy-runs", "0"], "--busy-runs", "0"),
     (["sweep", "--episodes", "0"], "--episodes", "0"),
     (["sweep", "--step-deg", "0"], "--step-deg", "0"),
     (["sweep", "--step-deg", "-5"], "--step-deg", "-5"),
