@@ -71,11 +71,13 @@ class GeometricMaskConfig:
 
     def __post_init__(self) -> None:
         bad = [k for k in ("noise_sigma0_m", "band_max_m", "min_area_m2", "max_extent_m", "contact_m",
-                           "band_min_sigma", "max_points", "max_planes", "plane_iterations")
+                           "band_min_sigma", "max_points", "max_planes", "plane_iterations", "ring_px", "crossing_m")
                if not getattr(self, k) > 0]
-        if bad or not 0 < self.edge_slope_deg < 90 or self.noise_quad_per_m2 < 0 or self.band_min_m < 0:
+        if (bad or not 0 < self.edge_slope_deg < 90 or not 0 < self.crease_deg < 180 or not 0 < self.stand_fraction <= 1
+                or self.noise_quad_per_m2 < 0 or self.band_min_m < 0 or self.crease_max_px < 0):
             raise InvalidConfigError(f"GeometricMaskConfig: {', '.join(bad) or 'a setting'} out of range (sizes > 0, "
-                                     f"0 < edge_slope_deg < 90, noise_quad_per_m2 >= 0); got {self}")
+                                     f"0 < edge_slope_deg < 90, 0 < crease_deg < 180, 0 < stand_fraction <= 1, "
+                                     f"noise_quad_per_m2, band_min_m, crease_max_px >= 0); got {self}")
 
     def sigma_m(self, z_m: np.ndarray | float) -> np.ndarray:
         """The depth noise (m, one sigma) at depth ``z_m``."""
@@ -86,8 +88,8 @@ class GeometricMaskConfig:
 class MaskResult:
     """``instance`` (H, W) int32 (0 background, k for object k, numbered in reading order of their centroids);
     ``plane``: the supporting plane (None when no plane was found); ``n_planes``: candidates tried;
-    ``scores``: per candidate (objects, object pixels), in candidate order; ``dropped``: per rejected component
-    its reason."""
+    ``scores``: per candidate (object area in cm^2, objects), in candidate order ((0, 0) for a plane without a
+    surface); ``dropped``: per rejected component of the chosen plane, (its label, the reason)."""
 
     instance: np.ndarray
     plane: Plane | None
@@ -256,7 +258,7 @@ def _objects_on(plane: Plane, P: np.ndarray, z: np.ndarray, f_px: float, far: np
             dropped.append((k + 1, f"extent {ext:.2f} m > {config.max_extent_m:g}"))
             continue
         if not standing[k + 1]:
-            dropped.append((k + 1, "does not stand on the plane (a quarter of its surroundings are not its surface)"))
+            dropped.append((k + 1, f"does not stand on the plane (under {config.stand_fraction:g} of its ring is its surface)"))
             continue
         if crossing[k + 1]:
             dropped.append((k + 1, "passes through the plane (continues below it)"))
@@ -271,8 +273,9 @@ def _objects_on(plane: Plane, P: np.ndarray, z: np.ndarray, f_px: float, far: np
 
 
 def _standing(lab: np.ndarray, n: int, surface: np.ndarray, valid: np.ndarray, ring_px: int, stand_frac: float) -> np.ndarray:
-    """(n + 1,) bool per label: at least a quarter of the pixels in a ``ring_px`` ring around the component
-    (those with depth) are on the plane's ``surface``: it stands on it rather than in front of another one."""
+    """(n + 1,) bool per label: at least ``stand_frac`` of the pixels in a ``ring_px`` ring around the
+    component (those with depth) are on the plane's ``surface``: it stands on it rather than in front of
+    another one."""
     grown = ndimage.grey_dilation(lab, size=(2 * ring_px + 1, 2 * ring_px + 1))
     ring = (lab == 0) & (grown > 0) & valid
     g = grown[ring]

@@ -123,3 +123,22 @@ def test_the_cli_imports_and_masks_a_folder(tmp_path, capsys):
     code, _, err = run_main(["frames", "import", str(REAL_RGBD / "tum_desk"), str(tmp_path / "g"), "--align-to",
                              "depth", "--depth-unit-m", "0.0002"], capsys)
     assert code != 0 and "align_to" in one_error_line(err, "frames")
+
+
+@pytest.mark.slow
+def test_a_raw_folder_sweeps_without_hand_work(real_frame_folders, tmp_path, capsys):
+    """import -> masks -> `rotenv sweep --frames DIR --gravity plane` (docs/frames.md, step by step): finite
+    records for every object, the plane's numbers and the fallback notes as columns."""
+    import pandas as pd
+
+    code, out, err = run_main(["sweep", "--frames", str(real_frame_folders["graspnet_kinect"]), "--gravity", "plane",
+                               "--depth", "gt", "--rotation-kwargs", '{"target_hfov_deg": 40}', "--width", "320",
+                               "--height", "240", "--axes", "yaw", "--step-deg", "20", "--out", str(tmp_path / "s")],
+                              capsys)
+    assert code == 0, err
+    df = pd.read_csv(tmp_path / "s" / "records.csv")
+    rot = df[df["angle_deg"] != 0] if "angle_deg" in df else df
+    valid = rot[rot["valid"]]
+    assert len(valid) and np.isfinite(valid["icp_c_deg"]).all() and np.isfinite(valid["gar_icp_c_deg"]).all()
+    assert {"gravity_note", "gravity_plane_inliers", "gravity_plane_offset_m"} <= set(df.columns)
+    assert (df["gravity"] == "plane").all() and df["gravity_error"].isna().all()
