@@ -5,7 +5,8 @@ librealsense's own playback reads the recording (``rs.config.enable_device_from_
 repeat_playback=False)``, ``playback.set_real_time(False)`` so no frame is dropped); ``rs.align`` resamples
 depth onto the colour camera (``align_to="color"``, the default: masks from an RGB segmenter are in colour
 pixels) or colour onto the depth camera (``align_to="depth"``); the intrinsics are those of the aligned-to
-stream's profile (``video_stream_profile.get_intrinsics()``: ``fx, fy, ppx, ppy``), depth is
+stream's profile (``video_stream_profile.get_intrinsics()``: ``fx, fy, ppx, ppy``; a stream with non-zero
+distortion coefficients is refused, not undistorted: librealsense's models are not OpenCV's), depth is
 ``z16 * depth_frame.get_units()`` metres. Sources: librealsense ``wrappers/python/examples/align-depth2color.py``
 and ``read_bag_example.py`` (github IntelRealSense/librealsense).
 
