@@ -84,7 +84,9 @@ def env_settings_context(env, served: str = "{}") -> dict:
     """The record columns of the settings, beyond the pipeline's name, that change an env's numbers
     (:data:`rotenv.reporting.grouping.SETTING_COLUMNS`): frames or simulation, the rotation protocol and its
     options, the image size, the visibility threshold, every component's options, and the identity of served
-    components (``served``: :func:`served_identity` of the run as JSON; ``"{}"`` for none)."""
+    components (``served``: :func:`served_identity` of the run as JSON; ``"{}"`` for none), and how a frame
+    folder's masks were made (``masks``: ``frames.json``'s ``source.masks``; ``"{}"`` for simulation and for a
+    source's own masks)."""
     pipe, st, src = env.pipeline_config, env.settings, env.source_settings
     return {"source": str(src.get("source", "")), "rotation_mode": str(src.get("rotation_mode", "")),
             "rotation_kwargs": _js(src.get("rotation_kwargs", {})),
@@ -92,7 +94,7 @@ def env_settings_context(env, served: str = "{}") -> dict:
             "width": int(st.width), "height": int(st.height), "min_visible_pixels": int(st.min_visible_pixels),
             "depth_kwargs": _js(pipe.depth_kwargs), "pose_stage_kwargs": _js(pipe.pose_stage_kwargs),
             "gar_kwargs": _js(pipe.gar_kwargs), "gravity_kwargs": _js(pipe.gravity_kwargs),
-            "served": served}
+            "masks": _js(src.get("masks", {})), "served": served}
 
 
 def view_key(scene, episode, axis, view) -> tuple[str, str, str, str]:

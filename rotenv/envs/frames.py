@@ -209,8 +209,11 @@ def make_frames_env(frames: str | Path | None = None, rotation_mode: str = "fram
                                  "the frames env takes rotation_mode='frames' (or a plugin's frame protocol)")
     source = RecordedFrames(folder, Path(frames), protocol)
     try:
+        # how the folder's masks were made (`rotenv frames masks` records it; {} for a source's own masks): the
+        # masks change every number, so the records carry it
         return RotationEnv(source, Pipeline(pipeline_config), env_settings, source_settings={
-            "source": "frames", "rotation_mode": rotation_mode, "rotation_kwargs": dict(rotation_kwargs or {})})
+            "source": "frames", "rotation_mode": rotation_mode, "rotation_kwargs": dict(rotation_kwargs or {}),
+            "masks": dict(folder.source.get("masks") or {})})
     except BaseException:
         source.close()
         raise

@@ -20,7 +20,7 @@ from rotenv.camera import AXES
 #: recorded settings, beyond the name's columns, that change a pipeline's numbers (a sweep records them all)
 SETTING_COLUMNS = ("source", "rotation_mode", "rotation_kwargs", "render_profile", "width", "height",
                    "min_visible_pixels", "depth_kwargs", "pose_stage_kwargs", "gar", "gar_kwargs", "gravity",
-                   "gravity_kwargs", "served")
+                   "gravity_kwargs", "masks", "served")
 #: what a setting column holds in records written before rotenv recorded it
 NOT_RECORDED = "(not recorded)"
 _NAME_COLUMNS = ("depth", "reconstructor", "reconstructor_kwargs", "pose_stage")

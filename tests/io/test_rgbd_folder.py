@@ -142,3 +142,5 @@ def test_a_raw_folder_sweeps_without_hand_work(real_frame_folders, tmp_path, cap
     assert len(valid) and np.isfinite(valid["icp_c_deg"]).all() and np.isfinite(valid["gar_icp_c_deg"]).all()
     assert {"gravity_note", "gravity_plane_inliers", "gravity_plane_offset_m"} <= set(df.columns)
     assert (df["gravity"] == "plane").all() and df["gravity_error"].isna().all()
+    masks = {json.dumps(json.loads(m), sort_keys=True) for m in df["masks"]}  # how the masks were made travels along
+    assert len(masks) == 1 and json.loads(masks.pop())["settings"]["band_max_m"] == 0.35
