@@ -16,7 +16,7 @@ from rotenv.envs.frames import make_frames_env
 pytestmark = pytest.mark.slow  # 15 views of two real frames
 
 #: measured max over the 15 views: 2.10 deg (graspnet_kinect), 2.92 deg (tum_desk); the previous cue (the
-#: largest background plane) was 25.2 and 92.4 deg off at its worst (the robot's base plate, the partition)
+#: largest background plane) was 25.0 and 92.0 deg off at its worst (the robot's base plate, the partition)
 BOUND_DEG = 4.0
 #: the reference view, the eight corners of the action box (30, 20, 20 deg), the six axis extremes (radians)
 VIEWS = [np.zeros(3)] + [np.radians(v) for v in itertools.product((-30, 30), (-20, 20), (-20, 20))] + \
