@@ -1,5 +1,5 @@
-"""One registry for every plugin family: depth sources, reconstructors, pose stages, rotation protocols and
-gravity cues.
+"""One registry for every plugin family: depth sources, reconstructors, pose stages, rotation protocols,
+gravity cues and segmenters.
 
 A family maps names to *lazy* factories (``"module:attr"`` strings, imported on first use, as trimesh's
 engines). Every component, rotenv's own included, comes from one of two places: the entry points installed
@@ -47,6 +47,7 @@ ENTRY_POINT_GROUPS = {
     "pose stage": "rotenv.pose_stages",
     "rotation protocol": "rotenv.rotation_protocols",
     "gravity cue": "rotenv.gravity_cues",
+    "segmenter": "rotenv.segmenters",
 }
 #: the distribution whose entry points are rotenv's own built-ins
 ROTENV_DIST = "rotenv"
@@ -332,7 +333,9 @@ RECONSTRUCTORS = Registry("reconstructor", ENTRY_POINT_GROUPS["reconstructor"])
 POSE_STAGES = Registry("pose stage", ENTRY_POINT_GROUPS["pose stage"])
 ROTATION_PROTOCOLS = Registry("rotation protocol", ENTRY_POINT_GROUPS["rotation protocol"], context=("render", "control"))
 GRAVITY_CUES = Registry("gravity cue", ENTRY_POINT_GROUPS["gravity cue"])
-FAMILIES = {r.family: r for r in (DEPTH_SOURCES, RECONSTRUCTORS, POSE_STAGES, ROTATION_PROTOCOLS, GRAVITY_CUES)}
+SEGMENTERS = Registry("segmenter", ENTRY_POINT_GROUPS["segmenter"])
+FAMILIES = {r.family: r for r in (DEPTH_SOURCES, RECONSTRUCTORS, POSE_STAGES, ROTATION_PROTOCOLS, GRAVITY_CUES,
+                                  SEGMENTERS)}
 
 
 def describe_all() -> list[dict]:
@@ -362,4 +365,5 @@ def format_listing(rows: list[dict]) -> str:
 
 
 __all__ = ["DEPTH_SOURCES", "ENTRY_POINT_GROUPS", "Entry", "FAMILIES", "GRAVITY_CUES", "POSE_STAGES",
-           "RECONSTRUCTORS", "ROTATION_PROTOCOLS", "ROTENV_DIST", "Registry", "describe_all", "format_listing"]
+           "RECONSTRUCTORS", "ROTATION_PROTOCOLS", "ROTENV_DIST", "Registry", "SEGMENTERS", "describe_all",
+           "format_listing"]

@@ -148,3 +148,23 @@ def da3(folder: Path, model_name: str = "da3-small", seed: int = 0) -> Path:
     holder.model = net
     save_model(holder, str(folder / "model.safetensors"))  # what the mixin's save_pretrained calls
     return folder
+
+
+def mask2former(folder: Path, seed: int = 0) -> Path:
+    """A Mask2Former with a one-block-per-stage, 16-wide Swin backbone, 8 queries and the classes cup, box and
+    dining table, with its image processor (shortest edge 64, sides multiples of 32)."""
+    import torch
+    from transformers import (Mask2FormerConfig, Mask2FormerForUniversalSegmentation, Mask2FormerImageProcessorPil,
+                              SwinConfig)
+
+    backbone = SwinConfig(image_size=64, embed_dim=16, depths=[1, 1, 1, 1], num_heads=[1, 1, 1, 1], window_size=4,
+                          out_features=["stage1", "stage2", "stage3", "stage4"])
+    labels = {0: "cup", 1: "box", 2: "dining table"}
+    config = Mask2FormerConfig(backbone_config=backbone, hidden_dim=32, feature_size=32, mask_feature_size=32,
+                               num_queries=8, encoder_layers=1, decoder_layers=2, encoder_feedforward_dim=64,
+                               dim_feedforward=64, num_attention_heads=2, num_labels=3, id2label=labels,
+                               label2id={v: k for k, v in labels.items()}, common_stride=4)
+    torch.manual_seed(seed)
+    Mask2FormerForUniversalSegmentation(config).eval().save_pretrained(folder)
+    Mask2FormerImageProcessorPil(size={"shortest_edge": 64, "longest_edge": 128}, size_divisor=32).save_pretrained(folder)
+    return folder

@@ -172,7 +172,8 @@ def cmd_list(a: argparse.Namespace) -> int:
     else:
         print(format_listing(rows))
         print(f"\n{sum(r['available'] for r in rows)} of {len(rows)} components can run here. Choose one with "
-              "--depth / --reconstructor / --pose-stage / --gravity (rotation_mode= in Python or a sweep config); "
+              "--depth / --reconstructor / --pose-stage / --gravity (rotation_mode= in Python or a sweep config; "
+              "rotenv frames masks --segmenter); "
               "options as JSON in --*-kwargs.")
     return 0
 

@@ -50,8 +50,11 @@ def add_frames_parser(sub) -> None:
     m.add_argument("dir", help="frame folder (edited in place; overlays in DIR/mask_review/, edits in "
                    "DIR/mask_edits.json)")
     m.add_argument("--overwrite", action="store_true", help="also redo frames that have objects")
-    m.add_argument("--mask-kwargs", type=json_dict, default={}, help="JSON settings of "
-                   "rotenv.segment.geometric.GeometricMaskConfig, e.g. '{\"band_max_m\": 0.25}'")
+    m.add_argument("--segmenter", default="geometric", help="segmenter (rotenv list --family segmenter): "
+                   "geometric (from the depth alone), hf_mask (a transformers Mask2Former / MaskFormer), or a plugin's")
+    m.add_argument("--segmenter-kwargs", "--mask-kwargs", dest="segmenter_kwargs", type=json_dict, default={},
+                   help="JSON options of the segmenter, e.g. geometric '{\"band_max_m\": 0.25}', hf_mask "
+                   "'{\"model\": \"facebook/mask2former-swin-tiny-coco-instance\"}'")
     m.set_defaults(func=cmd_frames_masks)
 
 
@@ -83,12 +86,9 @@ def cmd_frames_import(a: argparse.Namespace) -> int:
 
 
 def cmd_frames_masks(a: argparse.Namespace) -> int:
-    from rotenv.config import config_from_kwargs
     from rotenv.segment.frame_masks import REVIEW_DIR, make_frame_masks
-    from rotenv.segment.geometric import GeometricMaskConfig
 
-    config = config_from_kwargs(GeometricMaskConfig, a.mask_kwargs, "--mask-kwargs")
-    done = make_frame_masks(a.dir, config, overwrite=a.overwrite)
+    done = make_frame_masks(a.dir, a.segmenter, a.segmenter_kwargs, overwrite=a.overwrite)
     if not done:
         print(f"rotenv frames masks: every frame of {a.dir} has objects already (--overwrite to redo them)")
         return 0

@@ -1,5 +1,9 @@
 """``rotenv frames masks DIR``: instance masks (and the ``objects`` list) for the frames of a frame folder that
-have none, from their depth (:func:`rotenv.segment.geometric.geometric_masks`).
+have none, from a segmenter (:data:`rotenv.registry.SEGMENTERS`; default ``geometric``, from the depth alone:
+:func:`rotenv.segment.geometric.geometric_masks`).
+
+A segmenter is built as ``SEGMENTERS.make(name, **options)`` and called per frame as ``segmenter(rgb, depth_m,
+K)`` (uint8 (H, W, 3), metres (H, W), (3, 3)) -> (H, W) non-negative integer instance ids (0 background).
 
 Per frame without objects (or every frame with ``overwrite``): the masks are computed, the edits of
 ``DIR/mask_edits.json`` applied, the mask PNG and the frame's ``objects`` (``object_1`` .. ``object_k``, mask
@@ -10,7 +14,8 @@ rerun (the ids are those of the overlay: deterministic for a frame and its setti
     {"<frame id>": {"drop": [3, 7], "merge": [[1, 2]]}}
 
 ``merge`` [a, b] gives mask b's pixels to mask a; ``drop`` removes masks; the rest are renumbered 1..k in
-order. The settings used go into ``frames.json`` (``source.masks``), so a run says how its masks were made.
+order. The segmenter and its settings (every option, defaults included) go into ``frames.json``
+(``source.masks``: ``method``, ``settings``, ``edits``), so a run says how its masks were made.
 """
 from __future__ import annotations
 
@@ -21,9 +26,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from rotenv.config import config_from_kwargs
+from rotenv.errors import InvalidConfigError
 from rotenv.io.frames import INDEX_FILE, read_frame_folder
 from rotenv.io.frame_images import FrameFolderError
-from rotenv.segment.geometric import GeometricMaskConfig, geometric_masks
+from rotenv.registry import SEGMENTERS
 
 EDITS_FILE = "mask_edits.json"
 REVIEW_DIR = "mask_review"
@@ -85,11 +92,34 @@ def overlay(rgb: np.ndarray, instance: np.ndarray) -> np.ndarray:
     return out
 
 
-def make_frame_masks(root: str | Path, config: GeometricMaskConfig = GeometricMaskConfig(),
+def segmenter_settings(name: str, options: dict) -> dict:
+    """Every option of segmenter ``name`` as it runs with the user's ``options`` (its defaults filled in;
+    options an open-ended factory takes beyond its declared ones kept as given)."""
+    schema = SEGMENTERS.options(name)
+    known = {f.name for f in dataclasses.fields(schema)}
+    full = config_from_kwargs(schema, {k: v for k, v in options.items() if k in known}, f"segmenter {name!r} options")
+    return {**dataclasses.asdict(full), **{k: v for k, v in options.items() if k not in known}}
+
+
+def _checked_instance(inst, shape: tuple[int, int], where: str) -> np.ndarray:
+    inst = np.asarray(inst)
+    if inst.shape != shape or not np.issubdtype(inst.dtype, np.integer) or (inst.size and inst.min() < 0):
+        raise InvalidConfigError(f"{where}: a segmenter must return (H, W) = {shape} non-negative integer ids, got "
+                                 f"shape {inst.shape}, dtype {inst.dtype}")
+    if inst.size and inst.max() > np.iinfo(np.uint16).max:
+        raise InvalidConfigError(f"{where}: mask id {int(inst.max())} does not fit a 16-bit mask PNG")
+    return inst.astype(np.int32)
+
+
+def make_frame_masks(root: str | Path, segmenter: str = "geometric", options: dict | None = None,
                      overwrite: bool = False) -> list[tuple[str, int]]:
-    """Masks for the frames of the frame folder ``root`` without objects (all with ``overwrite``), written
-    into it; returns per frame done ``(frame id, number of masks)``."""
+    """Masks for the frames of the frame folder ``root`` without objects (all with ``overwrite``) from
+    segmenter ``segmenter`` with ``options``, written into it; returns per frame done ``(frame id, number of
+    masks)``. The segmenter's name and options are checked before any frame is read."""
     root = Path(root)
+    options = dict(options or {})
+    segment = SEGMENTERS.make(segmenter, **options)
+    settings = segmenter_settings(segmenter, options)
     folder = read_frame_folder(root)
     edits = read_edits(root)
     unknown = sorted(set(edits) - {e.frame_id for e in folder.entries})
@@ -97,12 +127,21 @@ def make_frame_masks(root: str | Path, config: GeometricMaskConfig = GeometricMa
         raise FrameFolderError(f"{root / EDITS_FILE}: frame ids {unknown} are not in the folder (its frames: "
                                f"{[e.frame_id for e in folder.entries][:8]}...)")
     index = json.loads((root / INDEX_FILE).read_text())
+    record = {"method": segmenter, "settings": json.loads(json.dumps(settings)), "edits": EDITS_FILE if edits else None}
+    before = (index.get("source") or {}).get("masks")
+    kept = [e.frame_id for e in folder.entries if e.objects and not overwrite]
+    if len(kept) < len(folder.entries) and kept and before and {**before, "edits": None} != {**record, "edits": None}:
+        # one record per folder: no second segmenter's masks beside the first's
+        raise InvalidConfigError(f"{root}: frames {kept[:4]} have masks from segmenter {before.get('method')!r} with "
+                                 f"other settings than {segmenter!r} {settings}; pass --overwrite (overwrite=True) "
+                                 "to mask every frame with one segmenter")
     done = []
     for i, e in enumerate(folder.entries):
         if e.objects and not overwrite:
             continue
         fr = folder.load(i)
-        inst = geometric_masks(fr.depth_m, fr.K, config).instance
+        inst = _checked_instance(segment(fr.rgb, fr.depth_m, fr.K), fr.depth_m.shape,
+                                 f"segmenter {segmenter!r} on frame {e.frame_id!r}")
         inst = apply_edits(inst, edits.get(e.frame_id, {}), f"{root / EDITS_FILE}[{e.frame_id!r}]")
         if not cv2.imwrite(str(root / e.mask), inst.astype(np.uint16)):
             raise OSError(f"could not write {root / e.mask}")
@@ -112,12 +151,10 @@ def make_frame_masks(root: str | Path, config: GeometricMaskConfig = GeometricMa
                                          for k in range(1, int(inst.max(initial=0)) + 1)]
         done.append((e.frame_id, int(inst.max(initial=0))))
     if done:
-        index.setdefault("source", {})
-        index["source"] = dict(index["source"] or {}, masks={"method": "geometric",
-                                                             "settings": dataclasses.asdict(config),
-                                                             "edits": EDITS_FILE if edits else None})
+        index["source"] = dict(index.get("source") or {}, masks=record)
         (root / INDEX_FILE).write_text(json.dumps(index, indent=1))
     return done
 
 
-__all__ = ["EDITS_FILE", "REVIEW_DIR", "apply_edits", "make_frame_masks", "overlay", "read_edits"]
+__all__ = ["EDITS_FILE", "REVIEW_DIR", "apply_edits", "make_frame_masks", "overlay", "read_edits",
+           "segmenter_settings"]

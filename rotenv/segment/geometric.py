@@ -386,4 +386,19 @@ def _renumber(lab: np.ndarray) -> np.ndarray:
     return out
 
 
-__all__ = ["GeometricMaskConfig", "MaskResult", "depth_edges", "geometric_masks"]
+class GeometricSegmenter:
+    """What stands on the supporting plane, from the depth alone (no learned model; :func:`geometric_masks`).
+
+    Segmenter ``geometric`` (:data:`rotenv.registry.SEGMENTERS`): options are :class:`GeometricMaskConfig`'s;
+    ``segmenter(rgb, depth_m, K)`` -> (H, W) int32 instance ids (0 background, 1..k in reading order)."""
+
+    options = GeometricMaskConfig
+
+    def __init__(self, **settings) -> None:
+        self.config = GeometricMaskConfig(**settings)
+
+    def __call__(self, rgb: np.ndarray, depth_m: np.ndarray, K: np.ndarray) -> np.ndarray:
+        return geometric_masks(depth_m, K, self.config).instance
+
+
+__all__ = ["GeometricMaskConfig", "GeometricSegmenter", "MaskResult", "depth_edges", "geometric_masks"]
