@@ -325,7 +325,7 @@ def read_frame_folder(root: str | os.PathLike) -> FrameFolder:
             T = _matrix(T, (4, 4), f"{w}.T_world_cam")
             _rotation(T[:3, :3], f"{w}.T_world_cam[:3, :3]")
         g = _field(f, "gravity_cam", w, None)
-        objs = _field(f, "objects", w, [])
+        objs = f["objects"] if isinstance(f, dict) and "objects" in f else _objects_from_mask(root / paths["mask"], w)
         if not isinstance(objs, list):
             raise FrameFolderError(f"{w}.objects: expected a list (object i is mask id i + 1), got {objs!r:.80}")
         ts = _field(f, "timestamp_ns", w, None)
@@ -336,6 +336,13 @@ def read_frame_folder(root: str | os.PathLike) -> FrameFolder:
                                   None if ts is None else int(ts),
                                   None if fu is None else _depth_unit(fu, f"{w}.depth_unit_m")))
     return FrameFolder(root, tuple(entries), gravity_world, float(unit), dict(_field(d, "source", where, {}) or {}))
+
+
+def _objects_from_mask(path: Path, where: str) -> list[dict]:
+    """The ``objects`` of a frame that lists none (the field absent, not ``[]``): ``object_1`` .. ``object_k``
+    for the mask ids 1..k of its mask PNG (``k`` its largest id; no kind, no symmetry, no pose)."""
+    top = int(read_png(path, f"{where}.mask (no 'objects' given: made from its ids)", color=False).max(initial=0))
+    return [{"name": f"object_{k}", "kind": "", "symmetry": ""} for k in range(1, top + 1)]
 
 
 def _depth_unit(unit, where: str) -> float:
