@@ -38,3 +38,14 @@ def test_cli_write_sim_and_sweep_frames(tmp_path, capsys):
     assert main(["sweep", "--rotation-kwargs", '{"target_hfov_deg": 40}', "--quiet", "--out", str(tmp_path / "s3")]) == 2
     assert "rotation protocol 'camera' options: unknown keys ['target_hfov_deg']" in capsys.readouterr().err
     assert frames_sweep_config.__module__ == "rotenv.cli.frames"
+
+
+def test_the_plane_cues_settings_are_checked_from_the_cli_before_a_sweep(tmp_path, capsys):
+    from helpers import import_real_rgbd, one_error_line, run_main
+
+    import_real_rgbd("tum_desk", tmp_path / "f")
+    code, _, err = run_main(["sweep", "--frames", tmp_path / "f", "--gravity", "plane", "--gravity-kwargs",
+                             '{"max_disagreement": 5}', "--out", tmp_path / "s"], capsys)
+    line = one_error_line(err, "sweep")
+    assert code == 2 and "max_disagreement" in line and "max_disagreement_deg" in line
+    assert not (tmp_path / "s" / "records.csv").exists()

@@ -132,7 +132,7 @@ def test_a_raw_folder_sweeps_without_hand_work(real_frame_folders, tmp_path, cap
     import pandas as pd
 
     code, out, err = run_main(["sweep", "--frames", str(real_frame_folders["graspnet_kinect"]), "--gravity", "plane",
-                               "--depth", "gt", "--rotation-kwargs", '{"target_hfov_deg": 40}', "--width", "320",
+                               "--gravity-kwargs", '{"seed": 3}', "--depth", "gt", "--rotation-kwargs", '{"target_hfov_deg": 40}', "--width", "320",
                                "--height", "240", "--axes", "yaw", "--step-deg", "20", "--out", str(tmp_path / "s")],
                               capsys)
     assert code == 0, err
@@ -142,5 +142,6 @@ def test_a_raw_folder_sweeps_without_hand_work(real_frame_folders, tmp_path, cap
     assert len(valid) and np.isfinite(valid["icp_c_deg"]).all() and np.isfinite(valid["gar_icp_c_deg"]).all()
     assert {"gravity_note", "gravity_plane_inliers", "gravity_plane_offset_m"} <= set(df.columns)
     assert (df["gravity"] == "plane").all() and df["gravity_error"].isna().all()
+    assert (df["gravity_kwargs"].map(json.loads) == {"seed": 3}).all()  # the plane's settings from the CLI travel along
     masks = {json.dumps(json.loads(m), sort_keys=True) for m in df["masks"]}  # how the masks were made travels along
     assert len(masks) == 1 and json.loads(masks.pop())["settings"]["band_max_m"] == 0.35
