@@ -115,11 +115,11 @@ def make_frame_masks(root: str | Path, segmenter: str = "geometric", options: di
                      overwrite: bool = False) -> list[tuple[str, int]]:
     """Masks for the frames of the frame folder ``root`` without objects (all with ``overwrite``) from
     segmenter ``segmenter`` with ``options``, written into it; returns per frame done ``(frame id, number of
-    masks)``. The segmenter's name and options are checked before any frame is read."""
+    masks)``. The segmenter's name and options are checked before the folder is read, the folder before the
+    segmenter is built (a learned one loads its weights then)."""
     root = Path(root)
     options = dict(options or {})
-    segment = SEGMENTERS.make(segmenter, **options)
-    settings = segmenter_settings(segmenter, options)
+    settings = segmenter_settings(segmenter, options)  # the name and options, before the folder and a model load
     folder = read_frame_folder(root)
     edits = read_edits(root)
     unknown = sorted(set(edits) - {e.frame_id for e in folder.entries})
@@ -135,6 +135,7 @@ def make_frame_masks(root: str | Path, segmenter: str = "geometric", options: di
         raise InvalidConfigError(f"{root}: frames {kept[:4]} have masks from segmenter {before.get('method')!r} with "
                                  f"other settings than {segmenter!r} {settings}; pass --overwrite (overwrite=True) "
                                  "to mask every frame with one segmenter")
+    segment = SEGMENTERS.make(segmenter, **options)
     done = []
     for i, e in enumerate(folder.entries):
         if e.objects and not overwrite:

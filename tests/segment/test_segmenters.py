@@ -107,3 +107,14 @@ def test_two_segmenters_masks_are_not_mixed_in_one_folder(folder):
         assert make_frame_masks(folder, "bands", overwrite=True) == [("0000", 2), ("0001", 2)]
     finally:
         SEGMENTERS.unregister("bands")
+
+
+def test_a_segmenter_returning_no_id_map_is_one_clear_error(folder):
+    SEGMENTERS.register("floats", lambda: (lambda rgb, depth_m, K: depth_m), source="tests")
+    try:
+        with pytest.raises(InvalidConfigError, match=r"segmenter 'floats' on frame '0000': a segmenter must return "
+                                                     r"\(H, W\) = \(480, 640\) non-negative integer ids, got shape "
+                                                     r"\(480, 640\), dtype float32"):
+            make_frame_masks(folder, "floats")
+    finally:
+        SEGMENTERS.unregister("floats")
