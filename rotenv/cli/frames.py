@@ -14,8 +14,8 @@ _SIM_ONLY = ("scene", "num_objects", "render_profile")
 
 def add_frames_parser(sub) -> None:
     """The ``frames`` command with its ``write-sim`` and ``import`` subcommands."""
-    f = sub.add_parser("frames", help="frame folders: write rotenv's renders as one, import ADT / RealSense recordings",
-                       formatter_class=formatter_class)
+    f = sub.add_parser("frames", help="frame folders: write rotenv's renders as one, import ADT / RealSense / BOP "
+                       "recordings or a plain RGB-D folder, make instance masks", formatter_class=formatter_class)
     fs = f.add_subparsers(dest="frames_command", required=True)
     w = fs.add_parser("write-sim", help="the env's homography reference views of seeded scenes as a frame folder",
                       formatter_class=formatter_class)
@@ -27,7 +27,8 @@ def add_frames_parser(sub) -> None:
     w.add_argument("--height", type=positive_int, default=480, help="target crop height")
     w.add_argument("--depth-format", default="npy", choices=["npy", "png"], help="float32 metres or 16-bit mm")
     w.set_defaults(func=cmd_frames_write_sim)
-    i = fs.add_parser("import", help="convert a recording (ADT sequence folder, RealSense .bag/.db3, BOP scene folder) into a frame folder",
+    i = fs.add_parser("import", help="convert a recording (ADT sequence folder, RealSense .bag/.db3, BOP scene "
+                      "folder, a plain folder of colour + depth PNGs with an intrinsics file) into a frame folder",
                       formatter_class=formatter_class)
     i.add_argument("source", help="ADT sequence folder, RealSense recording (.bag / .db3), BOP scene folder or plain "
                    "RGB-D folder (colour + depth/ + an intrinsics file)")

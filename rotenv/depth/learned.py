@@ -44,10 +44,10 @@ class LearnedDepth:
         self.arch = arch
 
     @classmethod
-    def from_model(cls, model: DepthUNet) -> "LearnedDepth":
+    def from_model(cls, model: DepthUNet, threads: int | None = None) -> "LearnedDepth":
         """A source around an in-memory model (training's validation), without a weights file."""
         self = cls.__new__(cls)
-        self.model, self.arch, self.weights_path = model.eval(), dict(model.arch), None
+        self.model, self.arch, self.weights_path, self.threads = model.eval(), dict(model.arch), None, threads
         return self
 
     def predict_depth(self, rgb: np.ndarray, K: np.ndarray) -> np.ndarray:

@@ -260,7 +260,8 @@ def test_study_findings_table_has_a_verdict_wherever_its_pipelines_ran(study) ->
     rest = f.iloc[1:]
     assert not rest["reproduces"].str.contains("no data").any(), f.to_string()
     assert not rest["rotenv"].str.contains(r"n/a|nan").any(), f.to_string()
-    assert rest["reproduces"].str.match(r"^(yes|no|partly \(\d/\d\))$").all()
+    # one scene: the change over scenes has no interval, so every verdict says why it is inconclusive
+    assert (rest["reproduces"] == "inconclusive (1 scene; a verdict needs >= 10)").all(), f.to_string()
     t = pd.read_csv(out / "training_comparison.csv")
     assert set(t["weights"]) == {"upright", "augmented"} and set(t["depth"]) == {"gt", "learned"}
     assert t[["icp_c_deg", "gar_icp_c_deg", "tilt_err_deg_at_0"]].notna().all().all()

@@ -23,13 +23,17 @@ H, W, K = DEPTH_H, DEPTH_W, DEPTH_K
 
 
 def _hf_reference(folder, obs, **extra):
-    """The prediction computed with transformers directly (the documented inference recipe)."""
+    """The prediction computed with transformers directly (the documented inference recipe), on as many threads
+    as the adapter's forward pass (``threads.pool(None)``): torch's sums differ in the last bit between thread
+    counts."""
     import torch
     from transformers import AutoImageProcessor, AutoModelForDepthEstimation
 
+    from rotenv import threads
+
     model = AutoModelForDepthEstimation.from_pretrained(folder).eval()
     proc = AutoImageProcessor.from_pretrained(folder)
-    with torch.inference_mode():
+    with threads.pool(None), torch.inference_mode():
         out = model(**proc(images=obs.rgb, return_tensors="pt", **extra))
     return proc.post_process_depth_estimation(out, target_sizes=[(H, W)])[0]["predicted_depth"].numpy()
 
