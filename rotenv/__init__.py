@@ -12,6 +12,13 @@ a headless OpenGL backend for MuJoCo (EGL, else OSMesa) before any rotenv module
 # the source folder rotenv/ first: extending __path__ with the other rotenv/ portions on sys.path (the link
 # tree's) lets those subpackages import from there too.
 __path__ = __import__("pkgutil").extend_path(__path__, __name__)
+# The link tree holds links to the files that existed at install time; a module added since (a `git pull`
+# without reinstalling) exists only in the source folder. Searched first, the source folder (where this file's
+# link points) serves every module of rotenv/ as it is now; the link tree still serves agents/robots/scenes.
+_source = __import__("os").path.dirname(__import__("os").path.realpath(__file__))
+if _source in __path__:
+    __path__.remove(_source)
+__path__.insert(0, _source)
 
 from rotenv.sim import gl_backend as _gl_backend  # noqa: E402
 
