@@ -35,7 +35,8 @@ def add_frames_parser(sub) -> None:
     i.add_argument("dir", help="new frame folder")
     i.add_argument("--kind", default=None, help="source kind (default: detected): adt, realsense, bop, folder")
     i.add_argument("--masks", default=None, help="RealSense: folder of 16-bit instance PNGs, one per colour frame "
-                   "(<frame number>.png or in frame order)")
+                   "(<frame number>.png or in frame order), in the recorded pixels; without it, make them with "
+                   "`rotenv frames masks DIR` after the import")
     i.add_argument("--stride", type=positive_int, default=1, help="keep every n-th frame")
     i.add_argument("--max-frames", type=positive_int, default=None, help="stop after this many frames")
     i.add_argument("--align-to", default=None, choices=["color", "depth"],
@@ -79,10 +80,16 @@ def cmd_frames_import(a: argparse.Namespace) -> int:
                                   max_frames=a.max_frames, options=options)
     print(f"rotenv frames import: {kind} source {a.source} -> {n} frame(s) in {path}")
     src = json.loads(path.read_text()).get("source", {})
+    said = []
     if "depth_unit_from" in src:
-        print(f"  depth unit {src['depth_unit_m']:g} m per count ({src['depth_unit_from']}); "
-              f"{'lens distortion undone' if src.get('undistorted') else 'no lens distortion'}; no masks yet: "
-              f"rotenv frames masks {a.dir}")
+        said.append(f"depth unit {src['depth_unit_m']:g} m per count ({src['depth_unit_from']})")
+    if "undistorted" in src:
+        said.append(f"lens distortion ({src.get('distortion_model', 'OpenCV')}) undone" if src["undistorted"]
+                    else "no lens distortion")
+    if kind == "folder" or (kind == "realsense" and not src.get("masks")):
+        said.append(f"no masks yet: rotenv frames masks {a.dir}")
+    if said:
+        print("  " + "; ".join(said))
     return 0
 
 

@@ -183,7 +183,8 @@ class RotationEnv(gym.Env):
         a = self.source.check_action(action, self.max_rotation_rad)
         motion = self.source.apply(a)
         g_ref = self.evaluator.view.gravity_cam  # the reference view's cue, carried by the known rotation
-        prior = None if g_ref is None or not np.isfinite(g_ref).all() else motion.R_cur_ref @ g_ref
+        # NaN where the reference view had no estimate: the cue then says its own is unchecked
+        prior = None if g_ref is None else motion.R_cur_ref @ g_ref
         obs, view, visible, reasons, gravity_err, rend_ms = self._observe(motion, a, self.evaluator.visible, prior)
         sv = self._view
         info, m_timings = self.evaluator.pair_info(view, visible, reasons, gravity_err, motion, sv.truth,

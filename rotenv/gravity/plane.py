@@ -16,7 +16,9 @@ The cue takes the one the view's objects (its instance masks) stand on:
 
 Consistency: where the pipeline hands the cue the reference view's estimate turned by the known camera
 rotation (``gravity_prior_cam``; the cue declares ``uses_reference_gravity``, and no model sees it), an own estimate more than ``max_disagreement_deg`` from it, or no own
-estimate, gives way to that turned estimate; the note says which and why (``info["gravity_note"]``). The
+estimate, gives way to that turned estimate; the note says which and why (``info["gravity_note"]``). Where the
+reference view had no estimate (a NaN ``gravity_prior_cam``), a view's own estimate stands unchecked and the
+note says so; with none of its own either, the view has no estimate. The
 chosen plane's inlier count and its offset (the camera's height above it, m) are
 ``info["gravity_plane_inliers"]`` / ``info["gravity_plane_offset_m"]`` (NaN after a fallback).
 
@@ -120,17 +122,22 @@ def observation_plane_gravity(observation: Observation, config: PlaneGravityConf
                               gravity_prior_cam: np.ndarray | None = None) -> GravityEstimate:
     """The cue on one view: the supporting plane of its point map (background: instance id 0; objects: ids
     1..n), checked against ``gravity_prior_cam`` (3,), the reference view's estimate turned into this view
-    (None at the reference view; module docstring)."""
+    (None at the reference view; NaN where the reference view had no estimate; module docstring)."""
     pm = observation.point_map
     if pm is None:
         raise RotenvInputError("gravity='plane' needs the view's point map (the point-map source runs first)")
     bg = pm.valid & (observation.instance == 0)
     objects = [observation.object_points(i) for i in range(observation.n_objects)]
     prior = gravity_prior_cam
+    unchecked = prior is not None and not np.isfinite(prior).all()
+    if unchecked:
+        prior = None
     nan = {"gravity_plane_inliers": float("nan"), "gravity_plane_offset_m": float("nan")}
     try:
         plane = supporting_plane(pm.points_cam[bg], objects, config)
     except PlaneGravityError as e:
+        if unchecked:
+            raise PlaneGravityError(f"{e}; the reference view had no estimate to fall back to") from None
         if prior is None:
             raise
         return GravityEstimate(np.asarray(prior, dtype=np.float64), f"no plane of its own ({e}): used the reference "
@@ -142,7 +149,8 @@ def observation_plane_gravity(observation: Observation, config: PlaneGravityConf
             return GravityEstimate(np.asarray(prior, dtype=np.float64), f"its plane is {off:.1f} deg from the reference "
                                    f"view's estimate turned by the known rotation (bound {config.max_disagreement_deg:g} "
                                    "deg): used that", nan)
-    return GravityEstimate(g, "", {"gravity_plane_inliers": float(plane.n_inliers),
+    note = "unchecked: the reference view had no estimate to check it against" if unchecked else ""
+    return GravityEstimate(g, note, {"gravity_plane_inliers": float(plane.n_inliers),
                                    "gravity_plane_offset_m": float(plane.offset_m)})
 
 

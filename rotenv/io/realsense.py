@@ -5,19 +5,21 @@ librealsense's own playback reads the recording (``rs.config.enable_device_from_
 repeat_playback=False)``, ``playback.set_real_time(False)`` so no frame is dropped); ``rs.align`` resamples
 depth onto the colour camera (``align_to="color"``, the default: masks from an RGB segmenter are in colour
 pixels) or colour onto the depth camera (``align_to="depth"``); the intrinsics are those of the aligned-to
-stream's profile (``video_stream_profile.get_intrinsics()``: ``fx, fy, ppx, ppy``; a stream with non-zero
-distortion coefficients is refused, not undistorted: librealsense's models are not OpenCV's), depth is
-``z16 * depth_frame.get_units()`` metres. Sources: librealsense ``wrappers/python/examples/align-depth2color.py``
+stream's profile (``video_stream_profile.get_intrinsics()``: ``fx, fy, ppx, ppy``), depth is
+``z16 * depth_frame.get_units()`` metres. Lens distortion of the aligned-to stream is undone onto the pinhole
+camera ``fx, fy, ppx, ppy`` (:mod:`rotenv.io.rectify`): the maps are librealsense's own projection of each
+pinhole pixel's ray (``rs2_project_point_to_pixel``, every model the SDK has, as ``rs.align`` uses them), the
+resampling OpenCV's ``cv2.remap`` (colour linear; depth and masks nearest). Sources: librealsense ``wrappers/python/examples/align-depth2color.py``
 and ``read_bag_example.py`` (github IntelRealSense/librealsense).
 
-Masks: ``masks/`` holds one 16-bit (or 8-bit) PNG per kept frame in the aligned-to stream's pixels, 0
+Masks (optional: without them the frames have none, and ``rotenv frames masks DIR`` makes them from the
+imported, rectified frames): a folder of one 16-bit (or 8-bit) PNG per kept frame in the aligned-to stream's
+recorded pixels (rectified with the images), 0
 background and ``k`` for object ``k`` (``object_k``; the same id is the same object in every frame), named by
 the colour frame number (``000123.png`` or ``123.png``) or, failing that, taken in sorted order. A recording has
 no object poses and no gravity (a D435 has no IMU): sweep it with ``gravity="plane"``.
 """
 from __future__ import annotations
-
-import itertools
 
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,7 +28,8 @@ import cv2
 import numpy as np
 
 from rotenv.errors import RotenvInputError
-from rotenv.io.frames import FrameData, FrameFolderError, FrameObject, write_frame_folder
+from rotenv.io.frames import FrameData, FrameFolderError, FrameObject, write_frame_stream
+from rotenv.io.rectify import Rectifier, projection_rectifier
 
 RECORDING_SUFFIXES = (".bag", ".db3")
 
@@ -88,16 +91,26 @@ class _Masks:
         return m.astype(np.int32)
 
 
-def _intrinsics(profile, where: str) -> np.ndarray:
+def _camera(profile, rs) -> tuple[np.ndarray, Rectifier | None, dict]:
+    """The pinhole ``K`` (3, 3) of a stream profile, the :class:`Rectifier` that undoes its lens distortion (None
+    when it has none) and what the distortion was (for the folder's provenance)."""
     intr = profile.as_video_stream_profile().get_intrinsics()
-    if any(abs(float(c)) > 1e-9 for c in intr.coeffs):
-        raise FrameFolderError(f"{where}: the {profile.stream_type()} stream has lens distortion {list(intr.coeffs)} "
-                               f"({intr.model}); rotenv's frames are pinhole: rectify the recording first")
-    return np.array([[intr.fx, 0.0, intr.ppx], [0.0, intr.fy, intr.ppy], [0.0, 0.0, 1.0]])
+    K = np.array([[intr.fx, 0.0, intr.ppx], [0.0, intr.fy, intr.ppy], [0.0, 0.0, 1.0]])
+    coeffs = [float(c) for c in intr.coeffs]
+    distorted = intr.model != rs.distortion.none and any(abs(c) > 0.0 for c in coeffs)
+    about = {"undistorted": distorted, "distortion_model": str(intr.model).rsplit(".", 1)[-1],
+             "distortion": coeffs if distorted else None}
+    if not distorted:
+        return K, None, about
+    rect = projection_rectifier(lambda x, y: rs.rs2_project_point_to_pixel(intr, [x, y, 1.0]), K,
+                                (intr.width, intr.height))
+    return K, rect, about
 
 
-def realsense_frames(path: str | Path, masks: str | Path, config: RealSenseImportConfig = RealSenseImportConfig()):
-    """Yield one :class:`FrameData` per kept frame set of the recording ``path``."""
+def realsense_frames(path: str | Path, masks: str | Path | None,
+                     config: RealSenseImportConfig = RealSenseImportConfig(), about: dict | None = None):
+    """Yield one :class:`FrameData` per kept frame set of the recording ``path`` (rectified; instance masks
+    from the folder ``masks``, or none); ``about`` (a dict) gets the aligned-to stream's distortion."""
     rs = _import_rs()
     path = Path(path)
     if not path.is_file():
@@ -105,7 +118,7 @@ def realsense_frames(path: str | Path, masks: str | Path, config: RealSenseImpor
     if path.suffix.lower() not in RECORDING_SUFFIXES:
         raise FrameFolderError(f"{path}: expected a RealSense recording ({', '.join(RECORDING_SUFFIXES)}), got "
                                f"{path.suffix!r}")
-    mask_src = _Masks(Path(masks))
+    mask_src = None if masks is None else _Masks(Path(masks))
     pipe, cfg = rs.pipeline(), rs.config()
     cfg.enable_device_from_file(str(path), repeat_playback=False)
     try:
@@ -120,6 +133,7 @@ def realsense_frames(path: str | Path, masks: str | Path, config: RealSenseImpor
                 raise FrameFolderError(f"{path}: the recording has no {need} stream (streams: "
                                        f"{sorted(str(k) for k in kinds)}); rotenv needs colour and depth")
         align = rs.align(rs.stream.color if config.align_to == "color" else rs.stream.depth)
+        camera = None  # the aligned-to stream's K and rectifier: one profile for the whole recording
         n_set = kept = 0
         while config.max_frames is None or kept < config.max_frames:
             ok, fs = pipe.try_wait_for_frames(config.timeout_ms)
@@ -139,14 +153,20 @@ def realsense_frames(path: str | Path, masks: str | Path, config: RealSenseImpor
             elif fmt != rs.format.rgb8:
                 raise FrameFolderError(f"{path}: colour format {fmt} is not supported (record rgb8 or bgr8)")
             z = np.asanyarray(depth.get_data()).astype(np.float64) * float(depth.get_units())
-            ref = color if config.align_to == "color" else depth
-            K = _intrinsics(ref.profile, str(path))
+            if camera is None:
+                camera = _camera((color if config.align_to == "color" else depth).profile, rs)
+                if about is not None:
+                    about.update(camera[2])
+            K, rect, _ = camera
             num = int(color.get_frame_number())
-            inst = mask_src.get(num, kept, z.shape)
+            inst = np.zeros(z.shape, np.int32) if mask_src is None else mask_src.get(num, kept, z.shape)
+            z = z.astype(np.float32)
+            if rect is not None:
+                rgb, z, inst = rect.colour(np.ascontiguousarray(rgb)), rect.nearest(z), rect.nearest(inst)
             top = int(inst.max(initial=0))
             objs = tuple(FrameObject(f"object_{k}") for k in range(1, top + 1))
             kept += 1
-            yield FrameData(rgb=np.ascontiguousarray(rgb, dtype=np.uint8), depth_m=z.astype(np.float32), instance=inst,
+            yield FrameData(rgb=np.ascontiguousarray(rgb, dtype=np.uint8), depth_m=z, instance=inst,
                             K=K, objects=objs, frame_id=f"{num:06d}",
                             timestamp_ns=int(round(color.get_timestamp() * 1e6)))
     finally:
@@ -155,24 +175,13 @@ def realsense_frames(path: str | Path, masks: str | Path, config: RealSenseImpor
 
 def import_realsense(path: str | Path, out_dir: str | Path, masks: str | Path | None,
                      config: RealSenseImportConfig = RealSenseImportConfig()) -> tuple[Path, int]:
-    """Convert a RealSense recording (and its mask folder) into the frame folder ``out_dir``."""
-    if masks is None:
-        raise FrameFolderError(f"{path}: a RealSense recording carries no instance masks; give the mask folder "
-                               "(--masks DIR: one instance PNG per frame, see docs/frames.md)")
-    frames = realsense_frames(path, masks, config)
-    first = next(frames, None)  # frames stream to disk: a long recording never sits in memory
-    if first is None:
-        raise FrameFolderError(f"{path}: the recording holds no colour + depth frame set")
-    n = [0]
-
-    def stream():
-        for fr in itertools.chain([first], frames):
-            n[0] += 1
-            yield fr
-
-    index = write_frame_folder(out_dir, stream(), depth_format="png", source={
-        "kind": "realsense", "recording": str(path), "masks": str(masks), "align_to": config.align_to})
-    return index, n[0]
+    """Convert a RealSense recording (and its mask folder, if any) into the frame folder ``out_dir``."""
+    source = {"kind": "realsense", "recording": str(path), "masks": None if masks is None else str(masks),
+              "align_to": config.align_to}
+    # the first frame set adds the distortion to ``source``; write_frame_folder reads it after the last frame
+    frames = realsense_frames(path, masks, config, about=source)
+    return write_frame_stream(out_dir, frames, f"{path}: the recording holds no colour + depth frame set",
+                              depth_format="png", source=source)
 
 
 __all__ = ["RECORDING_SUFFIXES", "RealSenseImportConfig", "import_realsense", "realsense_frames"]

@@ -21,25 +21,25 @@ Intrinsics (the first of :data:`INTRINSICS_FILES` found, or ``intrinsics=FILE``)
 * text: nine numbers (a 3x3 K, row-major), or one line ``fx fy cx cy [k1 k2 p1 p2 k3]`` (TUM's calibration
   table); ``#`` starts a comment.
 
-Lens distortion is undone with OpenCV onto the same pinhole ``K`` (``cv2.initUndistortRectifyMap``; colour
-resampled linearly, depth by nearest neighbour so that no depth is mixed across an edge). Depth unit: the
+Lens distortion is undone with OpenCV onto the same pinhole ``K`` (:mod:`rotenv.io.rectify`:
+``cv2.initUndistortRectifyMap``; colour resampled linearly, depth by nearest neighbour so that no depth is
+mixed across an edge). Depth unit: the
 one given (``depth_unit_m``), else the intrinsics file's, else 1 mm, assumed and said so; the first frame's
 median depth must be plausible for a table-top view (the error names the unit and the common ones that
 would fit: TUM writes 1/5000 m, a D405 0.1 mm). Frames get no masks: ``rotenv frames masks DIR`` makes them.
 """
 from __future__ import annotations
 
-import itertools
 import json
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from rotenv.errors import RotenvInputError
 from rotenv.io.frame_images import FrameFolderError, check_depth_plausible, read_png
-from rotenv.io.frames import DEFAULT_DEPTH_UNIT_M, FrameData, write_frame_folder
+from rotenv.io.frames import DEFAULT_DEPTH_UNIT_M, FrameData, write_frame_stream
+from rotenv.io.rectify import opencv_rectifier
 
 COLOUR_DIRS = ("rgb", "color", "colour", "image", "images")
 DEPTH_DIR = "depth"
@@ -225,7 +225,7 @@ def rgbd_folder_frames(src: str | Path, config: FolderImportConfig = FolderImpor
     pairs = _pairs(src)[::config.stride][:config.max_frames]
 
     def frames():
-        maps = None
+        rectifier = None
         for k, (cp, dp) in enumerate(pairs):
             rgb = read_png(cp, f"{cp}", color=True)
             raw = read_png(dp, f"{dp}", color=False)
@@ -241,11 +241,9 @@ def rgbd_folder_frames(src: str | Path, config: FolderImportConfig = FolderImpor
             if k == 0:
                 check_depth_plausible(z, f"{dp} (depth unit {unit:g} m, {unit_from})", unit)
             if cam.distortion is not None:
-                if maps is None:
-                    h, w = z.shape
-                    maps = cv2.initUndistortRectifyMap(cam.K, cam.distortion, None, cam.K, (w, h), cv2.CV_32FC1)
-                rgb = cv2.remap(rgb, *maps, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
-                z = cv2.remap(z, *maps, interpolation=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT)
+                if rectifier is None:
+                    rectifier = opencv_rectifier(cam.K, cam.distortion, (z.shape[1], z.shape[0]))
+                rgb, z = rectifier.colour(rgb), rectifier.nearest(z)
             yield FrameData(rgb=np.ascontiguousarray(rgb), depth_m=z, instance=np.zeros(z.shape, np.int32), K=cam.K,
                             frame_id=cp.stem, depth_unit_m=unit)
 
@@ -256,21 +254,11 @@ def import_rgbd_folder(src: str | Path, out_dir: str | Path,
                        config: FolderImportConfig = FolderImportConfig()) -> tuple[Path, int]:
     """Convert the plain RGB-D folder ``src`` into the frame folder ``out_dir`` (no masks yet)."""
     cam, unit, unit_from, frames = rgbd_folder_frames(src, config)
-    first = next(frames, None)
-    if first is None:
-        raise FrameFolderError(f"{src}: no frames to import (stride {config.stride})")
-    n = [0]
-
-    def stream():
-        for fr in itertools.chain([first], frames):
-            n[0] += 1
-            yield fr
-
-    index = write_frame_folder(out_dir, stream(), depth_format="png", depth_unit_m=unit, source={
+    return write_frame_stream(out_dir, frames, f"{src}: no frames to import (stride {config.stride})",
+                              depth_format="png", depth_unit_m=unit, source={
         "kind": "folder", "source": str(src), "intrinsics": str(cam.path), "depth_unit_m": unit,
         "depth_unit_from": unit_from, "undistorted": cam.distortion is not None,
         "distortion": None if cam.distortion is None else cam.distortion.tolist()})
-    return index, n[0]
 
 
 __all__ = ["Camera", "FolderImportConfig", "INTRINSICS_FILES", "import_rgbd_folder", "is_rgbd_folder",

@@ -70,3 +70,39 @@ def test_a_view_that_disagrees_with_the_reference_falls_back_and_says_so():
     lifted, objs_up = _scene(np.random.default_rng(3), lift_m=0.3)  # no plane of its own: the prior, said so
     none = observation_plane_gravity(_observation(lifted, objs_up), cfg, DOWN)
     assert np.allclose(none.gravity_cam, DOWN) and none.note.startswith("no plane of its own")
+
+
+def test_without_a_reference_estimate_a_view_s_own_is_marked_unchecked():
+    """A NaN prior (the reference view had no estimate): the view's own plane stands, the note says it is
+    unchecked; with no plane of its own either, no estimate, and the error says there was nothing to fall back to."""
+    bg, objs = _scene(np.random.default_rng(4))
+    own = observation_plane_gravity(_observation(bg, objs), PlaneGravityConfig(), np.full(3, np.nan))
+    assert so3.vector_angle_deg(own.gravity_cam, DOWN) < 0.5 and own.note.startswith("unchecked")
+    assert own.details["gravity_plane_offset_m"] == pytest.approx(0.5, abs=0.005)
+    lifted, objs_up = _scene(np.random.default_rng(5), lift_m=0.3)
+    with pytest.raises(PlaneGravityError, match="no estimate to fall back to"):
+        observation_plane_gravity(_observation(lifted, objs_up), PlaneGravityConfig(), np.full(3, np.nan))
+
+
+def test_the_env_tells_the_cue_when_the_reference_view_had_no_estimate():
+    """Through the env: a reference view without an estimate (its GAR skipped) makes the rotated view's own
+    plane 'unchecked' in ``info["gravity_note"]``, not silently a plain estimate."""
+    from helpers import make_env
+
+    env = make_env(gravity="plane")
+    real = env.pipeline.gravity
+
+    class NoneAtTheReference:  # the plane cue, except that it finds nothing at the reference view
+        uses_reference_gravity = True
+
+        def __call__(self, observation, gravity_prior_cam=None):
+            if gravity_prior_cam is None:
+                raise PlaneGravityError("no plane (injected at the reference view)")
+            return real(observation, gravity_prior_cam=gravity_prior_cam)
+
+    env.pipeline.gravity = NoneAtTheReference()
+    _, info = env.reset(seed=3)
+    assert info["gravity_error"].startswith("PlaneGravityError")
+    _, _, _, _, info = env.step(np.radians([10.0, 0.0, 0.0]))
+    assert info["gravity_note"].startswith("unchecked") and np.isfinite(info["gravity_err_deg"])
+    env.close()

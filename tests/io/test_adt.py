@@ -36,7 +36,14 @@ def test_adt_standin_imports_to_expected_frames(tmp_path):
         assert np.allclose(g, fr.gravity_cam)
         # the camera pose and K together: the table imported as background is perpendicular to gravity
         pts = backproject(fr.depth_m, fr.K)
-        assert so3.vector_angle_deg(plane_gravity(pts[(fr.instance == 0) & (fr.depth_m > 0)]), g) < 0.2
+        table = (fr.instance == 0) & (fr.depth_m > 0)
+        assert so3.vector_angle_deg(plane_gravity(pts[table]), g) < 0.2
+        # ADT depth is uint16 mm: in metres, the table pixels lie on the table (z = 0 in the scene); read in
+        # another unit, the table floats or sinks by (k - 1) x the camera's 0.6 m height (0.48 m for 0.2 mm,
+        # 0.54 m for 0.1 mm). Measured median 2.2 mm (max 51 mm at silhouettes: the stand-in's coarse raw image
+        # resampled by nearest neighbour) over both frames.
+        z_scene = pts[table] @ fr.T_world_cam[:3, :3].T[:, 2] + fr.T_world_cam[2, 3]
+        assert np.median(np.abs(z_scene)) < 0.006, np.median(np.abs(z_scene))
         # the raw sensor is sideways: the imported image is turned upright, the scene's down towards image
         # bottom (+y), as the upright camera of the stand-in sees it (a turn the wrong way puts it at the top)
         g_upright = src.R_scene_cam_upright[t].T @ np.array([0.0, 0.0, -1.0])
