@@ -77,11 +77,22 @@ def _git(root: Path, *args: str) -> str | None:
     return r.stdout.strip() if r.returncode == 0 else None
 
 
-def provenance(env, served: dict) -> dict:
+def _worker_threads(omp: str) -> int:
+    """A worker's share of the cores from its ``OMP_NUM_THREADS`` (:func:`rotenv.threads.share`'s rule)."""
+    from rotenv.threads import available_cores
+
+    return min(int(omp), available_cores()) if omp.strip().isdigit() and int(omp) >= 1 else available_cores()
+
+
+def provenance(env, served: dict, workers: int = 1) -> dict:
     """What made a card: rotenv's version and commit (``git_dirty`` when its code or assets had uncommitted changes),
     each component's name and options, the weights' SHA-256, what served components' ``GET /info`` said
-    (``served``, from the sweep's ``config.json``), the machine and the date (UTC)."""
+    (``served``, from the sweep's ``config.json``), the machine, the threads of a learned forward pass (in
+    the sweep's processes and in this one, which runs the search: a forward pass's last float32 bit may
+    depend on them, :func:`rotenv.threads.pool`) and the date (UTC)."""
     import rotenv
+    from rotenv import threads
+    from rotenv.agents.executors import worker_env
     from rotenv.learned.weights import sha256
 
     root = Path(rotenv.__file__).resolve().parent
@@ -108,7 +119,9 @@ def provenance(env, served: dict) -> dict:
             "git_dirty": None if status is None else bool(status),
             "components": json.loads(json.dumps(components, default=str)), "weights": weights, "served": served,
             "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
-                        "cpus": os.cpu_count(), "python": platform.python_version()},
+                        "cpus": os.cpu_count(), "python": platform.python_version(),
+                        "forward_threads": {"sweep": _worker_threads(worker_env(workers)["OMP_NUM_THREADS"])
+                                            if workers > 1 else threads.share(), "search": threads.share()}},
             "date_utc": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")}
 
 
@@ -169,7 +182,7 @@ def run_benchmark(run: BenchmarkRun, out_dir: str | Path, progress: bool = True)
     served = json.loads(Path(paths["config"]).read_text()).get("served") or {}
     env = make_env(cfg, run.protocol.scene)
     try:
-        prov = provenance(env, served)
+        prov = provenance(env, served, run.workers)
         pc = env.pipeline_config  # every setting as the env resolved it, defaults included
         pipeline = json.loads(json.dumps({k: getattr(pc, k) for k in PIPELINE_KEYS}, default=str))
     finally:

@@ -4,7 +4,8 @@
     python scripts/benchmark_leaderboard.py --check  # exit 1 if the docs' table is not the cards' table
 
 The table is what `rotenv benchmark compare benchmarks/cards/*` prints; it goes between the markers
-``<!-- leaderboard:begin -->`` and ``<!-- leaderboard:end -->``.
+``<!-- leaderboard:begin -->`` and ``<!-- leaderboard:end -->``. The cards' costs (their ``time`` blocks)
+go between ``<!-- cost:begin -->`` and ``<!-- cost:end -->``.
 """
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ CARDS = ROOT / "benchmarks" / "cards"
 DOC = ROOT / "docs" / "benchmark.md"
 PNG = ROOT / "docs" / "img" / "benchmark_leaderboard.png"
 BEGIN, END = "<!-- leaderboard:begin -->", "<!-- leaderboard:end -->"
+COST_BEGIN, COST_END = "<!-- cost:begin -->", "<!-- cost:end -->"
 
 
 def card_paths(cards_dir: Path = CARDS) -> list[Path]:
@@ -31,25 +33,50 @@ def table(cards_dir: Path = CARDS) -> str:
     return leaderboard([read_card(p) for p in card_paths(cards_dir)])[0].strip()
 
 
+def cost_table(cards_dir: Path = CARDS) -> str:
+    """One row per committed card: what making it cost, from its ``time`` block."""
+    from rotenv.agents.benchmark import read_card
+
+    rows = ["| card | variant | views | workers | sweep wall-clock (s) | search (s) | median step (ms) | "
+            "all views, one process (min) |", "|---|---|---|---|---|---|---|---|"]
+    for p in card_paths(cards_dir):
+        c = read_card(p)
+        t = c["time"]
+        variant = c["protocol"]["variant"]
+        rows.append(f"| {p.parent.name} | {variant} | {t['views']} | {t['workers']} | {t['sweep_wall_s_this_run']:.0f} | "
+                    f"{t['search_wall_s_this_run']:.0f} | {t['step_ms_median']:.0f} | {t['step_s_total'] / 60:.1f} |")
+    return "\n".join(rows)
+
+
+def _block(text: str, begin: str, end: str, doc: Path) -> str:
+    if begin not in text or end not in text:
+        raise SystemExit(f"{doc}: no {begin} ... {end} block")
+    return text.split(begin, 1)[1].split(end, 1)[0].strip()
+
+
+def _replace(text: str, begin: str, end: str, body: str) -> str:
+    head, rest = text.split(begin, 1)
+    return f"{head}{begin}\n{body}\n{end}{rest.split(end, 1)[1]}"
+
+
 def docs_table(doc: Path = DOC) -> str:
-    text = doc.read_text()
-    if BEGIN not in text or END not in text:
-        raise SystemExit(f"{doc}: no {BEGIN} ... {END} block")
-    return text.split(BEGIN, 1)[1].split(END, 1)[0].strip()
+    return _block(doc.read_text(), BEGIN, END, doc)
+
+
+def docs_cost_table(doc: Path = DOC) -> str:
+    return _block(doc.read_text(), COST_BEGIN, COST_END, doc)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--check", action="store_true", help="only compare, write nothing")
     a = ap.parse_args(argv)
-    want = table()
+    want, cost = table(), cost_table()
     if a.check:
-        ok = docs_table() == want
-        print("docs/benchmark.md leaderboard: " + ("up to date" if ok else "differs from the cards; rerun this script"))
+        ok = docs_table() == want and docs_cost_table() == cost
+        print("docs/benchmark.md leaderboard and costs: " + ("up to date" if ok else "differ from the cards; rerun this script"))
         return 0 if ok else 1
-    text = DOC.read_text()
-    head, rest = text.split(BEGIN, 1)
-    DOC.write_text(f"{head}{BEGIN}\n{want}\n{END}{rest.split(END, 1)[1]}")
+    DOC.write_text(_replace(_replace(DOC.read_text(), BEGIN, END, want), COST_BEGIN, COST_END, cost))
     from rotenv.agents.benchmark import read_card
     from rotenv.agents.benchmark_compare import write_leaderboard_png
 

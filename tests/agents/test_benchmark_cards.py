@@ -38,6 +38,11 @@ def test_every_committed_card_validates_on_the_current_protocol():
 
 def test_docs_leaderboard_is_the_committed_cards():
     assert lb.docs_table() == lb.table()
+    assert lb.docs_cost_table() == lb.cost_table()
+    # what the docs say of the geometric cards' cost: quick under 2 minutes, full under 8 (sweep + search)
+    for name, minutes in (("geometric", 2), ("geometric_full", 8)):
+        t = _card(name)["time"]
+        assert t["workers"] == 2 and t["sweep_wall_s_this_run"] + t["search_wall_s_this_run"] < 60 * minutes, t
     text = (ROOT / "docs" / "benchmark.md").read_text()
     for quick in (True, False):  # the fingerprints the docs quote are the protocol's
         assert BenchProtocol.make(quick=quick).fingerprint()[:19] in text

@@ -21,6 +21,8 @@ def test_run_writes_a_valid_card_and_resumes(tmp_path):
     assert card["protocol"]["views_per_scene"] == 39 and card["per_scene"]["scenes"][0][2] == p.seeds[0]
     assert card["worst_case"]["budget"] == 4 and card["provenance"]["components"]["reconstructor"]["name"] == "oracle"
     assert card["provenance"]["rotenv_version"] and card["time"]["views"] == 39
+    from rotenv.threads import share  # a serial run: the sweep's and the search's forward passes in this process
+    assert card["provenance"]["machine"]["forward_threads"] == {"sweep": share(), "search": share()}
     assert "## Headline" in paths["card_md"].read_text() and paths["card_png"].stat().st_size > 1000
     journal = (tmp_path / "b" / "sweep" / "records.journal").read_text()
     again = run_benchmark(run, tmp_path / "b", progress=False)  # everything done: nothing recomputed
