@@ -43,8 +43,13 @@ def _threadpools():
     takes ~1.5 ms, a cached limit ~0.03 ms)."""
     global _controller, _n_modules
     if _controller is None or len(sys.modules) != _n_modules:
-        from threadpoolctl import ThreadpoolController
+        try:
+            from threadpoolctl import ThreadpoolController
+        except ImportError as e:  # an environment installed before rotenv required it
+            from rotenv.errors import MissingDependencyError
 
+            raise MissingDependencyError(f"rotenv's thread policy needs threadpoolctl, a dependency of rotenv: "
+                                         f"pip install 'threadpoolctl>=3.1' (or reinstall rotenv) ({e})") from e
         _controller, _n_modules = ThreadpoolController(), len(sys.modules)
     return _controller
 

@@ -1,7 +1,10 @@
 """rotenv.threads: per-object work on one thread while rotenv runs, the user's pools restored after, learned
 models' forward passes on a pool of their own; a step's info does not depend on the process's thread count."""
+import sys
+
 import helpers
 import numpy as np
+import pytest
 
 import rotenv  # noqa: F401  (registers the env ids)
 from rotenv import threads
@@ -79,25 +82,48 @@ def test_pool_none_is_this_processs_share_of_the_cores(monkeypatch):
     assert threads.share() == threads.available_cores()
 
 
-def test_a_steps_info_is_bit_identical_with_one_and_two_threads():
-    """The same episode with every pool of the process at 1 and at 2 threads around reset and step: each
-    info equal bit for bit (the sensor depth, ICP pose stage, plane gravity and MDE metrics add open3d's ICP,
-    plane fit and BLAS work to the geometric pipeline's GAR queries)."""
+def test_a_steps_info_is_bit_identical_with_one_and_two_threads(monkeypatch):
+    """The same episode with every pool of the process at 1 and at 2 threads during reset and step (the
+    policy's own one-thread cap switched off, else both runs would be on one thread): each info equal bit
+    for bit (the sensor depth, ICP pose stage, plane gravity and MDE metrics add open3d's ICP, plane fit and
+    BLAS work to the geometric pipeline's GAR queries). So capping the per-object work changes no number."""
     import cv2  # noqa: F401  (every pool loaded before they are set: a runtime loaded later is not capped)
     import open3d  # noqa: F401
     import pykdtree.kdtree  # noqa: F401
     import torch  # noqa: F401
 
+    import contextlib
+
+    from rotenv.metrics import layout
+    from rotenv.pipeline import gar
+
+    monkeypatch.setattr(threads, "limit", contextlib.nullcontext)
     runs = []
     for n in (1, 2):
-        with threads.pool(n):
+        query, in_gar = _pools_during(gar._NearestNeighbours.query)
+        icp, in_icp = _pools_during(layout._icp)
+        with monkeypatch.context() as m, threads.pool(n):
+            m.setattr(gar._NearestNeighbours, "query", query)
+            m.setattr(layout, "_icp", icp)
             env = helpers.make_env(width=160, height=120, num_objects=3, depth="sensor", pose_stage="icp",
                                    gravity="plane", mde_metrics=True)
             infos = [env.reset(seed=3)[1]]
             infos += [env.step(np.radians(a))[4] for a in ([10, 0, 0], [0, -15, 10])]
-            assert set(threads.pool_sizes().values()) == {n}
             env.close()
+        assert in_gar and in_icp and all(set(s.values()) == {n} for s in in_gar + in_icp), (in_gar[:1], in_icp[:1])
         runs.append(infos)
     assert any(np.any(i["valid"]) for i in runs[0][1:]), "no valid object: nothing was compared"
     for a, b in zip(*runs):
         helpers.same_info(a, b)
+
+
+def test_a_missing_threadpoolctl_is_one_clear_error(monkeypatch):
+    """An environment installed before rotenv needed threadpoolctl: the first step says what to install, as a
+    MissingDependencyError (the CLI prints it as one line), not a bare ModuleNotFoundError."""
+    from rotenv.errors import MissingDependencyError
+
+    monkeypatch.setitem(sys.modules, "threadpoolctl", None)  # import threadpoolctl raises ImportError
+    monkeypatch.setattr(threads, "_controller", None)
+    with pytest.raises(MissingDependencyError, match=r"pip install 'threadpoolctl>=3.1'"):
+        with threads.limit():
+            pass
