@@ -23,11 +23,10 @@ BOP) produces :class:`FrameData` and hands it to :func:`write_frame_folder`.
 """
 from __future__ import annotations
 
-import itertools
 import json
 import math
 import os
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -435,27 +434,10 @@ def write_frame_folder(root: str | os.PathLike, frames: Iterable[FrameData], *, 
     return path
 
 
-def write_frame_stream(root: str | os.PathLike, frames: Iterator[FrameData], empty: str, **kwargs) -> tuple[Path, int]:
-    """:func:`write_frame_folder` of a stream read once (a long recording never sits in memory): the index path
-    and the number of frames written; ``FrameFolderError(empty)`` before anything is written when it yields none."""
-    first = next(frames, None)
-    if first is None:
-        raise FrameFolderError(empty)
-    n = 0
-
-    def counted():
-        nonlocal n
-        for fr in itertools.chain([first], frames):
-            n += 1
-            yield fr
-
-    return write_frame_folder(root, counted(), **kwargs), n
-
-
 def _safe(name: str) -> str:
     return "".join(c if c.isalnum() or c in "-_." else "_" for c in str(name))
 
 
 __all__ = ["DEFAULT_DEPTH_UNIT_M", "FORMAT_NAME", "FORMAT_VERSION", "FrameData", "FrameEntry", "FrameFolder",
            "FrameFolderError", "FrameObject", "INDEX_FILE", "intrinsics_dict", "read_frame_folder",
-           "write_frame_folder", "write_frame_stream"]
+           "write_frame_folder"]

@@ -28,7 +28,8 @@ import cv2
 import numpy as np
 
 from rotenv.errors import RotenvInputError
-from rotenv.io.frames import FrameData, FrameFolderError, FrameObject, write_frame_stream
+from rotenv.io.frame_stream import write_frame_stream
+from rotenv.io.frames import FrameData, FrameFolderError, FrameObject
 from rotenv.io.rectify import Rectifier, projection_rectifier
 
 RECORDING_SUFFIXES = (".bag", ".db3")

@@ -38,7 +38,8 @@ import numpy as np
 
 from rotenv.errors import RotenvInputError
 from rotenv.io.frame_images import FrameFolderError, check_depth_plausible, read_png
-from rotenv.io.frames import DEFAULT_DEPTH_UNIT_M, FrameData, write_frame_stream
+from rotenv.io.frame_stream import write_frame_stream
+from rotenv.io.frames import DEFAULT_DEPTH_UNIT_M, FrameData
 from rotenv.io.rectify import opencv_rectifier
 
 COLOUR_DIRS = ("rgb", "color", "colour", "image", "images")
