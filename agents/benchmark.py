@@ -77,13 +77,6 @@ def _git(root: Path, *args: str) -> str | None:
     return r.stdout.strip() if r.returncode == 0 else None
 
 
-def _worker_threads(omp: str) -> int:
-    """A worker's share of the cores from its ``OMP_NUM_THREADS`` (:func:`rotenv.threads.share`'s rule)."""
-    from rotenv.threads import available_cores
-
-    return min(int(omp), available_cores()) if omp.strip().isdigit() and int(omp) >= 1 else available_cores()
-
-
 def provenance(env, served: dict, workers: int = 1) -> dict:
     """What made a card: rotenv's version and commit (``git_dirty`` when its code or assets had uncommitted changes),
     each component's name and options, the weights' SHA-256, what served components' ``GET /info`` said
@@ -120,8 +113,8 @@ def provenance(env, served: dict, workers: int = 1) -> dict:
             "components": json.loads(json.dumps(components, default=str)), "weights": weights, "served": served,
             "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
                         "cpus": os.cpu_count(), "python": platform.python_version(),
-                        "forward_threads": {"sweep": _worker_threads(worker_env(workers)["OMP_NUM_THREADS"])
-                                            if workers > 1 else threads.share(), "search": threads.share()}},
+                        "forward_threads": {"sweep": threads.share(worker_env(workers)) if workers > 1
+                                            else threads.share(), "search": threads.share()}},
             "date_utc": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")}
 
 

@@ -30,6 +30,7 @@ from typing import Any
 
 from rotenv.sim import gl_backend
 from rotenv.errors import InvalidConfigError, UsageError
+from rotenv.threads import available_cores
 
 #: thread pools a worker would otherwise size to the whole machine: Mesa llvmpipe's rasteriser threads,
 #: OpenMP (torch, open3d, pykdtree's queries in GAR) and the BLAS libraries. N workers each sized to all
@@ -37,14 +38,6 @@ from rotenv.errors import InvalidConfigError, UsageError
 THREAD_VARS = ("LP_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 _TICKS: Any = None  # the progress queue of a process-pool worker
-
-
-def available_cores() -> int:
-    """Cores this process may run on (its CPU affinity where the OS reports one)."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not on Linux
-        return max(1, os.cpu_count() or 1)
 
 
 def worker_env(workers: int) -> dict[str, str]:

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -141,14 +141,12 @@ def run_episode(task: EpisodeTask, emit: Callable, envs: dict | None = None) -> 
         env = envs[ek] = make_env(cfg, task.scene)
     _, info0 = env.reset(seed=task.seed, options=cfg.reset_options(task.seed))
     if task.scene_dir:
-        from rotenv.agents.sweep_viz import reference_stem, save_view
+        from rotenv.agents.sweep_viz import reference_stem, save_view, view_stem
 
         save_view(env, info0, Path(task.scene_dir), reference_stem(task.scene, task.episode))
     for v in task.views:
         _, _, _, _, info = env.step(np.radians(np.asarray(v.rpy_deg, dtype=np.float64)))
         if task.scene_dir:
-            from rotenv.agents.sweep_viz import save_view, view_stem
-
             save_view(env, info, Path(task.scene_dir), view_stem(task.scene, task.episode, v.axis, v.label))
         ctx = record_context(env, task.scene, task.episode, task.seed, v, task.served)
         if "frame_id" in info:  # a frames sweep: which frame of the folder the episode is
@@ -327,8 +325,7 @@ def run_sweep(cfg: SweepConfig, out_dir: str | Path, progress: bool = True, *, m
         tasks: list[EpisodeTask] = []
         for sc, ep, seed, v in todo:
             if tasks and (tasks[-1].scene, tasks[-1].episode) == (sc, ep):
-                tasks[-1] = EpisodeTask(cfg, sc, ep, seed, tasks[-1].views + (v,), served_text, tuple(registrations),
-                                        scene_dir, object_columns)
+                tasks[-1] = replace(tasks[-1], views=tasks[-1].views + (v,))
             else:
                 tasks.append(EpisodeTask(cfg, sc, ep, seed, (v,), served_text, tuple(registrations), scene_dir,
                                          object_columns))

@@ -13,6 +13,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from rotenv.io.bop import write_rgb_png
+
 
 SCENES_DIR = "scenes"
 WORST_DIR = "worst_views"
@@ -42,7 +44,7 @@ def save_view(env, info: dict, folder: Path, stem: Path) -> None:
     write_glb(view_scene_from_env(env, info), folder / stem.with_suffix(".glb"))
     img = env.overlay_picture()
     if img is not None:
-        cv2.imwrite(str(folder / f"{stem}_wrist.png"), np.ascontiguousarray(img[..., ::-1]))
+        write_rgb_png(folder / f"{stem}_wrist.png", img)
 
 
 def _view_keys(df):
@@ -93,7 +95,7 @@ def write_worst_views(df, out: Path, cfg, make_env: Callable, k: int = 3, metric
             third = env.third_person_picture(width, height)
             wrist = cv2.resize(wrist, (width, height), interpolation=cv2.INTER_LINEAR)
             p = folder / f"{n}_{view_stem(w['scene'], w['episode'], w['axis'], w['view']).as_posix().replace('/', '_')}.png"
-            cv2.imwrite(str(p), np.ascontiguousarray(np.hstack([wrist, third])[..., ::-1]))
+            write_rgb_png(p, np.hstack([wrist, third]))
             paths.append(p)
             lines.append(f"{n}. {w['scene']}, episode {w['episode']} (seed {seed}), {w['view']}: mean {metric} "
                          f"{w['value']:.2f} over {int(w['valid'])} valid object(s)\n\n"

@@ -22,7 +22,7 @@ from __future__ import annotations
 import contextlib
 import os
 import sys
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 
 __all__ = ["available_cores", "limit", "pool", "pool_sizes", "share"]
 
@@ -94,11 +94,11 @@ def limit() -> contextlib.AbstractContextManager:
     return _set(1)
 
 
-def share() -> int:
+def share(environ: Mapping[str, str] | None = None) -> int:
     """This process's share of the cores: ``OMP_NUM_THREADS`` where it is set to a positive integer (a sweep
     worker's cap, ``rotenv.agents.executors.worker_env``, or the user's), at most the cores this process may
-    use; else those cores."""
-    n = os.environ.get("OMP_NUM_THREADS", "").strip()
+    use; else those cores. ``environ``: the environment to read (default: this process's)."""
+    n = (os.environ if environ is None else environ).get("OMP_NUM_THREADS", "").strip()
     return min(int(n), available_cores()) if n.isdigit() and int(n) >= 1 else available_cores()
 
 

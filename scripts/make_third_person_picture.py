@@ -19,11 +19,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import cv2
 import gymnasium as gym
 import numpy as np
 
 import rotenv
+from rotenv.io.bop import write_rgb_png
 from rotenv.viz.third_person import ThirdPersonCamera
 
 DEFAULT_OUT = Path(__file__).resolve().parents[1] / "docs" / "img" / "third_person_drift.png"
@@ -48,7 +48,7 @@ def main(argv: list[str] | None = None) -> dict:
                                      camera=ThirdPersonCamera(elevation_deg=a.elevation_deg))
     env.close()
     a.out.parent.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(a.out), np.ascontiguousarray(np.hstack([wrist, third])[..., ::-1]))
+    write_rgb_png(a.out, np.hstack([wrist, third]))
     ok = info["valid"]
     stats = {"valid": int(ok.sum()), "objects": int(len(ok)), "rot_err_deg": float(np.mean(info["rot_err_deg"][ok])),
              "rot_err_range_deg": (float(np.min(info["rot_err_deg"][ok])), float(np.max(info["rot_err_deg"][ok]))),

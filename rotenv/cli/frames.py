@@ -70,23 +70,23 @@ def cmd_frames_write_sim(a: argparse.Namespace) -> int:
 
 
 def cmd_frames_import(a: argparse.Namespace) -> int:
-    import json
-
     from rotenv.io.frame_import import import_frames
+    from rotenv.io.frames import read_frame_folder
 
     options = {k: v for k, v in (("align_to", a.align_to), ("depth_unit_m", a.depth_unit_m),
                                  ("intrinsics", a.intrinsics)) if v is not None}
     path, kind, n = import_frames(a.source, a.dir, kind=a.kind, masks=a.masks, stride=a.stride,
                                   max_frames=a.max_frames, options=options)
     print(f"rotenv frames import: {kind} source {a.source} -> {n} frame(s) in {path}")
-    src = json.loads(path.read_text()).get("source", {})
+    folder = read_frame_folder(path.parent)
+    src = folder.source
     said = []
     if "depth_unit_from" in src:
         said.append(f"depth unit {src['depth_unit_m']:g} m per count ({src['depth_unit_from']})")
     if "undistorted" in src:
         said.append(f"lens distortion ({src.get('distortion_model', 'OpenCV')}) undone" if src["undistorted"]
                     else "no lens distortion")
-    if kind == "folder" or (kind == "realsense" and not src.get("masks")):
+    if not any(e.objects for e in folder.entries):  # what `frames masks` is for: frames that have none
         said.append(f"no masks yet: rotenv frames masks {a.dir}")
     if said:
         print("  " + "; ".join(said))

@@ -127,7 +127,6 @@ class HFDepth:
     options = HFDepthConfig
 
     def __init__(self, config: HFDepthConfig | None = None, /, **options) -> None:
-        import torch
         from transformers import AutoImageProcessor, AutoModelForDepthEstimation
 
         self.config = cfg = options_config(HFDepthConfig, config, options, "depth source 'hf' options")

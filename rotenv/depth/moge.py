@@ -118,8 +118,6 @@ class MoGe:
     options = MoGeConfig
 
     def __init__(self, config: MoGeConfig | None = None, /, **options) -> None:
-        import torch
-
         self.config = cfg = options_config(MoGeConfig, config, options, "depth source 'moge' options")
         self.model_id = cfg.model or os.environ.get(MODEL_ENV, "") or DEFAULT_MODEL
         self.device = torch_device(cfg.device, "depth source 'moge'")

@@ -12,7 +12,6 @@ import time
 
 import numpy as np
 
-from rotenv.errors import RotenvInputError
 from rotenv import so3
 from rotenv.camera import backproject
 from rotenv.metrics import layout as lm
@@ -69,21 +68,6 @@ def _mde_pair(out: dict, i: int, a, b, R_cur_ref, t_cur_ref, L_layout: float) ->
     for c in CHANNELS:
         out[f"mde_{c}"][i] = mde_ch[c]
         out[f"lay_{c}"][i] = lay_ch[c]
-
-
-def gravity_cue(source: str, g_true_cam: np.ndarray | None, g_measured_cam: np.ndarray | None = None, config=None):
-    """What GAR gets as gravity for ``source``: ``gt`` the true (3,) vector, ``imu`` the measured one,
-    ``plane`` an estimator of the view's supporting plane (:mod:`rotenv.gravity.plane`; the pipeline calls it
-    with the observation once its point map exists). A missing vector raises ``ValueError``."""
-    if source == "plane":
-        from rotenv.gravity.plane import PlaneGravityConfig, observation_plane_gravity
-
-        cfg = PlaneGravityConfig() if config is None else config
-        return lambda obs: observation_plane_gravity(obs, cfg).gravity_cam
-    g = {"gt": g_true_cam, "imu": g_measured_cam}[source]
-    if g is None:
-        raise RotenvInputError(f"gravity={source!r}: this view has no {'true' if source == 'gt' else 'measured'} gravity")
-    return np.asarray(g, dtype=np.float64)
 
 
 def gravity_error_deg(g_used: np.ndarray | None, g_true: np.ndarray | None) -> float:

@@ -91,15 +91,16 @@ def supporting_plane(background_cam: np.ndarray, objects_cam: list[np.ndarray],
     P = _subsample(P, config.max_points, rng)
     z_med = float(np.median(P[:, 2]))
     dist = max(config.distance_m, 3.0 * (config.noise_sigma0_m + config.noise_quad_per_m2 * z_med ** 2))
-    planes = candidate_planes(P, dist, max_planes=config.max_planes, min_inliers=config.min_inliers,
+    objs = [_subsample(np.asarray(o, dtype=np.float64), 2000, rng) for o in objects_cam if len(o)]
+    # without objects to choose by, the largest plane: the search's first, so it need not look for more
+    planes = candidate_planes(P, dist, max_planes=config.max_planes if objs else 1, min_inliers=config.min_inliers,
                               iterations=config.iterations, seed=config.seed)
     if not planes:
         raise PlaneGravityError(f"no plane with >= {config.min_inliers} inliers among {len(P)} background points")
-    objs = [_subsample(np.asarray(o, dtype=np.float64), 2000, rng) for o in objects_cam if len(o)]
     if not objs:
         best = planes[0]
     else:
-        scored = [(support_score(pl, objs, config.contact_m, config.below_m)[0], pl.n_inliers, -k)
+        scored = [(support_score(pl, objs, config.contact_m, config.below_m), pl.n_inliers, -k)
                   for k, pl in enumerate(planes)]
         top = max(scored)
         if top[0] == 0:

@@ -133,8 +133,12 @@ def realsense_frames(path: str | Path, masks: str | Path | None,
             if need not in kinds:
                 raise FrameFolderError(f"{path}: the recording has no {need} stream (streams: "
                                        f"{sorted(str(k) for k in kinds)}); rotenv needs colour and depth")
-        align = rs.align(rs.stream.color if config.align_to == "color" else rs.stream.depth)
-        camera = None  # the aligned-to stream's K and rectifier: one profile for the whole recording
+        to = rs.stream.color if config.align_to == "color" else rs.stream.depth
+        align = rs.align(to)
+        # the aligned-to stream's K and rectifier: its one profile serves the whole recording
+        K, rect, distortion = _camera(prof.get_stream(to), rs)
+        if about is not None:
+            about.update(distortion)
         n_set = kept = 0
         while config.max_frames is None or kept < config.max_frames:
             ok, fs = pipe.try_wait_for_frames(config.timeout_ms)
@@ -154,16 +158,12 @@ def realsense_frames(path: str | Path, masks: str | Path | None,
             elif fmt != rs.format.rgb8:
                 raise FrameFolderError(f"{path}: colour format {fmt} is not supported (record rgb8 or bgr8)")
             z = np.asanyarray(depth.get_data()).astype(np.float64) * float(depth.get_units())
-            if camera is None:
-                camera = _camera((color if config.align_to == "color" else depth).profile, rs)
-                if about is not None:
-                    about.update(camera[2])
-            K, rect, _ = camera
             num = int(color.get_frame_number())
             inst = np.zeros(z.shape, np.int32) if mask_src is None else mask_src.get(num, kept, z.shape)
             z = z.astype(np.float32)
             if rect is not None:
-                rgb, z, inst = rect.colour(np.ascontiguousarray(rgb)), rect.nearest(z), rect.nearest(inst)
+                rgb, z = rect.colour(np.ascontiguousarray(rgb)), rect.nearest(z)
+                inst = inst if mask_src is None else rect.nearest(inst)
             top = int(inst.max(initial=0))
             objs = tuple(FrameObject(f"object_{k}") for k in range(1, top + 1))
             kept += 1

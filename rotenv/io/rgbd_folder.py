@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from rotenv.errors import RotenvInputError
-from rotenv.io.frame_images import FrameFolderError, check_depth_plausible, read_png
+from rotenv.io.frame_images import FrameFolderError, check_depth_plausible, read_depth, read_png
 from rotenv.io.frame_stream import write_frame_stream
 from rotenv.io.frames import DEFAULT_DEPTH_UNIT_M, FrameData
 from rotenv.io.rectify import opencv_rectifier
@@ -229,16 +229,13 @@ def rgbd_folder_frames(src: str | Path, config: FolderImportConfig = FolderImpor
         rectifier = None
         for k, (cp, dp) in enumerate(pairs):
             rgb = read_png(cp, f"{cp}", color=True)
-            raw = read_png(dp, f"{dp}", color=False)
-            if raw.dtype != np.uint16:
-                raise FrameFolderError(f"{dp}: depth must be a 16-bit PNG (counts of {unit:g} m), got {raw.dtype}")
-            if raw.shape != rgb.shape[:2]:
-                raise FrameFolderError(f"{dp}: depth is {raw.shape[1]}x{raw.shape[0]} px, colour {cp.name} "
+            z = read_depth(dp, f"{dp}", unit)
+            if z.shape != rgb.shape[:2]:
+                raise FrameFolderError(f"{dp}: depth is {z.shape[1]}x{z.shape[0]} px, colour {cp.name} "
                                        f"{rgb.shape[1]}x{rgb.shape[0]} px; register the depth to the colour camera first")
             if cam.size is not None and cam.size != (rgb.shape[1], rgb.shape[0]):
                 raise FrameFolderError(f"{cp}: image is {rgb.shape[1]}x{rgb.shape[0]} px, {cam.path.name} says "
                                        f"{cam.size[0]}x{cam.size[1]}")
-            z = (raw.astype(np.float64) * unit).astype(np.float32)
             if k == 0:
                 check_depth_plausible(z, f"{dp} (depth unit {unit:g} m, {unit_from})", unit)
             if cam.distortion is not None:

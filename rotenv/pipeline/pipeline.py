@@ -50,10 +50,10 @@ class PipelineConfig:
             raise InvalidConfigError("n_canonical_points and n_observed_points must be >= 10")
 
 
-def _call(component, method: str, *args, privileged: Privileged | None):
-    """``component.method(*args)``, with ``privileged=`` only for components that declare they read it."""
+def _call(component, method: str, *args, privileged: Privileged | None, **kwargs):
+    """``component.method(*args, **kwargs)``, with ``privileged=`` only for components that declare they read it."""
     fn = getattr(component, method)
-    return fn(*args, privileged=privileged) if uses_privileged(component) else fn(*args)
+    return fn(*args, privileged=privileged, **kwargs) if uses_privileged(component) else fn(*args, **kwargs)
 
 
 class Pipeline:
@@ -133,10 +133,8 @@ class Pipeline:
         obs = observation.with_point_map(point_map)
         gravity_error, gravity_note, gravity_details = "", "", {}
         try:
-            kw = {"privileged": privileged} if uses_privileged(self.gravity) else {}
-            if getattr(self.gravity, "uses_reference_gravity", False):
-                kw["gravity_prior_cam"] = gravity_prior_cam
-            est = self.gravity(obs, **kw)
+            kw = {"gravity_prior_cam": gravity_prior_cam} if getattr(self.gravity, "uses_reference_gravity", False) else {}
+            est = _call(self.gravity, "__call__", obs, privileged=privileged, **kw)
             if isinstance(est, GravityEstimate):
                 est, gravity_note, gravity_details = est.gravity_cam, est.note, dict(est.details)
             gravity_cam = np.asarray(est, dtype=np.float64)

@@ -33,7 +33,7 @@ class LearnedReconstructor:
             raise InvalidConfigError(f"learned min_points must be a positive integer, got {min_points!r}")
         if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
             raise InvalidConfigError(f"learned threads must be a positive integer or None, got {threads!r}")
-        torch = import_torch()
+        import_torch()  # a missing torch is one clear error before the weights load
         #: threads of the forward pass (:func:`rotenv.threads.pool`; None: this process's share of the cores)
         self.threads = threads
         state, arch, path = load_weights("recon", weights)

@@ -197,20 +197,20 @@ def _regrow(labels: np.ndarray, left_out: np.ndarray, ex: np.ndarray, ey: np.nda
 def _band(plane: Plane, P: np.ndarray, z: np.ndarray, config: GeometricMaskConfig):
     """``(h, band_min, band)`` (H, W): the height above ``plane`` (-inf without depth), the band's floor (a few
     noise sigmas) and the pixels in the band."""
-    h = np.where(z > 0, (P.reshape(-1, 3) @ plane.normal_cam + plane.offset_m).reshape(z.shape), -np.inf)
+    h = np.where(z > 0, plane.height_m(P.reshape(-1, 3)).reshape(z.shape), -np.inf)
     band_min = np.maximum(config.band_min_m, config.band_min_sigma * config.sigma_m(z))
     return h, band_min, (z > 0) & (h > band_min) & (h < config.band_max_m)
 
 
 def _objects_on(plane: Plane, P: np.ndarray, z: np.ndarray, f_px: float, far: np.ndarray, ex, ey,
-                other_surfaces: np.ndarray, surface: np.ndarray, config: GeometricMaskConfig):
+                other_surfaces: np.ndarray, surface: np.ndarray, config: GeometricMaskConfig, banded: tuple):
     """(labels (H, W) int32 of the accepted components, their point sets, the rejected ones' reasons).
     ``other_surfaces`` (H, W) bool: pixels on other planes larger than an object (walls, a partition, a base
-    plate), which are never part of an object."""
+    plate), which are never part of an object. ``banded``: :func:`_band` of this plane."""
     valid = z > 0
-    h, band_min, band = _band(plane, P, z, config)
+    h, band_min, band = banded
     free = valid & ~far & ~other_surfaces
-    band &= ~other_surfaces
+    band = band & ~other_surfaces
     lab, n = ndimage.label(band & ~far)  # 4-connected
     lab = _regrow(lab, band & far, ex, ey)
     if n == 0:
@@ -296,7 +296,8 @@ def geometric_masks(depth_m: np.ndarray, K: np.ndarray, config: GeometricMaskCon
     pts = P[valid]
     if len(pts) > config.max_points:  # a regular subsample (not a seeded one): the same points whatever the seed
         pts = pts[:: int(np.ceil(len(pts) / config.max_points))]
-    dist = 3.0 * float(config.sigma_m(np.median(z[valid])))
+    z_med = float(np.median(z[valid]))
+    dist = 3.0 * float(config.sigma_m(z_med))
     min_inl = max(50, len(pts) // 50)
     planes = candidate_planes(pts, dist, max_planes=config.max_planes, min_inliers=min_inl,
                               iterations=config.plane_iterations, seed=config.seed)
@@ -304,15 +305,13 @@ def geometric_masks(depth_m: np.ndarray, K: np.ndarray, config: GeometricMaskCon
         return MaskResult(np.zeros(z.shape, np.int32), None)
     ex, ey = depth_edges(z, f_px, config)
     far = _far_side(z, ex, ey)
-    z_med = float(np.median(z[valid]))
     g = int(np.ceil(4.0 * config.sigma_m(z_med) * f_px / z_med))  # normals' baseline: 4 sigma of the noise
     far_edges = far
     surfaces = [_surface(pl, P, z, f_px, far_edges, dist, config.max_extent_m) for pl in planes]
 
-    def other_surfaces(plane: Plane, own: np.ndarray) -> np.ndarray:
-        # the other planes' surfaces whose part in this plane's band is larger than an object or touches the
-        # image border (a partition, a base plate), not those that are an object's face (a box's top)
-        band = _band(plane, P, z, config)[2]
+    def other_surfaces(band: np.ndarray, own: np.ndarray) -> np.ndarray:
+        # the other planes' surfaces whose part in this plane's band (H, W) is larger than an object or touches
+        # the image border (a partition, a base plate), not those that are an object's face (a box's top)
         out = np.zeros(z.shape, dtype=bool)
         for sj in surfaces:
             part = sj & band & ~own
@@ -332,8 +331,9 @@ def geometric_masks(depth_m: np.ndarray, K: np.ndarray, config: GeometricMaskCon
         if not surfaces[i].any():  # it only slices through things: nothing can stand on it
             scores.append((0.0, 0))
             continue
-        lab, objs, dropped = _objects_on(pl, P, z, f_px, far, ex, ey, other_surfaces(pl, surfaces[i]), surfaces[i],
-                                         config)
+        banded = _band(pl, P, z, config)
+        lab, objs, dropped = _objects_on(pl, P, z, f_px, far, ex, ey, other_surfaces(banded[2], surfaces[i]),
+                                         surfaces[i], config, banded)
         # the plane the objects stand on: the most object area standing on it (ring test), then the most objects
         score = (round(sum(float(np.sum(np.square(o[:, 2] / f_px))) for o in objs) * 1e4, 1), len(objs))
         scores.append(score)
@@ -347,8 +347,9 @@ def geometric_masks(depth_m: np.ndarray, K: np.ndarray, config: GeometricMaskCon
     allp = P[valid]
     plane = refit_plane(allp, np.flatnonzero(np.abs(planes[i].height_m(allp)) < dist), dist, 3)
     own = _surface(plane, P, z, f_px, far_edges, dist, config.max_extent_m)
-    lab, _, dropped = _objects_on(plane, P, z, f_px, far, ex, ey, other_surfaces(plane, own), own, config)
-    return MaskResult(_renumber(lab), plane, len(planes), tuple(scores), tuple(dropped))
+    banded = _band(plane, P, z, config)
+    lab, _, dropped = _objects_on(plane, P, z, f_px, far, ex, ey, other_surfaces(banded[2], own), own, config, banded)
+    return MaskResult(renumber_reading_order(lab), plane, len(planes), tuple(scores), tuple(dropped))
 
 
 def _surface(plane: Plane, P: np.ndarray, z: np.ndarray, f_px: float, far: np.ndarray, dist_m: float,
@@ -358,7 +359,7 @@ def _surface(plane: Plane, P: np.ndarray, z: np.ndarray, f_px: float, far: np.nd
     plate: larger than any object), cut at depth
     edges (``far``: their farther pixels). A plane that only slices through objects, or a box's top face, has
     none."""
-    on = (z > 0) & (np.abs((P.reshape(-1, 3) @ plane.normal_cam + plane.offset_m).reshape(z.shape)) < dist_m)
+    on = (z > 0) & (np.abs(plane.height_m(P.reshape(-1, 3)).reshape(z.shape)) < dist_m)
     lab, n = ndimage.label(on & ~far)
     if n == 0:
         return on
@@ -373,7 +374,7 @@ def _surface(plane: Plane, P: np.ndarray, z: np.ndarray, f_px: float, far: np.nd
     return big[lab]
 
 
-def _renumber(lab: np.ndarray) -> np.ndarray:
+def renumber_reading_order(lab: np.ndarray) -> np.ndarray:
     """Ids 1..k in reading order of the components' centroids (row, then column, in 8-pixel rows)."""
     ids = np.unique(lab[lab > 0])
     if not len(ids):
@@ -401,4 +402,5 @@ class GeometricSegmenter:
         return geometric_masks(depth_m, K, self.config).instance
 
 
-__all__ = ["GeometricMaskConfig", "GeometricSegmenter", "MaskResult", "depth_edges", "geometric_masks"]
+__all__ = ["GeometricMaskConfig", "GeometricSegmenter", "MaskResult", "depth_edges", "geometric_masks",
+           "renumber_reading_order"]

@@ -83,12 +83,9 @@ def instances_from_queries(objectness: np.ndarray, mask_prob: np.ndarray, config
             continue
         kept.append(own)
         out[own] = len(kept)
-    cents = [np.argwhere(m).mean(0) for m in kept]
-    order = sorted(range(len(kept)), key=lambda i: (round(cents[i][0]), cents[i][1]))
-    result = np.zeros_like(out)
-    for new, i in enumerate(order, start=1):
-        result[kept[i]] = new
-    return result
+    from rotenv.segment.geometric import renumber_reading_order
+
+    return renumber_reading_order(out)
 
 
 class HFMaskSegmenter:

@@ -84,11 +84,11 @@ def candidate_planes(points_cam: np.ndarray, distance_m: float, *, max_planes: i
     return planes
 
 
-def support_score(plane: Plane, objects: list[np.ndarray], contact_m: float, below_m: float) -> tuple[int, int]:
-    """``(objects standing on the plane, their points)``: an object (its points (M, 3)) stands on ``plane``
+def support_score(plane: Plane, objects: list[np.ndarray], contact_m: float, below_m: float) -> int:
+    """How many objects stand on the plane: an object (its points (M, 3)) stands on ``plane``
     when at most 5 % of its points lie more than ``below_m`` under it and its lowest points (the 2nd
     percentile of height) are within ``contact_m`` of it."""
-    n_obj = n_pts = 0
+    n_obj = 0
     for pts in objects:
         if len(pts) == 0:
             continue
@@ -97,8 +97,7 @@ def support_score(plane: Plane, objects: list[np.ndarray], contact_m: float, bel
             continue
         if np.percentile(h, 2) <= contact_m:
             n_obj += 1
-            n_pts += len(pts)
-    return n_obj, n_pts
+    return n_obj
 
 
 __all__ = ["Plane", "candidate_planes", "refit_plane", "support_score"]

@@ -68,7 +68,7 @@ def test_the_masks_are_the_objects_a_person_sees(masks, name):
 def test_no_mask_crosses_a_depth_edge(frames, masks, name):
     """Within a mask, 4-neighbours differ in depth by no more than a surface tilted 75 deg from the line of
     sight allows plus three sigmas of both pixels' noise (the documented edge rule, recomputed here)."""
-    fr, inst, cfg = frames[name], masks[name].instance, GeometricMaskConfig()
+    fr, inst = frames[name], masks[name].instance
     z, f = fr.depth_m.astype(np.float64), 0.5 * (fr.K[0, 0] + fr.K[1, 1])
     worst = 0.0
     for a, b, la, lb in ((z[:, 1:], z[:, :-1], inst[:, 1:], inst[:, :-1]), (z[1:], z[:-1], inst[1:], inst[:-1])):

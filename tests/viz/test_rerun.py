@@ -89,8 +89,9 @@ def test_missing_rerun_is_a_clear_error_and_the_rest_works(monkeypatch, capsys, 
                             capsys)
     assert code == 2 and "rerun-sdk" in one_error_line(err, "sweep")
     assert not (tmp_path / "s").exists()  # refused before anything ran or was written
+    (tmp_path / "recording.rrd").write_bytes(b"")  # a recording to open: the missing viewer is the error
     code, _, err = run_main(["view", str(tmp_path)], capsys)
-    assert code == 2
+    assert code == 2 and "rerun-sdk" in one_error_line(err, "view")
 
 
 def test_rotenv_imports_without_rerun():
