@@ -167,8 +167,9 @@ def realsense_frames(path: str | Path, masks: str | Path | None,
             top = int(inst.max(initial=0))
             objs = tuple(FrameObject(f"object_{k}") for k in range(1, top + 1))
             kept += 1
+            # the frame keeps the recording's unit: a D405's 0.1 mm counts are not rounded to the folder's 1 mm
             yield FrameData(rgb=np.ascontiguousarray(rgb, dtype=np.uint8), depth_m=z, instance=inst,
-                            K=K, objects=objs, frame_id=f"{num:06d}",
+                            K=K, objects=objs, frame_id=f"{num:06d}", depth_unit_m=float(depth.get_units()),
                             timestamp_ns=int(round(color.get_timestamp() * 1e6)))
     finally:
         pipe.stop()

@@ -318,7 +318,7 @@ def train(config: DepthTrainConfig, out_dir: str | Path, data_dir: str | Path | 
     arch = dict(model.arch)
     weights_path = out / FILE
     digest = save_weights(model.state_dict(), FAMILY, arch, weights_path)
-    source = LearnedDepth.from_model(model)
+    source = LearnedDepth.from_model(model, threads=config.threads)  # validation and timing on the card's count
 
     # (1) the dataset's validation views (160x120, the training camera distribution)
     pred = np.exp(_predict_log(model, va["rgb"]))

@@ -128,8 +128,9 @@ def test_realsense_errors_name_file_and_field(tmp_path):
 
 @pytest.mark.slow
 def test_a_d405_unit_recording_imports_in_metres(tmp_path, capsys):
-    """A recording in 0.1 mm counts (a D405's unit) reads in metres: 5000 counts are 0.5 m, not the 5 m a 1 mm
-    assumption would give (and still plausible, so only the unit catches it); through the CLI with --align-to."""
+    """A recording in 0.1 mm counts (a D405's unit) reads in metres: 5003 counts are 0.5003 m, not the 5.003 m a
+    1 mm assumption would give (and still plausible, so only the unit catches it), nor 0.500 m rounded to the
+    folder's 1 mm; through the CLI with --align-to."""
     pytest.importorskip("pyrealsense2")
     import cv2
 
@@ -137,14 +138,14 @@ def test_a_d405_unit_recording_imports_in_metres(tmp_path, capsys):
 
     h, w = 48, 64
     bag = tmp_path / "d405.db3"
-    _record_realsense(bag, [(np.full((h, w), 5000, np.uint16), np.zeros((h, w, 3), np.uint8))], depth_unit_m=0.0001)
+    _record_realsense(bag, [(np.full((h, w), 5003, np.uint16), np.zeros((h, w, 3), np.uint8))], depth_unit_m=0.0001)
     (tmp_path / "m").mkdir()
     cv2.imwrite(str(tmp_path / "m" / "000000.png"), np.zeros((h, w), np.uint16))
     code, out, _ = run_main(["frames", "import", str(bag), str(tmp_path / "f"), "--masks", str(tmp_path / "m"),
                              "--align-to", "depth"], capsys)
     assert code == 0, out
     fr = read_frame_folder(tmp_path / "f").load(0)
-    assert np.allclose(fr.depth_m, 0.5, atol=1e-6)
+    assert np.allclose(fr.depth_m, 0.5003, atol=1e-6)
     import json
 
     assert json.loads((tmp_path / "f/frames.json").read_text())["source"]["align_to"] == "depth"
