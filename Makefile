@@ -55,7 +55,22 @@ $(PKG_FILES): FORCE | $(PY)
 	@find rotenv agents robots scenes -name __pycache__ -prune -o -type f ! -name '*.py[co]' -print | LC_ALL=C sort > $@.new
 	@if cmp -s $@.new $@; then rm -f $@.new; else mv -f $@.new $@; fi
 
+# A first install puts about 4.2 GB into the venv (torch's CPU build and open3d are most of it) and unpacks
+# wheels in TMPDIR; with less free space pip stops half-way with "No space left on device", so say it first.
+DISK_NEED_MB_FIRST := 6000
+DISK_NEED_MB_AGAIN := 500
+
 $(STAMP): pyproject.toml $(CONSTRAINTS) $(PKG_FILES) $(if $(LINK_TREE),,FORCE) | $(PY)
+	@need=$$(if ls -d $(VENV)/lib/python3*/site-packages/torch >/dev/null 2>&1; then echo $(DISK_NEED_MB_AGAIN); \
+	  else echo $(DISK_NEED_MB_FIRST); fi); \
+	for dir in $(VENV) "$${TMPDIR:-/tmp}"; do \
+	  free=$$(df -Pm "$$dir" | awk 'NR==2 {print $$4}'); \
+	  if [ -n "$$free" ] && [ "$$free" -lt "$$need" ]; then \
+	    echo "[rotenv] ERROR: installing needs about $$need MB free in $$dir; its file system has $$free MB."; \
+	    echo "         Free some space (df -h $$dir) or set VENV=/path/elsewhere/.venv TMPDIR=/path/elsewhere."; \
+	    exit 1; \
+	  fi; \
+	done
 	$(PIP) install -q --upgrade pip setuptools wheel 2>&1 | grep -v "is ignored: it is neither" || true
 	$(PIP) install -q -c $(CONSTRAINTS) --config-settings editable_mode=strict -e '.[test]' 2>&1 | grep -v "is ignored: it is neither" ; test $${PIPESTATUS[0]} -eq 0
 	@# MoGe's model code without its declared dependencies (a CUDA torch, gradio, opencv-python): docs/adapters.md

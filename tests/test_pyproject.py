@@ -235,3 +235,26 @@ def test_makefile_installs_strict_editable_with_the_constraints():
         assert dep in stamp.split("|")[0], stamp
     for pkg in ("dlr-moge==", "depth-anything-3=="):
         assert any(pkg in ln and "--no-deps" in ln for ln in make.splitlines()), pkg
+
+
+def test_makefile_says_when_the_disk_is_too_full_to_install(tmp_path):
+    """A first install needs room for torch and open3d; with less free space than that `make` stops before pip
+    with the space needed and the space there, not half-way with pip's "No space left on device". A venv that
+    already holds torch needs only room for an update."""
+    venv = tmp_path / "venv"
+    stamp = venv / ".installed-stamp"
+
+    def make(**need_mb):
+        args = [f"{k}={v}" for k, v in need_mb.items()]
+        # PIP=false: were the check to let it through, the install fails at once instead of fetching torch
+        return subprocess.run(["make", "-C", str(REPO), str(stamp), f"VENV={venv}", "PIP=false", *args],
+                              capture_output=True, text=True, timeout=120)
+
+    r = make(DISK_NEED_MB_FIRST=10**9, DISK_NEED_MB_AGAIN=1)
+    assert r.returncode != 0 and not stamp.exists()
+    assert f"installing needs about {10**9} MB free in {venv}; its file system has" in r.stdout, r.stdout + r.stderr
+    assert "install -q" not in r.stdout  # make echoes the pip line when it reaches it
+    (site,) = (venv / "lib").glob("python3*/site-packages")
+    (site / "torch").mkdir()
+    r = make(DISK_NEED_MB_FIRST=1, DISK_NEED_MB_AGAIN=10**9 + 1)
+    assert r.returncode != 0 and f"needs about {10**9 + 1} MB free" in r.stdout, r.stdout + r.stderr
