@@ -96,3 +96,54 @@ def test_errors_without_a_model_or_with_a_bad_one(m2f, tmp_path):
         SEGMENTERS.make("hf_mask", model=str(tmp_path / "none"), local_files_only=True)
     with pytest.raises(InvalidConfigError, match=r"drop_labels \['table'\] are not classes"):
         SEGMENTERS.make("hf_mask", model=str(m2f), drop_labels=["table"])
+
+
+class _RedChannelModel:
+    """A stand-in for the network with Mask2Former's output format whose every query's mask logits are the
+    processed image's normalised red channel at a quarter of its resolution (as Mask2Former's masks are), so that
+    the mask in image pixels is known: where the image is red."""
+
+    def __call__(self, pixel_values):
+        import types
+
+        import torch
+
+        logits = 10 * torch.nn.functional.avg_pool2d(pixel_values[:, :1], 4)
+        return types.SimpleNamespace(class_queries_logits=torch.zeros(1, 8, 4),
+                                     masks_queries_logits=logits.repeat(1, 8, 1, 1))
+
+
+@pytest.mark.parametrize("pad", [False, True], ids=["stretched", "padded"])
+@pytest.mark.parametrize("shape", [(50, 70), (120, 100), (480, 640)])
+def test_masks_land_on_the_image_pixels_through_resize_and_padding(m2f, tmp_path, shape, pad):
+    """The processor resizes the image to sides of multiples of 32 (stretching it) and, with ``pad_size``, pads it
+    on the bottom and right; the masks come back on the image's own pixels: the red box's mask is the box within
+    half a mask-logit cell on every side (the logits are at a quarter of the processed size: 30 x 26.7 image
+    pixels a cell at 480 x 640; the edges were seen off by at most 0.16 of a cell)."""
+    from transformers import AutoImageProcessor, Mask2FormerImageProcessorPil
+
+    model = m2f
+    if pad:
+        model = tmp_path / "padded"
+        AutoImageProcessor.from_pretrained(m2f).save_pretrained(model)
+        for f in m2f.iterdir():
+            if not (model / f.name).exists():
+                (model / f.name).symlink_to(f)
+        Mask2FormerImageProcessorPil(size={"shortest_edge": 64, "longest_edge": 128}, size_divisor=32,
+                                     pad_size={"height": 128, "width": 128}).save_pretrained(model)
+    seg = SEGMENTERS.make("hf_mask", model=str(model))
+    x = seg.processor(images=np.zeros(shape + (3,), np.uint8), return_tensors="pt")
+    assert (tuple(x["pixel_values"].shape[-2:]) == (128, 128)) == pad  # the padding is really there
+    seg.model = _RedChannelModel()
+    H, W = shape
+    v0, v1, u0, u1 = H // 5, 3 * H // 4, W // 3, 9 * W // 10
+    rgb = np.zeros((H, W, 3), np.uint8)
+    rgb[v0:v1, u0:u1, 0] = 255
+    _, prob = seg.query_outputs(rgb)
+    assert prob.shape == (8, H, W)
+    rows, cols = np.nonzero((prob[0] > 0.5).any(1))[0], np.nonzero((prob[0] > 0.5).any(0))[0]
+    edges = np.array([rows.min(), rows.max() + 1, cols.min(), cols.max() + 1])
+    valid = x["pixel_mask"][0].numpy()
+    cell = np.array([H / (valid.any(1).sum() / 4)] * 2 + [W / (valid.any(0).sum() / 4)] * 2)  # image px a cell
+    err = np.abs(edges - [v0, v1, u0, u1]) / cell
+    assert err.max() <= 0.5, (edges, [v0, v1, u0, u1], err)
