@@ -83,10 +83,13 @@ def test_pool_none_is_this_processs_share_of_the_cores(monkeypatch):
 
 
 def test_a_steps_info_is_bit_identical_with_one_and_two_threads(monkeypatch):
-    """The same episode with every pool of the process at 1 and at 2 threads during reset and step (the
-    policy's own one-thread cap switched off, else both runs would be on one thread): each info equal bit
-    for bit (the sensor depth, ICP pose stage, plane gravity and MDE metrics add open3d's ICP, plane fit and
-    BLAS work to the geometric pipeline's GAR queries). So capping the per-object work changes no number."""
+    """The same episode with every pool of the process at 1 and at 2 threads during reset and step (the env's
+    one-thread cap switched off, else both runs would be on one thread): each info equal bit for bit (the
+    sensor depth, ICP pose stage, plane gravity and MDE metrics add open3d's ICP, plane fit and BLAS work to
+    the geometric pipeline's GAR queries). So capping the per-object work changes no number. The ICP pose
+    stage keeps its own cap (rotenv.threads.limit around its registration): open3d's ICP on its thousands of
+    points sums in another order on 2 threads (layout_R moved by 3e-15), as a user calling the stage outside
+    an env would see too."""
     import cv2  # noqa: F401  (every pool loaded before they are set: a runtime loaded later is not capped)
     import open3d  # noqa: F401
     import pykdtree.kdtree  # noqa: F401
@@ -97,7 +100,11 @@ def test_a_steps_info_is_bit_identical_with_one_and_two_threads(monkeypatch):
     from rotenv.metrics import layout
     from rotenv.pipeline import gar
 
-    monkeypatch.setattr(threads, "limit", contextlib.nullcontext)
+    from types import SimpleNamespace
+
+    from rotenv.envs import rotation_env
+
+    monkeypatch.setattr(rotation_env, "threads", SimpleNamespace(limit=contextlib.nullcontext))
     runs = []
     for n in (1, 2):
         query, in_gar = _pools_during(gar._NearestNeighbours.query)

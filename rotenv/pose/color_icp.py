@@ -22,8 +22,8 @@ Measured on the env's views (320x240, 9 views, 35 objects, stage 1 = truth turne
 4 mm): ADD-S 4.5 mm median before, 0.7 mm median and 4.2 mm max after, every object closer than before;
 without the point-to-point pass some boxes slid further off (max 35 mm).
 
-Deterministic for a config (seeded sampling; open3d single-threaded meanwhile, as in the ``icp`` stage). A
-segment with fewer than ``min_points`` points raises :class:`ReconstructionFailed`.
+Deterministic for a config (seeded sampling; on one thread inside :func:`rotenv.threads.limit`, as the ``icp``
+stage). A segment with fewer than ``min_points`` points raises :class:`ReconstructionFailed`.
 """
 from __future__ import annotations
 
@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
+from rotenv import threads
 from rotenv.config import options_config
 from rotenv.errors import InvalidConfigError, import_open3d
 from rotenv.observation import Observation
@@ -120,10 +121,7 @@ class ColoredIcpPoseStage:
         tgt.colors = o3d.utility.Vector3dVector(np.asarray(observation.rgb)[m].astype(np.float64) / 255.0)
         T = np.eye(4)
         T[:3, :3], T[:3, 3] = R1, t1
-        util = o3d.utility
-        threads = util.get_max_threads()
-        util.set_max_threads(1)
-        try:
+        with threads.limit():  # open3d on one thread: its threaded reductions change the last bits
             reg = o3d.pipelines.registration
             n_pass = len(cfg.voxel_sizes)
             for k, (vox_rel, corr_rel, iters) in enumerate(zip(cfg.voxel_sizes, cfg.max_corr, cfg.iterations)):
@@ -155,8 +153,6 @@ class ColoredIcpPoseStage:
                     raise ReconstructionFailed(f"color_icp: open3d's coloured ICP failed at radius "
                                                f"{corr_rel * s * 1e3:.1f} mm: {msg}") from None
                 T = np.asarray(res.transformation)
-        finally:
-            util.set_max_threads(threads)
         from rotenv import so3
 
         return ObjectRecon(stage1.canonical_mesh, so3.project(T[:3, :3]), T[:3, 3].copy(), s)

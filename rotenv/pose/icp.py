@@ -5,7 +5,7 @@ FoundationPose. :class:`IcpPoseStage` plays FoundationPose's role with geometry 
 scorer: it keeps the stage-1 canonical mesh ``C`` and scale ``s`` and re-estimates the camera-space pose
 ``(R, t)`` (``X = s R C + t``, OpenCV camera frame, metres) by registering the scaled mesh to the object's
 masked point-map segment. Deterministic for a config (seeded sampling, no randomness in the search, open3d's ICP
-run single-threaded so its reductions sum in one order).
+on one thread inside :func:`rotenv.threads.limit` so its reductions sum in one order).
 Distances in the config are fractions of ``s``.
 
 1. **Model** (cached per mesh object and scale): ``n_model_points`` area-weighted samples of ``s C`` with
@@ -67,7 +67,7 @@ import trimesh
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from rotenv import so3
+from rotenv import so3, threads
 from rotenv.config import options_config
 from rotenv.errors import InvalidConfigError, ReconstructionFailed, import_open3d
 from rotenv.observation import Observation
@@ -307,15 +307,11 @@ class IcpPoseStage:
         frame, metres); mesh and scale are kept. Raises :class:`ReconstructionFailed` for a segment with
         fewer than ``min_points`` valid points.
 
-        open3d's ICP runs single-threaded meanwhile (its threaded reductions change the last bits from run
-        to run; on these sizes one thread is no slower); the previous thread count is restored."""
-        util = self._o3d.utility
-        threads = util.get_max_threads()
-        util.set_max_threads(1)
-        try:
+        It runs inside :func:`rotenv.threads.limit` (one thread for open3d's ICP, whose threaded reductions
+        change the last bits from run to run, and every other pool; on these sizes one thread is no slower);
+        the previous counts are restored."""
+        with threads.limit():
             return self._refine(recon, observed_points)
-        finally:
-            util.set_max_threads(threads)
 
     def _refine(self, recon: ObjectRecon, observed_points: np.ndarray) -> ObjectRecon:
         cfg = self.config

@@ -132,6 +132,33 @@ def test_refine_is_deterministic_and_keeps_a_correct_pose() -> None:
     assert _angle_deg(a.R, R) < 1.0 and np.linalg.norm(a.t - t) < 0.002
 
 
+def test_register_runs_on_one_thread_and_restores_the_callers_pools(monkeypatch) -> None:
+    """Called on its own (not inside an env step's thread policy), the stage still runs open3d's ICP and every
+    other pool on one thread (rotenv.threads.limit) and gives the caller's 2 threads back; its answer is the
+    one it gives a caller on 1 thread, bit for bit."""
+    import cv2  # noqa: F401  (the pools rotenv caps, loaded before they are read)
+
+    from rotenv import threads
+
+    mesh = _asymmetric_mesh()
+    R, t = _look(np.random.default_rng(5)), np.array([0.01, 0.02, 0.5])
+    pts = _synthetic_view(mesh, 0.1, R, t)
+    stage = IcpPoseStage()
+    seen, refine = [], stage._refine
+    monkeypatch.setattr(stage, "_refine", lambda *a: (seen.append(threads.pool_sizes()), refine(*a))[1])
+    R0, t0 = _wrong_stage1(R, t, np.random.default_rng(6))
+    with threads.pool(2):
+        before = threads.pool_sizes()
+        a = stage.register(ObjectRecon(mesh, R0, t0, 0.1), pts)
+        after = threads.pool_sizes()
+    with threads.pool(1):
+        b = stage.register(ObjectRecon(mesh, R0, t0, 0.1), pts)
+    assert {"open3d", "blas", "opencv"} <= set(seen[0]) and set(seen[0].values()) == {1}, seen[0]
+    assert before == after and set(before.values()) == {2}, (before, after)
+    np.testing.assert_array_equal(a.R, b.R)
+    np.testing.assert_array_equal(a.t, b.t)
+
+
 def test_symmetric_shape_keeps_stage1_choice_among_equivalent_poses() -> None:
     """A cuboid's half turns are indistinguishable: the stage returns the equivalent closest to stage 1."""
     mesh = _canonical(trimesh.creation.box(extents=(1.0, 0.7, 0.4)))
