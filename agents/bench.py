@@ -26,7 +26,8 @@ import mujoco
 import numpy as np
 
 import rotenv
-from rotenv.agents.bench_busy import BUSY_TARGETS, format_busy_benchmark, run_busy_benchmark
+from rotenv.agents.bench_busy import (BUSY_TARGETS, format_busy_benchmark, gar_ms_per_object, median_or_nan,
+                                      run_busy_benchmark)
 from rotenv.errors import InvalidConfigError, RotenvInputError
 
 VIEW_SETS = ("sweep", "all-visible")
@@ -77,7 +78,7 @@ def _met(value: float, op: str, target: float) -> bool:
 
 def _measure(env, plain: mujoco.Renderer, actions: np.ndarray) -> dict:
     ours, data, cam = env.protocol.renderer, env.data, env.source.scene.camera_id
-    rows, stages = [], []
+    rows, stages, gar = [], [], []
     for a in actions:
         t0 = time.perf_counter()
         _, _, _, _, info = env.step(a)
@@ -87,20 +88,20 @@ def _measure(env, plain: mujoco.Renderer, actions: np.ndarray) -> dict:
         _mujoco_renderer_frame(plain, data, cam)
         t3 = time.perf_counter()
         tm = info["timings_ms"]
-        n_ok = max(1, sum(o.ok for o in env.last_view.objects))  # objects GAR ran on
         n_valid = int(info["valid"].sum())
-        rows.append((1e3 * (t1 - t0), 1e3 * (t2 - t1), 1e3 * (t3 - t2), tm["gar"] / n_ok,
-                     tm["layout_metrics"] / max(1, n_valid), tm["penetration"], n_valid))
+        rows.append((1e3 * (t1 - t0), 1e3 * (t2 - t1), 1e3 * (t3 - t2), tm["layout_metrics"] / max(1, n_valid),
+                     tm["penetration"], n_valid))
+        gar.append(gar_ms_per_object(env, info))
         stage = {k: float(tm.get(k, 0.0)) for k in STAGES}
         stage["other"] = 1e3 * (t1 - t0) - sum(stage.values())
         stages.append(stage)
-    step, ours_ms, plain_ms, gar, lay, pen, nv = (float(np.median(c)) for c in zip(*rows))
+    step, ours_ms, plain_ms, lay, pen, nv = (float(np.median(c)) for c in zip(*rows))
     render = float(np.median([st["render"] for st in stages]))
     return {"views": len(actions), "step_ms": step, "raw_render_mujoco_renderer_ms": plain_ms,
             "raw_render_rotenv_ms": ours_ms, "step_over_render_mujoco_renderer": step / plain_ms,
             "step_over_render_rotenv": step / ours_ms, "pipeline_ms": step - render,
-            "gar_ms_per_object": gar, "layout_metrics_ms_per_object": lay, "penetration_ms_per_scene": pen,
-            "median_valid_objects": nv,
+            "gar_ms_per_object": median_or_nan(gar), "layout_metrics_ms_per_object": lay,
+            "penetration_ms_per_scene": pen, "median_valid_objects": nv,
             "stages_ms": {k: float(np.median([st[k] for st in stages])) for k in stages[0]}}
 
 

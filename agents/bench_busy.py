@@ -22,7 +22,8 @@ import numpy as np
 from rotenv import threads
 from rotenv.errors import InvalidConfigError
 
-__all__ = ["BUSY_TARGETS", "busy_processes", "format_busy_benchmark", "run_busy_benchmark"]
+__all__ = ["BUSY_TARGETS", "busy_processes", "format_busy_benchmark", "gar_ms_per_object", "median_or_nan",
+           "run_busy_benchmark"]
 
 #: (label, result key, comparison, target): the largest busy / idle ratio over the runs
 BUSY_TARGETS = (
@@ -67,18 +68,28 @@ class busy_processes:
         return sum(p.poll() is None for p in self._procs)
 
 
+def gar_ms_per_object(env, info: dict) -> float | None:
+    """GAR's time (ms) per object it refined in the env's last step (``info["timings_ms"]``; the env needs
+    ``record_timings=True``), or None when it refined none (a view that says nothing of GAR's cost)."""
+    n_ok = sum(o.ok for o in env.last_view.objects)  # the objects GAR ran on
+    return info["timings_ms"]["gar"] / n_ok if n_ok else None
+
+
+def median_or_nan(values: list) -> float:
+    """The median of the values that are not None (NaN when none are)."""
+    values = [v for v in values if v is not None]
+    return float(np.median(values)) if values else float("nan")
+
+
 def _step_and_gar_ms(env, actions: np.ndarray) -> tuple[float, float]:
-    """Medians over ``actions`` of the step's wall time (ms) and of GAR's time per refined object (ms, from
-    ``info["timings_ms"]``; the env needs ``record_timings=True``)."""
+    """Medians over ``actions`` of the step's wall time (ms) and of GAR's time per refined object (ms)."""
     step, gar = [], []
     for a in actions:
         t0 = time.perf_counter()
         _, _, _, _, info = env.step(a)
         step.append(1e3 * (time.perf_counter() - t0))
-        n_ok = sum(o.ok for o in env.last_view.objects)  # the objects GAR ran on
-        if n_ok:
-            gar.append(info["timings_ms"]["gar"] / n_ok)
-    return float(np.median(step)), float(np.median(gar)) if gar else float("nan")
+        gar.append(gar_ms_per_object(env, info))
+    return float(np.median(step)), median_or_nan(gar)
 
 
 def run_busy_benchmark(env, actions: np.ndarray, runs: int = 3, busy: int | None = None,

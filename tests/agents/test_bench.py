@@ -58,3 +58,19 @@ def test_busy_benchmark_checks_its_counts_before_work():
         run_busy_benchmark(None, np.zeros((1, 3)), runs=0)
     with pytest.raises(InvalidConfigError, match=r"busy_runs must be an integer >= 1.*got True"):
         run_step_benchmark(busy_runs=True)
+
+
+def test_gar_per_object_leaves_out_views_where_gar_refined_nothing():
+    """GAR's cost per object divides by the objects GAR ran on; a view where it ran on none says nothing of its
+    cost and is left out of the median (it is not a 0 ms view), in the idle/busy and the per-view-set figures."""
+    from types import SimpleNamespace
+
+    from rotenv.agents.bench_busy import gar_ms_per_object, median_or_nan
+
+    def view(*ok):
+        return SimpleNamespace(last_view=SimpleNamespace(objects=[SimpleNamespace(ok=o) for o in ok]))
+
+    timings = [(view(True, True, False), 8.0), (view(False, False), 0.0), (view(True), 5.0), (view(), 0.0)]
+    per = [gar_ms_per_object(env, {"timings_ms": {"gar": ms}}) for env, ms in timings]
+    assert per == [4.0, None, 5.0, None]
+    assert median_or_nan(per) == 4.5 and np.isnan(median_or_nan([None, None]))
