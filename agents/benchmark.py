@@ -113,8 +113,7 @@ def provenance(env, served: dict, workers: int = 1) -> dict:
             "components": json.loads(json.dumps(components, default=str)), "weights": weights, "served": served,
             "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
                         "cpus": os.cpu_count(), "python": platform.python_version(),
-                        "forward_threads": {"sweep": threads.share(worker_env(workers)) if workers > 1
-                                            else threads.share(), "search": threads.share()}},
+                        "forward_threads": {"sweep": threads.share(worker_env(workers)), "search": threads.share()}},
             "date_utc": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")}
 
 

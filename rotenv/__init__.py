@@ -8,17 +8,19 @@ a headless OpenGL backend for MuJoCo (EGL, else OSMesa) before any rotenv module
 :mod:`rotenv.sim.gl_backend`. The layers and where a new component goes: ``docs/architecture.md``.
 """
 # rotenv.agents, rotenv.robots and rotenv.scenes live in the repository's agents/, robots/ and scenes/ folders;
-# the editable install links them into a package tree on sys.path. Started in the repository root, Python finds
-# the source folder rotenv/ first: extending __path__ with the other rotenv/ portions on sys.path (the link
-# tree's) lets those subpackages import from there too.
-__path__ = __import__("pkgutil").extend_path(__path__, __name__)
-# The link tree holds links to the files that existed at install time; a module added since (a `git pull`
-# without reinstalling) exists only in the source folder. Searched first, the source folder (where this file's
-# link points) serves every module of rotenv/ as it is now; the link tree still serves agents/robots/scenes.
-_source = __import__("os").path.dirname(__import__("os").path.realpath(__file__))
-if _source in __path__:
-    __path__.remove(_source)
-__path__.insert(0, _source)
+# the editable install links them into a package tree on sys.path. Extending __path__ with every rotenv/ portion
+# on sys.path (the link tree's, and the source folder where Python started in the repository root) lets those
+# subpackages import from the link tree wherever Python started. The link tree holds links to the files that
+# existed at install time; a module added since (a `git pull` without reinstalling) exists only in the source
+# folder. Searched first, the source folder (where this file's link points) serves every module of rotenv/ as it
+# is now; the link tree still serves agents/, robots/ and scenes/.
+import os as _os
+import pkgutil as _pkgutil
+
+__path__ = _pkgutil.extend_path(__path__, __name__)
+_source = _os.path.dirname(_os.path.realpath(__file__))
+__path__ = [_source] + [p for p in __path__ if p != _source]
+del _os, _pkgutil, _source
 
 from rotenv.sim import gl_backend as _gl_backend  # noqa: E402
 

@@ -14,7 +14,8 @@ their own settings where threadpoolctl cannot reach them: torch's ``set_num_thre
 ``utility.set_max_threads`` (its TBB pool: the metrics' ICP, the plane fit) and OpenCV's ``setNumThreads``
 (its warps and filters), each only where the library is already imported (this module imports none of them;
 a runtime first loaded inside a ``with`` block keeps its own size until the next block). The per-object work's
-results do not depend on the count (tests/test_threads.py), so the count is not one of the settings a record
+results do not depend on the count (tests/test_threads.py), except the ICP pose stages' open3d ICP on thousands
+of points, which therefore enters :func:`limit` itself; so the count is not one of the settings a record
 carries.
 """
 from __future__ import annotations

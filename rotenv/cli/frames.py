@@ -86,7 +86,7 @@ def cmd_frames_import(a: argparse.Namespace) -> int:
     if "undistorted" in src:
         said.append(f"lens distortion ({src.get('distortion_model', 'OpenCV')}) undone" if src["undistorted"]
                     else "no lens distortion")
-    if not any(e.objects for e in folder.entries):  # what `frames masks` is for: frames that have none
+    if folder.max_objects == 0:  # what `frames masks` is for: frames that have none
         said.append(f"no masks yet: rotenv frames masks {a.dir}")
     if said:
         print("  " + "; ".join(said))

@@ -270,7 +270,7 @@ class RotationEnv(gym.Env):
         """Observe the view, apply the visibility filter and reconstruct the objects that can count in the pair
         (those fully visible here and in the reference view ``ref_visible``; the others are invalid anyway and
         are skipped); ``gravity_prior_cam``: the reference view's gravity cue turned into this view (None at the
-        reference view), for a gravity cue that checks against it (the known rotation goes to no model). Models get the :class:`Observation`; the truth goes to the components that declare it
+        reference view; NaN where the reference view had no estimate), for a gravity cue that checks against it (the known rotation goes to no model). Models get the :class:`Observation`; the truth goes to the components that declare it
         (as :class:`Privileged`) and, kept in ``self._view``, to the evaluation."""
         t0 = time.perf_counter()
         sv = self.source.observe(motion)

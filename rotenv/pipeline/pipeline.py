@@ -119,7 +119,8 @@ class Pipeline:
         view's generator for the point-map source. The gravity cue runs once the point map exists; if it has no
         estimate, GAR is skipped for the view and the reason kept in ``ViewResult.gravity_error``.
         ``gravity_prior_cam``: the reference view's cue estimate turned into this view by the known camera
-        rotation (None at the reference view), given only to a cue that declares ``uses_reference_gravity``."""
+        rotation (None at the reference view; NaN where the reference view had no estimate), given only to a cue
+        that declares ``uses_reference_gravity``."""
         t0 = time.perf_counter()
         n = observation.n_objects
         todo = [i for i in range(n) if only is None or only[i]]

@@ -42,6 +42,7 @@ from scipy import ndimage
 
 from rotenv.camera import backproject
 from rotenv.errors import InvalidConfigError
+from rotenv.segment.numbering import renumber_reading_order
 from rotenv.segment.planes import Plane, candidate_planes, refit_plane
 
 
@@ -194,11 +195,11 @@ def _regrow(labels: np.ndarray, left_out: np.ndarray, ex: np.ndarray, ey: np.nda
     return out
 
 
-def _band(plane: Plane, P: np.ndarray, z: np.ndarray, config: GeometricMaskConfig):
-    """``(h, band_min, band)`` (H, W): the height above ``plane`` (-inf without depth), the band's floor (a few
-    noise sigmas) and the pixels in the band."""
+def _band(plane: Plane, P: np.ndarray, z: np.ndarray, band_min: np.ndarray, config: GeometricMaskConfig):
+    """``(h, band_min, band)`` (H, W): the height above ``plane`` (-inf without depth), the band's floor
+    ``band_min`` (a few noise sigmas, from the depth alone: the same for every plane) and the pixels in the
+    band."""
     h = np.where(z > 0, plane.height_m(P.reshape(-1, 3)).reshape(z.shape), -np.inf)
-    band_min = np.maximum(config.band_min_m, config.band_min_sigma * config.sigma_m(z))
     return h, band_min, (z > 0) & (h > band_min) & (h < config.band_max_m)
 
 
@@ -325,15 +326,20 @@ def geometric_masks(depth_m: np.ndarray, K: np.ndarray, config: GeometricMaskCon
 
     if g <= config.crease_max_px:  # objects are also cut at concave creases; surfaces only at depth edges
         far = far | concave_creases(P, valid, g, config.crease_deg)
+    band_min = np.maximum(config.band_min_m, config.band_min_sigma * config.sigma_m(z))
+
+    def objects_on(pl: Plane, own: np.ndarray):
+        """What stands on ``pl`` whose own surface is ``own``: (labels, objects' points, dropped)."""
+        banded = _band(pl, P, z, band_min, config)
+        return _objects_on(pl, P, z, f_px, far, ex, ey, other_surfaces(banded[2], own), own, config, banded)
+
     best = None
     scores = []
     for i, pl in enumerate(planes):
         if not surfaces[i].any():  # it only slices through things: nothing can stand on it
             scores.append((0.0, 0))
             continue
-        banded = _band(pl, P, z, config)
-        lab, objs, dropped = _objects_on(pl, P, z, f_px, far, ex, ey, other_surfaces(banded[2], surfaces[i]),
-                                         surfaces[i], config, banded)
+        lab, objs, dropped = objects_on(pl, surfaces[i])
         # the plane the objects stand on: the most object area standing on it (ring test), then the most objects
         score = (round(sum(float(np.sum(np.square(o[:, 2] / f_px))) for o in objs) * 1e4, 1), len(objs))
         scores.append(score)
@@ -347,8 +353,7 @@ def geometric_masks(depth_m: np.ndarray, K: np.ndarray, config: GeometricMaskCon
     allp = P[valid]
     plane = refit_plane(allp, np.flatnonzero(np.abs(planes[i].height_m(allp)) < dist), dist, 3)
     own = _surface(plane, P, z, f_px, far_edges, dist, config.max_extent_m)
-    banded = _band(plane, P, z, config)
-    lab, _, dropped = _objects_on(plane, P, z, f_px, far, ex, ey, other_surfaces(banded[2], own), own, config, banded)
+    lab, _, dropped = objects_on(plane, own)
     return MaskResult(renumber_reading_order(lab), plane, len(planes), tuple(scores), tuple(dropped))
 
 
@@ -374,19 +379,6 @@ def _surface(plane: Plane, P: np.ndarray, z: np.ndarray, f_px: float, far: np.nd
     return big[lab]
 
 
-def renumber_reading_order(lab: np.ndarray) -> np.ndarray:
-    """Ids 1..k in reading order of the components' centroids (row, then column, in 8-pixel rows)."""
-    ids = np.unique(lab[lab > 0])
-    if not len(ids):
-        return lab
-    rows, cols = np.indices(lab.shape)
-    cen = [(int(rows[lab == i].mean()) // 8, float(cols[lab == i].mean()), i) for i in ids]
-    out = np.zeros_like(lab)
-    for new, (_, _, i) in enumerate(sorted(cen), start=1):
-        out[lab == i] = new
-    return out
-
-
 class GeometricSegmenter:
     """What stands on the supporting plane, from the depth alone (no learned model; :func:`geometric_masks`).
 
@@ -402,5 +394,4 @@ class GeometricSegmenter:
         return geometric_masks(depth_m, K, self.config).instance
 
 
-__all__ = ["GeometricMaskConfig", "GeometricSegmenter", "MaskResult", "depth_edges", "geometric_masks",
-           "renumber_reading_order"]
+__all__ = ["GeometricMaskConfig", "GeometricSegmenter", "MaskResult", "depth_edges", "geometric_masks"]

@@ -14,7 +14,8 @@ names:
 * queries with a score of at least ``threshold`` paint their mask in descending score order onto pixels not
   taken yet; a query keeps its instance only when at least ``overlap_fraction`` of its mask and
   ``min_area_px`` pixels are its own (so near-duplicate queries of one object give one mask);
-* the instances are numbered 1..k in reading order of their centroids (as the geometric segmenter's).
+* the instances are numbered 1..k in reading order of their centroids (:mod:`rotenv.segment.numbering`, as
+  the geometric segmenter's).
 
 The depth is not used. Frames: image pixels; the masks are (H, W) int32.
 """
@@ -25,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rotenv.errors import InvalidConfigError, MissingWeightsError
+from rotenv.segment.numbering import renumber_reading_order
 
 INSTALL = "pip install 'rotenv[hf]'"
 #: model types whose output is per-query classes and masks (``class_queries_logits``, ``masks_queries_logits``)
@@ -73,7 +75,7 @@ def instances_from_queries(objectness: np.ndarray, mask_prob: np.ndarray, config
     mean_p = np.where(area > 0, (mask_prob * masks).reshape(len(masks), -1).sum(1) / np.maximum(area, 1), 0.0)
     score = objectness * mean_p
     out = np.zeros(mask_prob.shape[1:], np.int32)
-    kept = []
+    kept = 0
     for q in np.argsort(-score, kind="stable"):
         if score[q] < config.threshold or area[q] == 0:
             continue
@@ -81,10 +83,8 @@ def instances_from_queries(objectness: np.ndarray, mask_prob: np.ndarray, config
         n = int(own.sum())
         if n < config.min_area_px or n < config.overlap_fraction * area[q]:
             continue
-        kept.append(own)
-        out[own] = len(kept)
-    from rotenv.segment.geometric import renumber_reading_order
-
+        kept += 1
+        out[own] = kept
     return renumber_reading_order(out)
 
 

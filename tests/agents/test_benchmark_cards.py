@@ -1,6 +1,7 @@
 """The committed score cards (benchmarks/cards/): they validate, are on the current protocol, pass the
 protocol's sanity checks (oracle zero, prior_bias analytic), make the docs' leaderboard, and reproduce."""
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -39,11 +40,14 @@ def test_every_committed_card_validates_on_the_current_protocol():
 def test_docs_leaderboard_is_the_committed_cards():
     assert lb.docs_table() == lb.table()
     assert lb.docs_cost_table() == lb.cost_table()
-    # what the docs say of the geometric cards' cost: quick under 2 minutes, full under 8 (sweep + search)
-    for name, minutes in (("geometric", 2), ("geometric_full", 8)):
+    # a check of data against prose, not of code: what the docs say of the geometric cards' cost ("the quick one
+    # in under N minutes ... the full protocol in under M", sweep + search, 2 workers) holds for the cards
+    text = (ROOT / "docs" / "benchmark.md").read_text()
+    said = re.search(r"the quick one in\s+under (\d+) minutes.*?the full protocol in under (\d+)", text, re.S)
+    assert said, "docs/benchmark.md no longer states the geometric cards' cost"
+    for name, minutes in (("geometric", int(said[1])), ("geometric_full", int(said[2]))):
         t = _card(name)["time"]
         assert t["workers"] == 2 and t["sweep_wall_s_this_run"] + t["search_wall_s_this_run"] < 60 * minutes, t
-    text = (ROOT / "docs" / "benchmark.md").read_text()
     for quick in (True, False):  # the fingerprints the docs quote are the protocol's
         assert BenchProtocol.make(quick=quick).fingerprint()[:19] in text
 

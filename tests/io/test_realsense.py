@@ -144,6 +144,8 @@ def test_a_d405_unit_recording_imports_in_metres(tmp_path, capsys):
     code, out, _ = run_main(["frames", "import", str(bag), str(tmp_path / "f"), "--masks", str(tmp_path / "m"),
                              "--align-to", "depth"], capsys)
     assert code == 0, out
+    # what the import assumed, and what is left to do: the all-background masks hold no object
+    assert "no lens distortion" in out and f"no masks yet: rotenv frames masks {tmp_path / 'f'}" in out, out
     fr = read_frame_folder(tmp_path / "f").load(0)
     assert np.allclose(fr.depth_m, 0.5003, atol=1e-6)
     import json

@@ -50,6 +50,17 @@ def test_queries_become_one_instance_map_by_score_whatever_their_class():
     assert inst.max() == 3 and (inst[2:8, 25:30] == 2).all()
 
 
+def test_instances_are_numbered_as_the_geometric_segmenters():
+    """Both segmenters number their instances in one reading order (rotenv.segment.numbering): rows in 8-pixel
+    bands, then columns. Two objects whose centres are 3 rows apart in one band are numbered left to right (a
+    rule on rounded rows would put the upper, right one first)."""
+    h, w = 24, 60
+    prob = np.stack([_box(h, w, 8, 13, 45, 56),    # centre row 10, column 50
+                     _box(h, w, 11, 16, 15, 26)])  # centre row 13, column 20: the same 8-pixel band
+    inst = instances_from_queries(np.array([0.9, 0.9]), prob, HFMaskConfig(model="m", min_area_px=10))
+    assert inst[13, 20] == 1 and inst[10, 50] == 2, inst
+
+
 @pytest.fixture(scope="module")
 def m2f(tmp_path_factory):
     return tiny_models.mask2former(tmp_path_factory.mktemp("m2f") / "model")
